@@ -1,0 +1,1 @@
+"""Signal processing: ADC cube -> range-Doppler maps, RDT windows and point clouds."""

@@ -1,0 +1,353 @@
+"""DCA1000 raw capture files: read (memory-mapped, frame by frame) and write.
+
+Sample layouts (DESIGN.md), little-endian int16 words, complex sampling:
+
+- ``lanes=2`` (xWR16xx/18xx, mmWave Studio "complex, 2 lanes"): words in groups of four
+  ``[I0, I1, Q0, Q1]`` give samples ``x[2k] = w[4k] + j w[4k+2]``, ``x[2k+1] = w[4k+1] + j w[4k+3]``.
+  Within a chirp all samples of RX0, then RX1, ...; chirps in transmit order (loop-major).
+- ``lanes=4`` (xWR14xx): per sample ``[I_rx0 .. I_rx3, Q_rx0 .. Q_rx3]``.
+- ``iq_order="qi"`` swaps the roles of the I and Q words (SDK firmware with SampleSwap).
+
+Two file kinds:
+
+- plain: the sample stream alone (mmWave Studio ``adc_data.bin``);
+- packet records (TI's DCA1000 CLI raw mode): per UDP packet a 4-byte sequence number, a 4-byte
+  payload length, a 6-byte byte count (bytes of the stream sent before this packet) and the payload.
+  Gaps are zero-filled and the frames they touch are flagged incomplete; packets are placed by
+  byte count, so reordered packets land where they belong.
+
+Samples are signed int16, always (reading them as unsigned is a classic error of public scripts).
+"""
+
+from __future__ import annotations
+
+import mmap
+import os
+import struct
+import warnings
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from mmhri.errors import CaptureError, MmhriError
+from mmhri.radar.config import RadarConfig
+
+Lanes = Literal[2, 4]
+IqOrder = Literal["iq", "qi"]
+PACKET_HEADER = struct.Struct("<IIHI")  # seq, length, byte count split as low 16 + high 32 bits
+PACKET_HEADER_BYTES = 14
+MAX_PACKET_PAYLOAD_BYTES = 1456
+
+
+# --------------------------------------------------------------------------- sample layouts
+def _check_layout(lanes: int, iq_order: str) -> None:
+    if lanes not in (2, 4):
+        raise MmhriError(f"lanes must be 2 or 4, got {lanes}")
+    if iq_order not in ("iq", "qi"):
+        raise MmhriError(f"iq_order must be 'iq' or 'qi', got {iq_order!r}")
+
+
+def decode_chirps(words: np.ndarray, n_rx: int, n_samples: int, lanes: Lanes = 2, iq_order: IqOrder = "iq") -> np.ndarray:
+    """int16 words [chirps, 2 * n_rx * n_samples] -> complex64 [chirps, rx, samples]."""
+    _check_layout(lanes, iq_order)
+    n_chirps = words.shape[0]
+    first, second = (0, 1) if iq_order == "iq" else (1, 0)
+    if lanes == 2:
+        g = words.reshape(n_chirps, n_rx * n_samples // 2, 2, 2)  # [.., pair, I|Q, even|odd]
+        out = np.empty((n_chirps, n_rx * n_samples // 2, 2), dtype=np.complex64)
+        out.real = g[:, :, first, :]
+        out.imag = g[:, :, second, :]
+        return out.reshape(n_chirps, n_rx, n_samples)
+    g = words.reshape(n_chirps, n_samples, 2, n_rx)  # [.., sample, I|Q, rx]
+    out = np.empty((n_chirps, n_rx, n_samples), dtype=np.complex64)
+    out.real = g[:, :, first, :].transpose(0, 2, 1)
+    out.imag = g[:, :, second, :].transpose(0, 2, 1)
+    return out
+
+
+def encode_chirps(chirps: np.ndarray, lanes: Lanes = 2, iq_order: IqOrder = "iq") -> np.ndarray:
+    """complex [chirps, rx, samples] with integer parts -> int16 words [chirps, 2 * rx * samples].
+
+    Values are rounded to the nearest integer and saturated to int16, as the ADC would.
+    """
+    _check_layout(lanes, iq_order)
+    n_chirps, n_rx, n_samples = chirps.shape
+    i16 = np.iinfo(np.int16)
+    re = np.clip(np.rint(chirps.real), i16.min, i16.max).astype(np.int16)
+    im = np.clip(np.rint(chirps.imag), i16.min, i16.max).astype(np.int16)
+    first, second = (re, im) if iq_order == "iq" else (im, re)
+    if lanes == 2:
+        g = np.empty((n_chirps, n_rx * n_samples // 2, 2, 2), dtype=np.int16)
+        g[:, :, 0, :] = first.reshape(n_chirps, -1, 2)
+        g[:, :, 1, :] = second.reshape(n_chirps, -1, 2)
+    else:
+        g = np.empty((n_chirps, n_samples, 2, n_rx), dtype=np.int16)
+        g[:, :, 0, :] = first.transpose(0, 2, 1)
+        g[:, :, 1, :] = second.transpose(0, 2, 1)
+    return g.reshape(n_chirps, -1)
+
+
+def frame_to_words(frame: np.ndarray, lanes: Lanes = 2, iq_order: IqOrder = "iq") -> np.ndarray:
+    """complex [loops, tx, rx, samples] -> int16 words of one frame, in transmit order."""
+    loops, n_tx, n_rx, n_samples = frame.shape
+    return encode_chirps(frame.reshape(loops * n_tx, n_rx, n_samples), lanes, iq_order).ravel()
+
+
+def words_to_frame(words: np.ndarray, cfg: RadarConfig, lanes: Lanes = 2, iq_order: IqOrder = "iq") -> np.ndarray:
+    """int16 words of one frame -> complex64 [loops, tx, rx, samples]."""
+    chirps = decode_chirps(words.reshape(cfg.n_loops * cfg.n_tx, -1), cfg.n_rx, cfg.n_samples, lanes, iq_order)
+    return chirps.reshape(cfg.frame_shape)
+
+
+# --------------------------------------------------------------------------- packet records
+@dataclass(frozen=True)
+class PacketIndex:
+    """Where each packet's payload is: file offset, stream offset and length (int64 arrays), by stream offset."""
+
+    file_offset: np.ndarray
+    stream_offset: np.ndarray
+    length: np.ndarray
+
+    @property
+    def stream_end(self) -> int:
+        return int((self.stream_offset + self.length).max()) if self.length.size else 0
+
+    def covered_bytes(self, start: np.ndarray, stop: np.ndarray) -> np.ndarray:
+        """Bytes of the stream received in each interval [start, stop) (overlaps counted once)."""
+        s, e = _merge_intervals(self.stream_offset, self.stream_offset + self.length)
+        cum = np.concatenate([[0], np.cumsum(e - s)])
+
+        def below(x: np.ndarray) -> np.ndarray:  # received bytes with stream offset < x
+            i = np.searchsorted(s, x, side="right")  # intervals starting at or before x
+            prev_end = np.where(i > 0, e[np.maximum(i - 1, 0)], 0)
+            prev_start = np.where(i > 0, s[np.maximum(i - 1, 0)], 0)
+            partial = np.where(i > 0, np.minimum(x, prev_end) - prev_start, 0)
+            return cum[np.maximum(i - 1, 0)] * (i > 0) + partial
+
+        return below(np.asarray(stop)) - below(np.asarray(start))
+
+
+def _merge_intervals(start: np.ndarray, stop: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    order = np.argsort(start, kind="stable")
+    s, e = start[order], stop[order]
+    if s.size == 0:
+        return s, e
+    run_end = np.maximum.accumulate(e)
+    new = np.concatenate([[True], s[1:] > run_end[:-1]])
+    starts = s[new]
+    group = np.cumsum(new) - 1
+    ends = np.zeros(starts.size, dtype=e.dtype)
+    np.maximum.at(ends, group, run_end)
+    return starts, ends
+
+
+def _read_header(buf, offset: int) -> tuple[int, int, int]:
+    seq, length, bc_lo, bc_hi = PACKET_HEADER.unpack_from(buf, offset)
+    return seq, length, bc_lo | (bc_hi << 16)
+
+
+def looks_like_packet_records(buf) -> bool:
+    """True when the file starts with two consistent DCA1000 packet records."""
+    if len(buf) < PACKET_HEADER_BYTES:
+        return False
+    seq, length, count = _read_header(buf, 0)
+    if not (0 < length <= 8192 and count == 0 and seq < 1 << 20):
+        return False
+    nxt = PACKET_HEADER_BYTES + length
+    if len(buf) == nxt:
+        return True
+    if len(buf) < nxt + PACKET_HEADER_BYTES:
+        return False
+    seq2, length2, count2 = _read_header(buf, nxt)
+    return seq2 == seq + 1 and count2 == length and 0 < length2 <= 8192
+
+
+def index_packets(buf, source: str) -> PacketIndex:
+    """Walk the packet records of a file; a truncated last packet keeps its received bytes."""
+    size = len(buf)
+    file_off, stream_off, lengths = [], [], []
+    pos = 0
+    while pos + PACKET_HEADER_BYTES <= size:
+        _, length, count = _read_header(buf, pos)
+        if length == 0 or length > 65536:
+            raise CaptureError(f"{source}: corrupt packet record at byte {pos} (payload length {length})")
+        payload = min(length, size - pos - PACKET_HEADER_BYTES)
+        file_off.append(pos + PACKET_HEADER_BYTES)
+        stream_off.append(count)
+        lengths.append(payload)
+        pos += PACKET_HEADER_BYTES + length
+    order = np.argsort(np.asarray(stream_off, dtype=np.int64), kind="stable")
+    return PacketIndex(
+        file_offset=np.asarray(file_off, dtype=np.int64)[order],
+        stream_offset=np.asarray(stream_off, dtype=np.int64)[order],
+        length=np.asarray(lengths, dtype=np.int64)[order],
+    )
+
+
+# --------------------------------------------------------------------------- reader
+class Dca1000File:
+    """A raw capture read frame by frame through a read-only memory map.
+
+    Args:
+        path: the `.bin` file.
+        cfg: the radar configuration the capture was made with.
+        lanes, iq_order: the sample layout (see module docstring).
+        packet_records: "auto" (detect), True or False.
+
+    Attributes:
+        n_frames: whole frames in the file.
+        frame_complete: bool [n_frames]; False where packets were missing.
+        leftover_bytes: bytes after the last whole frame (a truncated capture).
+    """
+
+    def __init__(self, path: str | Path, cfg: RadarConfig, lanes: Lanes = 2, iq_order: IqOrder = "iq", packet_records: bool | str = "auto"):
+        _check_layout(lanes, iq_order)
+        if not cfg.adc_complex:
+            raise MmhriError("real ADC sampling is not supported by the DCA1000 reader; use adcCfg 2 1 (complex)")
+        self.path = Path(path)
+        self.cfg, self.lanes, self.iq_order = cfg, lanes, iq_order
+        self.frame_bytes = cfg.bytes_per_frame
+        try:
+            self._file = open(self.path, "rb")
+        except FileNotFoundError:
+            raise MmhriError(f"{self.path}: no such file") from None
+        except (IsADirectoryError, PermissionError) as e:
+            raise MmhriError(f"{self.path}: cannot read ({e.strerror})") from None
+        size = os.fstat(self._file.fileno()).st_size
+        self._mm = mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ) if size else b""
+        if packet_records == "auto":
+            packet_records = looks_like_packet_records(self._mm)
+        self.packet_records = bool(packet_records)
+        if self.packet_records:
+            self._index = index_packets(self._mm, str(self.path))
+            self._max_packet_bytes = int(self._index.length.max()) if self._index.length.size else 0
+            stream_bytes = self._index.stream_end
+        else:
+            self._index = None
+            stream_bytes = size
+        self.n_frames = stream_bytes // self.frame_bytes
+        self.leftover_bytes = stream_bytes - self.n_frames * self.frame_bytes
+        if self.n_frames == 0:
+            self.close()
+            raise CaptureError(
+                f"{self.path}: {stream_bytes} bytes of samples, shorter than one frame of the config "
+                f"({self.frame_bytes} bytes)"
+            )
+        if self.packet_records:
+            starts = np.arange(self.n_frames, dtype=np.int64) * self.frame_bytes
+            got = self._index.covered_bytes(starts, starts + self.frame_bytes)
+            self.frame_complete = got == self.frame_bytes
+        else:
+            self.frame_complete = np.ones(self.n_frames, dtype=bool)
+
+    # -- access
+    def __len__(self) -> int:
+        return self.n_frames
+
+    def frame_words(self, i: int) -> np.ndarray:
+        """int16 words of frame i (a copy; zero where packets were lost)."""
+        if not 0 <= i < self.n_frames:
+            raise IndexError(f"frame {i} out of range 0..{self.n_frames - 1}")
+        a, b = i * self.frame_bytes, (i + 1) * self.frame_bytes
+        if not self.packet_records:
+            return np.frombuffer(self._mm, dtype="<i2", count=self.frame_bytes // 2, offset=a).copy()
+        out = np.zeros(self.frame_bytes, dtype=np.uint8)
+        idx = self._index
+        lo = np.searchsorted(idx.stream_offset, a - self._max_packet_bytes, side="left")
+        hi = np.searchsorted(idx.stream_offset, b, side="left")
+        for k in range(lo, hi):
+            s, n, f = int(idx.stream_offset[k]), int(idx.length[k]), int(idx.file_offset[k])
+            s0, s1 = max(s, a), min(s + n, b)
+            if s1 > s0:
+                out[s0 - a : s1 - a] = np.frombuffer(self._mm, dtype=np.uint8, count=s1 - s0, offset=f + s0 - s)
+        return out.view("<i2")
+
+    def frame(self, i: int) -> np.ndarray:
+        """complex64 [loops, tx, rx, samples] of frame i."""
+        return words_to_frame(self.frame_words(i), self.cfg, self.lanes, self.iq_order)
+
+    def iter_frames(self, start: int = 0, stop: int | None = None) -> Iterator[np.ndarray]:
+        """Frames in order; pages already read are released so memory stays flat on huge files."""
+        stop = self.n_frames if stop is None else min(stop, self.n_frames)
+        for i in range(start, stop):
+            yield self.frame(i)
+            self._release_before(i * self.frame_bytes)
+
+    def _release_before(self, byte: int) -> None:
+        if isinstance(self._mm, mmap.mmap) and hasattr(mmap, "MADV_DONTNEED"):
+            if self.packet_records:
+                byte = int(self._index.file_offset[max(np.searchsorted(self._index.stream_offset, byte) - 1, 0)])
+            end = byte // mmap.PAGESIZE * mmap.PAGESIZE
+            if end > 0:
+                self._mm.madvise(mmap.MADV_DONTNEED, 0, end)
+
+    def close(self) -> None:
+        if isinstance(self._mm, mmap.mmap):
+            self._mm.close()
+        self._file.close()
+
+    def __enter__(self) -> "Dca1000File":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def open_capture(path: str | Path, cfg: RadarConfig, **kw) -> Dca1000File:
+    """Open a capture and warn (once) about bytes after the last whole frame."""
+    cap = Dca1000File(path, cfg, **kw)
+    if cap.leftover_bytes:
+        warnings.warn(
+            f"{cap.path}: {cap.leftover_bytes} bytes after the last whole frame are ignored "
+            f"({cap.n_frames} whole frames of {cap.frame_bytes} bytes)",
+            stacklevel=2,
+        )
+    return cap
+
+
+# --------------------------------------------------------------------------- writers
+class Dca1000Writer:
+    """Appends frames to a plain capture file (the layout `Dca1000File` reads back bit-exactly)."""
+
+    def __init__(self, path: str | Path, lanes: Lanes = 2, iq_order: IqOrder = "iq"):
+        _check_layout(lanes, iq_order)
+        self.path, self.lanes, self.iq_order = Path(path), lanes, iq_order
+        self._f = open(self.path, "wb")
+        self.n_frames = 0
+
+    def write(self, frame: np.ndarray) -> None:
+        """Append one frame, complex [loops, tx, rx, samples] (rounded to int16)."""
+        frame_to_words(frame, self.lanes, self.iq_order).astype("<i2").tofile(self._f)
+        self.n_frames += 1
+
+    def close(self) -> None:
+        self._f.close()
+
+    def __enter__(self) -> "Dca1000Writer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def packetize(stream: bytes, payload_bytes: int = MAX_PACKET_PAYLOAD_BYTES) -> list[tuple[int, int, bytes]]:
+    """Split a byte stream as the DCA1000 does: [(sequence from 1, byte count before, payload)]."""
+    return [
+        (k + 1, off, stream[off : off + payload_bytes]) for k, off in enumerate(range(0, len(stream), payload_bytes))
+    ]
+
+
+def pack_record(seq: int, byte_count: int, payload: bytes) -> bytes:
+    """One packet record of TI's DCA1000 CLI raw file: seq, length, 6-byte byte count, payload."""
+    return PACKET_HEADER.pack(seq, len(payload), byte_count & 0xFFFF, byte_count >> 16) + payload
+
+
+def write_packet_records(path: str | Path, stream: bytes, payload_bytes: int = MAX_PACKET_PAYLOAD_BYTES, drop: set[int] = frozenset()) -> None:
+    """Write `stream` as packet records, leaving out the packets whose sequence numbers are in `drop`."""
+    with open(path, "wb") as f:
+        for seq, count, payload in packetize(stream, payload_bytes):
+            if seq not in drop:
+                f.write(pack_record(seq, count, payload))

@@ -1,0 +1,1 @@
+"""The radar simulator: produces what an IWR1843 + DCA1000 would, nothing more."""
