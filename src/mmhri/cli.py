@@ -229,16 +229,16 @@ def demo(
 
 def main() -> None:
     def one_line_warning(message, category, filename, lineno, file=None, line=None):
-        err.print(f"mmhri: warning: {message}", highlight=False)
+        print(f"mmhri: warning: {message}", file=sys.stderr)
 
     warnings.showwarning = one_line_warning
     try:
         app()
     except MmhriError as e:
-        err.print(f"mmhri: error: {e}", highlight=False, markup=False)
+        print(f"mmhri: error: {e}", file=sys.stderr)
         sys.exit(2)
     except KeyboardInterrupt:
-        err.print("mmhri: interrupted")
+        print("mmhri: interrupted", file=sys.stderr)
         sys.exit(130)
 
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from mmhri.errors import ConfigError, MmhriError
-from mmhri.radar.config import Profile, RadarConfig
+from mmhri.radar.config import MAX_TX, Profile, RadarConfig
 
 # Commands of the SDK demo that do not affect the raw ADC stream.
 IGNORED_COMMANDS = frozenset(
@@ -130,6 +130,11 @@ def parse_cfg_text(text: str, board: str = "IWR1843BOOST", source: str = "<cfg>"
             raise ConfigError(f"{source}:{c_line}: chirpCfg variations (start freq, slope, idle, ADC start) must be 0")
         tx_per_slot.append(bits[0])
         profile_ids.add(int(c[2]))
+    if len(tx_per_slot) > MAX_TX or max(tx_per_slot) >= MAX_TX:
+        raise ConfigError(
+            f"{source}:{line_no}: the frame uses {len(tx_per_slot)} chirps on TX {tx_per_slot}; "
+            f"the IWR1843 has {MAX_TX} TX (0..{MAX_TX - 1}), one chirp each per loop"
+        )
     if len(profile_ids) != 1:
         raise ConfigError(f"{source}:{line_no}: the frame's chirps use several profiles {sorted(profile_ids)}; one is supported")
     pid = profile_ids.pop()
