@@ -76,6 +76,7 @@ class RangeDopplerProcessor:
         if self._shift_in_window:
             doppler_window = doppler_window * (-1.0) ** np.arange(cfg.n_loops)
         self._doppler_window = doppler_window.astype(np.float32)[:, None, None]
+        self._buffers: dict[str, np.ndarray] = {}
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -83,17 +84,37 @@ class RangeDopplerProcessor:
         return (self.range_m.size, self.velocity_mps.size)
 
     def range_profile(self, frame: np.ndarray) -> np.ndarray:
-        """complex [loops, tx, rx, samples] -> complex64 [loops, virtual, range_bins] (cropped)."""
-        loops = frame.shape[0]
-        x = frame.reshape(loops, self.cfg.n_virtual, self.cfg.n_samples) * self._range_window
-        return scipy.fft.fft(x, axis=-1, overwrite_x=True, workers=1)[..., self.range_slice]
+        """complex [loops, tx, rx, samples] -> complex64 [loops, virtual, range_bins] (cropped view).
+
+        The result lives in a buffer reused by the next call.
+        """
+        x = frame.reshape(frame.shape[0], self.cfg.n_virtual, self.cfg.n_samples)
+        buf = self._buffer("range", x.shape)
+        np.multiply(x, self._range_window, out=buf)
+        # overwrite_x on a contiguous complex64 buffer makes pocketfft transform in place
+        spec = scipy.fft.fft(buf, axis=-1, overwrite_x=True, workers=1)
+        return spec[..., self.range_slice]
 
     def doppler_spectrum(self, profile: np.ndarray) -> np.ndarray:
-        """complex64 [loops, virtual, range] -> complex64 [doppler, virtual, range], zero velocity centred."""
+        """complex64 [loops, virtual, range] -> complex64 [doppler, virtual, range], zero velocity centred.
+
+        The result lives in a buffer reused by the next call.
+        """
+        buf = self._buffer("doppler", profile.shape)
         if self.params.clutter_removal:
-            profile = profile - profile.mean(axis=0, keepdims=True)
-        spec = scipy.fft.fft(profile * self._doppler_window, axis=0, overwrite_x=True, workers=1)
+            np.subtract(profile, profile.mean(axis=0, keepdims=True), out=buf)
+            np.multiply(buf, self._doppler_window, out=buf)
+        else:
+            np.multiply(profile, self._doppler_window, out=buf)
+        spec = scipy.fft.fft(buf, axis=0, overwrite_x=True, workers=1)
         return spec if self._shift_in_window else scipy.fft.fftshift(spec, axes=0)
+
+    def _buffer(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
+        """A preallocated complex64 work array (fresh large allocations cost page faults every frame)."""
+        buf = self._buffers.get(name)
+        if buf is None or buf.shape != shape:
+            buf = self._buffers[name] = np.empty(shape, dtype=np.complex64)
+        return buf
 
     def rd_map_db(self, spectrum: np.ndarray) -> np.ndarray:
         """complex [doppler, virtual, range] -> float32 [range, doppler], mean |X| over channels in dB."""
@@ -101,6 +122,9 @@ class RangeDopplerProcessor:
         return (20.0 * np.log10(mag + RD_FLOOR)).T.astype(np.float32, copy=False)
 
     def process(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """One frame -> (spectrum complex64 [doppler, virtual, range], rd_db float32 [range, doppler])."""
+        """One frame -> (spectrum complex64 [doppler, virtual, range], rd_db float32 [range, doppler]).
+
+        The spectrum is a work buffer, valid until the next call; rd_db is a new array.
+        """
         spectrum = self.doppler_spectrum(self.range_profile(frame))
         return spectrum, self.rd_map_db(spectrum)
