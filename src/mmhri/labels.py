@@ -1,0 +1,12 @@
+"""Human-state labels (DESIGN.md): one definition of the action classes and the joint order."""
+
+from __future__ import annotations
+
+ACTIONS: tuple[str, ...] = ("static", "azimuth_wave", "radial_wave", "body_move")
+STATIC, AZIMUTH_WAVE, RADIAL_WAVE, BODY_MOVE = range(4)
+
+# The 8 upper-body joints, the person's own left and right. Root (pelvis centre) is separate.
+JOINTS: tuple[str, ...] = (
+    "head", "neck", "left_shoulder", "left_elbow", "left_wrist", "right_shoulder", "right_elbow", "right_wrist",
+)
+N_JOINTS = len(JOINTS)

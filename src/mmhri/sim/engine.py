@@ -1,0 +1,115 @@
+"""The fast FMCW synthesis engine (same radar data model as `mmhri.sim.fmcw`, factorised).
+
+Within one frame each scatterer follows a quadratic trajectory p(τ) = q0 + q1·τ + q2·τ² over the
+chirp times τ (fitted by the caller from three poses: start, middle, end of the active frame).
+Its contribution to sample n of chirp c on receiver r is split into three factors:
+
+    slow[p, c]     = exp(j·[(4π/λ)·R_pc + 2πβ·R_pc·n_c + π(a_x^tx·u_pc − a_z^tx·w_pc)])   (exact per chirp)
+    rx[p, b, r]    = exp(j·π(a_x^rx·u_pb − a_z^rx·w_pb))                                  (per loop block b)
+    fast[p, b, n]  = exp(j·2πβ·R_pb·(n − n_c))                                            (per loop block b)
+
+with β = 2S/(c·f_s) beat cycles per metre per sample and n_c the centre sample. The carrier,
+range-centre and TX phases are exact for every chirp; only the across-sample slope and the
+receiver offsets use the block's mean position, an error of 2πβ·ΔR·(n − n_c) with ΔR the
+distance moved within a block (at 8 blocks and 2 m/s: ≤ 0.11 rad at the first and last samples,
+where the range window is ≈ 0). The sum over scatterers is then one complex matrix product per
+block, [chirps·rx, P] @ [P, samples], chunked over scatterers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mmhri.constants import SPEED_OF_LIGHT_MPS
+from mmhri.radar.config import RadarConfig
+
+
+def chirp_offsets_s(cfg: RadarConfig) -> np.ndarray:
+    """Time of each chirp from the frame start, float64 [loops * tx] (loop-major)."""
+    m = np.arange(cfg.n_loops)[:, None]
+    s = np.arange(cfg.n_tx)[None, :]
+    return (m * cfg.loop_period_s + s * cfg.chirp_period_s).ravel()
+
+
+def quadratic_fit(p_start: np.ndarray, p_mid: np.ndarray, p_end: np.ndarray, duration_s: float) -> np.ndarray:
+    """Coefficients q [P, 3, 3] (q0, q1, q2 per xyz) of the parabola through three poses at 0, T/2, T."""
+    T = duration_s
+    q0 = p_start
+    q2 = 2.0 * (p_start - 2.0 * p_mid + p_end) / T**2
+    q1 = (p_end - p_start) / T - q2 * T
+    return np.stack([q0, q1, q2], axis=1)
+
+
+class SynthesisEngine:
+    """Precomputed per-configuration tables for fast synthesis."""
+
+    def __init__(self, cfg: RadarConfig, fast_time_blocks: int = 8, chunk: int = 256):
+        if cfg.n_loops % fast_time_blocks:
+            fast_time_blocks = 1
+        self.cfg, self.blocks, self.chunk = cfg, fast_time_blocks, chunk
+        n_tx, n_rx, n = cfg.n_tx, cfg.n_rx, cfg.n_samples
+        self.tau = chirp_offsets_s(cfg)  # [C]
+        self.active_s = float(self.tau[-1] + cfg.chirp_period_s)
+        va = cfg.virtual_array
+        ax, az = va.a_x.reshape(n_tx, n_rx), va.a_z.reshape(n_tx, n_rx)
+        # split virtual positions into a TX part (first RX as reference) and an RX offset
+        self.tx_ax = np.tile(ax[:, 0], cfg.n_loops).astype(np.float32)  # [C]
+        self.tx_az = np.tile(az[:, 0], cfg.n_loops).astype(np.float32)
+        self.rx_dx = (ax - ax[:, :1]).astype(np.float32)  # [tx, rx]
+        self.rx_dz = (az - az[:, :1]).astype(np.float32)
+        if not (np.all(self.rx_dx == self.rx_dx[0]) and np.all(self.rx_dz == self.rx_dz[0])):
+            raise ValueError("RX offsets differ between TX: not a MIMO product array")
+        self.rx_dx, self.rx_dz = self.rx_dx[0], self.rx_dz[0]
+        self.beta = 2.0 * cfg.profile.slope_hz_per_s / SPEED_OF_LIGHT_MPS / cfg.profile.sample_rate_hz
+        self.k = 4.0 * np.pi / cfg.wavelength_m
+        self.n_c = (n - 1) / 2.0
+        self.n_lo = int(np.ceil(np.sqrt(n)))
+        self._lo = np.arange(self.n_lo, dtype=np.float32)
+        self._hi = (np.arange(self.n_lo) * self.n_lo).astype(np.float32)
+
+    def chirp_positions(self, q: np.ndarray) -> np.ndarray:
+        """[P, 3, 3] quadratic coefficients -> positions float32 [3, P, C] (x, y, z rows) at every chirp."""
+        t = self.tau.astype(np.float32)[None, :]
+        qf = q.astype(np.float32)
+        return np.stack([qf[:, 0, i, None] + t * (qf[:, 1, i, None] + t * qf[:, 2, i, None]) for i in range(3)])
+
+    def synthesize(self, q: np.ndarray, amplitudes: np.ndarray) -> np.ndarray:
+        """Noise-free frame complex64 [loops, tx, rx, samples] of scatterers with trajectories `q`."""
+        cfg = self.cfg
+        n_chirps, n_rx, n = cfg.n_loops * cfg.n_tx, cfg.n_rx, cfg.n_samples
+        out = np.zeros((n_chirps, n_rx, n), dtype=np.complex64)
+        per_block = n_chirps // self.blocks
+        for lo in range(0, q.shape[0], self.chunk):
+            qc, ac = q[lo : lo + self.chunk], np.asarray(amplitudes[lo : lo + self.chunk], dtype=np.complex64)
+            x, y, z = self.chirp_positions(qc)  # [P, C] each
+            r = np.sqrt(x * x + y * y + z * z)
+            u, w = x / r, z / r
+            slow_phase = np.float32(self.k + 2 * np.pi * self.beta * self.n_c) * r + np.float32(np.pi) * (self.tx_ax * u - self.tx_az * w)
+            slow = ac[:, None] * _cis(slow_phase)  # [P, C]
+            rb = r.reshape(-1, self.blocks, per_block).mean(axis=2)  # [P, B]
+            ub = u.reshape(-1, self.blocks, per_block).mean(axis=2)
+            wb = w.reshape(-1, self.blocks, per_block).mean(axis=2)
+            rx = _cis(np.float32(np.pi) * (ub[..., None] * self.rx_dx - wb[..., None] * self.rx_dz))  # [P, B, rx]
+            fast = self._fast_time(rb)  # [P, B, n]
+            for b in range(self.blocks):
+                cs = slice(b * per_block, (b + 1) * per_block)
+                lhs = (slow[:, cs, None] * rx[:, b, None, :]).reshape(qc.shape[0], -1)  # [P, C_b * rx]
+                out[cs] += (lhs.T @ fast[:, b, :]).reshape(per_block, n_rx, n)
+        return out.reshape(cfg.n_loops, cfg.n_tx, n_rx, n)
+
+    def _fast_time(self, r_m: np.ndarray) -> np.ndarray:
+        """exp(j 2π β R (n − n_c)) for all samples, [P, B, n], from 2·sqrt(n) exponentials per scatterer."""
+        theta = (2 * np.pi * self.beta * r_m).astype(np.float32)[..., None]  # [P, B, 1]
+        lo = _cis(theta * self._lo)  # [P, B, n_lo]
+        hi = _cis(theta * (self._hi - np.float32(self.n_c)))  # [P, B, n_lo]
+        full = (hi[..., :, None] * lo[..., None, :]).reshape(*r_m.shape, -1)
+        return full[..., : self.cfg.n_samples]
+
+
+def _cis(phase: np.ndarray) -> np.ndarray:
+    """exp(j·phase) as complex64 from float32 cos/sin (several times faster than complex exp)."""
+    phase = phase.astype(np.float32, copy=False)
+    out = np.empty(phase.shape, dtype=np.complex64)
+    out.real = np.cos(phase)
+    out.imag = np.sin(phase)
+    return out
