@@ -6,6 +6,8 @@ on the same frames, in the same process, and prints both and the ratio. Then str
 capture file through the reader + DSP in a child process and reports its peak resident memory.
 
     python benchmarks/dsp.py [--frames 40] [--big-file-gb 1.0]
+
+Frames come from the scene simulator (office-curtain, episode seed 0).
 """
 
 from __future__ import annotations
@@ -28,7 +30,9 @@ import numpy as np  # noqa: E402
 
 from mmhri.dsp.pipeline import FrameProcessor  # noqa: E402
 from mmhri.radar.profiles import load_profile  # noqa: E402
-from mmhri.sim.capture import simulate_frames, wave_scene  # noqa: E402
+from mmhri.data.generate import EpisodeSpec, build_episode  # noqa: E402
+from mmhri.sim.scene import load_scene  # noqa: E402
+from mmhri.sim.simulator import SceneSimulator  # noqa: E402
 
 
 def naive_frame(frame: np.ndarray, cfg, range_min_m=0.5, range_max_m=5.0, top_k=128, threshold_db=12.0):
@@ -120,7 +124,9 @@ def main() -> None:
 
     cfg = load_profile()
     print(f"profile: {cfg.n_loops} loops x {cfg.n_tx} TX x {cfg.n_rx} RX x {cfg.n_samples} samples, single thread")
-    frames = list(simulate_frames(cfg, wave_scene(), args.frames, seed=0))
+    spec = EpisodeSpec("bench", "bench", "office-curtain", "S01", 1, seed=0, duration_s=args.frames / 10)
+    episode, surface = build_episode(spec)
+    frames = [f for f, _ in SceneSimulator(cfg, load_scene("office-curtain"), seed=0).run(episode, surface, args.frames)]
     proc = FrameProcessor(cfg)
     naive_n = max(4, args.frames // 4)
     fast = frames_per_second(proc, frames, repeat=3)

@@ -8,9 +8,12 @@ import sys
 import numpy as np
 import pytest
 
-from mmhri.radar.cfg import to_cfg_text
 from mmhri.radar.profiles import profile_text
-from mmhri.sim.capture import simulate_frames, wave_scene, write_capture
+from mmhri.sim.capture import parse_script, simulate_capture
+from mmhri.sim.motion import Episode, Subject
+from mmhri.sim.body import SurfaceModel
+from mmhri.sim.scene import load_scene
+from mmhri.sim.simulator import SceneSimulator
 
 
 def mmhri(*args, cwd=None):
@@ -19,9 +22,14 @@ def mmhri(*args, cwd=None):
 
 @pytest.fixture(scope="module")
 def capture(tmp_path_factory, reference_cfg):
+    """A 6-frame simulated capture of a person waving 2 m in front of the radar, in `office`."""
     d = tmp_path_factory.mktemp("capture")
     cfg = reference_cfg.replace(n_loops=64)
-    return write_capture(cfg, simulate_frames(cfg, wave_scene(distance_m=2.0), 6, seed=1), d)
+    subject = Subject("T01")
+    episode = Episode(subject, parse_script("azimuth_wave:0.6"), (0.0, 2.0), 0.0, seed=1)
+    surface = SurfaceModel.build(subject.shape, np.random.default_rng(1))
+    cfg_path, bin_path, labels = simulate_capture(SceneSimulator(cfg, load_scene("office"), seed=1), episode, surface, 6, d)
+    return cfg_path, bin_path
 
 
 def _assert_one_line_error(res, pattern):
@@ -68,9 +76,9 @@ def test_process_writes_the_documented_arrays(tmp_path, capture):
         assert z["points_valid"].shape == (6, 64) and z["points_valid"].dtype == bool
         assert z["frame_complete"].all()
         pts = z["points"][z["points_valid"]]
-        # the person stands 2 m away: most detections are within a metre of that
+        # the person waves 2 m in front of the radar: a share of the detections is there
         rng_m = np.linalg.norm(pts[:, :3], axis=1)
-        assert np.median(rng_m) == pytest.approx(2.0, abs=0.3)
+        assert np.mean(np.abs(rng_m - 2.0) < 0.5) > 0.2
     res = mmhri("radar", "plot", out, "--frame", 5, "-o", tmp_path / "plots")
     assert res.returncode == 0, res.stderr
     pngs = sorted(p.name for p in (tmp_path / "plots").glob("*.png"))
@@ -146,9 +154,10 @@ def test_bad_options(tmp_path, capture):
 
 
 def test_demo_runs_end_to_end(tmp_path):
-    res = mmhri("demo", "-o", tmp_path / "demo", "--seconds", "0.5")
+    res = mmhri("demo", "-o", tmp_path / "demo", "--script", "static:0.5,azimuth_wave:0.5")
     assert res.returncode == 0, res.stderr
-    for name in ("adc_data.cfg", "adc_data.bin", "processed.npz", "rd_frame00004.png"):
-        assert (tmp_path / "demo" / name).exists()
-    with np.load(tmp_path / "demo" / "processed.npz") as z:
-        assert z["rd"].shape[0] == 5 and z["points_valid"].any(axis=1).all()
+    for name in ("adc_data.cfg", "adc_data.bin", "labels.npz", "processed.npz", "rd_frame00004.png", "points_frame00009.png"):
+        assert (tmp_path / "demo" / name).exists(), name
+    with np.load(tmp_path / "demo" / "processed.npz") as z, np.load(tmp_path / "demo" / "labels.npz") as lab:
+        assert z["rd"].shape[0] == 10 and lab["action"].tolist() == [0] * 5 + [1] * 5
+        assert z["points_valid"].any(axis=1).all()

@@ -1,63 +1,46 @@
-"""Synthetic captures: scatterer trajectories -> DCA1000 `.bin` + `.cfg`, as a recording would leave.
-
-`wave_scene` is a minimal person made of point scatterers (torso, head, a waving hand, breathing)
-in front of a static reflector; the full scene simulator (bodies, rooms, curtains) builds on the
-same `synthesize_frame`.
-"""
+"""Synthetic captures as a recording session would leave them: `.cfg` + DCA1000 `.bin` + labels."""
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import numpy as np
 
+from mmhri.labels import ACTIONS, JOINTS
 from mmhri.radar.cfg import to_cfg_text
 from mmhri.radar.config import RadarConfig
 from mmhri.radar.dca1000 import Dca1000Writer
-from mmhri.sim.fmcw import add_noise, chirp_times_s, quantize_adc, synthesize_frame
-
-# positions_fn(t_s [loops, tx]) -> (positions [P, loops, tx, 3], amplitudes [P])
-Scene = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
-
-
-def wave_scene(distance_m: float = 2.0, wave_hz: float = 1.5, wave_amplitude_m: float = 0.25) -> Scene:
-    """A standing person at `distance_m` waving the right hand sideways, and a static wall."""
-    body = np.array(
-        [
-            [0.0, 0.0, 0.0], [0.12, 0.02, 0.1], [-0.12, 0.02, 0.1], [0.0, 0.0, 0.3],  # torso
-            [0.0, 0.03, 0.55],  # head
-            [0.18, 0.0, 0.3], [-0.18, 0.0, 0.3],  # shoulders
-        ]
-    )
-    body_amp = np.array([60.0, 40, 40, 50, 25, 30, 30])
-    wall = np.array([[-1.0, 4.5, 0.3], [1.2, 4.5, -0.2]])
-
-    def positions(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        breath = 0.006 * np.sin(2 * np.pi * 0.25 * t)  # chest moves ~6 mm
-        p_body = np.broadcast_to(body[:, None, None, :] + [0.0, distance_m, 0.0], (len(body), *t.shape, 3)).copy()
-        p_body[:4, ..., 1] += breath
-        phase = 2 * np.pi * wave_hz * t
-        hand = np.stack([0.3 + wave_amplitude_m * np.sin(phase), distance_m - 0.15 + 0.03 * np.cos(phase), 0.45 + 0.05 * np.cos(2 * phase)], axis=-1)
-        elbow = np.stack([0.28 + 0.4 * wave_amplitude_m * np.sin(phase), np.full_like(t, distance_m - 0.08), np.full_like(t, 0.2)], axis=-1)
-        p_wall = np.broadcast_to(wall[:, None, None, :], (len(wall), *t.shape, 3))
-        pos = np.concatenate([p_body, hand[None], elbow[None], p_wall])
-        amp = np.concatenate([body_amp, [30.0, 20.0], [80.0, 80.0]])
-        return pos, amp
-
-    return positions
+from mmhri.sim.body import SurfaceModel
+from mmhri.sim.motion import Episode, Segment
+from mmhri.sim.simulator import FrameLabels, SceneSimulator
 
 
-def simulate_frames(cfg: RadarConfig, scene: Scene, n_frames: int, noise_std: float = 4.0, seed: int = 0) -> Iterator[np.ndarray]:
-    """Quantised ADC frames complex64 [loops, tx, rx, samples] of a scene, reproducible by seed."""
-    rng = np.random.default_rng(seed)
-    for f in range(n_frames):
-        t = chirp_times_s(cfg, f * cfg.frame_period_s)
-        pos, amp = scene(t)
-        yield quantize_adc(add_noise(synthesize_frame(cfg, pos, amp), noise_std, rng))
+def parse_script(text: str) -> list[Segment]:
+    """'static:3,azimuth_wave:2.5,body_move:3:approach' -> segments (action[:seconds[:move]])."""
+    from mmhri.errors import MmhriError
+
+    segs = []
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        parts = item.split(":")
+        if parts[0] not in ACTIONS:
+            raise MmhriError(f"--script: unknown action {parts[0]!r} (actions: {', '.join(ACTIONS)})")
+        try:
+            dur = float(parts[1]) if len(parts) > 1 else 3.0
+        except ValueError:
+            raise MmhriError(f"--script: bad duration in {item!r}") from None
+        if dur <= 0:
+            raise MmhriError(f"--script: duration must be positive in {item!r}")
+        move = parts[2] if len(parts) > 2 else "step"
+        if move not in ("step", "approach", "leave", "turn", "sidestep"):
+            raise MmhriError(f"--script: unknown body move {move!r} in {item!r}")
+        segs.append(Segment(ACTIONS.index(parts[0]), dur, move=move))
+    if not segs:
+        raise MmhriError("--script is empty")
+    return segs
 
 
-def write_capture(cfg: RadarConfig, frames: Iterator[np.ndarray], out_dir: Path, name: str = "adc_data") -> tuple[Path, Path]:
+def write_capture(cfg: RadarConfig, frames: Iterable[np.ndarray], out_dir: Path, name: str = "adc_data") -> tuple[Path, Path]:
     """Write `name.cfg` and `name.bin` (plain 2-lane DCA1000 layout) into `out_dir`."""
     cfg_path, bin_path = out_dir / f"{name}.cfg", out_dir / f"{name}.bin"
     cfg_path.write_text(to_cfg_text(cfg))
@@ -65,3 +48,28 @@ def write_capture(cfg: RadarConfig, frames: Iterator[np.ndarray], out_dir: Path,
         for frame in frames:
             w.write(frame)
     return cfg_path, bin_path
+
+
+def simulate_capture(sim: SceneSimulator, episode: Episode, surface: SurfaceModel, n_frames: int, out_dir: Path, on_frame: Callable[[], None] | None = None) -> tuple[Path, Path, Path]:
+    """Simulate `n_frames` of an episode into a capture + `labels.npz` beside it."""
+    labels: list[FrameLabels] = []
+
+    def frames():
+        for frame, lab in sim.run(episode, surface, n_frames):
+            labels.append(lab)
+            if on_frame:
+                on_frame()
+            yield frame
+
+    cfg_path, bin_path = write_capture(sim.cfg, frames(), out_dir)
+    labels_path = out_dir / "labels.npz"
+    np.savez(
+        labels_path,
+        action=np.array([lab.action for lab in labels], np.int8),
+        root_m=np.array([lab.root_m for lab in labels], np.float32),
+        joints_m=np.array([lab.joints_m for lab in labels], np.float32),
+        timestamp_s=np.array([lab.t_s for lab in labels]),
+        classes=np.array(ACTIONS),
+        joints=np.array(JOINTS),
+    )
+    return cfg_path, bin_path, labels_path

@@ -1,0 +1,42 @@
+"""Shared pieces of the CLI: consoles, progress bars, option types."""
+
+from __future__ import annotations
+
+from enum import Enum
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+from mmhri.errors import MmhriError
+
+out = Console()
+err = Console(stderr=True)
+
+
+class Board(str, Enum):
+    IWR1843BOOST = "IWR1843BOOST"
+    IWR1843AOP = "IWR1843AOP"
+
+
+class IqOrder(str, Enum):
+    iq = "iq"
+    qi = "qi"
+
+
+class PacketRecords(str, Enum):
+    auto = "auto"
+    yes = "yes"
+    no = "no"
+
+
+def parse_range_window(text: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise MmhriError(f"--range-window must be MIN:MAX in metres, e.g. 0.5:5, got {text!r}") from None
+    return lo, hi
+
+
+def progress() -> Progress:
+    """A progress bar on stderr (frames or episodes done, elapsed, remaining)."""
+    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn(), console=err)

@@ -1,0 +1,79 @@
+"""`mmhri data`: generate datasets from the simulator, report their realism."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from mmhri.commands._common import err, progress
+from mmhri.errors import MmhriError
+
+app = typer.Typer(help="Datasets: generate (simulator), report.", no_args_is_help=True, rich_markup_mode=None)
+
+
+@app.command("generate")
+def generate_cmd(
+    out_dir: Annotated[Path, typer.Option("-o", "--out-dir", help="dataset directory (must be new or empty)")],
+    preset: Annotated[Optional[str], typer.Option(help="'mmhri-paper': the paper-shaped dataset")] = None,
+    scene: Annotated[Optional[str], typer.Option(help="a scene file or preset (instead of --preset)")] = None,
+    frames: Annotated[int, typer.Option(help="frames to make with --scene")] = 2000,
+    subjects: Annotated[int, typer.Option(help="random subjects with --scene")] = 4,
+    mix: Annotated[str, typer.Option(help="time share of static,azimuth_wave,radial_wave,body_move")] = "0.32,0.24,0.24,0.2",
+    scale: Annotated[float, typer.Option(help="scale the preset's frame counts (e.g. 0.1 for a quick look)")] = 1.0,
+    episode_seconds: Annotated[float, typer.Option(help="length of one episode")] = 20.0,
+    seed: Annotated[int, typer.Option(help="dataset seed")] = 0,
+    workers: Annotated[int, typer.Option(help="processes (default: all cores)")] = 0,
+) -> None:
+    """Generate a dataset (simulate, run the DSP, write episodes + manifest)."""
+    import time
+
+    from mmhri.data.generate import cpu_count, default_options, generate, paper_preset, scene_specs
+    from mmhri.io_utils import check_writable_dir
+    from mmhri.sim.scene import load_scene
+
+    if (preset is None) == (scene is None):
+        raise MmhriError("give exactly one of --preset mmhri-paper or --scene FILE")
+    if preset is not None and preset != "mmhri-paper":
+        raise MmhriError(f"unknown preset {preset!r} (known: mmhri-paper)")
+    if scale <= 0 or episode_seconds < 2.0 or frames < 1 or subjects < 1:
+        raise MmhriError("--scale must be > 0, --episode-seconds >= 2, --frames and --subjects >= 1")
+    try:
+        mix_t = tuple(float(x) for x in mix.split(","))
+        assert len(mix_t) == 4 and min(mix_t) >= 0 and sum(mix_t) > 0
+    except (ValueError, AssertionError):
+        raise MmhriError(f"--mix needs four non-negative numbers, got {mix!r}") from None
+    if out_dir.exists() and any(out_dir.iterdir()):
+        raise MmhriError(f"{out_dir}: exists and is not empty (nothing was overwritten)")
+    if scene is not None:
+        load_scene(scene)  # validate before any work
+        specs = scene_specs(scene, frames, subjects, seed, episode_seconds, mix_t)
+        info = {"scene": scene, "frames": frames, "subjects": subjects, "seed": seed, "mix": mix_t}
+    else:
+        specs = paper_preset(seed, scale, episode_seconds)
+        info = {"preset": preset, "scale": scale, "seed": seed, "episode_s": episode_seconds}
+    check_writable_dir(out_dir)
+    n_workers = workers or cpu_count()
+    t0 = time.perf_counter()
+    with progress() as bar:
+        task = bar.add_task(f"episodes ({n_workers} workers)", total=len(specs))
+        generate(specs, out_dir, default_options(), workers=n_workers, on_episode=lambda s: bar.advance(task), info=info)
+    total = sum(round(s.duration_s * 10) for s in specs)
+    err.print(f"wrote {out_dir}: {len(specs)} episodes, {total} frames in {time.perf_counter() - t0:.0f} s")
+
+
+@app.command("report")
+def report_cmd(
+    dataset: Annotated[Path, typer.Argument(help="dataset directory")],
+    out_dir: Annotated[Optional[Path], typer.Option("-o", "--out-dir", help="where report.md, report.json and figures go (default DIR/report)")] = None,
+) -> None:
+    """Realism statistics and figures of a dataset (points per frame, SNR, Doppler, curtain, ghosts)."""
+    from mmhri.data.format import Dataset
+    from mmhri.data.report import write_report
+    from mmhri.io_utils import check_writable_dir
+
+    ds = Dataset(dataset)
+    target = check_writable_dir(out_dir or dataset / "report")
+    path = write_report(ds, target)
+    err.print(f"wrote {path}")

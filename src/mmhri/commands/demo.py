@@ -1,0 +1,69 @@
+"""`mmhri demo`: the main job on the embedded default source (the simulator)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from mmhri.commands._common import out, progress
+from mmhri.labels import ACTIONS
+
+DEMO_SCRIPT = "static:1.5,azimuth_wave:2.5,static:1,radial_wave:2.5,body_move:2:approach"
+
+
+def demo(
+    out_dir: Annotated[Path, typer.Option("-o", "--out-dir", help="where the capture, arrays and figures go")] = Path("demo-out"),
+    scene: Annotated[str, typer.Option(help="scene preset or file")] = "office-curtain",
+    seed: Annotated[int, typer.Option(help="seed")] = 0,
+    script: Annotated[str, typer.Option(help="the person's actions")] = DEMO_SCRIPT,
+) -> None:
+    """Simulate a person behind a curtain, write the capture, process it as a real one, show the result."""
+    from mmhri.data.generate import EpisodeSpec, build_episode
+    from mmhri.dsp.pipeline import FrameProcessor, process_frames
+    from mmhri.io_utils import check_writable_dir
+    from mmhri.radar.cfg import load_cfg
+    from mmhri.radar.dca1000 import open_capture
+    from mmhri.radar.profiles import load_profile
+    from mmhri.sim.capture import parse_script, simulate_capture
+    from mmhri.sim.motion import Episode
+    from mmhri.sim.scene import load_scene
+    from mmhri.sim.simulator import SceneSimulator
+    from mmhri.viz.radar_plots import save_frame_figures
+
+    check_writable_dir(out_dir)
+    sc = load_scene(scene)
+    cfg = load_profile()
+    segments = parse_script(script)
+    spec = EpisodeSpec(id="demo", split="demo", scene=scene, subject="D01", subject_seed=seed * 1000 + 1, seed=seed, duration_s=sum(s.duration_s for s in segments))
+    base, surface = build_episode(spec)
+    episode = Episode(base.subject, segments, base.start_xy_m, 0.0, seed=seed)
+    n = int(round(episode.duration_s / cfg.frame_period_s))
+    with progress() as bar:
+        task = bar.add_task(f"simulating {scene}", total=n)
+        cfg_path, bin_path, labels_path = simulate_capture(SceneSimulator(cfg, sc, seed=seed), episode, surface, n, out_dir, on_frame=lambda: bar.advance(task))
+    radar = load_cfg(cfg_path)
+    with open_capture(bin_path, radar) as cap, progress() as bar:
+        task = bar.add_task("processing capture", total=cap.n_frames)
+        result = process_frames(FrameProcessor(radar), cap.iter_frames(), cap.n_frames, cap.frame_complete, on_frame=lambda i: bar.advance(task))
+    arrays = result.as_arrays()
+    np.savez(out_dir / "processed.npz", **arrays, frame_period_s=np.float64(radar.frame_period_s))
+    labels = np.load(labels_path)
+    figures = []
+    for i in sorted({int(np.flatnonzero(labels["action"] == a)[-1]) for a in range(4) if (labels["action"] == a).any()}):
+        figures += save_frame_figures(arrays, i, out_dir, radar.frame_period_s)
+
+    t = Table(title=f"mmHRI demo: a simulated person in '{scene}' ({sc.description}), seen through the DSP")
+    for col in ("t (s)", "true action", "valid points", "points near person", "person root x, y (m)", "strongest point v (m/s)"):
+        t.add_column(col)
+    for i in range(0, n, 5):
+        v = result.points_valid[i]
+        p = result.points[i][v]
+        root = labels["root_m"][i]
+        near = int((np.linalg.norm(p[:, :3] - root, axis=1) < 1.0).sum()) if v.any() else 0
+        t.add_row(f"{i / 10:.1f}", ACTIONS[labels["action"][i]], str(int(v.sum())), str(near), f"{root[0]:+.2f}, {root[1]:.2f}", f"{p[0, 3]:+.2f}" if v.any() else "-")
+    out.print(t)
+    out.print(f"capture: {cfg_path}, {bin_path}, {labels_path}\narrays:  {out_dir / 'processed.npz'}\nfigures: {out_dir}/*.png ({len(figures)})")

@@ -1,0 +1,1 @@
+"""Datasets: the on-disk format, generation from the simulator, loaders, reports."""

@@ -1,0 +1,167 @@
+"""The mmHRI dataset format: a directory with `manifest.json` and one HDF5 file per episode.
+
+    DIR/manifest.json
+    DIR/episodes/<episode_id>.h5
+
+Episode file (HDF5, chunked per frame, gzip for the labels):
+
+    rd            float16 [frames, range, doppler]  RD map in dB (optional: point-cloud-only data)
+    points        float32 [frames, K, 5]            x, y, z (m), velocity (m/s), energy (dB)
+    points_valid  bool    [frames, K]
+    action        int8    [frames]                  index into manifest "classes"
+    root_m        float32 [frames, 3]               pelvis, radar frame (optional)
+    joints_m      float32 [frames, 8, 3]            manifest "joints" order, radar frame (optional)
+    frame_complete bool   [frames]
+    timestamp_s   float64 [frames]
+    attrs: subject, scene, seed
+
+The manifest holds what is common: the format version, the radar configuration (.cfg text), the
+class and joint names, the range and velocity axes of the RD maps, the DSP options, the splits
+(name -> episode ids) and per-episode metadata. Windows (RDT, point stacks) are cut at load time,
+never stored. `float16` keeps RD maps to ±0.06 dB at 100 dB, half the size of float32.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from mmhri.errors import MmhriError
+
+FORMAT_NAME = "mmhri-dataset"
+FORMAT_VERSION = 1
+REQUIRED = ("points", "points_valid", "action")
+OPTIONAL = ("rd", "root_m", "joints_m", "frame_complete", "timestamp_s")
+_DTYPES = {"rd": np.float16, "points": np.float32, "points_valid": bool, "action": np.int8, "root_m": np.float32, "joints_m": np.float32, "frame_complete": bool, "timestamp_s": np.float64}
+
+
+@dataclass
+class EpisodeMeta:
+    id: str
+    n_frames: int
+    subject: str = ""
+    scene: str = ""
+    seed: int = 0
+    extra: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        d = {"id": self.id, "n_frames": self.n_frames, "subject": self.subject, "scene": self.scene, "seed": self.seed}
+        d.update(self.extra)
+        return d
+
+
+def write_episode(path: str | Path, arrays: dict[str, np.ndarray], subject: str = "", scene: str = "", seed: int = 0) -> int:
+    """Write one episode file; returns its frame count. Arrays: REQUIRED plus any of OPTIONAL."""
+    missing = [k for k in REQUIRED if k not in arrays]
+    if missing:
+        raise MmhriError(f"episode {path}: missing arrays {missing}")
+    unknown = set(arrays) - set(REQUIRED) - set(OPTIONAL)
+    if unknown:
+        raise MmhriError(f"episode {path}: unknown arrays {sorted(unknown)}")
+    n = len(arrays["action"])
+    for k, v in arrays.items():
+        if len(v) != n:
+            raise MmhriError(f"episode {path}: {k} has {len(v)} frames, action has {n}")
+    path = Path(path)
+    tmp = path.with_suffix(".h5.tmp")
+    with h5py.File(tmp, "w") as f:
+        for k, v in arrays.items():
+            v = np.asarray(v, dtype=_DTYPES[k])
+            chunks = (1, *v.shape[1:]) if v.ndim > 1 and k in ("rd", "points", "points_valid") else True
+            f.create_dataset(k, data=v, chunks=chunks, compression="gzip" if k != "rd" else None, compression_opts=4 if k != "rd" else None)
+        f.attrs["subject"], f.attrs["scene"], f.attrs["seed"] = subject, scene, int(seed)
+    os.replace(tmp, path)
+    return n
+
+
+class DatasetWriter:
+    """Builds a dataset directory: episode files plus the manifest, written last (atomically).
+
+    Any labelled recording can become a dataset::
+
+        w = DatasetWriter(out_dir, classes=["static", "wave"], radar_cfg_text=cfg_text,
+                          range_m=range_m, velocity_mps=velocity_mps)
+        w.add_episode("rec01", arrays, split="train", subject="P1", scene="lab")
+        w.close()
+    """
+
+    def __init__(self, root: str | Path, classes, joints=(), radar_cfg_text: str = "", range_m=None, velocity_mps=None, dsp: dict | None = None, info: dict | None = None):
+        self.root = Path(root)
+        (self.root / "episodes").mkdir(parents=True, exist_ok=True)
+        self.manifest = {
+            "format": FORMAT_NAME, "version": FORMAT_VERSION, "classes": list(classes), "joints": list(joints),
+            "radar_cfg": radar_cfg_text, "range_m": None if range_m is None else np.asarray(range_m, float).tolist(),
+            "velocity_mps": None if velocity_mps is None else np.asarray(velocity_mps, float).tolist(),
+            "dsp": dsp or {}, "info": info or {}, "splits": {}, "episodes": [],
+        }
+
+    def episode_path(self, episode_id: str) -> Path:
+        return self.root / "episodes" / f"{episode_id}.h5"
+
+    def add_episode(self, episode_id: str, arrays: dict[str, np.ndarray], split: str, subject: str = "", scene: str = "", seed: int = 0, **extra) -> None:
+        n = write_episode(self.episode_path(episode_id), arrays, subject, scene, seed)
+        self.register(EpisodeMeta(episode_id, n, subject, scene, seed, extra), split)
+
+    def register(self, meta: EpisodeMeta, split: str) -> None:
+        """Record an episode file already written (e.g. by a worker process)."""
+        self.manifest["episodes"].append({**meta.as_dict(), "file": f"episodes/{meta.id}.h5", "split": split})
+        self.manifest["splits"].setdefault(split, []).append(meta.id)
+
+    def close(self) -> None:
+        self.manifest["episodes"].sort(key=lambda e: e["id"])
+        for ids in self.manifest["splits"].values():
+            ids.sort()
+        tmp = self.root / "manifest.json.tmp"
+        tmp.write_text(json.dumps(self.manifest, indent=1))
+        os.replace(tmp, self.root / "manifest.json")
+
+
+class Dataset:
+    """Read access to a dataset directory."""
+
+    def __init__(self, root: str | Path):
+        self.root = Path(root)
+        path = self.root / "manifest.json"
+        try:
+            self.manifest = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise MmhriError(f"{self.root}: not a dataset (no manifest.json)") from None
+        except json.JSONDecodeError as e:
+            raise MmhriError(f"{path}: corrupt manifest ({e})") from None
+        if self.manifest.get("format") != FORMAT_NAME:
+            raise MmhriError(f"{path}: not an mmHRI dataset manifest")
+        if self.manifest.get("version", 0) > FORMAT_VERSION:
+            raise MmhriError(f"{path}: format version {self.manifest['version']} is newer than this mmHRI ({FORMAT_VERSION})")
+        self._meta = {e["id"]: e for e in self.manifest["episodes"]}
+
+    @property
+    def classes(self) -> list[str]:
+        return self.manifest["classes"]
+
+    @property
+    def splits(self) -> dict[str, list[str]]:
+        return self.manifest["splits"]
+
+    def episodes(self, split: str | None = None) -> list[str]:
+        if split is None:
+            return sorted(self._meta)
+        if split not in self.splits:
+            raise MmhriError(f"{self.root}: no split {split!r} (splits: {', '.join(sorted(self.splits))})")
+        return list(self.splits[split])
+
+    def meta(self, episode_id: str) -> dict:
+        return self._meta[episode_id]
+
+    def load(self, episode_id: str, keys: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+        """Arrays of one episode (all present keys, or `keys`); RD maps come back as float32."""
+        with h5py.File(self.root / self._meta[episode_id]["file"], "r") as f:
+            names = [k for k in (keys or f.keys()) if k in f]
+            out = {k: f[k][()] for k in names}
+        if "rd" in out:
+            out["rd"] = out["rd"].astype(np.float32)
+        return out

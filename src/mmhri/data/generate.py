@@ -1,0 +1,188 @@
+"""Dataset generation from the simulator: episode specs, presets, parallel workers.
+
+The unit of work is one episode (a subject, a scene, a scripted action sequence, a seed): it is
+simulated, processed by the same DSP as a real capture, and written as one episode file. Every
+episode is seeded from its spec alone, so a dataset is identical whatever the worker count.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from mmhri.data.format import DatasetWriter, EpisodeMeta, write_episode
+from mmhri.dsp.pipeline import FrameProcessor
+from mmhri.dsp.pointcloud import PointCloudParams
+from mmhri.dsp.range_doppler import RangeDopplerParams
+from mmhri.labels import ACTIONS, JOINTS
+from mmhri.radar.cfg import parse_cfg_text
+from mmhri.radar.profiles import profile_text
+from mmhri.sim.body import SurfaceModel
+from mmhri.sim.motion import Episode, make_subject, random_script
+from mmhri.sim.scene import load_scene
+from mmhri.sim.simulator import SceneSimulator
+
+DEFAULT_MIX = (0.32, 0.24, 0.24, 0.2)  # static, azimuth wave, radial wave, body move (by time)
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    id: str
+    split: str
+    scene: str  # preset name or scene file path
+    subject: str
+    subject_seed: int
+    seed: int
+    duration_s: float
+    action_mix: tuple[float, float, float, float] = DEFAULT_MIX
+
+
+@dataclass(frozen=True)
+class GenerationOptions:
+    cfg_text: str
+    range_min_m: float = 0.5
+    range_max_m: float = 5.0
+    top_k: int = 128
+    threshold_db: float = 12.0
+
+    def processor(self):
+        cfg = parse_cfg_text(self.cfg_text)
+        return cfg, FrameProcessor(cfg, RangeDopplerParams(range_min_m=self.range_min_m, range_max_m=self.range_max_m), PointCloudParams(top_k=self.top_k, threshold_db=self.threshold_db))
+
+
+def build_episode(spec: EpisodeSpec) -> tuple[Episode, SurfaceModel]:
+    """The scripted person of an episode spec (deterministic)."""
+    scene = load_scene(spec.scene)
+    subject = make_subject(spec.subject, np.random.default_rng(spec.subject_seed))
+    rng = np.random.default_rng(spec.seed)
+    area = scene.person
+    start = (float(rng.uniform(*area.x_m)), float(rng.uniform(*area.y_m)))
+    script = random_script(rng, spec.duration_s, spec.action_mix)
+    episode = Episode(subject, script, start, floor_z_m=0.0, seed=spec.seed, heading_rad=float(rng.normal(0, 0.25)))
+    surface = SurfaceModel.build(subject.shape, np.random.default_rng(spec.subject_seed + 7919))
+    return episode, surface
+
+
+def simulate_episode(spec: EpisodeSpec, options: GenerationOptions, progress: Callable[[], None] | None = None) -> dict[str, np.ndarray]:
+    """Simulate and process one episode -> the arrays of an episode file."""
+    cfg, proc = options.processor()
+    scene = load_scene(spec.scene)
+    episode, surface = build_episode(spec)
+    n = int(round(spec.duration_s / cfg.frame_period_s))
+    sim = SceneSimulator(cfg, scene, seed=spec.seed)
+    r, d = proc.rd.shape
+    out = {
+        "rd": np.empty((n, r, d), np.float16), "points": np.empty((n, options.top_k, 5), np.float32),
+        "points_valid": np.empty((n, options.top_k), bool), "action": np.empty(n, np.int8),
+        "root_m": np.empty((n, 3), np.float32), "joints_m": np.empty((n, len(JOINTS), 3), np.float32),
+        "frame_complete": np.ones(n, bool), "timestamp_s": np.arange(n) * cfg.frame_period_s,
+    }
+    for i, (frame, labels) in enumerate(sim.run(episode, surface, n)):
+        res = proc(frame)
+        out["rd"][i], out["points"][i], out["points_valid"][i] = res.rd_db, res.cloud.points, res.cloud.valid
+        out["action"][i], out["root_m"][i], out["joints_m"][i] = labels.action, labels.root_m, labels.joints_m
+        if progress is not None:
+            progress()
+    return out
+
+
+def _worker(spec: EpisodeSpec, options: GenerationOptions, episodes_dir: str) -> EpisodeMeta:
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(1):
+        arrays = simulate_episode(spec, options)
+    n = write_episode(Path(episodes_dir) / f"{spec.id}.h5", arrays, spec.subject, spec.scene, spec.seed)
+    return EpisodeMeta(spec.id, n, spec.subject, spec.scene, spec.seed, {"duration_s": spec.duration_s})
+
+
+def generate(specs: list[EpisodeSpec], out_dir: Path, options: GenerationOptions, workers: int = 1, on_episode: Callable[[EpisodeSpec], None] | None = None, info: dict | None = None) -> Path:
+    """Generate a dataset directory from episode specs with `workers` processes."""
+    cfg, proc = options.processor()
+    writer = DatasetWriter(
+        out_dir, classes=ACTIONS, joints=JOINTS, radar_cfg_text=options.cfg_text, range_m=proc.range_m, velocity_mps=proc.velocity_mps,
+        dsp={k: v for k, v in asdict(options).items() if k != "cfg_text"}, info=info,
+    )
+    by_id = {s.id: s for s in specs}
+    episodes_dir = str(writer.root / "episodes")
+    if workers <= 1:
+        for s in specs:
+            writer.register(_worker(s, options, episodes_dir), s.split)
+            if on_episode:
+                on_episode(s)
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = [pool.submit(_worker, s, options, episodes_dir) for s in specs]
+            for fut in as_completed(futures):
+                meta = fut.result()
+                writer.register(meta, by_id[meta.id].split)
+                if on_episode:
+                    on_episode(by_id[meta.id])
+    writer.close()
+    return writer.root
+
+
+# ------------------------------------------------------------------------------ presets
+def _subject_seed(name: str, base_seed: int) -> int:
+    return base_seed * 1000 + int(name.lstrip("S"))
+
+
+def paper_preset(seed: int = 0, scale: float = 1.0, episode_s: float = 20.0) -> list[EpisodeSpec]:
+    """The paper-shaped dataset (frame counts at scale 1):
+
+    - clear_train / clear_test: 12K frames in `office`, subjects S01–S08 / S09–S10 (80/20);
+    - occlusion_test: 2K frames in `office-curtain`, subjects S01–S10, new episodes;
+    - cross_env_test: 2K frames in `ward-curtain`, subjects S01–S10;
+    - unseen_subject_test: 1K frames in `office-curtain`, subjects S11–S14 (never in training);
+    - unseen_clutter_test: 1K frames in the metal-box and paper-box variants of `office-curtain`.
+    """
+    frames_per_ep = int(round(episode_s * 10))
+    specs: list[EpisodeSpec] = []
+
+    def add(split: str, scene: str | list[str], subjects: list[str], frames: int) -> None:
+        n_ep = max(1, int(round(frames * scale / frames_per_ep)))
+        scenes = [scene] if isinstance(scene, str) else scene
+        for k in range(n_ep):
+            subj = subjects[k % len(subjects)]
+            idx = len(specs)
+            specs.append(EpisodeSpec(
+                id=f"{split}_{k:03d}", split=split, scene=scenes[k % len(scenes)], subject=subj,
+                subject_seed=_subject_seed(subj, seed), seed=seed * 100_000 + idx, duration_s=episode_s,
+            ))
+
+    train_subj = [f"S{i:02d}" for i in range(1, 9)]
+    test_subj = ["S09", "S10"]
+    seen = train_subj + test_subj
+    add("clear_train", "office", train_subj, 9600)
+    add("clear_test", "office", test_subj, 2400)
+    add("occlusion_test", "office-curtain", seen, 2000)
+    add("cross_env_test", "ward-curtain", seen, 2000)
+    add("unseen_subject_test", "office-curtain", ["S11", "S12", "S13", "S14"], 1000)
+    add("unseen_clutter_test", ["office-curtain-metal-box", "office-curtain-paper-box"], seen, 1000)
+    return specs
+
+
+def scene_specs(scene: str, frames: int, subjects: int = 4, seed: int = 0, episode_s: float = 20.0, mix: tuple = DEFAULT_MIX, split: str = "all") -> list[EpisodeSpec]:
+    """Episodes of one scene file: `frames` frames over `subjects` random subjects."""
+    frames_per_ep = int(round(episode_s * 10))
+    n_ep = max(1, int(np.ceil(frames / frames_per_ep)))
+    names = [f"U{i:02d}" for i in range(1, subjects + 1)]
+    out = []
+    for k in range(n_ep):
+        dur = min(episode_s, (frames - k * frames_per_ep) / 10)
+        subj = names[k % len(names)]
+        out.append(EpisodeSpec(id=f"{split}_{k:03d}", split=split, scene=scene, subject=subj, subject_seed=seed * 1000 + 500 + k % len(names), seed=seed * 100_000 + 50_000 + k, duration_s=dur, action_mix=mix))
+    return out
+
+
+def default_options() -> GenerationOptions:
+    return GenerationOptions(cfg_text=profile_text())
+
+
+def cpu_count() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
