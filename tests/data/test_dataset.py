@@ -1,0 +1,114 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from mmhri.data.format import Dataset, DatasetWriter
+from mmhri.data.generate import EpisodeSpec, GenerationOptions, generate, paper_preset
+from mmhri.data.loader import WindowDataset, cut_window
+from mmhri.errors import MmhriError
+from mmhri.radar.profiles import profile_text
+
+
+def _episode(rng, n=30, k=8, r=6, d=4, with_rd=True, with_pose=True):
+    arrays = {
+        "points": rng.standard_normal((n, k, 5)).astype(np.float32),
+        "points_valid": rng.random((n, k)) > 0.5,
+        "action": rng.integers(0, 3, n).astype(np.int8),
+    }
+    if with_rd:
+        arrays["rd"] = rng.uniform(40, 100, (n, r, d)).astype(np.float32)
+    if with_pose:
+        arrays["root_m"] = rng.standard_normal((n, 3)).astype(np.float32)
+        arrays["joints_m"] = rng.standard_normal((n, 8, 3)).astype(np.float32)
+    return arrays
+
+
+def test_writer_reader_round_trip_with_any_class_list(tmp_path, rng):
+    w = DatasetWriter(tmp_path / "ds", classes=["sit", "stand", "wave"], joints=[f"j{i}" for i in range(8)], range_m=np.arange(6) * 0.1, velocity_mps=np.arange(4) - 2.0)
+    a = _episode(rng)
+    b = _episode(rng, with_rd=False, with_pose=False)  # point-cloud-only, no pose labels
+    w.add_episode("rec01", a, split="train", subject="P1", scene="lab", seed=5)
+    w.add_episode("rec02", b, split="test", subject="P2", scene="lab")
+    w.close()
+    ds = Dataset(tmp_path / "ds")
+    assert ds.classes == ["sit", "stand", "wave"] and ds.splits == {"train": ["rec01"], "test": ["rec02"]}
+    got = ds.load("rec01")
+    for key in ("points", "points_valid", "action", "root_m", "joints_m"):
+        np.testing.assert_array_equal(got[key], a[key])
+    np.testing.assert_allclose(got["rd"], a["rd"], atol=0.06)  # float16 storage
+    assert "rd" not in ds.load("rec02") and "joints_m" not in ds.load("rec02")
+    assert ds.meta("rec01")["subject"] == "P1"
+
+
+def test_windows_cut_at_load_time(tmp_path, rng):
+    w = DatasetWriter(tmp_path / "ds", classes=["a", "b", "c"])
+    a = _episode(rng)
+    w.add_episode("e", a, split="train")
+    w.close()
+    win = WindowDataset(tmp_path / "ds", "train")
+    assert len(win) == 30 - 19
+    item = win[0]  # ends at frame 19
+    np.testing.assert_allclose(item["rdt"], a["rd"][:20], atol=0.06)
+    assert item["points"].shape == (32, 6) and item["points_mask"].shape == (32,)
+    np.testing.assert_array_equal(item["points_mask"], a["points_valid"][16:20].reshape(-1))
+    np.testing.assert_allclose(item["pose_m"], a["joints_m"][19] - a["root_m"][19], atol=1e-6)
+    assert item["action"] == a["action"][19]
+    early = cut_window({k: v.astype(np.float32) if k == "rd" else v for k, v in a.items()}, 2)
+    assert early["rdt_valid"].sum() == 3 and np.array_equal(early["rdt"][0], a["rd"][0])
+    assert early["points_mask"][:8].sum() == 0  # no frame before the first
+    assert WindowDataset(tmp_path / "ds", "train", min_history=1).labels().tolist() == a["action"].tolist()
+
+
+def test_bad_dataset_paths(tmp_path):
+    with pytest.raises(MmhriError, match="not a dataset"):
+        Dataset(tmp_path)
+    (tmp_path / "manifest.json").write_text("{}")
+    with pytest.raises(MmhriError, match="not an mmHRI dataset"):
+        Dataset(tmp_path)
+
+
+def test_paper_preset_shape():
+    specs = paper_preset(seed=0)
+    frames = {}
+    for s in specs:
+        frames[s.split] = frames.get(s.split, 0) + round(s.duration_s * 10)
+    assert frames["clear_train"] + frames["clear_test"] == 12000
+    assert frames["clear_train"] == 9600
+    assert frames["occlusion_test"] == 2000 and frames["cross_env_test"] == 2000
+    subj = lambda split: {s.subject for s in specs if s.split == split}
+    assert not subj("clear_train") & subj("clear_test")  # split by subject
+    assert not subj("unseen_subject_test") & (subj("clear_train") | subj("clear_test") | subj("occlusion_test"))
+    assert {s.scene for s in specs if s.split == "cross_env_test"} == {"ward-curtain"}
+    assert len({s.seed for s in specs}) == len(specs)
+
+
+def test_generation_is_deterministic_and_independent_of_workers(tmp_path):
+    specs = [EpisodeSpec(f"e{i}", "train", "office-curtain", f"S0{i + 1}", 11 + i, seed=100 + i, duration_s=0.8) for i in range(2)]
+    opts = GenerationOptions(cfg_text=profile_text())
+    generate(specs, tmp_path / "one", opts, workers=1)
+    generate(specs, tmp_path / "two", opts, workers=2)
+    a, b = Dataset(tmp_path / "one"), Dataset(tmp_path / "two")
+    for ep in ("e0", "e1"):
+        x, y = a.load(ep), b.load(ep)
+        for k in x:
+            np.testing.assert_array_equal(x[k], y[k])
+    ea = a.load("e0")
+    assert ea["rd"].shape == (8, 92, 128) and ea["points"].shape == (8, 128, 5)
+    m = json.loads((tmp_path / "one" / "manifest.json").read_text())
+    assert m["classes"] == ["static", "azimuth_wave", "radial_wave", "body_move"] and m["radar_cfg"].startswith("%")
+
+
+def test_cli_generate_from_a_scene_file_and_refuse_to_overwrite(tmp_path):
+    scene = tmp_path / "lab.toml"
+    scene.write_text('description = "my lab"\n[room]\nx_m = [-2.0, 2.0]\ny_m = [-0.5, 4.0]\n[person]\nx_m = [-0.5, 0.5]\ny_m = [1.5, 2.5]\n')
+    out = tmp_path / "ds"
+    cmd = [sys.executable, "-m", "mmhri.cli", "data", "generate", "--scene", str(scene), "--frames", "30", "--subjects", "1", "--episode-seconds", "3", "-o", str(out), "--workers", "1"]
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    ds = Dataset(out)
+    assert ds.episodes() == ["all_000"] and ds.meta("all_000")["n_frames"] == 30
+    again = subprocess.run(cmd, capture_output=True, text=True)
+    assert again.returncode == 2 and "not empty" in again.stderr and again.stderr.strip().count("\n") == 0
