@@ -112,3 +112,24 @@ def test_cli_generate_from_a_scene_file_and_refuse_to_overwrite(tmp_path):
     assert ds.episodes() == ["all_000"] and ds.meta("all_000")["n_frames"] == 30
     again = subprocess.run(cmd, capture_output=True, text=True)
     assert again.returncode == 2 and "not empty" in again.stderr and again.stderr.strip().count("\n") == 0
+
+
+def test_report_measures_realism(tmp_path):
+    from mmhri.data.report import write_report
+
+    specs = [EpisodeSpec("e0", "clear_test", "office", "S01", 11, seed=3, duration_s=2.5, action_mix=(0.0, 1.0, 0.0, 0.0))]
+    generate(specs, tmp_path / "ds", GenerationOptions(cfg_text=profile_text()), workers=1)
+    out = tmp_path / "report"
+    out.mkdir()
+    path = write_report(Dataset(tmp_path / "ds"), out)
+    rep = json.loads((out / "report.json").read_text())
+    person = rep["stats"]["splits"]["clear_test"]["person_points_per_frame"]
+    assert 1 <= person["median"] < 128
+    snr = rep["link_budget"]["snr_db"]
+    # R^-4: 1 m -> 4 m costs ~24 dB of SNR; the 5 dB curtain costs ~10 dB at every range
+    assert 18 < snr["hand, curtain 0 dB"]["1 m"] - snr["hand, curtain 0 dB"]["4 m"] < 30
+    assert abs(snr["hand, curtain 0 dB"]["2 m"] - snr["hand, curtain 5 dB"]["2 m"] - 10) < 2
+    assert rep["stats"]["actions"]["azimuth_wave"]["speed_mps"]["median"] < 1.0
+    for fig in ("actions.png", "points_per_frame.png"):
+        assert (out / fig).stat().st_size > 20_000
+    assert "## Link budget" in path.read_text()

@@ -67,6 +67,7 @@ def generate_cmd(
 def report_cmd(
     dataset: Annotated[Path, typer.Argument(help="dataset directory")],
     out_dir: Annotated[Optional[Path], typer.Option("-o", "--out-dir", help="where report.md, report.json and figures go (default DIR/report)")] = None,
+    radhar: Annotated[Optional[Path], typer.Option(help="RadHAR data directory, to compare with real point clouds")] = None,
 ) -> None:
     """Realism statistics and figures of a dataset (points per frame, SNR, Doppler, curtain, ghosts)."""
     from mmhri.data.format import Dataset
@@ -75,5 +76,5 @@ def report_cmd(
 
     ds = Dataset(dataset)
     target = check_writable_dir(out_dir or dataset / "report")
-    path = write_report(ds, target)
+    path = write_report(ds, target, radhar)
     err.print(f"wrote {path}")

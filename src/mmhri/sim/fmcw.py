@@ -78,17 +78,28 @@ def synthesize_frame(
 
 
 def add_noise(frame: np.ndarray, noise_std: float, rng: np.random.Generator) -> np.ndarray:
-    """Add circular complex Gaussian noise with `noise_std` per real component."""
-    noise = rng.standard_normal((2, *frame.shape), dtype=np.float32) * np.float32(noise_std)
-    return frame + (noise[0] + 1j * noise[1]).astype(np.complex64)
+    """Add circular complex Gaussian noise with `noise_std` per real component (a new array).
+
+    Drawn by the Box–Muller transform, r·exp(jφ) with r = sqrt(−2 ln U1), φ = 2π U2: exactly
+    Gaussian, and several times faster here than numpy's float32 ziggurat sampler.
+    """
+    u = rng.random((2, *frame.shape), dtype=np.float32)
+    radius = np.sqrt(np.float32(-2.0) * np.log1p(-u[0])) * np.float32(noise_std)
+    phi = np.float32(2 * np.pi) * u[1]
+    noise = np.empty(frame.shape, dtype=np.complex64)
+    noise.real = radius * np.cos(phi)
+    noise.imag = radius * np.sin(phi)
+    noise += frame
+    return noise
 
 
 def quantize_adc(frame: np.ndarray) -> np.ndarray:
-    """Round to the int16 grid and saturate, as the ADC + DCA1000 path does (still complex64)."""
-    lim = np.iinfo(np.int16)
-    re = np.clip(np.rint(frame.real), lim.min, lim.max)
-    im = np.clip(np.rint(frame.imag), lim.min, lim.max)
-    return (re + 1j * im).astype(np.complex64)
+    """Round to the int16 grid and saturate, as the ADC + DCA1000 path does (complex64, in place when possible)."""
+    out = np.ascontiguousarray(frame, dtype=np.complex64)
+    parts = out.view(np.float32)
+    np.rint(parts, out=parts)
+    np.clip(parts, np.iinfo(np.int16).min, np.iinfo(np.int16).max, out=parts)
+    return out
 
 
 def point_target_positions(cfg: RadarConfig, range_m, azimuth_rad, elevation_rad, velocity_mps, frame_start_s: float = 0.0) -> np.ndarray:

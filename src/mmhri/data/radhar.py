@@ -1,0 +1,56 @@
+"""RadHAR (Singh et al., mmNets 2019): real TI mmWave point clouds of five activities.
+
+The files are the ti_mmwave_rospkg text dumps (`*.txt` or `*.txt.gz`): blocks separated by
+`---`, one point per block with `point_id` (0 starts a new frame), `x`, `y`, `z` (x forward from
+the antenna, y left, z up), `velocity`, `intensity`. `read_frames` returns the frames in mmHRI's
+radar frame (x right, y boresight, z up): x_mmhri = −y_ros, y_mmhri = x_ros.
+"""
+
+from __future__ import annotations
+
+import gzip
+import re
+from pathlib import Path
+
+import numpy as np
+
+from mmhri.errors import MmhriError
+
+RADHAR_CLASSES = ("boxing", "jack", "jump", "squats", "walk")
+_NUM = r"(-?[0-9.eE+-]+)"
+_POINT = re.compile(
+    r"point_id:\s*(\d+)\s*\n\s*x:\s*" + _NUM + r"\s*\n\s*y:\s*" + _NUM + r"\s*\n\s*z:\s*" + _NUM
+    + r"[\s\S]*?velocity:\s*" + _NUM + r"[\s\S]*?intensity:\s*" + _NUM
+)
+
+
+def read_frames(path: str | Path) -> list[np.ndarray]:
+    """Frames of one RadHAR file, each float32 [n_points, 5]: x, y, z (m), velocity (m/s), intensity (dB)."""
+    path = Path(path)
+    try:
+        raw = gzip.open(path, "rt").read() if path.suffix == ".gz" else path.read_text()
+    except FileNotFoundError:
+        raise MmhriError(f"{path}: no such file") from None
+    except (OSError, EOFError) as e:
+        raise MmhriError(f"{path}: cannot read ({e})") from None
+    rows = np.array(_POINT.findall(raw), dtype=np.float64)
+    if rows.size == 0:
+        return []
+    pid = rows[:, 0].astype(int)
+    pts = np.stack([-rows[:, 2], rows[:, 1], rows[:, 3], rows[:, 4], rows[:, 5]], axis=1).astype(np.float32)
+    starts = np.flatnonzero(pid == 0)
+    if starts.size == 0 or starts[0] != 0:
+        starts = np.concatenate([[0], starts])
+    return np.split(pts, starts[1:])
+
+
+def list_files(root: str | Path, split: str = "Train") -> list[tuple[Path, int]]:
+    """(file, class index) of a RadHAR split directory (`Train` or `Test`)."""
+    base = Path(root) / split
+    if not base.is_dir():
+        raise MmhriError(f"{base}: not a RadHAR split directory")
+    out = []
+    for ci, name in enumerate(RADHAR_CLASSES):
+        for f in sorted((base / name).glob("*.txt*")):
+            out.append((f, ci))
+    return out
