@@ -22,14 +22,12 @@ def demo(
     script: Annotated[str, typer.Option(help="the person's actions")] = DEMO_SCRIPT,
 ) -> None:
     """Simulate a person behind a curtain, write the capture, process it as a real one, show the result."""
-    from mmhri.data.generate import EpisodeSpec, build_episode
     from mmhri.dsp.pipeline import FrameProcessor, process_frames
     from mmhri.io_utils import check_writable_dir
     from mmhri.radar.cfg import load_cfg
     from mmhri.radar.dca1000 import open_capture
     from mmhri.radar.profiles import load_profile
-    from mmhri.sim.capture import parse_script, simulate_capture
-    from mmhri.sim.motion import Episode
+    from mmhri.sim.capture import parse_script, scripted_episode, simulate_capture
     from mmhri.sim.scene import load_scene
     from mmhri.sim.simulator import SceneSimulator
     from mmhri.viz.radar_plots import save_frame_figures
@@ -37,10 +35,7 @@ def demo(
     check_writable_dir(out_dir)
     sc = load_scene(scene)
     cfg = load_profile()
-    segments = parse_script(script)
-    spec = EpisodeSpec(id="demo", split="demo", scene=scene, subject="D01", subject_seed=seed * 1000 + 1, seed=seed, duration_s=sum(s.duration_s for s in segments))
-    base, surface = build_episode(spec)
-    episode = Episode(base.subject, segments, base.start_xy_m, 0.0, seed=seed)
+    episode, surface = scripted_episode(scene, parse_script(script), seed, subject="D01")
     n = int(round(episode.duration_s / cfg.frame_period_s))
     with progress() as bar:
         task = bar.add_task(f"simulating {scene}", total=n)

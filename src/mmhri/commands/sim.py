@@ -34,12 +34,11 @@ def capture(
     cfg: Annotated[Optional[Path], typer.Option(help="chirp configuration (.cfg); default: the reference profile")] = None,
 ) -> None:
     """Write one simulated episode as a real recording session would: .cfg + DCA1000 .bin + labels."""
-    from mmhri.data.generate import EpisodeSpec, build_episode
     from mmhri.io_utils import check_writable_dir
     from mmhri.radar.cfg import load_cfg
     from mmhri.radar.profiles import load_profile
-    from mmhri.sim.capture import parse_script, simulate_capture
-    from mmhri.sim.motion import Episode
+    from mmhri.sim.capture import parse_script, scripted_episode, simulate_capture
+    from mmhri.sim.motion import random_script
     from mmhri.sim.scene import load_scene, scene_to_dict
     from mmhri.sim.simulator import SceneSimulator
 
@@ -47,12 +46,10 @@ def capture(
         raise typer.BadParameter("must be positive", param_hint="--seconds")
     sc = load_scene(scene)
     radar = load_cfg(cfg) if cfg else load_profile()
-    segments = parse_script(script) if script else None
+    segments = parse_script(script) if script else random_script(np.random.default_rng(seed), seconds)
     check_writable_dir(out_dir)
-    spec = EpisodeSpec(id="capture", split="capture", scene=scene, subject="C01", subject_seed=seed * 1000 + 1, seed=seed, duration_s=seconds)
-    episode, surface = build_episode(spec)
-    if segments is not None:
-        episode = Episode(episode.subject, segments, episode.start_xy_m, 0.0, seed=seed)
+    episode, surface = scripted_episode(scene, segments, seed)
+    if script:
         seconds = episode.duration_s  # a script sets the length
     n = max(1, int(round(seconds / radar.frame_period_s)))
     sim = SceneSimulator(radar, sc, seed=seed)

@@ -174,7 +174,8 @@ def action_figure(ds: Dataset, path: Path) -> Path:
         ax_pc.set_xlim(-2.5, 2.5), ax_pc.set_ylim(0, 5)
         ax_rt.set_ylabel("range (m)"), ax_dt.set_ylabel("velocity (m/s)"), ax_pc.set_ylabel("y (m)")
         ax_rt.set_xlabel("time (s)"), ax_dt.set_xlabel("time (s)"), ax_pc.set_xlabel("x (m)")
-    axes[2, 0].legend(loc="upper left")
+    if examples:
+        axes[2, min(examples)].legend(loc="upper left")
     fig.suptitle("Range-Time, Doppler-Time and point cloud (colour: radial velocity) of each action")
     fig.tight_layout()
     fig.savefig(path, dpi=100)

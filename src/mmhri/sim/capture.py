@@ -40,6 +40,15 @@ def parse_script(text: str) -> list[Segment]:
     return segs
 
 
+def scripted_episode(scene: str, segments: list[Segment], seed: int = 0, subject: str = "C01") -> tuple[Episode, SurfaceModel]:
+    """A person of the scene (random habits and place from `seed`) acting out `segments`."""
+    from mmhri.data.generate import EpisodeSpec, build_episode
+
+    spec = EpisodeSpec(id="capture", split="capture", scene=scene, subject=subject, subject_seed=seed * 1000 + 1, seed=seed, duration_s=sum(s.duration_s for s in segments))
+    base, surface = build_episode(spec)
+    return Episode(base.subject, segments, base.start_xy_m, 0.0, seed=seed), surface
+
+
 def write_capture(cfg: RadarConfig, frames: Iterable[np.ndarray], out_dir: Path, name: str = "adc_data") -> tuple[Path, Path]:
     """Write `name.cfg` and `name.bin` (plain 2-lane DCA1000 layout) into `out_dir`."""
     cfg_path, bin_path = out_dir / f"{name}.cfg", out_dir / f"{name}.bin"

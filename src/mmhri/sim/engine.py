@@ -22,13 +22,7 @@ import numpy as np
 
 from mmhri.constants import SPEED_OF_LIGHT_MPS
 from mmhri.radar.config import RadarConfig
-
-
-def chirp_offsets_s(cfg: RadarConfig) -> np.ndarray:
-    """Time of each chirp from the frame start, float64 [loops * tx] (loop-major)."""
-    m = np.arange(cfg.n_loops)[:, None]
-    s = np.arange(cfg.n_tx)[None, :]
-    return (m * cfg.loop_period_s + s * cfg.chirp_period_s).ravel()
+from mmhri.sim.fmcw import chirp_times_s
 
 
 def quadratic_fit(p_start: np.ndarray, p_mid: np.ndarray, p_end: np.ndarray, duration_s: float) -> np.ndarray:
@@ -48,7 +42,7 @@ class SynthesisEngine:
             fast_time_blocks = 1
         self.cfg, self.blocks, self.chunk = cfg, fast_time_blocks, chunk
         n_tx, n_rx, n = cfg.n_tx, cfg.n_rx, cfg.n_samples
-        self.tau = chirp_offsets_s(cfg)  # [C]
+        self.tau = chirp_times_s(cfg).ravel()  # [C], loop-major, from the frame start
         self.active_s = float(self.tau[-1] + cfg.chirp_period_s)
         va = cfg.virtual_array
         ax, az = va.a_x.reshape(n_tx, n_rx), va.a_z.reshape(n_tx, n_rx)
