@@ -7,7 +7,7 @@ import warnings
 
 import typer
 
-from mmhri.commands import data, demo, radar, sim
+from mmhri.commands import data, demo, perception, radar, sim
 from mmhri.errors import MmhriError
 
 app = typer.Typer(help="mmHRI: radar-based human-robot interaction.", no_args_is_help=True, pretty_exceptions_enable=False, rich_markup_mode=None)
@@ -15,6 +15,8 @@ app.add_typer(radar.app, name="radar")
 app.add_typer(sim.app, name="sim")
 app.add_typer(data.app, name="data")
 app.command("demo")(demo.demo)
+app.command("train")(perception.train_cmd)
+app.command("evaluate")(perception.evaluate_cmd)
 
 
 def main() -> None:

@@ -1,0 +1,84 @@
+"""`mmhri train` and `mmhri evaluate`: the perception models."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from rich.table import Table
+
+from mmhri.commands._common import err, out, progress
+from mmhri.errors import MmhriError
+
+
+def train_cmd(
+    data: Annotated[Path, typer.Option(help="dataset directory")],
+    out_dir: Annotated[Path, typer.Option("-o", "--out-dir", help="checkpoint directory")],
+    split: Annotated[str, typer.Option(help="training split")] = "clear_train",
+    method: Annotated[str, typer.Option(help="drp-mssm | drp-fusion | rpc-mssm")] = "drp-mssm",
+    epochs: Annotated[int, typer.Option(help="epochs (the paper's recipe: 10)")] = 10,
+    lr: Annotated[float, typer.Option(help="AdamW learning rate (the paper's recipe: 1e-4)")] = 1e-4,
+    batch: Annotated[int, typer.Option(help="frames per batch")] = 64,
+    clip: Annotated[int, typer.Option(help="consecutive frames per clip (the MSSM learns across them)")] = 8,
+    seed: Annotated[int, typer.Option(help="seed")] = 0,
+    max_steps: Annotated[Optional[int], typer.Option(help="cap on steps per epoch (quick runs)")] = None,
+    val_split: Annotated[Optional[str], typer.Option(help="split evaluated after each epoch")] = None,
+    resume: Annotated[bool, typer.Option(help="continue the checkpoint in --out-dir")] = False,
+    threads: Annotated[int, typer.Option(help="torch threads (0: all cores)")] = 0,
+) -> None:
+    """Train a perception model; checkpoints (safetensors + config.json) after every epoch."""
+    import torch
+
+    from mmhri.data.format import Dataset
+    from mmhri.perception.train import TrainConfig, train
+
+    if threads:
+        torch.set_num_threads(threads)
+    if epochs < 1 or batch < clip or clip < 1 or lr <= 0:
+        raise MmhriError("--epochs >= 1, --clip >= 1, --batch >= --clip and --lr > 0 are required")
+    ds = Dataset(data)
+    ds.episodes(split)  # a missing split is one clear error
+    if val_split:
+        ds.episodes(val_split)
+    if resume and not (out_dir / "config.json").exists():
+        raise MmhriError(f"{out_dir}: nothing to resume (no config.json)")
+    if not resume and (out_dir / "config.json").exists():
+        raise MmhriError(f"{out_dir}: already holds a checkpoint; use --resume or another --out-dir")
+    tc = TrainConfig(epochs=epochs, batch_frames=batch, clip_len=clip, lr=lr, seed=seed, max_steps_per_epoch=max_steps)
+    with progress() as bar:
+        task = bar.add_task("training", total=None)
+
+        def on_step(epoch: int, step: int, run: dict) -> None:
+            bar.update(task, total=run["n_steps"], completed=step + 1,
+                       description=f"epoch {epoch + 1}/{epochs} " + " ".join(f"{k} {v:.3f}" for k, v in run.items() if k != "n_steps"))
+
+        train(data, split, out_dir, method, tc, resume=resume, on_step=on_step, val_split=val_split)
+    err.print(f"wrote checkpoint {out_dir}")
+
+
+def evaluate_cmd(
+    checkpoint: Annotated[Path, typer.Option(help="checkpoint directory")],
+    data: Annotated[Path, typer.Option(help="dataset directory")],
+    split: Annotated[str, typer.Option(help="split to evaluate")],
+    as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
+) -> None:
+    """Metrics of a checkpoint on a split (docs/metrics.md)."""
+    from mmhri.data.format import Dataset
+    from mmhri.perception.checkpoint import load_checkpoint
+    from mmhri.perception.evaluate import evaluate_model
+
+    model, meta = load_checkpoint(checkpoint)
+    ds = Dataset(data)
+    if ds.classes != meta["classes"]:
+        raise MmhriError(f"{data}: classes {ds.classes} differ from the checkpoint's {meta['classes']}")
+    m = evaluate_model(model, ds, split)
+    if as_json:
+        print(json.dumps(m))
+        return
+    t = Table(title=f"{meta.get('method', '?')} on {data}:{split}")
+    t.add_column("metric"), t.add_column("value")
+    for k, v in m.items():
+        t.add_row(k, f"{v:.4f}" if isinstance(v, float) else str(v))
+    out.print(t)

@@ -1,0 +1,60 @@
+"""Checkpoints: `model.safetensors` (weights, no pickle) + `config.json` (model config, classes,
+training record). The optimizer state for resuming lives beside them in `train_state.pt`."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import torch
+from safetensors.torch import load_file, save_file
+
+from mmhri.errors import MmhriError
+from mmhri.perception.drp import DRPConfig, DRPModel
+
+WEIGHTS, CONFIG, TRAIN_STATE = "model.safetensors", "config.json", "train_state.pt"
+
+
+def save_checkpoint(out_dir: Path, model: DRPModel, meta: dict) -> None:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tmp = out_dir / (WEIGHTS + ".tmp")
+    save_file({k: v.contiguous() for k, v in model.state_dict().items()}, str(tmp))
+    os.replace(tmp, out_dir / WEIGHTS)
+    (out_dir / CONFIG).write_text(json.dumps({"model": model.cfg.as_dict(), **meta}, indent=1))
+
+
+def load_checkpoint(path: str | Path) -> tuple[DRPModel, dict]:
+    """A model ready for inference (eval mode) and the checkpoint's config record."""
+    path = Path(path)
+    try:
+        meta = json.loads((path / CONFIG).read_text())
+    except FileNotFoundError:
+        raise MmhriError(f"{path}: not a checkpoint (no {CONFIG})") from None
+    except json.JSONDecodeError as e:
+        raise MmhriError(f"{path / CONFIG}: corrupt ({e})") from None
+    try:
+        cfg = DRPConfig(**meta["model"])
+    except (KeyError, TypeError) as e:
+        raise MmhriError(f"{path / CONFIG}: model config does not match this mmHRI ({e})") from None
+    model = DRPModel(cfg)
+    try:
+        state = load_file(str(path / WEIGHTS))
+    except FileNotFoundError:
+        raise MmhriError(f"{path}: no {WEIGHTS}") from None
+    missing, unexpected = set(model.state_dict()) - set(state), set(state) - set(model.state_dict())
+    if missing or unexpected:
+        raise MmhriError(f"{path}: weights do not match the model config ({len(missing)} missing, {len(unexpected)} unexpected tensors)")
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as e:
+        raise MmhriError(f"{path}: weights do not match the model config ({str(e).splitlines()[1].strip() if len(str(e).splitlines()) > 1 else e})") from None
+    model.eval()
+    return model, meta
+
+
+def shipped_checkpoint() -> Path:
+    """The default DRP + MSSM checkpoint inside the package."""
+    from importlib import resources
+
+    return Path(str(resources.files("mmhri.perception").joinpath("checkpoints", "drp_mssm")))

@@ -1,0 +1,97 @@
+"""A dataset split in memory as tensors, cut into clips of consecutive frames for training.
+
+Every frame of an episode is the end of a window: its RDT window (20 frames, padded with the
+episode's first frame at the start) and its 4-frame point stack. A clip is T consecutive frames of
+one episode, so the MSSM learns across time; a batch is several clips.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from mmhri.data.format import Dataset
+from mmhri.dsp.rdt import RDT_FRAMES
+from mmhri.errors import MmhriError
+from mmhri.perception.inputs import frame_floor_db, point_inputs, rdt_views
+
+STACK = 4
+
+
+class SplitTensors:
+    """All frames of the episodes of a split, concatenated, with per-frame episode bookkeeping."""
+
+    def __init__(self, dataset: Dataset, split: str | list[str], max_points: int = 256, need_rd: bool = True, doppler_pool: int = 2):
+        self.doppler_pool = doppler_pool
+        splits = [split] if isinstance(split, str) else list(split)
+        ids = [ep for s in splits for ep in dataset.episodes(s)]
+        if not ids:
+            raise MmhriError(f"{dataset.root}: split {split} has no episodes")
+        parts = {k: [] for k in ("rd", "points", "points_valid", "action", "root_m", "joints_m")}
+        first, length = [], []
+        start = 0
+        self.episode_ids = ids
+        self.has_rd = need_rd
+        self.has_pose = True
+        for ep in ids:
+            a = dataset.load(ep)
+            n = len(a["action"])
+            if need_rd and "rd" not in a:
+                raise MmhriError(f"{dataset.root}: episode {ep} has no RD maps; use a point-cloud-only method")
+            if "joints_m" not in a:
+                self.has_pose = False
+            for k in parts:
+                if k in a:
+                    if k in ("rd", "points") and not np.isfinite(a[k]).all():
+                        raise MmhriError(f"{dataset.root}: episode {ep}: NaN or inf in {k}")
+                    parts[k].append(a[k])
+            first.append(np.full(n, start))
+            length.append(np.full(n, n))
+            start += n
+        self.rd = torch.from_numpy(np.concatenate(parts["rd"]).astype(np.float16)) if need_rd else None
+        self.floor = torch.cat([frame_floor_db(c) for c in torch.split(self.rd, 1024)]) if need_rd else None
+        self.points = torch.from_numpy(np.concatenate(parts["points"]).astype(np.float32))
+        self.valid = torch.from_numpy(np.concatenate(parts["points_valid"]))
+        self.action = torch.from_numpy(np.concatenate(parts["action"]).astype(np.int64))
+        self.root = torch.from_numpy(np.concatenate(parts["root_m"]).astype(np.float32)) if self.has_pose and parts["root_m"] else None
+        self.joints = torch.from_numpy(np.concatenate(parts["joints_m"]).astype(np.float32)) if self.has_pose and parts["joints_m"] else None
+        self.first = torch.from_numpy(np.concatenate(first))
+        self.length = torch.from_numpy(np.concatenate(length))
+        self.max_points = max_points
+        self.n_frames = int(self.action.numel())
+
+    def clip_starts(self, clip_len: int) -> np.ndarray:
+        """Global frame indices where a clip of `clip_len` fits inside its episode."""
+        idx = np.arange(self.n_frames)
+        end_of_ep = (self.first + self.length).numpy()
+        return idx[idx + clip_len <= end_of_ep]
+
+    def episode_slices(self) -> list[tuple[str, slice]]:
+        out, f = [], 0
+        for ep in self.episode_ids:
+            n = int(self.length[f])
+            out.append((ep, slice(f, f + n)))
+            f += n
+        return out
+
+    def batch(self, frames: torch.Tensor) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+        """Inputs and targets for global frame indices `frames` [B, T]."""
+        first = self.first[frames]
+        inputs: dict[str, torch.Tensor] = {}
+        if self.rd is not None:
+            win = frames[..., None] - RDT_FRAMES + 1 + torch.arange(RDT_FRAMES)
+            win = torch.maximum(win, first[..., None])
+            inputs["rt"], inputs["dt"] = rdt_views(self.rd[win], self.floor[win], self.doppler_pool)
+        st = frames[..., None] - STACK + 1 + torch.arange(STACK)  # [B, T, 4]
+        ok = st >= first[..., None]
+        st = torch.maximum(st, first[..., None])
+        pts = self.points[st]  # [B, T, 4, K, 5]
+        valid = self.valid[st] & ok[..., None]
+        age = (STACK - 1 - torch.arange(STACK, dtype=torch.float32)).reshape(1, 1, STACK, 1, 1).expand(*pts.shape[:-1], 1)
+        stack = torch.cat([pts, age], dim=-1).flatten(-3, -2)
+        inputs["points"], inputs["points_mask"] = point_inputs(stack, valid.flatten(-2), self.max_points, STACK)
+        targets = {"action": self.action[frames]}
+        if self.root is not None:
+            targets["root_m"] = self.root[frames]
+            targets["pose_m"] = self.joints[frames] - self.root[frames][..., None, :]
+        return inputs, targets

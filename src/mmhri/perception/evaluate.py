@@ -1,0 +1,54 @@
+"""Evaluation of a checkpoint on a split: whole episodes, frame by frame in order (the MSSM state
+runs through each episode as it would on a robot)."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from mmhri.data.format import Dataset
+from mmhri.perception.data import SplitTensors
+from mmhri.perception.drp import DRPModel, predicted_class
+from mmhri.perception.metrics import classification, pose_errors
+
+CHUNK = 100  # frames per forward pass; the MSSM state is carried between chunks
+
+
+@torch.no_grad()
+def predict_split(model: DRPModel, ds: Dataset, split: str) -> dict[str, np.ndarray]:
+    cfg = model.cfg
+    was_training = model.training
+    model.eval()
+    data = SplitTensors(ds, split, cfg.max_points, need_rd=cfg.use_rdt, doppler_pool=cfg.doppler_pool)
+    out = {k: [] for k in ("true", "pred", "p_active", "root_pred", "pose_pred", "episode")}
+    for e, (_, sl) in enumerate(data.episode_slices()):
+        h = None
+        for lo in range(sl.start, sl.stop, CHUNK):
+            frames = torch.arange(lo, min(lo + CHUNK, sl.stop))[None]
+            inputs, _ = data.batch(frames)
+            o = model(inputs, h0=h)
+            h = o["h"]
+            out["pred"].append(predicted_class(o, cfg)[0].numpy())
+            out["p_active"].append(torch.sigmoid(o["active_logit"])[0].numpy() if "active_logit" in o else np.ones(frames.shape[1]))
+            out["root_pred"].append(o["root_m"][0].numpy())
+            if "pose_m" in o:
+                out["pose_pred"].append(o["pose_m"][0].numpy())
+            out["episode"].append(np.full(frames.shape[1], e))
+        out["true"].append(data.action[sl].numpy())
+    model.train(was_training)
+    res = {k: np.concatenate(v) for k, v in out.items() if v}
+    if data.root is not None:
+        res["root_true"], res["pose_true"] = data.root.numpy(), (data.joints - data.root[:, None]).numpy()
+    return res
+
+
+def metrics_from_predictions(p: dict[str, np.ndarray], static_class: int | None) -> dict[str, float]:
+    m = classification(p["true"], p["pred"], static_class)
+    if "pose_true" in p and "pose_pred" in p:
+        m.update(pose_errors(p["root_true"], p["root_pred"], p["pose_true"], p["pose_pred"], p["episode"]))
+    m["frames"] = int(p["true"].size)
+    return {k: round(v, 4) if isinstance(v, float) else v for k, v in m.items()}
+
+
+def evaluate_model(model: DRPModel, ds: Dataset, split: str) -> dict[str, float]:
+    return metrics_from_predictions(predict_split(model, ds, split), model.cfg.static_class)

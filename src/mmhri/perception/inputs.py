@@ -1,0 +1,52 @@
+"""Model inputs from radar arrays: normalised RT/DT views and capped, sorted point stacks.
+
+One definition for training (batched, from a loaded split), evaluation and streaming:
+
+- RDT window [T, R, D] in dB -> (dB − mean of the frames' median) / 20, clipped to [−1, 4],
+  Doppler max-pooled by 2; RT view [D/2, R, T] and DT view [R, D/2, T] (`mmhri.dsp.rdt`).
+- point stack [4·K, 6] (x, y, z, v, energy dB, age) -> the `max_points` strongest valid points,
+  features x, y, z (m), v (m/s), (energy − strongest) / 20, age / 3; mask for the rest.
+"""
+
+from __future__ import annotations
+
+import torch
+
+RD_SCALE_DB = 20.0
+
+
+def frame_floor_db(rd: torch.Tensor) -> torch.Tensor:
+    """Median of each RD map [..., R, D] -> [...] (the frame's noise floor)."""
+    return rd.flatten(-2).float().median(dim=-1).values
+
+
+def rdt_views(rdt: torch.Tensor, floors: torch.Tensor, doppler_pool: int = 2) -> tuple[torch.Tensor, torch.Tensor]:
+    """RDT [..., T, R, D] dB and per-frame floors [..., T] -> contiguous views for the U-Nets.
+
+    Normalised as (dB − mean floor of the window) / 20, clipped to [−1, 4]; Doppler max-pooled by
+    `doppler_pool`. Returns RT [..., D', R, T] and DT [..., R, D', T].
+    """
+    x = ((rdt.float() - floors.float().mean(-1)[..., None, None, None]) / RD_SCALE_DB).clamp(-1.0, 4.0)
+    if doppler_pool > 1:
+        x = x.unflatten(-1, (-1, doppler_pool)).amax(-1)
+    lead = tuple(range(x.ndim - 3))
+    rt = x.permute(*lead, x.ndim - 1, x.ndim - 2, x.ndim - 3).contiguous()
+    dt = x.permute(*lead, x.ndim - 2, x.ndim - 1, x.ndim - 3).contiguous()
+    return rt, dt
+
+
+def point_inputs(stack: torch.Tensor, mask: torch.Tensor, max_points: int, stack_frames: int = 4) -> tuple[torch.Tensor, torch.Tensor]:
+    """stack [..., N, 6], mask [..., N] -> (features [..., max_points, 6], mask [..., max_points])."""
+    energy = stack[..., 4].masked_fill(~mask, float("-inf"))
+    n = min(max_points, stack.shape[-2])
+    top = energy.topk(n, dim=-1).indices
+    pts = stack.gather(-2, top[..., None].expand(*top.shape, stack.shape[-1]))
+    m = mask.gather(-1, top)
+    strongest = energy.amax(-1, keepdim=True).clamp(min=-1e4)
+    feats = torch.cat([pts[..., :4], ((pts[..., 4:5] - strongest[..., None]) / RD_SCALE_DB), pts[..., 5:6] / max(stack_frames - 1, 1)], dim=-1)
+    feats = torch.where(m[..., None], feats, torch.zeros_like(feats))
+    if n < max_points:
+        pad = max_points - n
+        feats = torch.cat([feats, feats.new_zeros(*feats.shape[:-2], pad, feats.shape[-1])], dim=-2)
+        m = torch.cat([m, m.new_zeros(*m.shape[:-1], pad)], dim=-1)
+    return feats, m

@@ -1,0 +1,43 @@
+"""Metrics of the human state (definitions in docs/metrics.md).
+
+Inputs per frame: true and predicted class (4 classes, 0 = static), and optionally true and
+predicted root [F, 3] and root-normalised pose [F, J, 3] in metres, and the episode each frame
+belongs to (frame-to-frame quantities never cross episodes).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def classification(true: np.ndarray, pred: np.ndarray, static_class: int | None = 0) -> dict[str, float]:
+    true, pred = np.asarray(true), np.asarray(pred)
+    out = {"ACC": float((true == pred).mean()) if true.size else float("nan")}
+    if static_class is None:
+        return out
+    t_static, p_static = true == static_class, pred == static_class
+    out["FPR"] = float((~p_static[t_static]).mean()) if t_static.any() else float("nan")
+    tp = float((t_static & p_static).sum())
+    precision = tp / max(p_static.sum(), 1)
+    recall = tp / max(t_static.sum(), 1)
+    out["Static-F1"] = 2 * precision * recall / (precision + recall) if precision + recall > 0 else 0.0
+    return out
+
+
+def pose_errors(root_true, root_pred, pose_true, pose_pred, episode: np.ndarray) -> dict[str, float]:
+    """MPJPE and TE in cm; jitter in cm per frame (absolute joints = root + pose)."""
+    mpjpe = np.linalg.norm(pose_pred - pose_true, axis=-1).mean() * 100
+    te = np.linalg.norm(root_pred - root_true, axis=-1).mean() * 100
+    joints_true = pose_true + root_true[:, None]
+    joints_pred = pose_pred + root_pred[:, None]
+    same = episode[1:] == episode[:-1]
+    d_true = np.diff(joints_true, axis=0)[same]
+    d_pred = np.diff(joints_pred, axis=0)[same]
+    jitter = np.linalg.norm(d_pred - d_true, axis=-1).mean() * 100 if same.any() else float("nan")
+    return {"MPJPE_cm": float(mpjpe), "TE_cm": float(te), "jitter_cm": float(jitter)}
+
+
+def confusion(true: np.ndarray, pred: np.ndarray, n_classes: int) -> np.ndarray:
+    m = np.zeros((n_classes, n_classes), np.int64)
+    np.add.at(m, (np.asarray(true), np.asarray(pred)), 1)
+    return m

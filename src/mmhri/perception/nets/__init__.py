@@ -1,0 +1,1 @@
+"""Network building blocks: U-Net encoders, a Point Transformer, the memory state-space model."""

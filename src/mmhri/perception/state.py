@@ -1,0 +1,32 @@
+"""The human state the perception layer hands to reasoning (DESIGN.md)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class HumanState:
+    """One frame's estimate.
+
+    p_active: probability that a non-static action is present; p_action: probabilities over the
+    non-static actions (azimuth wave, radial wave, body move); root_m [3] and joints_m [8, 3]
+    (absolute, radar frame); valid: False when the estimate must not be trusted (no radar points
+    in the last 4 frames, an incomplete or corrupt frame) — `reason` says why.
+    """
+
+    timestamp_s: float
+    p_active: float
+    p_action: np.ndarray
+    root_m: np.ndarray
+    joints_m: np.ndarray
+    valid: bool
+    n_points: int = 0
+    reason: str = ""
+
+    @property
+    def action(self) -> int:
+        """Most likely class: 0 static, else 1 + the most likely non-static action."""
+        return 0 if self.p_active < 0.5 else 1 + int(np.argmax(self.p_action))

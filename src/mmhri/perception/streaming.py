@@ -1,0 +1,86 @@
+"""Streaming perception: one frame in (RD map + point cloud), one `HumanState` out.
+
+The perceiver keeps what the batched model sees as windows: the last 20 RD maps (with their
+noise floors), the last 4 point clouds, and the MSSM state. Fed an episode frame by frame it
+gives the same outputs as the batched model on the whole sequence (tested). `reset()` between
+people or sessions.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+import torch
+
+from mmhri.dsp.rdt import RDT_FRAMES, RdtBuffer
+from mmhri.perception.data import STACK
+from mmhri.perception.drp import DRPModel
+from mmhri.perception.inputs import frame_floor_db, point_inputs, rdt_views
+from mmhri.perception.state import HumanState
+
+
+class Perceiver:
+    def __init__(self, model: DRPModel, range_bins: int | None = None, doppler_bins: int | None = None):
+        self.model = model.eval()
+        cfg = model.cfg
+        self.cfg = cfg
+        self._rd = RdtBuffer(range_bins or cfg.range_bins, doppler_bins or cfg.doppler_bins * cfg.doppler_pool, RDT_FRAMES) if cfg.use_rdt else None
+        self._floors: deque[float] = deque(maxlen=RDT_FRAMES)
+        self._points: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=STACK)
+        self._h: torch.Tensor | None = None
+
+    def reset(self) -> None:
+        if self._rd is not None:
+            self._rd.reset()
+        self._floors.clear()
+        self._points.clear()
+        self._h = None
+
+    def _inputs(self) -> dict[str, torch.Tensor]:
+        inputs = {}
+        if self._rd is not None:
+            rdt = torch.from_numpy(self._rd.window())[None, None]  # [1, 1, T, R, D]
+            floors = list(self._floors)
+            floors = [floors[0]] * (RDT_FRAMES - len(floors)) + floors
+            inputs["rt"], inputs["dt"] = rdt_views(rdt.half(), torch.tensor(floors)[None, None], self.cfg.doppler_pool)
+        k = self._points[-1][0].shape[0]
+        pts = np.zeros((STACK, k, 6), np.float32)
+        valid = np.zeros((STACK, k), bool)
+        offset = STACK - len(self._points)
+        for i, (p, v) in enumerate(self._points):
+            pts[offset + i, :, :5], valid[offset + i] = p, v
+        pts[..., 5] = (STACK - 1 - np.arange(STACK))[:, None]
+        stack = torch.from_numpy(pts.reshape(1, 1, STACK * k, 6))
+        inputs["points"], inputs["points_mask"] = point_inputs(stack, torch.from_numpy(valid.reshape(1, 1, -1)), self.cfg.max_points, STACK)
+        return inputs
+
+    @torch.no_grad()
+    def step(self, rd_db: np.ndarray | None, points: np.ndarray, valid: np.ndarray, timestamp_s: float = 0.0, complete: bool = True) -> HumanState:
+        """rd_db [range, doppler] (dB), points [K, 5], valid [K] -> HumanState."""
+        reason = ""
+        finite = np.isfinite(points[valid]).all() and (rd_db is None or np.isfinite(rd_db).all())
+        if not finite:
+            points, valid = np.zeros_like(points), np.zeros_like(valid)
+            reason = "non-finite radar input (frame ignored)"
+        if self._rd is not None:
+            if rd_db is None or not finite:
+                rd_db = self._rd.window()[-1] if self._floors else np.zeros(self._rd._ring.shape[1:], np.float32)
+            rd16 = torch.from_numpy(np.asarray(rd_db, np.float32)).half()
+            self._rd.push(rd16.float().numpy())
+            self._floors.append(float(frame_floor_db(rd16)))
+        self._points.append((np.asarray(points, np.float32), np.asarray(valid, bool)))
+        out = self.model(self._inputs(), h0=self._h)
+        self._h = out["h"]
+        n_points = int(sum(v.sum() for _, v in self._points))
+        if not reason and n_points == 0:
+            reason = "no radar points in the last 4 frames"
+        if not reason and not complete:
+            reason = "incomplete frame (lost packets)"
+        p_active = float(torch.sigmoid(out["active_logit"][0, 0])) if "active_logit" in out else 1.0
+        root = out["root_m"][0, 0].numpy()
+        pose = out["pose_m"][0, 0].numpy() if "pose_m" in out else np.zeros((self.cfg.n_joints, 3), np.float32)
+        return HumanState(
+            timestamp_s=timestamp_s, p_active=p_active, p_action=torch.softmax(out["action_logits"][0, 0], -1).numpy(),
+            root_m=root, joints_m=pose + root, valid=not reason, n_points=n_points, reason=reason,
+        )

@@ -1,0 +1,90 @@
+import numpy as np
+import pytest
+import torch
+
+from mmhri.data.format import Dataset
+from mmhri.perception.data import SplitTensors
+from mmhri.perception.drp import DRPModel
+from mmhri.perception.nets.mssm import MSSM
+from mmhri.perception.nets.point_transformer import PointTransformerEncoder
+from mmhri.perception.streaming import Perceiver
+
+from .conftest import tiny_config
+
+
+def test_mssm_loop_equals_stepping_and_follows_its_equations():
+    torch.manual_seed(0)
+    m = MSSM(6)
+    x = torch.randn(2, 5, 6)
+    y, h = m(x)
+    hs, ys = None, []
+    for t in range(5):
+        yt, hs = m.step(x[:, t], hs)
+        ys.append(yt)
+    torch.testing.assert_close(torch.stack(ys, 1), y)
+    torch.testing.assert_close(hs, h)
+    a, b, c, d = torch.sigmoid(m.g_a(x[:, 1])), m.g_b(x[:, 1]), m.g_c(x[:, 1]), m.g_d(x[:, 1])
+    h0 = m.g_b(x[:, 0]) * x[:, 0]
+    torch.testing.assert_close(y[:, 1], c * (a * h0 + b * x[:, 1]) + d * x[:, 1])
+
+
+def test_point_transformer_ignores_invalid_points():
+    torch.manual_seed(0)
+    enc = PointTransformerEncoder(3, dim=8, out_dim=12, k=4, n_down=8).eval()
+    pts = torch.randn(1, 20, 6)
+    mask = torch.zeros(1, 20, dtype=torch.bool)
+    mask[0, :10] = True
+    a = enc(pts, mask)
+    junk = pts.clone()
+    junk[0, 10:] = 1e3  # invalid rows may hold anything
+    torch.testing.assert_close(enc(junk, mask), a)
+    empty = enc(pts, torch.zeros_like(mask))
+    assert torch.isfinite(empty).all()
+
+
+def test_gradients_reach_every_stream(tiny_dataset):
+    data = SplitTensors(Dataset(tiny_dataset), "train", 32)
+    model = DRPModel(tiny_config())
+    inputs, targets = data.batch(torch.arange(8)[None] + 2)
+    out = model(inputs)
+    (out["action_logits"].sum() + out["active_logit"].sum() + out["pose_m"].sum()).backward()
+    for name in ("rt.reduce.0.weight", "dt.reduce.0.weight", "rpc.embed.0.weight", "mssm.g_a.weight"):
+        g = dict(model.named_parameters())[name].grad
+        assert g is not None and g.abs().sum() > 0, name
+
+
+def test_streaming_equals_the_batched_sequence(tiny_dataset):
+    ds = Dataset(tiny_dataset)
+    torch.manual_seed(1)
+    model = DRPModel(tiny_config()).eval()
+    data = SplitTensors(ds, "test", 32)
+    ep = ds.episodes("test")[0]
+    a = ds.load(ep)
+    n = len(a["action"])
+    with torch.no_grad():
+        inputs, _ = data.batch(torch.arange(n)[None])
+        batched = model(inputs)
+    perceiver = Perceiver(model)
+    for t in range(n):
+        s = perceiver.step(a["rd"][t], a["points"][t], a["points_valid"][t], timestamp_s=t * 0.1)
+        np.testing.assert_allclose(s.p_active, torch.sigmoid(batched["active_logit"][0, t]).item(), atol=1e-5)
+        np.testing.assert_allclose(s.root_m, batched["root_m"][0, t].numpy(), atol=1e-5)
+        np.testing.assert_allclose(s.joints_m - s.root_m, batched["pose_m"][0, t].numpy(), atol=1e-5)
+    perceiver.reset()
+    first = perceiver.step(a["rd"][0], a["points"][0], a["points_valid"][0])
+    np.testing.assert_allclose(first.p_active, torch.sigmoid(batched["active_logit"][0, 0]).item(), atol=1e-5)
+
+
+def test_streaming_flags_empty_and_corrupt_frames(tiny_dataset):
+    ds = Dataset(tiny_dataset)
+    model = DRPModel(tiny_config()).eval()
+    a = ds.load(ds.episodes("test")[0])
+    p = Perceiver(model)
+    none = p.step(a["rd"][0], a["points"][0], np.zeros_like(a["points_valid"][0]))
+    assert not none.valid and "no radar points" in none.reason and np.isfinite(none.root_m).all()
+    ok = p.step(a["rd"][1], a["points"][1], a["points_valid"][1])
+    assert ok.valid
+    bad_rd = a["rd"][2].copy()
+    bad_rd[0, 0] = np.nan
+    bad = p.step(bad_rd, a["points"][2], a["points_valid"][2])
+    assert not bad.valid and "non-finite" in bad.reason and np.isfinite(bad.p_action).all()

@@ -1,0 +1,105 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from mmhri.data.format import Dataset
+from mmhri.errors import MmhriError
+from mmhri.perception.checkpoint import load_checkpoint
+from mmhri.perception.evaluate import evaluate_model
+from mmhri.perception.metrics import classification, pose_errors
+from mmhri.perception.train import TrainConfig, train
+
+
+def test_metrics_on_known_inputs():
+    true = np.array([0, 0, 0, 0, 1, 2, 3, 1])
+    pred = np.array([0, 1, 0, 0, 1, 2, 1, 0])
+    m = classification(true, pred)
+    assert m["ACC"] == pytest.approx(5 / 8)
+    assert m["FPR"] == pytest.approx(1 / 4)
+    # static: tp 3, predicted static 4, true static 4 -> P = R = 0.75
+    assert m["Static-F1"] == pytest.approx(0.75)
+    root_t = np.zeros((3, 3))
+    root_p = np.array([[0.03, 0.04, 0], [0, 0, 0], [0, 0, 0.1]])
+    pose_t = np.zeros((3, 2, 3))
+    pose_p = np.zeros((3, 2, 3))
+    pose_p[:, 0, 0] = 0.02
+    e = pose_errors(root_t, root_p, pose_t, pose_p, np.zeros(3, int))
+    assert e["MPJPE_cm"] == pytest.approx(1.0)
+    assert e["TE_cm"] == pytest.approx((5 + 0 + 10) / 3)
+    # displacement errors of joint 0: frame 0->1: (−3, −4, 0) cm = 5; 1->2: (0, 0, 10) = 10; joint 1 the same
+    assert e["jitter_cm"] == pytest.approx(7.5)
+    assert np.isnan(pose_errors(root_t, root_p, pose_t, pose_p, np.arange(3))["jitter_cm"])  # no pairs within an episode
+
+
+def test_training_learns_resumes_and_reloads(tiny_dataset, tmp_path, monkeypatch):
+    from mmhri.perception import train as train_mod
+
+    from .conftest import tiny_config
+
+    monkeypatch.setattr(train_mod, "model_config_for", lambda ds, method, split: tiny_config())
+    ck = tmp_path / "ck"
+    tc = TrainConfig(epochs=15, batch_frames=32, clip_len=8, lr=1e-2, seed=0)
+    train(tiny_dataset, "train", ck, tc=tc)
+    model, meta = load_checkpoint(ck)
+    hist = meta["train"]["history"]
+    assert len(hist) == 15 and hist[-1]["action"] < hist[0]["action"]
+    m = evaluate_model(model, Dataset(tiny_dataset), "test")
+    assert m["ACC"] > 0.6  # the class is planted in the data; chance is 0.25
+    assert set(m) >= {"ACC", "FPR", "Static-F1", "MPJPE_cm", "TE_cm", "jitter_cm"}
+    train(tiny_dataset, "train", ck, tc=TrainConfig(epochs=16, batch_frames=32, clip_len=8, lr=1e-2, seed=0), resume=True)
+    assert len(load_checkpoint(ck)[1]["train"]["history"]) == 16
+
+
+def test_checkpoint_that_does_not_match_its_config(tiny_dataset, tmp_path, monkeypatch):
+    from mmhri.perception import train as train_mod
+
+    from .conftest import tiny_config
+
+    monkeypatch.setattr(train_mod, "model_config_for", lambda ds, method, split: tiny_config())
+    ck = tmp_path / "ck"
+    train(tiny_dataset, "train", ck, tc=TrainConfig(epochs=1, batch_frames=16, clip_len=8, max_steps_per_epoch=1))
+    cfg = json.loads((ck / "config.json").read_text())
+    cfg["model"]["feature_dim"] = 32
+    (ck / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(MmhriError, match="weights do not match"):
+        load_checkpoint(ck)
+    cfg["model"]["no_such_field"] = 1
+    (ck / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(MmhriError, match="model config does not match"):
+        load_checkpoint(ck)
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "mmhri.cli", *map(str, args)], capture_output=True, text=True)
+
+
+def test_cli_train_and_evaluate_json(tiny_dataset, tmp_path):
+    ck = tmp_path / "ck"
+    res = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", ck, "--epochs", "1", "--max-steps", "1", "--batch", "16", "--method", "drp-fusion")
+    assert res.returncode == 0, res.stderr
+    res = _cli("evaluate", "--checkpoint", ck, "--data", tiny_dataset, "--split", "test", "--json")
+    assert res.returncode == 0, res.stderr
+    m = json.loads(res.stdout)
+    assert 0 <= m["ACC"] <= 1 and m["frames"] == 80
+    again = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", ck, "--epochs", "1")
+    assert again.returncode == 2 and "already holds a checkpoint" in again.stderr
+
+
+@pytest.mark.parametrize("case", ["missing", "empty", "version", "split"])
+def test_cli_bad_datasets(tmp_path, tiny_dataset, case):
+    d = tmp_path / "d"
+    if case == "empty":
+        d.mkdir()
+    elif case == "version":
+        d.mkdir()
+        m = json.loads((tiny_dataset / "manifest.json").read_text())
+        m["version"] = 99
+        (d / "manifest.json").write_text(json.dumps(m))
+    elif case == "split":
+        d = tiny_dataset
+    res = _cli("train", "--data", d, "--split", "nope" if case == "split" else "train", "-o", tmp_path / "ck", "--epochs", "1")
+    assert res.returncode == 2 and res.stderr.strip().count("\n") == 0, res.stderr
+    assert {"missing": "not a dataset", "empty": "not a dataset", "version": "newer than", "split": "no split 'nope'"}[case] in res.stderr
