@@ -7,13 +7,14 @@ import warnings
 
 import typer
 
-from mmhri.commands import data, demo, perception, radar, sim
+from mmhri.commands import bench, data, demo, perception, radar, sim
 from mmhri.errors import MmhriError
 
 app = typer.Typer(help="mmHRI: radar-based human-robot interaction.", no_args_is_help=True, pretty_exceptions_enable=False, rich_markup_mode=None)
 app.add_typer(radar.app, name="radar")
 app.add_typer(sim.app, name="sim")
 app.add_typer(data.app, name="data")
+app.add_typer(bench.app, name="bench")
 app.command("demo")(demo.demo)
 app.command("train")(perception.train_cmd)
 app.command("evaluate")(perception.evaluate_cmd)

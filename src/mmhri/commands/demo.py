@@ -12,6 +12,16 @@ from rich.table import Table
 from mmhri.commands._common import out, progress
 from mmhri.labels import ACTIONS
 
+def perceive(result) -> list:
+    """Run the shipped DRP + MSSM checkpoint frame by frame over a processed capture."""
+    from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
+    from mmhri.perception.streaming import Perceiver
+
+    model, _ = load_checkpoint(shipped_checkpoint())
+    perceiver = Perceiver(model, *result.rd.shape[1:])
+    return [perceiver.step(result.rd[i], result.points[i], result.points_valid[i], float(result.timestamp_s[i]), bool(result.frame_complete[i])) for i in range(result.rd.shape[0])]
+
+
 DEMO_SCRIPT = "static:1.5,azimuth_wave:2.5,static:1,radial_wave:2.5,body_move:2:approach"
 
 
@@ -21,7 +31,7 @@ def demo(
     seed: Annotated[int, typer.Option(help="seed")] = 0,
     script: Annotated[str, typer.Option(help="the person's actions")] = DEMO_SCRIPT,
 ) -> None:
-    """Simulate a person behind a curtain, write the capture, process it as a real one, show the result."""
+    """Simulate a person behind a curtain, record it, process it as a real capture, perceive them with the shipped model."""
     from mmhri.dsp.pipeline import FrameProcessor, process_frames
     from mmhri.io_utils import check_writable_dir
     from mmhri.radar.cfg import load_cfg
@@ -47,18 +57,20 @@ def demo(
     arrays = result.as_arrays()
     np.savez(out_dir / "processed.npz", **arrays, frame_period_s=np.float64(radar.frame_period_s))
     labels = np.load(labels_path)
+    states = perceive(result)
     figures = []
     for i in sorted({int(np.flatnonzero(labels["action"] == a)[-1]) for a in range(4) if (labels["action"] == a).any()}):
         figures += save_frame_figures(arrays, i, out_dir, radar.frame_period_s)
 
     t = Table(title=f"mmHRI demo: a simulated person in '{scene}' ({sc.description}), seen through the DSP")
-    for col in ("t (s)", "true action", "valid points", "points near person", "person root x, y (m)", "strongest point v (m/s)"):
+    for col in ("t (s)", "true action", "perceived action", "p_active", "valid points", "true root x, y (m)", "perceived root x, y (m)"):
         t.add_column(col)
     for i in range(0, n, 5):
         v = result.points_valid[i]
-        p = result.points[i][v]
         root = labels["root_m"][i]
-        near = int((np.linalg.norm(p[:, :3] - root, axis=1) < 1.0).sum()) if v.any() else 0
-        t.add_row(f"{i / 10:.1f}", ACTIONS[labels["action"][i]], str(int(v.sum())), str(near), f"{root[0]:+.2f}, {root[1]:.2f}", f"{p[0, 3]:+.2f}" if v.any() else "-")
+        s = states[i]
+        t.add_row(f"{i / 10:.1f}", ACTIONS[labels["action"][i]], ACTIONS[s.action] + ("" if s.valid else " (low confidence)"), f"{s.p_active:.2f}", str(int(v.sum())), f"{root[0]:+.2f}, {root[1]:.2f}", f"{s.root_m[0]:+.2f}, {s.root_m[1]:.2f}")
     out.print(t)
+    acc = np.mean([s.action == a for s, a in zip(states, labels["action"])])
+    out.print(f"shipped DRP + MSSM model: {acc:.0%} of the {n} frames classified as labelled (this scene, this person, seed {seed})")
     out.print(f"capture: {cfg_path}, {bin_path}, {labels_path}\narrays:  {out_dir / 'processed.npz'}\nfigures: {out_dir}/*.png ({len(figures)})")

@@ -27,6 +27,7 @@ METHODS = {
     "drp-mssm": {},
     "drp-fusion": {"use_mssm": False},
     "rpc-mssm": {"use_rdt": False},
+    "rpc-pose": {"use_rdt": False, "use_mssm": False},  # per-frame pose from the point cloud (PT + AGCN's first stage)
 }
 
 

@@ -1,0 +1,39 @@
+"""`mmhri bench`: the paper's benchmark tables."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from mmhri.commands._common import err
+from mmhri.errors import MmhriError
+
+app = typer.Typer(help="Benchmarks: Table I.", no_args_is_help=True, rich_markup_mode=None)
+
+
+@app.command("table1")
+def table1(
+    data: Annotated[Path, typer.Option(help="a dataset made by `mmhri data generate --preset mmhri-paper`")],
+    out_dir: Annotated[Path, typer.Option("-o", "--out-dir", help="where table1.md, table1.json and the checkpoints go")] = Path("table1"),
+    epochs: Annotated[int, typer.Option(help="epochs per method (the paper's recipe: 10)")] = 10,
+    lr: Annotated[float, typer.Option(help="AdamW learning rate (the paper's recipe: 1e-4)")] = 1e-4,
+    seed: Annotated[int, typer.Option(help="seed")] = 0,
+    max_steps: Annotated[Optional[int], typer.Option(help="cap on steps per epoch (quick runs)")] = None,
+    methods: Annotated[str, typer.Option(help="comma-separated subset of: radhar,waveman,pt-agcn,drp-fusion,drp-mssm,rgb-agcn")] = "radhar,waveman,pt-agcn,drp-fusion,drp-mssm,rgb-agcn",
+) -> None:
+    """Train and evaluate every method; write Table I and the generalisation tables (Markdown + JSON)."""
+    from mmhri.data.format import Dataset
+    from mmhri.perception.bench import METHODS, run_table1
+    from mmhri.perception.train import TrainConfig
+
+    chosen = [m.strip() for m in methods.split(",") if m.strip()]
+    unknown = [m for m in chosen if m not in METHODS]
+    if unknown:
+        raise MmhriError(f"--methods: unknown {unknown} (known: {', '.join(METHODS)})")
+    ds = Dataset(data)
+    if "clear_train" not in ds.splits:
+        raise MmhriError(f"{data}: no clear_train split; make the dataset with `mmhri data generate --preset mmhri-paper`")
+    run_table1(data, out_dir, TrainConfig(epochs=epochs, lr=lr, seed=seed, max_steps_per_epoch=max_steps), chosen, log=lambda s: err.print(s, highlight=False))
+    err.print(f"wrote {out_dir / 'table1.md'} and {out_dir / 'table1.json'}")

@@ -1,0 +1,186 @@
+"""The Table I benchmark: every method trained on `clear_train`, evaluated on every test split.
+
+HPE on Clear (MPJPE, TE) for the methods that estimate pose; HAR per condition (Clear,
+Occlusion, Cross-Env: ACC, FPR, Static-F1, jitter) and the generalisation splits (unseen
+subjects, unseen clutter). Methods:
+
+| name | what |
+|---|---|
+| radhar | voxel grids + time-distributed 3D CNN + BiLSTM (point cloud) |
+| waveman | Range-Time view + CNN with channel attention (RDT) |
+| pt-agcn | per-frame pose from a Point Transformer, then AGCN over the skeleton sequence |
+| drp-fusion | DRP without memory |
+| drp-mssm | DRP with the MSSM |
+| rgb-agcn | reference: camera skeleton (true joints + 3 cm noise) + AGCN, only where the person is visible |
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from mmhri.data.format import Dataset
+from mmhri.perception.baselines import AGCN, RadHARNet, WaveManNet, camera_joints, window_inputs
+from mmhri.perception.checkpoint import load_checkpoint
+from mmhri.perception.data import SplitTensors
+from mmhri.perception.evaluate import metrics_from_predictions, predict_split
+from mmhri.perception.metrics import classification
+from mmhri.perception.train import TrainConfig, train
+from mmhri.sim.scene import SceneError, load_scene
+
+TRAIN_SPLIT = "clear_train"
+CONDITIONS = {"Clear": "clear_test", "Occlusion": "occlusion_test", "Cross-Env": "cross_env_test"}
+GENERALISATION = {"Unseen subjects": "unseen_subject_test", "Unseen clutter": "unseen_clutter_test"}
+METHODS = ("radhar", "waveman", "pt-agcn", "drp-fusion", "drp-mssm", "rgb-agcn")
+LABELS = {"radhar": "RadHAR (RPC)", "waveman": "WaveMan-style (RT)", "pt-agcn": "PointTransformer + AGCN (RPC)", "drp-fusion": "DRP Fusion", "drp-mssm": "DRP Fusion + MSSM", "rgb-agcn": "RGB + AGCN (reference)"}
+
+
+def _visible_frames(ds: Dataset, data: SplitTensors) -> np.ndarray:
+    """Frames where a camera would see the person: scenes without a curtain."""
+    out = []
+    for ep, sl in data.episode_slices():
+        try:
+            vis = not load_scene(ds.meta(ep).get("scene", "")).curtains
+        except SceneError:
+            vis = True
+        out.append(np.full(sl.stop - sl.start, vis))
+    return np.concatenate(out)
+
+
+def train_window_classifier(kind: str, net: torch.nn.Module, data: SplitTensors, tc: TrainConfig, joints: torch.Tensor | None = None, usable: np.ndarray | None = None, log: Callable[[str], None] = print) -> torch.nn.Module:
+    torch.manual_seed(tc.seed)
+    rng = np.random.default_rng(tc.seed)
+    opt = torch.optim.AdamW(net.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+    frames = np.flatnonzero(usable) if usable is not None else np.arange(data.n_frames)
+    for epoch in range(tc.epochs):
+        net.train()
+        order = rng.permutation(frames)
+        steps = len(order) // tc.batch_frames
+        if tc.max_steps_per_epoch:
+            steps = min(steps, tc.max_steps_per_epoch)
+        run = None
+        for s in range(steps):
+            f = torch.as_tensor(order[s * tc.batch_frames : (s + 1) * tc.batch_frames])
+            loss = F.cross_entropy(net(window_inputs(kind, data, f, joints)), data.action[f])
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            run = loss.item() if run is None else 0.9 * run + 0.1 * loss.item()
+        log(f"  {kind} epoch {epoch + 1}/{tc.epochs}: loss {run:.3f}")
+    return net.eval()
+
+
+@torch.no_grad()
+def predict_windows(kind: str, net: torch.nn.Module, data: SplitTensors, joints: torch.Tensor | None = None, batch: int = 256) -> np.ndarray:
+    preds = []
+    for lo in range(0, data.n_frames, batch):
+        f = torch.arange(lo, min(lo + batch, data.n_frames))
+        preds.append(net(window_inputs(kind, data, f, joints)).argmax(-1).numpy())
+    return np.concatenate(preds)
+
+
+def run_table1(data_dir: str | Path, out_dir: str | Path, tc: TrainConfig, methods=METHODS, log: Callable[[str], None] = print) -> dict:
+    ds = Dataset(data_dir)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    splits = [s for s in list(CONDITIONS.values()) + list(GENERALISATION.values()) if s in ds.splits]
+    results: dict = {"config": {"data": str(ds.root), **tc.__dict__}, "methods": {}}
+    t_all = time.perf_counter()
+    cache: dict[str, SplitTensors] = {}
+
+    def tensors(split: str) -> SplitTensors:
+        if split not in cache:
+            cache[split] = SplitTensors(ds, split)
+        return cache[split]
+
+    for method in methods:
+        t0 = time.perf_counter()
+        log(f"{LABELS[method]}: training on {TRAIN_SPLIT}")
+        res: dict = {}
+        if method in ("drp-fusion", "drp-mssm"):
+            ck = out_dir / method
+            train(ds.root, TRAIN_SPLIT, ck, method, tc)
+            model, _ = load_checkpoint(ck)
+            for split in splits:
+                res[split] = metrics_from_predictions(predict_split(model, ds, split), model.cfg.static_class)
+        elif method == "pt-agcn":
+            ck = out_dir / "rpc-pose"
+            train(ds.root, TRAIN_SPLIT, ck, "rpc-pose", tc)
+            pose_model, _ = load_checkpoint(ck)
+
+            def predicted_joints(split):
+                p = predict_split(pose_model, ds, split)
+                return torch.from_numpy(p["root_pred"][:, None] + p["pose_pred"]).float(), p
+
+            j_train, _ = predicted_joints(TRAIN_SPLIT)
+            net = train_window_classifier("agcn", AGCN(len(ds.classes)), tensors(TRAIN_SPLIT), tc, joints=j_train, log=log)
+            for split in splits:
+                j, p = predicted_joints(split)
+                m = classification(tensors(split).action.numpy(), predict_windows("agcn", net, tensors(split), j))
+                m.update({k: v for k, v in metrics_from_predictions(p, None).items() if k in ("MPJPE_cm", "TE_cm", "jitter_cm")})
+                res[split] = {**m, "frames": tensors(split).n_frames}
+        elif method == "rgb-agcn":
+            tr = tensors(TRAIN_SPLIT)
+            j_train, _ = camera_joints(tr, _visible_frames(ds, tr), tc.seed)
+            net = train_window_classifier("agcn", AGCN(len(ds.classes)), tr, tc, joints=j_train, usable=_visible_frames(ds, tr), log=log)
+            for split in splits:
+                data = tensors(split)
+                vis = _visible_frames(ds, data)
+                if not vis.any():
+                    res[split] = {"valid": False, "note": "person hidden by the curtain: no camera output"}
+                    continue
+                j, _ = camera_joints(data, vis, tc.seed + 1)
+                pred = predict_windows("agcn", net, data, j)
+                res[split] = {**classification(data.action.numpy()[vis], pred[vis]), "frames": int(vis.sum())}
+        else:
+            tr = tensors(TRAIN_SPLIT)
+            net = RadHARNet(len(ds.classes)) if method == "radhar" else WaveManNet(tr.rd.shape[-1] // 2, len(ds.classes))
+            net = train_window_classifier(method, net, tr, tc, log=log)
+            for split in splits:
+                data = tensors(split)
+                res[split] = {**classification(data.action.numpy(), predict_windows(method, net, data)), "frames": data.n_frames}
+        res["seconds"] = round(time.perf_counter() - t0, 1)
+        results["methods"][method] = res
+        log(f"  done in {res['seconds']:.0f} s: " + ", ".join(f"{s} ACC {r.get('ACC', float('nan')):.3f}" for s, r in res.items() if isinstance(r, dict) and "ACC" in r))
+        (out_dir / "table1.json").write_text(json.dumps(results, indent=1))
+    results["seconds"] = round(time.perf_counter() - t_all, 1)
+    (out_dir / "table1.json").write_text(json.dumps(results, indent=1))
+    (out_dir / "table1.md").write_text(markdown(results))
+    return results
+
+
+def _fmt(r: dict, key: str, pct: bool = True) -> str:
+    if not r or not r.get("valid", True):
+        return "n/a"
+    v = r.get(key)
+    if v is None or (isinstance(v, float) and np.isnan(v)):
+        return "–"
+    return f"{100 * v:.1f}" if pct else f"{v:.1f}"
+
+
+def markdown(results: dict) -> str:
+    m = results["methods"]
+    lines = ["| method | HPE Clear MPJPE (cm) | TE (cm) | " + " | ".join(f"{c} ACC | {c} FPR | {c} Static-F1 | {c} jitter (cm)" for c in CONDITIONS) + " |",
+             "|---|---|---|" + "---|" * (4 * len(CONDITIONS))]
+    for name, res in m.items():
+        clear = res.get(CONDITIONS["Clear"], {})
+        row = [LABELS[name], _fmt(clear, "MPJPE_cm", False), _fmt(clear, "TE_cm", False)]
+        for split in CONDITIONS.values():
+            r = res.get(split, {})
+            row += [_fmt(r, "ACC"), _fmt(r, "FPR"), _fmt(r, "Static-F1"), _fmt(r, "jitter_cm", False)]
+        lines.append("| " + " | ".join(row) + " |")
+    lines += ["", "| method | " + " | ".join(f"{g} ACC | {g} FPR" for g in GENERALISATION) + " |", "|---|" + "---|" * (2 * len(GENERALISATION))]
+    for name, res in m.items():
+        row = [LABELS[name]]
+        for split in GENERALISATION.values():
+            r = res.get(split, {})
+            row += [_fmt(r, "ACC"), _fmt(r, "FPR")]
+        lines.append("| " + " | ".join(row) + " |")
+    lines += ["", "ACC, FPR, Static-F1 in %; n/a: no valid output (the camera cannot see behind the curtain)."]
+    return "\n".join(lines) + "\n"
