@@ -37,3 +37,25 @@ def table1(
         raise MmhriError(f"{data}: no clear_train split; make the dataset with `mmhri data generate --preset mmhri-paper`")
     run_table1(data, out_dir, TrainConfig(epochs=epochs, lr=lr, seed=seed, max_steps_per_epoch=max_steps), chosen, log=lambda s: err.print(s, highlight=False))
     err.print(f"wrote {out_dir / 'table1.md'} and {out_dir / 'table1.json'}")
+
+
+@app.command("radhar")
+def radhar(
+    data: Annotated[Path, typer.Option(help="RadHAR converted by `mmhri data import-radhar`")],
+    out_dir: Annotated[Path, typer.Option("-o", "--out-dir")] = Path("radhar-bench"),
+    epochs: Annotated[int, typer.Option(help="epochs per method")] = 10,
+    lr: Annotated[float, typer.Option(help="AdamW learning rate")] = 1e-4,
+    seed: Annotated[int, typer.Option(help="seed")] = 0,
+    max_steps: Annotated[Optional[int], typer.Option(help="cap on steps per epoch (quick runs)")] = None,
+) -> None:
+    """Real radar data: train RadHAR's network and the RPC stream + MSSM on RadHAR Train, report Test accuracy."""
+    from mmhri.data.format import Dataset
+    from mmhri.perception.bench import RADHAR_PUBLISHED_ACC, run_radhar
+    from mmhri.perception.train import TrainConfig
+
+    ds = Dataset(data)
+    if set(ds.splits) != {"train", "test"}:
+        raise MmhriError(f"{data}: expected splits train and test (make it with `mmhri data import-radhar`)")
+    res = run_radhar(data, out_dir, TrainConfig(epochs=epochs, lr=lr, seed=seed, max_steps_per_epoch=max_steps), log=lambda s: err.print(s, highlight=False))
+    for name, r in res["methods"].items():
+        err.print(f"{name}: test ACC {r['ACC']:.1%} (published RadHAR: {RADHAR_PUBLISHED_ACC:.2%})")

@@ -78,3 +78,24 @@ def report_cmd(
     target = check_writable_dir(out_dir or dataset / "report")
     path = write_report(ds, target, radhar)
     err.print(f"wrote {path}")
+
+
+@app.command("import-radhar")
+def import_radhar_cmd(
+    root: Annotated[Path, typer.Argument(help="RadHAR data directory (with Train/ and Test/)")],
+    out_dir: Annotated[Path, typer.Option("-o", "--out-dir", help="new dataset directory")],
+    stride: Annotated[int, typer.Option(help="keep every n-th frame (RadHAR records ~30 frames/s)")] = 3,
+    max_points: Annotated[int, typer.Option(help="points kept per frame (strongest first)")] = 64,
+) -> None:
+    """Convert the real RadHAR point clouds into the mmHRI dataset format."""
+    from mmhri.data.radhar import import_radhar, list_files
+
+    if out_dir.exists() and any(out_dir.iterdir()):
+        raise MmhriError(f"{out_dir}: exists and is not empty (nothing was overwritten)")
+    if stride < 1 or max_points < 1:
+        raise MmhriError("--stride and --max-points must be >= 1")
+    n = len(list_files(root, "Train")) + len(list_files(root, "Test"))
+    with progress() as bar:
+        task = bar.add_task("RadHAR files", total=n)
+        import_radhar(root, out_dir, max_points, stride, on_file=lambda: bar.advance(task))
+    err.print(f"wrote {out_dir}")

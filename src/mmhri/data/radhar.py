@@ -54,3 +54,33 @@ def list_files(root: str | Path, split: str = "Train") -> list[tuple[Path, int]]
         for f in sorted((base / name).glob("*.txt*")):
             out.append((f, ci))
     return out
+
+
+def import_radhar(root: str | Path, out_dir: str | Path, max_points: int = 64, stride: int = 1, on_file=None) -> Path:
+    """Convert RadHAR (Train and Test) into the mmHRI dataset format: one episode per file,
+    point clouds only (no RD maps, no pose), splits `train` and `test`, classes RADHAR_CLASSES.
+
+    `stride` keeps every n-th frame (3: ~10 frames/s like mmHRI's radar). Frames with more than
+    `max_points` points keep the strongest ones.
+    """
+    from mmhri.data.format import DatasetWriter
+
+    w = DatasetWriter(out_dir, classes=RADHAR_CLASSES, info={"source": "RadHAR (nesl/RadHAR, Data/)", "stride": stride, "max_points": max_points})
+    for split in ("Train", "Test"):
+        for k, (path, cls) in enumerate(list_files(root, split)):
+            frames = read_frames(path)[::stride]
+            if not frames:
+                continue
+            pts = np.zeros((len(frames), max_points, 5), np.float32)
+            valid = np.zeros((len(frames), max_points), bool)
+            for i, f in enumerate(frames):
+                if len(f) > max_points:
+                    f = f[np.argsort(f[:, 4])[::-1][:max_points]]
+                pts[i, : len(f)], valid[i, : len(f)] = f, True
+            name = path.name.split(".")[0].strip("_")
+            w.add_episode(f"{split.lower()}_{RADHAR_CLASSES[cls]}_{k:03d}", {"points": pts, "points_valid": valid, "action": np.full(len(frames), cls, np.int8)},
+                          split=split.lower(), subject=name, scene="radhar")
+            if on_file:
+                on_file()
+    w.close()
+    return Path(out_dir)
