@@ -1,0 +1,1 @@
+"""Human-aware text reasoning: task text + human-state stream -> structured robot instructions."""

@@ -1,0 +1,114 @@
+"""The task stage tracker: noisy per-frame human states -> debounced decisions.
+
+Stages: idle -> deliver (after a confirmed azimuth wave) -> wait (once the robot reports the box
+delivered) -> retrieve (after a confirmed radial wave) -> idle (once the robot reports the box
+back). Pause overrides any stage while the person is within the safety distance (entered after
+`pause_on` close frames, left after `pause_off` frames beyond the distance plus a margin), and
+whenever radar frames stop arriving or the state is invalid: the robot never acts blind.
+
+A gesture is confirmed when it is the perceived action in at least `confirm_k` of the last
+`confirm_n` valid frames with p_active ≥ `min_p_active`: one spurious frame (curtain flutter,
+the robot's own arm) never triggers anything.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mmhri.labels import AZIMUTH_WAVE, RADIAL_WAVE
+from mmhri.perception.state import HumanState
+
+STAGES = ("idle", "deliver", "wait", "retrieve", "pause")
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    safety_distance_m: float = 0.8
+    resume_margin_m: float = 0.15
+    pause_on: int = 2
+    pause_off: int = 5
+    confirm_k: int = 4
+    confirm_n: int = 6
+    min_p_active: float = 0.6
+    stale_after_s: float = 0.35  # > 3 frame periods without a radar frame -> pause
+
+
+def person_distance_m(state: HumanState) -> float:
+    """Horizontal distance of the person's root from the radar (robot chest)."""
+    return float(np.hypot(state.root_m[0], state.root_m[1]))
+
+
+@dataclass
+class StageTracker:
+    cfg: TrackerConfig = field(default_factory=TrackerConfig)
+    stage: str = "idle"  # the task stage, without the pause override
+    paused: bool = True  # nothing seen yet: the robot never acts blind
+    pause_reason: str = "no radar frames yet"
+    _recent: deque = field(default_factory=lambda: deque(maxlen=32))
+    _close: int = 0
+    _far: int = 0
+    _near: bool = False
+    _valid_run: int = 0
+    _signal_reason: str = "no radar frames yet"
+    _last_t: float | None = None
+
+    @property
+    def current(self) -> str:
+        """The stage to act on: 'pause' overrides the task stage."""
+        return "pause" if self.paused else self.stage
+
+    def reset(self) -> None:
+        self.__init__(self.cfg)
+
+    def confirmed(self, action: int) -> bool:
+        last = list(self._recent)[-self.cfg.confirm_n :]
+        return sum(a == action for a in last) >= self.cfg.confirm_k
+
+    def update(self, state: HumanState | None, now_s: float) -> str:
+        """Feed one frame's state (None: no frame arrived by `now_s`); returns the stage to act on."""
+        c = self.cfg
+        if state is None:
+            if self._last_t is not None and now_s - self._last_t <= c.stale_after_s:
+                return self.current
+            self._valid_run, self._signal_reason = 0, "no radar frames"
+        elif not state.valid:
+            self._valid_run, self._signal_reason = 0, f"invalid human state ({state.reason or 'unknown'})"
+            self._recent.append(-1)
+        else:
+            self._last_t = now_s
+            self._valid_run += 1
+            d = person_distance_m(state)
+            if d < c.safety_distance_m:
+                self._close, self._far = self._close + 1, 0
+            elif d > c.safety_distance_m + c.resume_margin_m:
+                self._close, self._far = 0, self._far + 1
+            if self._close >= c.pause_on:
+                self._near = True
+                self._near_reason = f"person {d:.2f} m away, inside the {c.safety_distance_m:.2f} m safety distance"
+            elif self._far >= c.pause_off:
+                self._near = False
+            self._recent.append(state.action if state.p_active >= c.min_p_active else 0)
+        signal = self._valid_run < 2  # two valid frames in a row before acting again
+        self.paused = signal or self._near
+        self.pause_reason = self._signal_reason if signal else (self._near_reason if self._near else "")
+        if not self.paused:
+            if self.stage == "idle" and self.confirmed(AZIMUTH_WAVE):
+                self.stage = "deliver"
+                self._recent.clear()
+            elif self.stage == "wait" and self.confirmed(RADIAL_WAVE):
+                self.stage = "retrieve"
+                self._recent.clear()
+        return self.current
+
+    def robot_event(self, event: str) -> str:
+        """The robot reports 'delivered' (box at the person's side) or 'retrieved' (box back)."""
+        if event == "delivered" and self.stage == "deliver":
+            self.stage = "wait"
+            self._recent.clear()
+        elif event == "retrieved" and self.stage == "retrieve":
+            self.stage = "idle"
+            self._recent.clear()
+        return self.current
