@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 
 from mmhri.dsp.pipeline import FrameProcessor  # noqa: E402
 from mmhri.radar.profiles import load_profile  # noqa: E402
-from mmhri.data.generate import EpisodeSpec, build_episode  # noqa: E402
+from mmhri.sim.episodes import EpisodeSpec, build_episode  # noqa: E402
 from mmhri.sim.scene import load_scene  # noqa: E402
 from mmhri.sim.simulator import SceneSimulator  # noqa: E402
 

@@ -15,7 +15,7 @@ import time
 import numpy as np
 import torch
 
-from mmhri.data.generate import EpisodeSpec, build_episode
+from mmhri.sim.episodes import EpisodeSpec, build_episode
 from mmhri.dsp.pipeline import FrameProcessor
 from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
 from mmhri.perception.drp import DRPConfig, DRPModel

@@ -23,7 +23,7 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 from mmhri.constants import SPEED_OF_LIGHT_MPS  # noqa: E402
-from mmhri.data.generate import EpisodeSpec, build_episode  # noqa: E402
+from mmhri.sim.episodes import EpisodeSpec, build_episode  # noqa: E402
 from mmhri.radar.profiles import load_profile  # noqa: E402
 from mmhri.sim.engine import quadratic_fit  # noqa: E402
 from mmhri.sim.propagation import trace_paths  # noqa: E402

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from mmhri.data.format import Dataset, DatasetWriter
-from mmhri.data.generate import EpisodeSpec, GenerationOptions, generate, paper_preset
+from mmhri.data.generate import GenerationOptions, generate, paper_preset
+from mmhri.sim.episodes import EpisodeSpec
 from mmhri.data.loader import WindowDataset, cut_window
 from mmhri.errors import MmhriError
 from mmhri.radar.profiles import profile_text

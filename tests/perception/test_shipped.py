@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from mmhri.data.generate import EpisodeSpec, build_episode
+from mmhri.sim.episodes import EpisodeSpec, build_episode
 from mmhri.dsp.pipeline import FrameProcessor
 from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
 from mmhri.perception.streaming import Perceiver

@@ -22,24 +22,10 @@ from mmhri.dsp.range_doppler import RangeDopplerParams
 from mmhri.labels import ACTIONS, JOINTS
 from mmhri.radar.cfg import parse_cfg_text
 from mmhri.radar.profiles import profile_text
-from mmhri.sim.body import SurfaceModel
-from mmhri.sim.motion import Episode, make_subject, random_script
+from mmhri.sim.episodes import DEFAULT_MIX, EpisodeSpec, build_episode
 from mmhri.sim.scene import load_scene
 from mmhri.sim.simulator import SceneSimulator
 
-DEFAULT_MIX = (0.32, 0.24, 0.24, 0.2)  # static, azimuth wave, radial wave, body move (by time)
-
-
-@dataclass(frozen=True)
-class EpisodeSpec:
-    id: str
-    split: str
-    scene: str  # preset name or scene file path
-    subject: str
-    subject_seed: int
-    seed: int
-    duration_s: float
-    action_mix: tuple[float, float, float, float] = DEFAULT_MIX
 
 
 @dataclass(frozen=True)
@@ -53,19 +39,6 @@ class GenerationOptions:
     def processor(self):
         cfg = parse_cfg_text(self.cfg_text)
         return cfg, FrameProcessor(cfg, RangeDopplerParams(range_min_m=self.range_min_m, range_max_m=self.range_max_m), PointCloudParams(top_k=self.top_k, threshold_db=self.threshold_db))
-
-
-def build_episode(spec: EpisodeSpec) -> tuple[Episode, SurfaceModel]:
-    """The scripted person of an episode spec (deterministic)."""
-    scene = load_scene(spec.scene)
-    subject = make_subject(spec.subject, np.random.default_rng(spec.subject_seed))
-    rng = np.random.default_rng(spec.seed)
-    area = scene.person
-    start = (float(rng.uniform(*area.x_m)), float(rng.uniform(*area.y_m)))
-    script = random_script(rng, spec.duration_s, spec.action_mix)
-    episode = Episode(subject, script, start, floor_z_m=0.0, seed=spec.seed, heading_rad=float(rng.normal(0, 0.25)))
-    surface = SurfaceModel.build(subject.shape, np.random.default_rng(spec.subject_seed + 7919))
-    return episode, surface
 
 
 def simulate_episode(spec: EpisodeSpec, options: GenerationOptions, progress: Callable[[], None] | None = None) -> dict[str, np.ndarray]:

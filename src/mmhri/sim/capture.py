@@ -12,6 +12,7 @@ from mmhri.radar.cfg import to_cfg_text
 from mmhri.radar.config import RadarConfig
 from mmhri.radar.dca1000 import Dca1000Writer
 from mmhri.sim.body import SurfaceModel
+from mmhri.sim.episodes import EpisodeSpec, build_episode
 from mmhri.sim.motion import Episode, Segment
 from mmhri.sim.simulator import FrameLabels, SceneSimulator
 
@@ -42,7 +43,7 @@ def parse_script(text: str) -> list[Segment]:
 
 def scripted_episode(scene: str, segments: list[Segment], seed: int = 0, subject: str = "C01") -> tuple[Episode, SurfaceModel]:
     """A person of the scene (random habits and place from `seed`) acting out `segments`."""
-    from mmhri.data.generate import EpisodeSpec, build_episode
+    from mmhri.sim.episodes import EpisodeSpec, build_episode
 
     spec = EpisodeSpec(id="capture", split="capture", scene=scene, subject=subject, subject_seed=seed * 1000 + 1, seed=seed, duration_s=sum(s.duration_s for s in segments))
     base, surface = build_episode(spec)
