@@ -25,8 +25,6 @@ import numpy as np  # noqa: E402
 from mmhri.constants import SPEED_OF_LIGHT_MPS  # noqa: E402
 from mmhri.sim.episodes import EpisodeSpec, build_episode  # noqa: E402
 from mmhri.radar.profiles import load_profile  # noqa: E402
-from mmhri.sim.engine import quadratic_fit  # noqa: E402
-from mmhri.sim.propagation import trace_paths  # noqa: E402
 from mmhri.sim.scene import load_scene  # noqa: E402
 from mmhri.sim.simulator import SceneSimulator  # noqa: E402
 

@@ -1,7 +1,6 @@
 """The command line: real runs on a synthesised capture, and one clear line + exit 2 on bad input."""
 
 import json
-import os
 import subprocess
 import sys
 

@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 
 from mmhri.dsp.pipeline import FrameProcessor
-from mmhri.labels import AZIMUTH_WAVE, RADIAL_WAVE, STATIC
 from mmhri.sim.body import BodyShape, SurfaceModel
 from mmhri.sim.capture import parse_script
 from mmhri.sim.motion import Episode, Subject

@@ -24,9 +24,8 @@ import numpy as np  # noqa: E402
 from mmhri.data.format import Dataset  # noqa: E402
 from mmhri.dsp.pipeline import FrameProcessor  # noqa: E402
 from mmhri.dsp.rdt import pooled_views  # noqa: E402
-from mmhri.labels import ACTIONS  # noqa: E402
 from mmhri.radar.cfg import parse_cfg_text  # noqa: E402
-from mmhri.sim.body import BodyShape, SurfaceModel, facing_rcs_m2, pose_surface  # noqa: E402
+from mmhri.sim.body import BodyShape, SurfaceModel, pose_surface  # noqa: E402
 from mmhri.sim.engine import SynthesisEngine, quadratic_fit  # noqa: E402
 from mmhri.sim.fmcw import add_noise, quantize_adc  # noqa: E402
 from mmhri.sim.frontend import FrontEnd  # noqa: E402

@@ -7,7 +7,6 @@ weighs like a small classification error). Without pose labels the position loss
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -142,6 +141,3 @@ def train(data_dir: str | Path, split: str, out_dir: str | Path, method: str = "
         torch.save({"optimizer": opt.state_dict(), "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state()}, out_dir / TRAIN_STATE)
     return out_dir
 
-
-def write_json(path: Path, obj: dict) -> None:
-    path.write_text(json.dumps(obj, indent=1))

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 from mmhri.perception.state import HumanState
 from mmhri.reasoning.instruction import TEMPLATES, RobotInstruction, build_instruction, receiving_side
-from mmhri.reasoning.stage import StageTracker, TrackerConfig
+from mmhri.reasoning.stage import StageTracker
 from mmhri.reasoning.vocabulary import OBJECTS, find_object
 
 

@@ -51,6 +51,7 @@ class StageTracker:
     _close: int = 0
     _far: int = 0
     _near: bool = False
+    _near_reason: str = ""
     _valid_run: int = 0
     _signal_reason: str = "no radar frames yet"
     _last_t: float | None = None

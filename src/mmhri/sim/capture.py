@@ -43,7 +43,6 @@ def parse_script(text: str) -> list[Segment]:
 
 def scripted_episode(scene: str, segments: list[Segment], seed: int = 0, subject: str = "C01") -> tuple[Episode, SurfaceModel]:
     """A person of the scene (random habits and place from `seed`) acting out `segments`."""
-    from mmhri.sim.episodes import EpisodeSpec, build_episode
 
     spec = EpisodeSpec(id="capture", split="capture", scene=scene, subject=subject, subject_seed=seed * 1000 + 1, seed=seed, duration_s=sum(s.duration_s for s in segments))
     base, surface = build_episode(spec)

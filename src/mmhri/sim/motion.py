@@ -165,7 +165,7 @@ class Episode:
     # ---------------------------------------------------------------- pose
     def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Skeleton joints [len(SKELETON), 3] in the radar frame and the forward direction at time t."""
-        sub, L = self.subject, self.subject.shape.lengths_m()
+        L = self.subject.shape.lengths_m()
         w = self.weights(t)
         body = np.zeros((len(SKELETON), 3))
         for k, seg in enumerate(self.segments):
