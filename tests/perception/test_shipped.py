@@ -11,7 +11,7 @@ from mmhri.radar.profiles import load_profile
 from mmhri.sim.scene import load_scene
 from mmhri.sim.simulator import SceneSimulator
 
-ACC_FLOOR = 0.45  # stated floor for the shipped model on fresh clear-visibility episodes
+ACC_FLOOR = 0.50  # stated floor (measured 0.60 on this episode) for the shipped model on fresh clear-visibility episodes
 FRESH_SEED = 987_654  # the paper preset's seeds are preset_seed * 100000 + index < 100
 
 

@@ -21,7 +21,7 @@ def train_cmd(
     epochs: Annotated[int, typer.Option(help="epochs (the paper's recipe: 10)")] = 10,
     lr: Annotated[float, typer.Option(help="AdamW learning rate (the paper's recipe: 1e-4)")] = 1e-4,
     batch: Annotated[int, typer.Option(help="frames per batch")] = 64,
-    clip: Annotated[int, typer.Option(help="consecutive frames per clip (the MSSM learns across them)")] = 8,
+    clip: Annotated[int, typer.Option(help="consecutive frames per clip (the MSSM learns across them)")] = 2,
     seed: Annotated[int, typer.Option(help="seed")] = 0,
     max_steps: Annotated[Optional[int], typer.Option(help="cap on steps per epoch (quick runs)")] = None,
     val_split: Annotated[Optional[str], typer.Option(help="split evaluated after each epoch")] = None,

@@ -34,7 +34,7 @@ METHODS = {
 class TrainConfig:
     epochs: int = 10
     batch_frames: int = 64
-    clip_len: int = 8
+    clip_len: int = 2  # 32 clips of 2 frames per batch: diverse batches train much faster than 8 x 8 (docs/results.md)
     lr: float = 1e-4
     weight_decay: float = 1e-2
     seed: int = 0
