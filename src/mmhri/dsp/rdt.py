@@ -55,6 +55,11 @@ class RdtBuffer:
         self._ring = np.zeros((n_frames, range_bins, doppler_bins), dtype=np.float32)
         self._count = 0
 
+    @property
+    def map_shape(self) -> tuple[int, int]:
+        """(range_bins, doppler_bins) of the RD maps it holds."""
+        return self._ring.shape[1:]
+
     def reset(self) -> None:
         self._count = 0
 

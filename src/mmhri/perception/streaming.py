@@ -65,7 +65,7 @@ class Perceiver:
             reason = "non-finite radar input (frame ignored)"
         if self._rd is not None:
             if rd_db is None or not finite:
-                rd_db = self._rd.window()[-1] if self._floors else np.zeros(self._rd._ring.shape[1:], np.float32)
+                rd_db = self._rd.window()[-1] if self._floors else np.zeros(self._rd.map_shape, np.float32)
             rd16 = torch.from_numpy(np.asarray(rd_db, np.float32)).half()
             self._rd.push(rd16.float().numpy())
             self._floors.append(float(frame_floor_db(rd16)))

@@ -222,7 +222,11 @@ class Dca1000File:
             packet_records = looks_like_packet_records(self._mm)
         self.packet_records = bool(packet_records)
         if self.packet_records:
-            self._index = index_packets(self._mm, str(self.path))
+            try:
+                self._index = index_packets(self._mm, str(self.path))
+            except CaptureError:
+                self.close()
+                raise
             self._max_packet_bytes = int(self._index.length.max()) if self._index.length.size else 0
             stream_bytes = self._index.stream_end
         else:
