@@ -152,8 +152,8 @@ def test_bad_options(tmp_path, capture):
     _assert_one_line_error(mmhri("radar", "process", cfg_path, bin_path, "-o", tmp_path / "o.npz", "--topk", "0"), "top_k")
 
 
-def test_demo_runs_end_to_end(tmp_path):
-    res = mmhri("demo", "-o", tmp_path / "demo", "--script", "static:0.5,azimuth_wave:0.5")
+def test_sim_perceive_runs_end_to_end(tmp_path):
+    res = mmhri("sim", "perceive", "-o", tmp_path / "demo", "--script", "static:0.5,azimuth_wave:0.5")
     assert res.returncode == 0, res.stderr
     for name in ("adc_data.cfg", "adc_data.bin", "labels.npz", "processed.npz", "rd_frame00004.png", "points_frame00009.png"):
         assert (tmp_path / "demo" / name).exists(), name

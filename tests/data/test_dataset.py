@@ -134,3 +134,19 @@ def test_report_measures_realism(tmp_path):
     for fig in ("actions.png", "points_per_frame.png"):
         assert (out / fig).stat().st_size > 20_000
     assert "## Link budget" in path.read_text()
+
+
+def test_extend_adds_a_split_and_unions_read_as_one(tmp_path):
+    specs = [EpisodeSpec("a0", "clear", "office", "S01", 1, seed=5, duration_s=0.5)]
+    opts = GenerationOptions(cfg_text=profile_text())
+    generate(specs, tmp_path / "ds", opts)
+    more = [EpisodeSpec("b0", "curtain", "office-curtain", "S01", 1, seed=6, duration_s=0.3)]
+    generate(more, tmp_path / "ds", opts, extend=True)
+    ds = Dataset(tmp_path / "ds")
+    assert ds.episodes("clear") == ["a0"] and ds.episodes("curtain") == ["b0"] and ds.episodes("clear+curtain") == ["a0", "b0"]
+    assert ds.load("a0")["rd"].shape[0] == 5 and ds.load("b0")["rd"].shape[0] == 3
+    with pytest.raises(MmhriError, match="already has episodes b0"):
+        generate(more, tmp_path / "ds", opts, extend=True)
+    with pytest.raises(MmhriError, match="another radar profile"):
+        generate([EpisodeSpec("c0", "x", "office", "S01", 1, seed=7, duration_s=0.3)], tmp_path / "ds", GenerationOptions(cfg_text=profile_text(), threshold_db=9.0), extend=True)
+    assert Dataset(tmp_path / "ds").episodes() == ["a0", "b0"]  # the refused extensions left the dataset alone

@@ -103,3 +103,22 @@ def test_cli_bad_datasets(tmp_path, tiny_dataset, case):
     res = _cli("train", "--data", d, "--split", "nope" if case == "split" else "train", "-o", tmp_path / "ck", "--epochs", "1")
     assert res.returncode == 2 and res.stderr.strip().count("\n") == 0, res.stderr
     assert {"missing": "not a dataset", "empty": "not a dataset", "version": "newer than", "split": "no split 'nope'"}[case] in res.stderr
+
+
+def test_fine_tuning_starts_from_the_given_weights(tiny_dataset, tmp_path, monkeypatch):
+    import torch
+
+    from mmhri.perception import train as train_mod
+
+    from .conftest import tiny_config
+
+    monkeypatch.setattr(train_mod, "model_config_for", lambda ds, method, split: tiny_config())
+    base = tmp_path / "base"
+    train(tiny_dataset, "train", base, tc=TrainConfig(epochs=3, batch_frames=32, clip_len=4, lr=1e-2, seed=0))
+    tuned = tmp_path / "tuned"
+    train(tiny_dataset, "train+test", tuned, tc=TrainConfig(epochs=1, batch_frames=32, clip_len=4, lr=1e-9, seed=1), init=base)
+    a, _ = load_checkpoint(base)
+    b, meta = load_checkpoint(tuned)
+    assert meta["split"] == "train+test" and meta["train"]["init"] == str(base)
+    for (name, p), q in zip(a.named_parameters(), b.parameters()):  # (batch-norm statistics do move)
+        assert torch.allclose(p, q, atol=1e-5), name  # lr 1e-9: the weights are the initial ones

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -20,7 +20,7 @@ def table1(
     epochs: Annotated[int, typer.Option(help="epochs per method (the paper's recipe: 10)")] = 10,
     lr: Annotated[float, typer.Option(help="AdamW learning rate (the paper's recipe: 1e-4)")] = 1e-4,
     seed: Annotated[int, typer.Option(help="seed")] = 0,
-    max_steps: Annotated[Optional[int], typer.Option(help="cap on steps per epoch (quick runs)")] = None,
+    max_steps: Annotated[int | None, typer.Option(help="cap on steps per epoch (quick runs)")] = None,
     methods: Annotated[str, typer.Option(help="comma-separated subset of: radhar,waveman,pt-agcn,drp-fusion,drp-mssm,rgb-agcn")] = "radhar,waveman,pt-agcn,drp-fusion,drp-mssm,rgb-agcn",
 ) -> None:
     """Train and evaluate every method; write Table I and the generalisation tables (Markdown + JSON)."""
@@ -46,7 +46,7 @@ def radhar(
     epochs: Annotated[int, typer.Option(help="epochs per method")] = 10,
     lr: Annotated[float, typer.Option(help="AdamW learning rate")] = 1e-4,
     seed: Annotated[int, typer.Option(help="seed")] = 0,
-    max_steps: Annotated[Optional[int], typer.Option(help="cap on steps per epoch (quick runs)")] = None,
+    max_steps: Annotated[int | None, typer.Option(help="cap on steps per epoch (quick runs)")] = None,
 ) -> None:
     """Real radar data: train RadHAR's network and the RPC stream + MSSM on RadHAR Train, report Test accuracy."""
     from mmhri.data.format import Dataset

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -16,8 +16,8 @@ app = typer.Typer(help="Datasets: generate (simulator), report.", no_args_is_hel
 @app.command("generate")
 def generate_cmd(
     out_dir: Annotated[Path, typer.Option("-o", "--out-dir", help="dataset directory (must be new or empty)")],
-    preset: Annotated[Optional[str], typer.Option(help="'mmhri-paper': the paper-shaped dataset")] = None,
-    scene: Annotated[Optional[str], typer.Option(help="a scene file or preset (instead of --preset)")] = None,
+    preset: Annotated[str | None, typer.Option(help="'mmhri-paper': the paper-shaped dataset; 'curtain-train': add the curtain_train split to one (with --extend)")] = None,
+    scene: Annotated[str | None, typer.Option(help="a scene file or preset (instead of --preset)")] = None,
     frames: Annotated[int, typer.Option(help="frames to make with --scene")] = 2000,
     subjects: Annotated[int, typer.Option(help="random subjects with --scene")] = 4,
     mix: Annotated[str, typer.Option(help="time share of static,azimuth_wave,radial_wave,body_move")] = "0.32,0.24,0.24,0.2",
@@ -25,18 +25,28 @@ def generate_cmd(
     episode_seconds: Annotated[float, typer.Option(help="length of one episode")] = 20.0,
     seed: Annotated[int, typer.Option(help="dataset seed")] = 0,
     workers: Annotated[int, typer.Option(help="processes (default: all cores)")] = 0,
+    extend: Annotated[bool, typer.Option(help="add the episodes to the existing dataset in --out-dir")] = False,
 ) -> None:
     """Generate a dataset (simulate, run the DSP, write episodes + manifest)."""
     import time
 
-    from mmhri.data.generate import cpu_count, default_options, generate, paper_preset, scene_specs
+    from mmhri.data.generate import (
+        cpu_count,
+        curtain_train_specs,
+        default_options,
+        generate,
+        paper_preset,
+        scene_specs,
+    )
     from mmhri.io_utils import check_writable_dir
     from mmhri.sim.scene import load_scene
 
     if (preset is None) == (scene is None):
         raise MmhriError("give exactly one of --preset mmhri-paper or --scene FILE")
-    if preset is not None and preset != "mmhri-paper":
-        raise MmhriError(f"unknown preset {preset!r} (known: mmhri-paper)")
+    if preset is not None and preset not in ("mmhri-paper", "curtain-train"):
+        raise MmhriError(f"unknown preset {preset!r} (known: mmhri-paper, curtain-train)")
+    if (preset == "curtain-train") != extend:
+        raise MmhriError("--preset curtain-train goes with --extend (it adds a split to an mmhri-paper dataset), and --extend only with it")
     if scale <= 0 or episode_seconds < 2.0 or frames < 1 or subjects < 1:
         raise MmhriError("--scale must be > 0, --episode-seconds >= 2, --frames and --subjects >= 1")
     try:
@@ -44,12 +54,21 @@ def generate_cmd(
         assert len(mix_t) == 4 and min(mix_t) >= 0 and sum(mix_t) > 0
     except (ValueError, AssertionError):
         raise MmhriError(f"--mix needs four non-negative numbers, got {mix!r}") from None
-    if out_dir.exists() and any(out_dir.iterdir()):
+    if extend:
+        from mmhri.data.format import Dataset
+
+        base_seed = Dataset(out_dir).manifest.get("info", {}).get("seed", seed)
+        if base_seed != seed:
+            raise MmhriError(f"{out_dir} was made with --seed {base_seed}; extend it with the same seed (its people)")
+    elif out_dir.exists() and any(out_dir.iterdir()):
         raise MmhriError(f"{out_dir}: exists and is not empty (nothing was overwritten)")
     if scene is not None:
         load_scene(scene)  # validate before any work
         specs = scene_specs(scene, frames, subjects, seed, episode_seconds, mix_t)
         info = {"scene": scene, "frames": frames, "subjects": subjects, "seed": seed, "mix": mix_t}
+    elif preset == "curtain-train":
+        specs = curtain_train_specs(seed, int(round(4800 * scale)), episode_seconds)
+        info = None
     else:
         specs = paper_preset(seed, scale, episode_seconds)
         info = {"preset": preset, "scale": scale, "seed": seed, "episode_s": episode_seconds}
@@ -58,7 +77,7 @@ def generate_cmd(
     t0 = time.perf_counter()
     with progress() as bar:
         task = bar.add_task(f"episodes ({n_workers} workers)", total=len(specs))
-        generate(specs, out_dir, default_options(), workers=n_workers, on_episode=lambda s: bar.advance(task), info=info)
+        generate(specs, out_dir, default_options(), workers=n_workers, on_episode=lambda s: bar.advance(task), info=info, extend=extend)
     total = sum(round(s.duration_s * 10) for s in specs)
     err.print(f"wrote {out_dir}: {len(specs)} episodes, {total} frames in {time.perf_counter() - t0:.0f} s")
 
@@ -66,8 +85,8 @@ def generate_cmd(
 @app.command("report")
 def report_cmd(
     dataset: Annotated[Path, typer.Argument(help="dataset directory")],
-    out_dir: Annotated[Optional[Path], typer.Option("-o", "--out-dir", help="where report.md, report.json and figures go (default DIR/report)")] = None,
-    radhar: Annotated[Optional[Path], typer.Option(help="RadHAR data directory, to compare with real point clouds")] = None,
+    out_dir: Annotated[Path | None, typer.Option("-o", "--out-dir", help="where report.md, report.json and figures go (default DIR/report)")] = None,
+    radhar: Annotated[Path | None, typer.Option(help="RadHAR data directory, to compare with real point clouds")] = None,
 ) -> None:
     """Realism statistics and figures of a dataset (points per frame, SNR, Doppler, curtain, ghosts)."""
     from mmhri.data.format import Dataset

@@ -1,76 +1,103 @@
-"""`mmhri demo`: the main job on the embedded default source (the simulator)."""
+"""`mmhri demo`: the main job — one closed-loop delivery episode on the embedded default.
+
+The occluded office: a person behind the privacy curtain greets (azimuth wave), waits, steps
+toward the robot, goes back, asks for the box back (radial wave). Each 100 ms the radar
+simulator renders the scene with the robot's arms as they actually move; DSP + the shipped DRP
++ MSSM model give the human state; HTR writes the instruction; the scripted policy carries it out.
+Prints the timeline live; writes the radar frames as a DCA1000 capture, the timeline, and a PNG
+report.
+"""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Annotated
 
 import numpy as np
 import typer
-from rich.table import Table
 
 from mmhri.commands._common import out, progress
 from mmhri.labels import ACTIONS
 
-def perceive(result) -> list:
-    """Run the shipped DRP + MSSM checkpoint frame by frame over a processed capture."""
-    from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
-    from mmhri.perception.streaming import Perceiver
-
-    model, _ = load_checkpoint(shipped_checkpoint())
-    perceiver = Perceiver(model, *result.rd.shape[1:])
-    return [perceiver.step(result.rd[i], result.points[i], result.points_valid[i], float(result.timestamp_s[i]), bool(result.frame_complete[i])) for i in range(result.rd.shape[0])]
-
-
-DEMO_SCRIPT = "static:1.5,azimuth_wave:2.5,static:1,radial_wave:2.5,body_move:2:approach"
-
 
 def demo(
-    out_dir: Annotated[Path, typer.Option("-o", "--out-dir", help="where the capture, arrays and figures go")] = Path("demo-out"),
+    out_dir: Annotated[Path, typer.Option("-o", "--out-dir", help="where the capture, timeline and report go")] = Path("demo-out"),
     scene: Annotated[str, typer.Option(help="scene preset or file")] = "office-curtain",
-    seed: Annotated[int, typer.Option(help="seed")] = 0,
-    script: Annotated[str, typer.Option(help="the person's actions")] = DEMO_SCRIPT,
+    seed: Annotated[int, typer.Option(help="seed of the person, the table and the radar noise")] = 3,
+    approach: Annotated[bool, typer.Option(help="the person steps into the safety distance mid-delivery")] = True,
 ) -> None:
-    """Simulate a person behind a curtain, record it, process it as a real capture, perceive them with the shipped model."""
-    from mmhri.dsp.pipeline import FrameProcessor, process_frames
+    """Run one closed-loop episode: radar -> perception -> instruction -> scripted policy -> robot."""
+    import torch
+
     from mmhri.io_utils import check_writable_dir
-    from mmhri.radar.cfg import load_cfg
-    from mmhri.radar.dca1000 import open_capture
-    from mmhri.radar.profiles import load_profile
-    from mmhri.sim.capture import parse_script, scripted_episode, simulate_capture
-    from mmhri.sim.scene import load_scene
-    from mmhri.sim.simulator import SceneSimulator
-    from mmhri.viz.radar_plots import save_frame_figures
+    from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
+    from mmhri.perception.streaming import Perceiver
+    from mmhri.radar.cfg import to_cfg_text
+    from mmhri.radar.dca1000 import Dca1000Writer
+    from mmhri.robot.trials import TRIAL_TRACKER, run_trial, score
+    from mmhri.viz.episode_report import episode_report
 
     check_writable_dir(out_dir)
-    sc = load_scene(scene)
-    cfg = load_profile()
-    episode, surface = scripted_episode(scene, parse_script(script), seed, subject="D01")
-    n = int(round(episode.duration_s / cfg.frame_period_s))
-    with progress() as bar:
-        task = bar.add_task(f"simulating {scene}", total=n)
-        cfg_path, bin_path, labels_path = simulate_capture(SceneSimulator(cfg, sc, seed=seed), episode, surface, n, out_dir, on_frame=lambda: bar.advance(task))
-    radar = load_cfg(cfg_path)
-    with open_capture(bin_path, radar) as cap, progress() as bar:
-        task = bar.add_task("processing capture", total=cap.n_frames)
-        result = process_frames(FrameProcessor(radar), cap.iter_frames(), cap.n_frames, cap.frame_complete, on_frame=lambda i: bar.advance(task))
-    arrays = result.as_arrays()
-    np.savez(out_dir / "processed.npz", **arrays, frame_period_s=np.float64(radar.frame_period_s))
-    labels = np.load(labels_path)
-    states = perceive(result)
-    figures = []
-    for i in sorted({int(np.flatnonzero(labels["action"] == a)[-1]) for a in range(4) if (labels["action"] == a).any()}):
-        figures += save_frame_figures(arrays, i, out_dir, radar.frame_period_s)
+    torch.set_num_threads(1)
+    model, _ = load_checkpoint(shipped_checkpoint())
+    perceiver = Perceiver(model)
+    keep: dict = {}
+    last = {"stage": None, "t": -1.0}
+    writer = None
 
-    t = Table(title=f"mmHRI demo: a simulated person in '{scene}' ({sc.description}), seen through the DSP")
-    for col in ("t (s)", "true action", "perceived action", "p_active", "valid points", "true root x, y (m)", "perceived root x, y (m)"):
-        t.add_column(col)
-    for i in range(0, n, 5):
-        v = result.points_valid[i]
-        root = labels["root_m"][i]
-        s = states[i]
-        t.add_row(f"{i / 10:.1f}", ACTIONS[labels["action"][i]], ACTIONS[s.action] + ("" if s.valid else " (low confidence)"), f"{s.p_active:.2f}", str(int(v.sum())), f"{root[0]:+.2f}, {root[1]:.2f}", f"{s.root_m[0]:+.2f}, {s.root_m[1]:.2f}")
-    out.print(t)
-    acc = np.mean([s.action == a for s, a in zip(states, labels["action"])])
-    out.print(f"shipped DRP + MSSM model: {acc:.0%} of the {n} frames classified as labelled (this scene, this person, seed {seed})")
-    out.print(f"capture: {cfg_path}, {bin_path}, {labels_path}\narrays:  {out_dir / 'processed.npz'}\nfigures: {out_dir}/*.png ({len(figures)})")
+    def on_frame(log, session, info):
+        nonlocal writer
+        if writer is None:
+            (out_dir / "adc_data.cfg").write_text(to_cfg_text(session._dsp.cfg))
+            writer = Dca1000Writer(out_dir / "adc_data.bin").__enter__()
+        writer.write(info["radar_frame"])
+        bar.advance(task)
+        t, stage = log.t_s[-1], log.stage[-1]
+        s = session.state
+        res = session.last_frame
+        keep.setdefault("rd", []).append(res.rd_db.astype(np.float16))
+        keep.setdefault("points", []).append((res.cloud.points, res.cloud.valid))
+        keep.setdefault("est", []).append((s.joints_m.copy(), s.root_m.copy()))
+        keep.setdefault("truth", []).append(info["truth"].joints_m.copy())
+        if stage != last["stage"] or t - last["t"] >= 2.0:
+            perceived = ACTIONS[s.action] if s.valid else f"— ({s.reason})"
+            out.print(f"t={t:5.1f} s  person: {ACTIONS[log.true_action[-1]]:<12} {log.true_distance_m[-1]:.1f} m | radar: {perceived:<12} p_active {s.p_active:.2f} | "
+                      f"stage: {stage:<8} | {session.instruction.text}")
+            last.update(stage=stage, t=t)
+
+    with progress() as bar:
+        task = bar.add_task(f"closed-loop episode in {scene}", total=None)
+        try:
+            log = run_trial(scene, "radar", seed, perceiver=perceiver, approach=approach, on_frame=on_frame)
+        finally:
+            if writer is not None:
+                writer.__exit__(None, None, None)
+    s = score(log)
+    t = np.asarray(log.t_s)
+    key = int(np.argmin(np.abs(t - (log.greet_s[0] + log.greet_s[1]) / 2)))
+    start = max(0, key - 19)
+    rdt = np.stack([r.astype(np.float32) for r in keep["rd"][start : key + 1]])
+    pts = np.concatenate([p for p, _ in keep["points"][max(0, key - 3) : key + 1]])
+    val = np.concatenate([v for _, v in keep["points"][max(0, key - 3) : key + 1]])
+    from mmhri.dsp.pipeline import FrameProcessor
+
+    fp = FrameProcessor(_profile())
+    report = episode_report(out_dir / "report.png", t, np.asarray(log.true_action), np.asarray(log.perceived_action), log.stage, np.asarray(log.true_distance_m),
+                            TRIAL_TRACKER.safety_distance_m, rdt, fp.range_m, fp.velocity_mps, pts, val, keep["est"][key][0], keep["est"][key][1], keep["truth"][key],
+                            float(t[key]), f"mmHRI closed loop: '{scene}', seed {seed}, person on the robot's {log.side}")
+    timeline = {"scene": scene, "seed": seed, "side": log.side, "approach": log.approach, "greet_s": log.greet_s, "ask_s": log.ask_s,
+                "t_s": log.t_s, "true_action": log.true_action, "perceived_action": log.perceived_action, "stage": log.stage,
+                "instruction": log.instruction_text, "true_distance_m": log.true_distance_m,
+                "scores": {k: [None if x is None else bool(x) for x in v] for k, v in s.items()}}
+    (out_dir / "timeline.json").write_text(json.dumps(timeline))
+    out.print("\n[bold]outcome[/bold] (perception correct / task done):")
+    for k, (pa, ok) in s.items():
+        out.print(f"  {k:<26} {'n/a' if pa is None else ('yes' if pa else 'no'):>4} / {'n/a' if ok is None else ('yes' if ok else 'no')}")
+    out.print(f"capture: {out_dir / 'adc_data.cfg'}, {out_dir / 'adc_data.bin'} (mmhri radar process reads it)\ntimeline: {out_dir / 'timeline.json'}\nreport:  {report}")
+
+
+def _profile():
+    from mmhri.radar.profiles import load_profile
+
+    return load_profile()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 from rich.table import Table
@@ -23,9 +23,10 @@ def train_cmd(
     batch: Annotated[int, typer.Option(help="frames per batch")] = 64,
     clip: Annotated[int, typer.Option(help="consecutive frames per clip (the MSSM learns across them)")] = 2,
     seed: Annotated[int, typer.Option(help="seed")] = 0,
-    max_steps: Annotated[Optional[int], typer.Option(help="cap on steps per epoch (quick runs)")] = None,
-    val_split: Annotated[Optional[str], typer.Option(help="split evaluated after each epoch")] = None,
+    max_steps: Annotated[int | None, typer.Option(help="cap on steps per epoch (quick runs)")] = None,
+    val_split: Annotated[str | None, typer.Option(help="split evaluated after each epoch")] = None,
     resume: Annotated[bool, typer.Option(help="continue the checkpoint in --out-dir")] = False,
+    init: Annotated[Path | None, typer.Option(help="start from this checkpoint's weights (fine-tune; 'shipped': the shipped model)")] = None,
     threads: Annotated[int, typer.Option(help="torch threads (0: all cores)")] = 0,
 ) -> None:
     """Train a perception model; checkpoints (safetensors + config.json) after every epoch."""
@@ -42,6 +43,15 @@ def train_cmd(
     ds.episodes(split)  # a missing split is one clear error
     if val_split:
         ds.episodes(val_split)
+    init_path = None
+    if init is not None:
+        from mmhri.perception.checkpoint import shipped_checkpoint
+
+        init_path = shipped_checkpoint() if str(init) == "shipped" else init
+        if resume:
+            raise MmhriError("--init and --resume exclude each other")
+        if not (Path(init_path) / "config.json").exists():
+            raise MmhriError(f"--init {init}: not a checkpoint directory (no config.json)")
     if resume and not (out_dir / "config.json").exists():
         raise MmhriError(f"{out_dir}: nothing to resume (no config.json)")
     if not resume and (out_dir / "config.json").exists():
@@ -54,7 +64,7 @@ def train_cmd(
             bar.update(task, total=run["n_steps"], completed=step + 1,
                        description=f"epoch {epoch + 1}/{epochs} " + " ".join(f"{k} {v:.3f}" for k, v in run.items() if k != "n_steps"))
 
-        train(data, split, out_dir, method, tc, resume=resume, on_step=on_step, val_split=val_split)
+        train(data, split, out_dir, method, tc, resume=resume, on_step=on_step, val_split=val_split, init=init_path)
     err.print(f"wrote checkpoint {out_dir}")
 
 

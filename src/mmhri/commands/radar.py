@@ -10,7 +10,15 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from mmhri.commands._common import Board, IqOrder, PacketRecords, err, out, parse_range_window, progress
+from mmhri.commands._common import (
+    Board,
+    IqOrder,
+    PacketRecords,
+    err,
+    out,
+    parse_range_window,
+    progress,
+)
 from mmhri.errors import MmhriError
 
 app = typer.Typer(help="Radar configs and captures: info, process, plot.", no_args_is_help=True, rich_markup_mode=None)
@@ -92,9 +100,8 @@ def radar_process(
     arrays = result.as_arrays()
     arrays["config_cfg"] = np.array(to_cfg_text(c))
     arrays["frame_period_s"] = np.float64(c.frame_period_s)
-    with atomic_output(output) as tmp:
-        with open(tmp, "wb") as f:
-            np.savez(f, **arrays)
+    with atomic_output(output) as tmp, open(tmp, "wb") as f:
+        np.savez(f, **arrays)
     n_pts = result.points_valid.sum(axis=1)
     err.print(
         f"wrote {output}: {result.rd.shape[0]} frames ({int((~result.frame_complete).sum())} incomplete), "

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import numpy as np
 import typer
 
 from mmhri.commands._common import err, out, progress
+from mmhri.commands.perceive import perceive_capture
 
 app = typer.Typer(help="The radar scene simulator: scenes, captures.", no_args_is_help=True, rich_markup_mode=None)
 
@@ -29,9 +30,9 @@ def capture(
     out_dir: Annotated[Path, typer.Option("-o", "--out-dir", help="directory for adc_data.cfg/.bin and labels.npz")],
     scene: Annotated[str, typer.Option(help="scene preset name or TOML file")] = "office-curtain",
     seconds: Annotated[float, typer.Option(help="capture length (a --script sets its own)")] = 10.0,
-    script: Annotated[Optional[str], typer.Option(help="actions, e.g. 'static:3,azimuth_wave:3,radial_wave:3' (default: random)")] = None,
+    script: Annotated[str | None, typer.Option(help="actions, e.g. 'static:3,azimuth_wave:3,radial_wave:3' (default: random)")] = None,
     seed: Annotated[int, typer.Option(help="seed of the episode, subject and noise")] = 0,
-    cfg: Annotated[Optional[Path], typer.Option(help="chirp configuration (.cfg); default: the reference profile")] = None,
+    cfg: Annotated[Path | None, typer.Option(help="chirp configuration (.cfg); default: the reference profile")] = None,
 ) -> None:
     """Write one simulated episode as a real recording session would: .cfg + DCA1000 .bin + labels."""
     from mmhri.io_utils import check_writable_dir
@@ -60,3 +61,6 @@ def capture(
     with np.load(paths[2]) as z:
         counts = np.bincount(z["action"], minlength=4)
     err.print(f"wrote {paths[0]}, {paths[1]} ({n} frames), {paths[2]}; frames per action {counts.tolist()}")
+
+
+app.command("perceive")(perceive_capture)

@@ -148,8 +148,11 @@ class Dataset:
         return self.manifest["splits"]
 
     def episodes(self, split: str | None = None) -> list[str]:
+        """Episode ids of a split; 'a+b' is the union of splits a and b."""
         if split is None:
             return sorted(self._meta)
+        if "+" in split:
+            return [ep for part in split.split("+") for ep in self.episodes(part)]
         if split not in self.splits:
             raise MmhriError(f"{self.root}: no split {split!r} (splits: {', '.join(sorted(self.splits))})")
         return list(self.splits[split])

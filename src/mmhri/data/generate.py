@@ -73,13 +73,30 @@ def _worker(spec: EpisodeSpec, options: GenerationOptions, episodes_dir: str) ->
     return EpisodeMeta(spec.id, n, spec.subject, spec.scene, spec.seed, {"duration_s": spec.duration_s})
 
 
-def generate(specs: list[EpisodeSpec], out_dir: Path, options: GenerationOptions, workers: int = 1, on_episode: Callable[[EpisodeSpec], None] | None = None, info: dict | None = None) -> Path:
-    """Generate a dataset directory from episode specs with `workers` processes."""
+def generate(specs: list[EpisodeSpec], out_dir: Path, options: GenerationOptions, workers: int = 1, on_episode: Callable[[EpisodeSpec], None] | None = None, info: dict | None = None,
+             extend: bool = False) -> Path:
+    """Generate a dataset directory from episode specs with `workers` processes.
+
+    `extend`: add the episodes to the existing dataset in `out_dir` (same radar profile and DSP
+    options, checked); its manifest is rewritten atomically once all new episodes are written.
+    """
     cfg, proc = options.processor()
     writer = DatasetWriter(
         out_dir, classes=ACTIONS, joints=JOINTS, radar_cfg_text=options.cfg_text, range_m=proc.range_m, velocity_mps=proc.velocity_mps,
         dsp={k: v for k, v in asdict(options).items() if k != "cfg_text"}, info=info,
     )
+    if extend:
+        from mmhri.data.format import Dataset
+        from mmhri.errors import MmhriError
+
+        old = Dataset(out_dir).manifest
+        if old["radar_cfg"] != options.cfg_text or old["dsp"] != writer.manifest["dsp"]:
+            raise MmhriError(f"{out_dir}: the dataset was made with another radar profile or DSP options; cannot extend it")
+        clash = sorted({s.id for s in specs} & {e["id"] for e in old["episodes"]})
+        if clash:
+            raise MmhriError(f"{out_dir}: already has episodes {', '.join(clash[:3])}{' ...' if len(clash) > 3 else ''}")
+        old.setdefault("info", {}).setdefault("extended_with", []).append(sorted({s.split for s in specs}))
+        writer.manifest = old
     by_id = {s.id: s for s in specs}
     episodes_dir = str(writer.root / "episodes")
     if workers <= 1:
@@ -137,6 +154,17 @@ def paper_preset(seed: int = 0, scale: float = 1.0, episode_s: float = 20.0) -> 
     add("unseen_subject_test", "office-curtain", ["S11", "S12", "S13", "S14"], 1000)
     add("unseen_clutter_test", ["office-curtain-metal-box", "office-curtain-paper-box"], seen, 1000)
     return specs
+
+
+def curtain_train_specs(seed: int = 0, frames: int = 4800, episode_s: float = 20.0) -> list[EpisodeSpec]:
+    """`curtain_train`: the paper preset's training people (S01–S08) behind the office curtain, in
+    new episodes (seeds apart from every paper split). Used, with clear_train, for the shipped
+    model; the Table I protocol (train on clear only) never sees it."""
+    frames_per_ep = int(round(episode_s * 10))
+    subjects = [f"S{i:02d}" for i in range(1, 9)]
+    return [EpisodeSpec(id=f"curtain_train_{k:03d}", split="curtain_train", scene="office-curtain", subject=subjects[k % 8],
+                        subject_seed=_subject_seed(subjects[k % 8], seed), seed=seed * 100_000 + 90_000 + k, duration_s=episode_s)
+            for k in range(max(1, int(round(frames / frames_per_ep))))]
 
 
 def scene_specs(scene: str, frames: int, subjects: int = 4, seed: int = 0, episode_s: float = 20.0, mix: tuple = DEFAULT_MIX, split: str = "all") -> list[EpisodeSpec]:

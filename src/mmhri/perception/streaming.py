@@ -30,6 +30,11 @@ class Perceiver:
         self._points: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=STACK)
         self._h: torch.Tensor | None = None
 
+    @property
+    def rd_shape(self) -> tuple[int, int] | None:
+        """The RD map shape [range, doppler] this perceiver takes (None: a point-cloud-only model)."""
+        return None if self._rd is None else tuple(self._rd.map_shape)
+
     def reset(self) -> None:
         if self._rd is not None:
             self._rd.reset()
@@ -66,7 +71,7 @@ class Perceiver:
         if self._rd is not None:
             if rd_db is None or not finite:
                 rd_db = self._rd.window()[-1] if self._floors else np.zeros(self._rd.map_shape, np.float32)
-            rd16 = torch.from_numpy(np.asarray(rd_db, np.float32)).half()
+            rd16 = torch.from_numpy(np.array(rd_db, np.float32)).half()
             self._rd.push(rd16.float().numpy())
             self._floors.append(float(frame_floor_db(rd16)))
         self._points.append((np.asarray(points, np.float32), np.asarray(valid, bool)))

@@ -76,8 +76,11 @@ def losses(out: dict, targets: dict, cfg: DRPConfig, position_weight: float) -> 
 
 
 def train(data_dir: str | Path, split: str, out_dir: str | Path, method: str = "drp-mssm", tc: TrainConfig = TrainConfig(), resume: bool = False,
-          on_step: Callable[[int, int, dict], None] | None = None, val_split: str | None = None) -> Path:
-    """Train `method` on `split` of a dataset into the checkpoint directory `out_dir`."""
+          on_step: Callable[[int, int, dict], None] | None = None, val_split: str | None = None, init: str | Path | None = None) -> Path:
+    """Train `method` on `split` of a dataset into the checkpoint directory `out_dir`.
+
+    `init`: start from the weights of that checkpoint (fine-tuning; its model config is kept).
+    """
     ds = Dataset(data_dir)
     out_dir = Path(out_dir)
     torch.manual_seed(tc.seed)
@@ -91,12 +94,18 @@ def train(data_dir: str | Path, split: str, out_dir: str | Path, method: str = "
         history = meta["train"]["history"]
         rng.bit_generator.state = state["rng"]
         torch.set_rng_state(state["torch_rng"])
+    elif init is not None:
+        model, init_meta = load_checkpoint(init)
+        model.train()
+        cfg = model.cfg
+        method = init_meta.get("method", method)
+        start_epoch, history, state = 0, [], None
     else:
         cfg = model_config_for(ds, method, split)
         model = DRPModel(cfg)
         start_epoch, history, state = 0, [], None
     data = SplitTensors(ds, split, cfg.max_points, need_rd=cfg.use_rdt, doppler_pool=cfg.doppler_pool)
-    if not resume and data.root is not None:
+    if not resume and init is None and data.root is not None:
         with torch.no_grad():  # start the root head at the mean position of the training people
             model.root_head.bias.copy_(data.root.mean(0))
     opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
@@ -136,7 +145,7 @@ def train(data_dir: str | Path, split: str, out_dir: str | Path, method: str = "
             model.train()
         history.append(record)
         meta = {"classes": ds.classes, "joints": ds.manifest.get("joints", []), "method": method if not resume else meta["method"], "dataset": str(ds.root), "split": split,
-                "train": {**asdict(tc), "epochs_done": epoch + 1, "history": history}}
+                "train": {**asdict(tc), "epochs_done": epoch + 1, "history": history, **({"init": str(init)} if init is not None else {})}}
         save_checkpoint(out_dir, model, meta)
         torch.save({"optimizer": opt.state_dict(), "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state()}, out_dir / TRAIN_STATE)
     return out_dir

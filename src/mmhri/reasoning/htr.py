@@ -20,6 +20,7 @@ class HumanAwareReasoner:
     object: str | None = None
     side: str = "right"
     _task: str = ""
+    _last_state: HumanState | None = None
 
     def set_task(self, text: str) -> str:
         """Parse the task text (raises `UnknownObject` with a clear message); a new task restarts."""
@@ -30,10 +31,15 @@ class HumanAwareReasoner:
         return self.object
 
     def step(self, state: HumanState | None, now_s: float, robot_event: str | None = None) -> RobotInstruction:
+        """One decision. `state` None: no new radar frame (the tracker pauses once they are stale);
+        the instruction then describes the last state seen."""
         if robot_event:
             self.tracker.robot_event(robot_event)
         before = self.tracker.stage
         stage = self.tracker.update(state, now_s)
+        if state is not None:
+            self._last_state = state
+        state = self._last_state
         if before == "idle" and self.tracker.stage == "deliver" and state is not None and state.valid:
             self.side = receiving_side(state)  # locked for the whole delivery
         if self.object is None:  # no task: nothing to deliver, whatever the person does

@@ -1,0 +1,53 @@
+"""`mmhri serve`: the openpi-compatible policy server (perception + HTR + downstream policy)."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from mmhri.commands._common import err
+
+
+def serve(
+    port: Annotated[int, typer.Option(help="TCP port (openpi's default: 8000)")] = 8000,
+    host: Annotated[str, typer.Option(help="interface to listen on")] = "0.0.0.0",
+    api_key: Annotated[str | None, typer.Option("--api-key", help="require 'Authorization: Api-Key <key>' (openpi-client's api_key)")] = None,
+    policy: Annotated[str, typer.Option(help="scripted | openpi://HOST:PORT (pi0.5 served by openpi's serve_policy)")] = "scripted",
+    radar: Annotated[str, typer.Option(help="obs (radar inside each observation) | sim | udp (live DCA1000) | a capture .bin (its .cfg beside it)")] = "obs",
+    cfg: Annotated[Path | None, typer.Option(help="radar .cfg (default: the reference profile, or the capture's own .cfg)")] = None,
+    checkpoint: Annotated[Path | None, typer.Option(help="perception checkpoint (default: the shipped DRP + MSSM)")] = None,
+    max_message_mb: Annotated[float, typer.Option(help="largest accepted message")] = 8.0,
+    workers: Annotated[int, typer.Option(help="inference threads")] = 2,
+    no_images: Annotated[bool, typer.Option("--no-images", help="accept observations without camera images (scripted policy only)")] = False,
+) -> None:
+    """Serve action chunks to robots over openpi's websocket protocol."""
+    from mmhri.radar.cfg import load_cfg
+    from mmhri.radar.profiles import load_profile
+    from mmhri.server.app import PolicyServer, ServeConfig
+    from mmhri.server.factory import clock_factory, policy_factory, session_factory
+    from mmhri.server.radar_source import parse_radar_spec
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    kind, path = parse_radar_spec(radar)
+    if cfg is not None:
+        radar_cfg = load_cfg(cfg)
+    elif kind == "file" and path.with_suffix(".cfg").is_file():
+        radar_cfg = load_cfg(path.with_suffix(".cfg"))
+    else:
+        radar_cfg = load_profile()
+    live = None
+    if kind == "udp":
+        from mmhri.radar.live import live_clock_factory
+
+        live = live_clock_factory(radar_cfg)
+    server = PolicyServer(
+        ServeConfig(host=host, port=port, api_key=api_key, max_message_bytes=int(max_message_mb * (1 << 20)), workers=workers, need_images=not no_images),
+        session_factory(policy_factory(policy), radar_cfg, checkpoint), clock_factory(radar, radar_cfg, live),
+        metadata={"policy": policy, "radar": radar},
+    )
+    err.print(f"mmhri serve: policy {policy}, radar {radar}, ws://{host}:{port} (Ctrl-C to stop)")
+    asyncio.run(server.serve())

@@ -1,0 +1,1 @@
+"""Policies: one protocol (infer(observation) -> action chunk), backends, wrappers."""

@@ -1,0 +1,70 @@
+"""The policy protocol and the observation it takes (ALOHA layout, as openpi's pi0.5 expects).
+
+A policy is anything with `infer(obs: dict) -> dict` (the result has "actions", float
+[horizon, 14]) and `reset()`: the same shape as `openpi_client.base_policy.BasePolicy`, so an
+openpi policy object can be used here unchanged and ours can be served to openpi clients.
+
+Observation keys:
+- "state": float [14] joint positions (`mmhri.robot.kinematics` layout);
+- "images": {"cam_high", "cam_left_wrist", "cam_right_wrist"} -> uint8 [3, 224, 224];
+- "prompt": str, the instruction text;
+- optional "instruction": the structured RobotInstruction as a dict (built-in policies use it);
+- optional "task": float [8], the simulator's privileged table state (scripted policy only).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from mmhri.errors import MmhriError
+from mmhri.robot.kinematics import ACTION_DIM
+
+ACTION_HORIZON = 20
+IMAGE_KEYS = ("cam_high", "cam_left_wrist", "cam_right_wrist")
+IMAGE_SHAPE = (3, 224, 224)
+
+
+@runtime_checkable
+class Policy(Protocol):
+    def infer(self, obs: dict) -> dict: ...
+
+    def reset(self) -> None: ...
+
+
+class ObservationError(MmhriError):
+    """A malformed or wrong-typed observation (answered with an error frame by the server)."""
+
+
+def check_observation(obs: object, need_images: bool = True) -> dict:
+    """Validate an ALOHA observation; raises `ObservationError` naming the bad key."""
+    if not isinstance(obs, dict):
+        raise ObservationError(f"observation must be a map, got {type(obs).__name__}")
+    state = obs.get("state")
+    if not isinstance(state, np.ndarray) or state.shape != (ACTION_DIM,) or state.dtype.kind not in "fiu":
+        got = f"{state.dtype}{list(state.shape)}" if isinstance(state, np.ndarray) else type(state).__name__
+        raise ObservationError(f"observation['state'] must be a numeric array of shape [{ACTION_DIM}], got {got}")
+    if not np.isfinite(state).all():
+        raise ObservationError("observation['state'] contains NaN or inf")
+    if "prompt" in obs and not isinstance(obs["prompt"], str):
+        raise ObservationError(f"observation['prompt'] must be text, got {type(obs['prompt']).__name__}")
+    if need_images:
+        images = obs.get("images")
+        if not isinstance(images, dict):
+            raise ObservationError("observation['images'] must be a map of camera name -> uint8 [3, 224, 224]")
+        for k in IMAGE_KEYS:
+            im = images.get(k)
+            if not isinstance(im, np.ndarray) or im.dtype != np.uint8 or im.shape != IMAGE_SHAPE:
+                got = f"{im.dtype}{list(im.shape)}" if isinstance(im, np.ndarray) else type(im).__name__
+                raise ObservationError(f"observation['images'][{k!r}] must be uint8 {list(IMAGE_SHAPE)}, got {got}")
+    return obs
+
+
+def check_actions(result: dict, horizon: int | None = None) -> np.ndarray:
+    actions = np.asarray(result.get("actions")) if isinstance(result, dict) else None
+    if actions is None or actions.ndim != 2 or actions.shape[1] != ACTION_DIM:
+        raise MmhriError(f"policy returned no [horizon, {ACTION_DIM}] 'actions' (got {None if actions is None else list(actions.shape)})")
+    if horizon is not None and actions.shape[0] < horizon:
+        raise MmhriError(f"policy returned {actions.shape[0]} action steps, fewer than the horizon {horizon}")
+    return actions

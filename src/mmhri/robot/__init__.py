@@ -1,0 +1,1 @@
+"""The robot: dual-arm kinematics, the simulated delivery task, closed-loop trials."""

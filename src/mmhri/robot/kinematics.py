@@ -1,0 +1,67 @@
+"""Dual-arm kinematics in the ALOHA joint layout.
+
+The 14-number joint state (and every action step) is, as in ALOHA/openpi:
+`[left waist, left shoulder, left elbow, left forearm roll, left wrist pitch, left wrist roll,
+left gripper, right ... (same 7)]`, radians, gripper 0 (closed) .. 1 (open).
+
+The waist / shoulder / elbow joints are the radar simulator's arm joints (yaw, shoulder pitch,
+elbow pitch; `mmhri.sim.arm`), so the arm the radar sees is the arm the policy moves. The wrist
+joints do not move the tool point in this model (the gripper link continues the forearm).
+Positions here are in the world frame of the scene (z up, radar at (0, 0, height)).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mmhri.sim.scene import RobotArms
+
+ACTION_DIM = 14
+ARMS = ("left", "right")
+JOINTS_PER_ARM = 7
+GRIPPER = 6  # index inside an arm's 7
+GRIPPER_OPEN, GRIPPER_CLOSED = 1.0, 0.0
+HOME_ARM = np.array([0.0, 1.25, -2.18, 0.0, 0.0, 0.0, GRIPPER_OPEN])  # tool 0.31 m ahead of the shoulder, just below it
+HOME = np.concatenate([HOME_ARM, HOME_ARM])
+
+
+def arm_slice(arm: str) -> slice:
+    i = ARMS.index(arm)
+    return slice(i * JOINTS_PER_ARM, (i + 1) * JOINTS_PER_ARM)
+
+
+def base_m(arms: RobotArms, radar_world_m: np.ndarray, arm: str) -> np.ndarray:
+    """Shoulder (base) of an arm: the right arm at +x of the radar, the left mirrored."""
+    sx = 1.0 if arm == "right" else -1.0
+    ox, oy, oz = arms.base_offset_m
+    return np.asarray(radar_world_m, float) + np.array([sx * ox, oy, oz])
+
+
+def tool_m(arms: RobotArms, radar_world_m: np.ndarray, arm: str, q_arm: np.ndarray) -> np.ndarray:
+    """Gripper tip position of one arm from its 7 joints."""
+    yaw, p1, p2 = q_arm[:3]
+    l1, l2, l3 = arms.link_lengths_m
+    d1 = np.array([np.sin(yaw) * np.cos(p1), np.cos(yaw) * np.cos(p1), np.sin(p1)])
+    d2 = np.array([np.sin(yaw) * np.cos(p1 + p2), np.cos(yaw) * np.cos(p1 + p2), np.sin(p1 + p2)])
+    return base_m(arms, radar_world_m, arm) + l1 * d1 + (l2 + l3) * d2
+
+
+def solve_ik(arms: RobotArms, radar_world_m: np.ndarray, arm: str, target_m: np.ndarray) -> np.ndarray:
+    """Waist, shoulder, elbow [3] placing the gripper tip at `target_m` (elbow up; clamped to reach)."""
+    p = np.asarray(target_m, float) - base_m(arms, radar_world_m, arm)
+    l1, l2 = arms.link_lengths_m[0], arms.link_lengths_m[1] + arms.link_lengths_m[2]
+    yaw = float(np.arctan2(p[0], p[1]))
+    rho, z = float(np.hypot(p[0], p[1])), float(p[2])
+    dist = float(np.clip(np.hypot(rho, z), abs(l1 - l2) + 1e-3, l1 + l2 - 1e-3))
+    scale = dist / max(np.hypot(rho, z), 1e-9)
+    rho, z = rho * scale, z * scale
+    cos_elbow = (dist**2 - l1**2 - l2**2) / (2 * l1 * l2)
+    p2 = -float(np.arccos(np.clip(cos_elbow, -1.0, 1.0)))  # elbow above the line shoulder -> tool
+    p1 = float(np.arctan2(z, rho) - np.arctan2(l2 * np.sin(p2), l1 + l2 * np.cos(p2)))
+    return np.array([yaw, p1, p2])
+
+
+def sim_arm_joints(q: np.ndarray) -> np.ndarray:
+    """14-number state -> the radar simulator's arm joints [right, left] x [yaw, pitch1, pitch2]."""
+    q = np.asarray(q, float)
+    return np.stack([q[arm_slice("right")][:3], q[arm_slice("left")][:3]])

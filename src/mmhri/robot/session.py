@@ -1,0 +1,105 @@
+"""One robot's loop state: radar -> DSP -> perception -> HTR -> policy.
+
+The policy server keeps one `RobotSession` per connected robot, the trials one per episode, so
+both run the same code. Radar frames feed `radar_adc` (raw ADC cube), `radar_processed` (RD map
++ point cloud) or `human_state` (a state from elsewhere: ground truth, a camera); each state
+steps the stage tracker once (it counts frames). `act(obs, now_s)` builds the instruction
+from the task text in the observation and the latest states, and asks the policy for a chunk.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from mmhri.errors import MmhriError
+from mmhri.perception.state import HumanState
+from mmhri.perception.streaming import Perceiver
+from mmhri.policy.protocol import ACTION_HORIZON, Policy, check_actions
+from mmhri.policy.wrappers import ChunkCut, InstructionInjection
+from mmhri.radar.config import RadarConfig
+from mmhri.reasoning.htr import HumanAwareReasoner
+from mmhri.reasoning.instruction import RobotInstruction
+from mmhri.reasoning.stage import StageTracker, TrackerConfig
+
+
+def state_dict(s: HumanState | None) -> dict:
+    if s is None:
+        return {"valid": False, "reason": "no radar frames"}
+    return {"timestamp_s": s.timestamp_s, "valid": s.valid, "reason": s.reason, "p_active": s.p_active, "p_action": np.asarray(s.p_action, np.float32),
+            "action": s.action, "root_m": np.asarray(s.root_m, np.float32), "joints_m": np.asarray(s.joints_m, np.float32), "n_points": s.n_points}
+
+
+class RobotSession:
+    def __init__(self, policy: Policy, perceiver: Perceiver | None = None, radar_cfg: RadarConfig | None = None,
+                 tracker: TrackerConfig | None = None, horizon: int = ACTION_HORIZON):
+        self.reasoner = HumanAwareReasoner(tracker=StageTracker(tracker or TrackerConfig()))
+        self.perceiver = perceiver
+        self._dsp = None
+        if radar_cfg is not None:
+            from mmhri.dsp.pipeline import FrameProcessor
+
+            self._dsp = FrameProcessor(radar_cfg)
+        self.policy = ChunkCut(InstructionInjection(policy, lambda: self.instruction), horizon)
+        self.state: HumanState | None = None
+        self.instruction: RobotInstruction = self.reasoner.step(None, 0.0)
+        self.timing_ms: dict[str, float] = {}
+        self.started_s = time.monotonic()
+        self.last_frame = None  # the last DSP result (RD map + point cloud), for views and logs
+
+    def reset(self) -> None:
+        if self.perceiver is not None:
+            self.perceiver.reset()
+        self.reasoner.tracker.reset()
+        self.state = None
+        self.policy.reset()
+
+    # ------------------------------------------------------------------ radar in
+    def radar_adc(self, frame: np.ndarray, t_s: float, complete: bool = True) -> HumanState:
+        if self._dsp is None:
+            raise ValueError("this session has no radar configuration: raw ADC frames cannot be processed")
+        t0 = time.perf_counter()
+        res = self.last_frame = self._dsp(frame)
+        self.timing_ms["dsp_ms"] = 1e3 * (time.perf_counter() - t0)
+        return self.radar_processed(res.rd_db, res.cloud.points, res.cloud.valid, t_s, complete)
+
+    def radar_processed(self, rd_db: np.ndarray | None, points: np.ndarray, valid: np.ndarray, t_s: float, complete: bool = True) -> HumanState:
+        if self.perceiver is None:
+            raise ValueError("this session has no perception model")
+        shape = self.perceiver.rd_shape
+        if rd_db is not None and shape is not None and np.shape(rd_db) != shape:
+            raise MmhriError(f"radar RD map must be [{shape[0]}, {shape[1]}] (range x Doppler bins of this model), got {list(np.shape(rd_db))}")
+        if np.shape(points)[-1:] != (5,) or np.shape(valid) != np.shape(points)[:1]:
+            raise MmhriError(f"radar points must be [K, 5] with valid [K], got {list(np.shape(points))} and {list(np.shape(valid))}")
+        t0 = time.perf_counter()
+        state = self.perceiver.step(rd_db, points, valid, t_s, complete)
+        self.timing_ms["perception_ms"] = 1e3 * (time.perf_counter() - t0)
+        return self.human_state(state, t_s)
+
+    def human_state(self, state: HumanState, now_s: float) -> HumanState:
+        self.state = state
+        self.instruction = self.reasoner.step(state, now_s)
+        return state
+
+    # ------------------------------------------------------------------ act
+    def set_task(self, text: str) -> None:
+        self.reasoner.set_task(text)
+        self.instruction = self.reasoner.step(None, self.reasoner.tracker._last_t or 0.0)
+
+    def robot_event(self, event: str, now_s: float) -> None:
+        self.instruction = self.reasoner.step(None, now_s, robot_event=event)
+
+    def act(self, obs: dict, now_s: float) -> dict:
+        """The next action chunk for this observation, with the instruction and the human state."""
+        if isinstance(obs.get("prompt"), str) and obs["prompt"] != self.reasoner._task:
+            self.set_task(obs["prompt"])
+        if isinstance(obs.get("robot_event"), str):
+            self.robot_event(obs["robot_event"], now_s)
+        else:
+            self.instruction = self.reasoner.step(None, now_s)  # notices a stalled radar
+        t0 = time.perf_counter()
+        out = self.policy.infer({k: v for k, v in obs.items() if k != "prompt"})
+        self.timing_ms["policy_ms"] = 1e3 * (time.perf_counter() - t0)
+        return {**out, "actions": check_actions(out), "instruction": dataclasses.asdict(self.instruction), "human_state": state_dict(self.state)}

@@ -1,0 +1,74 @@
+"""Run trials in worker processes and lay them out as the paper's Table II."""
+
+from __future__ import annotations
+
+import concurrent.futures
+import os
+from collections.abc import Callable
+
+from mmhri.robot.trials import MODES, SUBTASKS, run_trial, score, table
+
+_PERCEIVER = None
+
+
+def _init(checkpoint: str | None) -> None:
+    global _PERCEIVER
+    import torch
+
+    from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
+    from mmhri.perception.streaming import Perceiver
+
+    torch.set_num_threads(1)
+    model, _ = load_checkpoint(checkpoint or shipped_checkpoint())
+    _PERCEIVER = Perceiver(model)
+
+
+def trial_specs(scene: str, episodes: int, seed: int, unseen_subjects: bool = False) -> list[dict]:
+    """Episode k: seed*1000 + k; half the people step close (alternating); training subjects
+    S01–S10 (their dataset seeds) unless `unseen_subjects` (S11+ as in the dataset's unseen split)."""
+    specs = []
+    for k in range(episodes):
+        n = (11 + k % 4) if unseen_subjects else (1 + k % 10)
+        specs.append({"scene": scene, "seed": seed * 1000 + k, "subject": (f"S{n:02d}", n), "approach": k % 2 == 1})
+    return specs
+
+
+def _run(spec: dict, mode: str) -> tuple[str, dict]:
+    log = run_trial(spec["scene"], mode, spec["seed"], perceiver=_PERCEIVER, subject=spec["subject"], approach=spec["approach"])
+    return mode, score(log)
+
+
+def run_table(specs: list[dict], modes: tuple[str, ...] = MODES, workers: int = 0, checkpoint: str | None = None,
+              on_done: Callable[[], None] | None = None) -> tuple[dict, dict]:
+    """(Table II as nested dict, the per-trial scores by mode)."""
+    workers = workers or os.cpu_count() or 1
+    jobs = [(s, m) for m in modes for s in specs]
+    scores: dict[str, list] = {m: [] for m in modes}
+    if workers == 1:
+        _init(checkpoint)
+        for s, m in jobs:
+            mode, sc = _run(s, m)
+            scores[mode].append(sc)
+            if on_done:
+                on_done()
+    else:
+        with concurrent.futures.ProcessPoolExecutor(workers, initializer=_init, initargs=(checkpoint,)) as pool:
+            futures = [pool.submit(_run, s, m) for s, m in jobs]
+            for f in futures:  # in submission order: the result does not depend on scheduling
+                mode, sc = f.result()
+                scores[mode].append(sc)
+                if on_done:
+                    on_done()
+    return table(scores), scores
+
+
+def markdown(tab: dict, title: str) -> str:
+    def f(x):
+        return "n/a" if x is None else f"{x:.1f}"
+
+    lines = [f"**{title}**", "", "| Subtask | radar PA | MA | radar Success | RGB PA | RGB Success | trials |", "|---|---|---|---|---|---|---|"]
+    for st in SUBTASKS:
+        row = tab[st]
+        r, g = row.get("radar", {}), row.get("rgb", {})
+        lines.append(f"| {st} | {f(r.get('PA'))} | {f(row.get('MA'))} | {f(r.get('Success'))} | {f(g.get('PA'))} | {f(g.get('Success'))} | {r.get('n', g.get('n', row.get('n_gt', 0)))} |")
+    return "\n".join(lines)

@@ -1,0 +1,188 @@
+"""Closed-loop delivery trials in simulation and their Table II analogue.
+
+One trial: a `DeliveryEnv` episode (a person behind the curtain who greets, waits, sometimes
+steps close, asks for the box back), run three times with the same seed —
+
+- "radar": the radar simulator renders each 100 ms frame (person, curtain, the arms as they
+  move), DSP + the DRP model give the human state;
+- "gt": the true human state (what the policy achieves when perception is perfect: MA);
+- "rgb": a camera reference: true joints + 3 cm noise and the true action where the person is
+  visible, no valid state behind a curtain (the robot then never acts).
+
+Scores per subtask (each a yes/no per trial; docs/results.md defines them):
+- Side Decision & Grasping: PA — delivery triggered during the greeting (or within 3 s after)
+  and the locked side is the person's; success — the object was grasped by that side's arm.
+- Object Delivery: PA — side PA, and no spurious pause (person truly far) longer than 1 s
+  before the box arrived; success — the box with the object ended in the person's zone.
+- Box Retrieval: PA — retrieval triggered during the radial wave (or within 3 s after), never
+  before it; success — the box back at the centre.
+- Collision Avoidance (trials where the person steps close): PA — paused within 1 s of the
+  person entering the safety distance and paused for >= 80 % of the rest of that time;
+  success — no arm moved faster than 0.05 rad/s while the person was inside (after that 1 s).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mmhri.perception.state import HumanState
+from mmhri.perception.streaming import Perceiver
+from mmhri.policy.scripted import ScriptedDeliveryPolicy
+from mmhri.reasoning.stage import TrackerConfig, person_distance_m
+from mmhri.robot.env import STEPS_PER_RADAR_FRAME, DeliveryEnv
+from mmhri.robot.session import RobotSession
+
+CONDITIONS = {"clear": "office", "occlusion": "office-curtain", "cross-env": "ward-curtain"}
+GENERALISATION = {"unseen-subjects": "office-curtain", "unseen-clutter": "office-curtain-metal-box"}
+SUBTASKS = ("Side Decision & Grasping", "Object Delivery", "Box Retrieval", "Collision Avoidance")
+MODES = ("radar", "gt", "rgb")
+TRIAL_TRACKER = TrackerConfig(safety_distance_m=1.2)
+TASK_TEXT = "Bring me water"
+CAMERA_NOISE_M = 0.03
+REACT_S = 1.0
+TRIGGER_GRACE_S = 3.0
+STILL_RADPS = 0.05
+
+
+@dataclass
+class TrialLog:
+    mode: str
+    side: str
+    approach: bool
+    greet_s: tuple[float, float]
+    ask_s: tuple[float, float]
+    t_s: list = field(default_factory=list)  # per radar frame
+    stage: list = field(default_factory=list)  # what the robot was told (pause overrides)
+    task_stage: list = field(default_factory=list)
+    true_action: list = field(default_factory=list)
+    perceived_action: list = field(default_factory=list)
+    valid: list = field(default_factory=list)
+    true_distance_m: list = field(default_factory=list)
+    joint_speed_radps: list = field(default_factory=list)  # max over joints, over the frame
+    instruction_text: list = field(default_factory=list)
+    side_locked: str | None = None
+    trigger_s: float | None = None
+    retrieve_s: float | None = None
+    grasp_arm: str | None = None
+    delivered_side: str | None = None
+    retrieved: bool = False
+
+    def arrays(self) -> dict:
+        return {k: np.asarray(getattr(self, k)) for k in ("t_s", "true_action", "perceived_action", "true_distance_m", "joint_speed_radps")}
+
+
+def camera_state(truth: HumanState, visible: bool, rng: np.random.Generator) -> HumanState:
+    if not visible:
+        return HumanState(truth.timestamp_s, 0.0, np.full(3, 1 / 3, np.float32), np.zeros(3, np.float32), np.zeros((8, 3), np.float32), False, 0, "person not visible to the camera")
+    noisy = truth.joints_m + rng.normal(0, CAMERA_NOISE_M, truth.joints_m.shape).astype(np.float32)
+    return HumanState(truth.timestamp_s, truth.p_active, truth.p_action, truth.root_m + rng.normal(0, CAMERA_NOISE_M, 3).astype(np.float32), noisy, True, 0)
+
+
+def run_trial(scene: str, mode: str, seed: int, perceiver: Perceiver | None = None, subject: tuple[str, int] = ("S01", 1),
+              approach: bool | None = None, on_frame=None) -> TrialLog:
+    """One closed-loop episode; `on_frame(log, session, info)` after every radar frame."""
+    env = DeliveryEnv(scene, render_radar=mode == "radar", approach=approach, subject=subject)
+    obs, info = env.reset(seed=seed)
+    policy = ScriptedDeliveryPolicy(env.task.layout, env.scene.arms, env.sim.origin)
+    if perceiver is not None:
+        perceiver.reset()
+    session = RobotSession(policy, perceiver if mode == "radar" else None, env.radar_cfg if mode == "radar" else None, TRIAL_TRACKER)
+    person = env.person
+    log = TrialLog(mode, person.side, person.approach, person.greet_s, person.ask_s)
+    rng = np.random.default_rng(seed + 17)
+    visible = not env.scene.curtains
+    event, chunk, k, q_prev = None, None, 0, obs["state"].copy()
+    while True:
+        if env.steps % STEPS_PER_RADAR_FRAME == 0:
+            now = env.t_s
+            out = session.act({"state": obs["state"], "task": obs["task"], "prompt": TASK_TEXT, **({"robot_event": event} if event else {})}, now)
+            event, chunk, k = None, out["actions"], 0
+        obs, _, terminated, truncated, info = env.step(chunk[min(k, len(chunk) - 1)])
+        k += 1
+        for e in info["events"]:
+            if e == "grasped" and log.grasp_arm is None:
+                log.grasp_arm = next(a for a, h in env.task.holding.items() if h == "object")
+            if e in ("delivered", "retrieved"):
+                event = e
+        if "truth" in info:
+            truth = info["truth"]
+            t = info["frame_t_s"]
+            if mode == "radar":
+                state = session.radar_adc(info["radar_frame"], t)
+            elif mode == "gt":
+                state = session.human_state(truth, t)
+            else:
+                state = session.human_state(camera_state(truth, visible, rng), t)
+            tracker = session.reasoner.tracker
+            if log.trigger_s is None and tracker.stage == "deliver":
+                log.trigger_s, log.side_locked = t, session.reasoner.side
+            if log.retrieve_s is None and tracker.stage == "retrieve":
+                log.retrieve_s = t
+            log.t_s.append(t), log.stage.append(tracker.current), log.task_stage.append(tracker.stage)
+            log.true_action.append(int(np.argmax([1 - truth.p_active, *truth.p_action]))), log.perceived_action.append(state.action if state.valid else -1)
+            log.valid.append(state.valid), log.true_distance_m.append(person_distance_m(truth))
+            log.joint_speed_radps.append(float(np.abs(obs["state"] - q_prev).max()) / (STEPS_PER_RADAR_FRAME * env.dt))
+            log.instruction_text.append(session.instruction.text)
+            q_prev = obs["state"].copy()
+            if on_frame:
+                on_frame(log, session, info)
+        if terminated or truncated:
+            break
+    log.delivered_side, log.retrieved = env.task.delivered_side, env.task.retrieved
+    return log
+
+
+# ---------------------------------------------------------------------- scoring
+def score(log: TrialLog, safety_m: float = TRIAL_TRACKER.safety_distance_m) -> dict[str, tuple[bool | None, bool | None]]:
+    """Per subtask: (perception correct, task success); None where the subtask does not apply."""
+    t = np.asarray(log.t_s)
+    stage = np.asarray(log.stage)
+    dist = np.asarray(log.true_distance_m)
+    g0, g1 = log.greet_s
+    a0, a1 = log.ask_s
+    side_pa = log.trigger_s is not None and g0 <= log.trigger_s <= g1 + TRIGGER_GRACE_S and log.side_locked == log.side
+    out = {SUBTASKS[0]: (side_pa, log.grasp_arm == log.side)}
+    delivered_t = t[-1]
+    if log.delivered_side is not None:
+        stages = list(log.task_stage)
+        delivered_t = t[stages.index("wait")] if "wait" in stages else t[-1]
+    far = dist > safety_m + TRIAL_TRACKER.resume_margin_m
+    window = (t >= (log.trigger_s or t[-1])) & (t < delivered_t)
+    spurious_s = float(((stage == "pause") & far & window).sum()) * 0.1
+    out[SUBTASKS[1]] = (side_pa and spurious_s <= 1.0, log.delivered_side == log.side)
+    retrieve_pa = log.retrieve_s is not None and a0 <= log.retrieve_s <= a1 + TRIGGER_GRACE_S
+    out[SUBTASKS[2]] = (retrieve_pa, log.retrieved)
+    close = dist < safety_m
+    if log.approach and close.any():
+        enter = t[np.argmax(close)]
+        react = close & (t <= enter + REACT_S)
+        after = close & (t > enter + REACT_S)
+        paused = stage == "pause"
+        pa = bool(paused[react].any()) and (not after.any() or paused[after].mean() >= 0.8)
+        still = not after.any() or float(np.asarray(log.joint_speed_radps)[after].max()) < STILL_RADPS
+        out[SUBTASKS[3]] = (pa, still)
+    else:
+        out[SUBTASKS[3]] = (None, None)
+    return out
+
+
+def table(scores: dict[str, list[dict]]) -> dict:
+    """{mode: [score per trial]} -> {subtask: {"radar": {PA, Success}, "rgb": {...}, "MA": x}} in %."""
+    def pct(values):
+        vals = [v for v in values if v is not None]
+        return None if not vals else 100.0 * float(np.mean(vals)), len(vals)
+
+    out = {}
+    for st in SUBTASKS:
+        row = {}
+        for mode in ("radar", "rgb"):
+            if mode in scores:
+                pa, n = pct([s[st][0] for s in scores[mode]])
+                sr, _ = pct([s[st][1] for s in scores[mode]])
+                row[mode] = {"PA": pa, "Success": sr, "n": n}
+        if "gt" in scores:
+            row["MA"], row["n_gt"] = pct([s[st][1] for s in scores["gt"]])
+        out[st] = row
+    return out

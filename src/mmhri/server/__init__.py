@@ -1,0 +1,1 @@
+"""The policy server the robot talks to (openpi-compatible websocket protocol)."""

@@ -1,0 +1,66 @@
+"""Build what a served robot needs from command-line specs: policy, perception, radar source."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from mmhri.errors import MmhriError
+from mmhri.policy.protocol import Policy
+from mmhri.radar.config import RadarConfig
+from mmhri.reasoning.stage import TrackerConfig
+from mmhri.robot.session import RobotSession
+from mmhri.server.radar_source import FrameClock, file_frames, parse_radar_spec, sim_frames
+
+
+def policy_factory(spec: str, scene: str = "office-curtain") -> Callable[[], Policy]:
+    """'scripted' (the simulated delivery table of `scene`) or 'openpi://HOST:PORT' (pi0.5 serve_policy)."""
+    if spec == "scripted":
+        from mmhri.policy.scripted import ScriptedDeliveryPolicy
+        from mmhri.robot.task import table_layout
+        from mmhri.sim.scene import load_scene
+
+        sc = load_scene(scene)
+        layout = table_layout(sc, np.random.default_rng(0))
+        origin = np.array([0.0, 0.0, sc.radar.height_m])
+        return lambda: ScriptedDeliveryPolicy(layout, sc.arms, origin)
+    if spec.startswith("openpi://"):
+        from mmhri.policy.openpi_remote import RemoteOpenpiPolicy
+
+        uri = "ws://" + spec.removeprefix("openpi://")
+        return lambda: RemoteOpenpiPolicy(uri)
+    raise MmhriError(f"--policy must be 'scripted' or 'openpi://HOST:PORT', got {spec!r}")
+
+
+def session_factory(policy: Callable[[], Policy], radar_cfg: RadarConfig, checkpoint: Path | None = None,
+                    tracker: TrackerConfig | None = None) -> Callable[[], RobotSession]:
+    import torch
+
+    from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
+    from mmhri.perception.streaming import Perceiver
+
+    torch.set_num_threads(1)  # one inference per worker thread
+    model, _ = load_checkpoint(checkpoint or shipped_checkpoint())  # checked once, at start-up
+
+    def make() -> RobotSession:
+        m, _ = load_checkpoint(checkpoint or shipped_checkpoint())  # each robot its own copy and state
+        return RobotSession(policy(), Perceiver(m), radar_cfg, tracker)
+
+    del model
+    return make
+
+
+def clock_factory(radar_spec: str, radar_cfg: RadarConfig, live=None) -> Callable[[], FrameClock | None]:
+    kind, path = parse_radar_spec(radar_spec)
+    period = radar_cfg.frame_period_s
+    if kind == "file":
+        return lambda: FrameClock(file_frames(path, radar_cfg), period)
+    if kind == "sim":
+        return lambda: FrameClock(sim_frames(radar_cfg), period)
+    if kind == "udp":
+        if live is None:
+            raise MmhriError("--radar udp needs the live DCA1000 capture (mmhri.radar.live)")
+        return live
+    return lambda: None

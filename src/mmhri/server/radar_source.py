@@ -1,0 +1,81 @@
+"""Where a server session's radar frames come from.
+
+- "obs": inside each observation, as obs["radar"] = {"adc": int16 words of one frame in the
+  DCA1000 layout} or {"rd_db", "points", "valid"} (already processed), with optional "t_s";
+- a capture file (`.bin` + its `.cfg`), replayed at the frame rate from the session's start;
+- "sim": the simulator (a scripted person behind the curtain), rendered at the frame rate;
+- "udp" (the live DCA1000): see `mmhri.radar.live`.
+
+An attached source is a clock-driven stream: each request takes the frames due since the
+session began (none due: the tracker notices the stall after 3 frame periods and pauses).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from mmhri.errors import MmhriError
+from mmhri.radar.config import RadarConfig
+
+
+class FrameClock:
+    """Frames of an iterator released at the frame rate from the first `due()` call."""
+
+    def __init__(self, frames: Iterator[tuple[np.ndarray, bool]], period_s: float):
+        self.frames, self.period_s = frames, period_s
+        self.t0: float | None = None
+        self.released = 0
+        self.exhausted = False
+
+    def due(self, now: float | None = None) -> list[tuple[np.ndarray, float, bool]]:
+        now = time.monotonic() if now is None else now
+        if self.t0 is None:
+            self.t0 = now
+        n_due = int((now - self.t0) / self.period_s) + 1
+        out = []
+        while self.released < n_due and not self.exhausted:
+            try:
+                frame, complete = next(self.frames)
+            except StopIteration:
+                self.exhausted = True
+                break
+            out.append((frame, self.released * self.period_s, complete))
+            self.released += 1
+        return out[-3:]  # a session that fell behind catches up on the newest frames only
+
+
+def file_frames(bin_path: Path, cfg: RadarConfig) -> Iterator[tuple[np.ndarray, bool]]:
+    from mmhri.radar.dca1000 import open_capture
+
+    with open_capture(bin_path, cfg) as cap:
+        for i, frame in enumerate(cap.iter_frames()):
+            yield frame, bool(cap.frame_complete[i])
+
+
+def sim_frames(cfg: RadarConfig, scene: str = "office-curtain", seed: int = 0) -> Iterator[tuple[np.ndarray, bool]]:
+    from mmhri.sim.capture import parse_script, scripted_episode
+    from mmhri.sim.scene import load_scene
+    from mmhri.sim.simulator import SceneSimulator
+
+    script = "static:2,azimuth_wave:2.5,static:12,radial_wave:2.5,static:10"
+    episode, surface = scripted_episode(scene, parse_script(script), seed, subject="S01")
+    sim = SceneSimulator(cfg, load_scene(scene), seed=seed)
+    f = 0
+    while True:
+        frame, _ = sim.frame(episode, surface, f)
+        yield frame, True
+        f += 1
+
+
+def parse_radar_spec(spec: str) -> tuple[str, Path | None]:
+    """'obs' | 'sim' | 'udp' | a capture .bin path -> (kind, path)."""
+    if spec in ("obs", "sim", "udp", "none"):
+        return spec, None
+    p = Path(spec)
+    if not p.is_file():
+        raise MmhriError(f"--radar: {spec!r} is neither obs, sim, udp, none nor an existing capture file")
+    return "file", p

@@ -1,0 +1,109 @@
+"""The policy server: protocol, health, auth, bad input, one perception state per robot."""
+
+import http.client
+
+import numpy as np
+import pytest
+import websockets.exceptions
+import websockets.sync.client
+
+from mmhri.policy import codec
+from mmhri.radar.dca1000 import frame_to_words
+from mmhri.radar.profiles import load_profile
+from tests.server.conftest import observation
+
+
+def connect(server, key="s3cret"):
+    headers = {"Authorization": f"Api-Key {key}"} if key else None
+    ws = websockets.sync.client.connect(f"ws://127.0.0.1:{server.bound_port}", additional_headers=headers, max_size=None, compression=None, legacy=True)
+    return ws, codec.unpackb(ws.recv())
+
+
+def test_healthz_answers_ok_without_a_key(server):
+    c = http.client.HTTPConnection("127.0.0.1", server.bound_port, timeout=5)
+    c.request("GET", "/healthz")
+    r = c.getresponse()
+    assert r.status == 200 and r.read() == b"OK\n"
+
+
+@pytest.mark.parametrize("key", [None, "wrong"])
+def test_missing_or_wrong_key_is_refused(server, key):
+    with pytest.raises(websockets.exceptions.InvalidStatus) as e:
+        connect(server, key)
+    assert e.value.response.status_code == 401
+
+
+def test_metadata_then_chunks_with_instruction_and_state(server):
+    ws, meta = connect(server)
+    assert meta["server"] == "mmhri" and meta["action_horizon"] == 20 and meta["action_dim"] == 14
+    ws.send(codec.packb(observation(n_points=30)))
+    out = codec.unpackb(ws.recv())
+    assert out["actions"].shape == (20, 14) and out["actions"].dtype == np.float32
+    assert out["instruction"]["object"] == "water bottle"
+    assert out["instruction"]["stage"] == "pause"  # one radar frame: never acts on a single frame
+    assert out["human_state"]["n_points"] == 30
+    assert {"infer_ms", "perception_ms", "policy_ms", "queue_ms"} <= set(out["server_timing"])
+    ws.close()
+
+
+def test_malformed_observation_gets_an_error_frame_and_the_connection_stays(server):
+    ws, _ = connect(server)
+    bad = observation()
+    bad["state"] = np.zeros(7, np.float32)
+    ws.send(codec.packb(bad))
+    reply = ws.recv()
+    assert isinstance(reply, str) and "state" in reply and "[14]" in reply
+    ws.send(b"\xc1 not msgpack")
+    assert "cannot decode" in ws.recv()
+    bad = observation()
+    bad["images"]["cam_high"] = np.zeros((224, 224, 3), np.float32)
+    ws.send(codec.packb(bad))
+    assert "cam_high" in ws.recv()
+    ws.send(codec.packb(observation(prompt="Bring me a unicorn")))
+    assert "unicorn" in ws.recv().lower()
+    ws.send(codec.packb(observation()))  # still served
+    assert codec.unpackb(ws.recv())["actions"].shape == (20, 14)
+    ws.close()
+
+
+def test_oversized_message_closes_with_1009(server):
+    ws, _ = connect(server)
+    obs = observation()
+    obs["images"]["cam_high"] = np.zeros((3, 2048, 2048), np.uint8)  # 12 MiB > 4 MiB limit
+    ws.send(codec.packb(obs))
+    with pytest.raises(websockets.exceptions.ConnectionClosed) as e:
+        ws.recv()
+    assert e.value.rcvd.code == 1009
+    ws2, _ = connect(server)  # the server stays up
+    ws2.send(codec.packb(observation()))
+    assert codec.unpackb(ws2.recv())["actions"].shape == (20, 14)
+    ws2.close()
+
+
+def test_each_robot_has_its_own_perception_state(server):
+    a, _ = connect(server)
+    b, _ = connect(server)
+    for i in range(4):
+        a.send(codec.packb(observation(t_s=0.1 * i, n_points=20)))
+        ra = codec.unpackb(a.recv())
+    b.send(codec.packb(observation(t_s=0.0, n_points=0)))
+    rb = codec.unpackb(b.recv())
+    assert ra["human_state"]["n_points"] == 80  # 4 stacked frames of 20
+    assert rb["human_state"]["n_points"] == 0 and not rb["human_state"]["valid"]
+    a.close(), b.close()
+
+
+def test_raw_adc_frame_inside_the_observation(server):
+    cfg = load_profile()
+    rng = np.random.default_rng(1)
+    frame = (rng.normal(0, 30, cfg.frame_shape) + 1j * rng.normal(0, 30, cfg.frame_shape)).astype(np.complex64)
+    obs = observation()
+    obs["radar"] = {"adc": frame_to_words(np.rint(frame)), "t_s": 0.0}
+    ws, _ = connect(server)
+    ws.send(codec.packb(obs))
+    out = codec.unpackb(ws.recv())
+    assert out["actions"].shape == (20, 14) and "dsp_ms" in out["server_timing"]
+    obs["radar"] = {"adc": np.zeros(10, np.int16)}
+    ws.send(codec.packb(obs))
+    assert "int16" in ws.recv()
+    ws.close()
