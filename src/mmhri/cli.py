@@ -7,7 +7,7 @@ import warnings
 
 import typer
 
-from mmhri.commands import bench, data, demo, perception, radar, serve, sim, trials
+from mmhri.commands import bench, data, demo, live, perception, radar, serve, sim, trials
 from mmhri.errors import MmhriError
 
 app = typer.Typer(help="mmHRI: radar-based human-robot interaction.", no_args_is_help=True, pretty_exceptions_enable=False, rich_markup_mode=None)
@@ -20,6 +20,7 @@ app.command("train")(perception.train_cmd)
 app.command("evaluate")(perception.evaluate_cmd)
 app.command("serve")(serve.serve)
 app.command("trials")(trials.trials)
+app.command("live")(live.live)
 
 
 def main() -> None:

@@ -143,3 +143,50 @@ def load_processed(path: Path) -> dict:
     return arrays
 
 
+
+
+@app.command("emulate")
+def radar_emulate(
+    cfg: Annotated[Path | None, typer.Option(help="radar .cfg (default: the reference profile)")] = None,
+    source: Annotated[str, typer.Option(help="'sim' (the simulator, a person behind the curtain) or a capture .bin to replay")] = "sim",
+    fps: Annotated[float | None, typer.Option(help="frame rate (default: the config's)")] = None,
+    loss: Annotated[float, typer.Option(help="probability of dropping each packet")] = 0.0,
+    reorder: Annotated[float, typer.Option(help="probability of swapping a packet with the next")] = 0.0,
+    fpga_ip: Annotated[str, typer.Option(help="address the emulated board listens on")] = "127.0.0.2",
+    config_port: Annotated[int, typer.Option(help="the board's config port")] = 4096,
+    host_ip: Annotated[str, typer.Option(help="host the data goes to")] = "127.0.0.1",
+    data_port: Annotated[int, typer.Option(help="host data port")] = 4098,
+    loops: Annotated[int, typer.Option(help="replay a capture this many times (0: forever)")] = 0,
+    seed: Annotated[int, typer.Option(help="seed of loss/reordering and of the simulated person")] = 0,
+) -> None:
+    """Emulate a DCA1000: answer its config commands, stream frames as real UDP packets on START_RECORD."""
+    import signal
+    import threading
+
+    from mmhri.radar.cfg import load_cfg
+    from mmhri.radar.emulator import Dca1000Emulator, frames_from_capture, frames_from_simulator
+    from mmhri.radar.profiles import load_profile
+
+    radar = load_cfg(cfg) if cfg else load_profile()
+    if not 0 <= loss < 1 or not 0 <= reorder < 1:
+        raise MmhriError("--loss and --reorder are probabilities in [0, 1)")
+    if source == "sim":
+        frames = frames_from_simulator(radar, seed=seed)
+    elif Path(source).is_file():
+        frames = frames_from_capture(Path(source), radar, loops)
+    else:
+        raise MmhriError(f"--source must be 'sim' or an existing capture file, got {source!r}")
+    period = 1.0 / fps if fps else radar.frame_period_s
+    try:
+        emu = Dca1000Emulator(frames, period, fpga_ip, config_port, host_ip, data_port, loss, reorder, seed).start()
+    except OSError as e:
+        raise MmhriError(f"cannot listen on {fpga_ip}:{config_port} ({e.strerror})") from None
+    done = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: done.set())
+    err.print(f"DCA1000 emulator on {fpga_ip}:{config_port}, data to {host_ip}:{data_port}, {1 / period:g} frames/s (Ctrl-C to stop)")
+    while not done.wait(1.0):
+        if emu.finished.is_set():
+            break
+    emu.close()
+    err.print(f"sent {emu.sent_frames} frames, {emu.sent_packets} packets ({emu.dropped_packets} dropped on purpose); commands: {', '.join(emu.commands) or 'none'}")

@@ -23,6 +23,10 @@ def serve(
     max_message_mb: Annotated[float, typer.Option(help="largest accepted message")] = 8.0,
     workers: Annotated[int, typer.Option(help="inference threads")] = 2,
     no_images: Annotated[bool, typer.Option("--no-images", help="accept observations without camera images (scripted policy only)")] = False,
+    host_ip: Annotated[str, typer.Option(help="with --radar udp: this host's address on the DCA1000 link")] = "192.168.33.30",
+    fpga_ip: Annotated[str, typer.Option(help="with --radar udp: the DCA1000's address")] = "192.168.33.180",
+    data_port: Annotated[int, typer.Option(help="with --radar udp: data port")] = 4098,
+    config_port: Annotated[int, typer.Option(help="with --radar udp: config port (host and board)")] = 4096,
 ) -> None:
     """Serve action chunks to robots over openpi's websocket protocol."""
     from mmhri.radar.cfg import load_cfg
@@ -41,9 +45,10 @@ def serve(
         radar_cfg = load_profile()
     live = None
     if kind == "udp":
-        from mmhri.radar.live import live_clock_factory
+        from mmhri.live.feed import LiveFeed, live_clock_factory
+        from mmhri.live.sources import UdpSource
 
-        live = live_clock_factory(radar_cfg)
+        live = live_clock_factory(LiveFeed(radar_cfg, UdpSource(radar_cfg, host_ip, fpga_ip, data_port, config_port, config_port)))
     server = PolicyServer(
         ServeConfig(host=host, port=port, api_key=api_key, max_message_bytes=int(max_message_mb * (1 << 20)), workers=workers, need_images=not no_images),
         session_factory(policy_factory(policy), radar_cfg, checkpoint), clock_factory(radar, radar_cfg, live),

@@ -324,8 +324,15 @@ class Dca1000Writer:
 
     def write(self, frame: np.ndarray) -> None:
         """Append one frame, complex [loops, tx, rx, samples] (rounded to int16)."""
-        frame_to_words(frame, self.lanes, self.iq_order).astype("<i2").tofile(self._f)
+        self.write_words(frame_to_words(frame, self.lanes, self.iq_order))
+
+    def write_words(self, words: np.ndarray) -> None:
+        """Append one frame already in the file's int16 layout (e.g. as received from the board)."""
+        np.asarray(words).astype("<i2", copy=False).tofile(self._f)
         self.n_frames += 1
+
+    def flush(self) -> None:
+        self._f.flush()
 
     def close(self) -> None:
         self._f.close()

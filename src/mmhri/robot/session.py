@@ -33,7 +33,7 @@ def state_dict(s: HumanState | None) -> dict:
 
 
 class RobotSession:
-    def __init__(self, policy: Policy, perceiver: Perceiver | None = None, radar_cfg: RadarConfig | None = None,
+    def __init__(self, policy: Policy | None, perceiver: Perceiver | None = None, radar_cfg: RadarConfig | None = None,
                  tracker: TrackerConfig | None = None, horizon: int = ACTION_HORIZON):
         self.reasoner = HumanAwareReasoner(tracker=StageTracker(tracker or TrackerConfig()))
         self.perceiver = perceiver
@@ -42,7 +42,7 @@ class RobotSession:
             from mmhri.dsp.pipeline import FrameProcessor
 
             self._dsp = FrameProcessor(radar_cfg)
-        self.policy = ChunkCut(InstructionInjection(policy, lambda: self.instruction), horizon)
+        self.policy = ChunkCut(InstructionInjection(policy, lambda: self.instruction), horizon) if policy is not None else None
         self.state: HumanState | None = None
         self.instruction: RobotInstruction = self.reasoner.step(None, 0.0)
         self.timing_ms: dict[str, float] = {}
@@ -54,7 +54,8 @@ class RobotSession:
             self.perceiver.reset()
         self.reasoner.tracker.reset()
         self.state = None
-        self.policy.reset()
+        if self.policy is not None:
+            self.policy.reset()
 
     # ------------------------------------------------------------------ radar in
     def radar_adc(self, frame: np.ndarray, t_s: float, complete: bool = True) -> HumanState:
@@ -93,6 +94,8 @@ class RobotSession:
 
     def act(self, obs: dict, now_s: float) -> dict:
         """The next action chunk for this observation, with the instruction and the human state."""
+        if self.policy is None:
+            raise ValueError("this session has no policy (perception and reasoning only)")
         if isinstance(obs.get("prompt"), str) and obs["prompt"] != self.reasoner._task:
             self.set_task(obs["prompt"])
         if isinstance(obs.get("robot_event"), str):

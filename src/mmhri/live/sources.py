@@ -1,0 +1,128 @@
+"""Frame sources of the live loop, all handing over `ReceivedFrame`s at the radar's frame rate.
+
+- `UdpSource`: a DCA1000 (or `mmhri radar emulate`): config commands, then the UDP stream;
+- `FileSource`: a capture replayed in real time;
+- `SimSource`: the simulator rendering a scripted person in real time.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+
+from mmhri.radar.config import RadarConfig
+from mmhri.radar.udp_capture import Dca1000Client, ReceivedFrame, UdpFrameReceiver
+
+
+def frame_bytes(cfg: RadarConfig) -> int:
+    return 4 * int(np.prod(cfg.frame_shape))  # complex int16: 4 bytes a sample
+
+
+class UdpSource:
+    def __init__(self, cfg: RadarConfig, host_ip: str, fpga_ip: str, data_port: int, config_port: int, fpga_config_port: int,
+                 record: Path | None = None, setup: bool = True, lanes: int = 2):
+        self.cfg = cfg
+        self.receiver = UdpFrameReceiver(frame_bytes(cfg), host_ip, data_port, record=record).start()
+        self.client = Dca1000Client(fpga_ip, host_ip, config_port, fpga_config_port) if setup else None
+        self.version = None
+        if self.client is not None:
+            try:
+                self.version = self.client.setup(lanes)
+                self.client.start_record()
+            except Exception:
+                self.close()
+                raise
+        self.records_packets = record is not None
+
+    @property
+    def stats(self) -> dict:
+        return self.receiver.stats.as_dict()
+
+    @property
+    def last_packet_s(self) -> float | None:
+        return self.receiver.last_packet_s
+
+    def get(self, timeout_s: float) -> ReceivedFrame | None:
+        return self.receiver.get(timeout_s)
+
+    def close(self) -> list[ReceivedFrame]:
+        """Stop the board, stop receiving; returns the frames still in flight (flushed)."""
+        if self.client is not None:
+            try:
+                self.client.stop_record()
+            except Exception:  # noqa: BLE001 - the board may already be gone; what was received matters
+                pass
+            self.client.close()
+            self.client = None
+        self.receiver.stop(flush=True)
+        rest = []
+        while (f := self.receiver.get(0)) is not None:
+            rest.append(f)
+        return rest
+
+
+class _PacedSource:
+    """Frames of an iterator handed over at the frame rate by a background thread."""
+
+    records_packets = False
+
+    def __init__(self, cfg: RadarConfig, frames: Iterator[tuple[np.ndarray, bool]]):
+        import queue
+
+        self.cfg, self._frames = cfg, frames
+        self._q: queue.Queue = queue.Queue(8)
+        self._stop = threading.Event()
+        self._th = threading.Thread(target=self._run, daemon=True)
+        self._th.start()
+        self.version = None
+
+    @property
+    def stats(self) -> dict:
+        return {}
+
+    def _run(self) -> None:
+        from mmhri.radar.dca1000 import frame_to_words
+
+        t_next = time.monotonic()
+        for i, (frame, complete) in enumerate(self._frames):
+            if self._stop.is_set():
+                return
+            delay = t_next - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            now = time.monotonic()
+            self._q.put(ReceivedFrame(i, frame_to_words(np.rint(frame)), complete, 0, now, now))
+            t_next += self.cfg.frame_period_s
+
+    def get(self, timeout_s: float) -> ReceivedFrame | None:
+        import queue
+
+        try:
+            return self._q.get(timeout=timeout_s)
+        except queue.Empty:
+            return None
+
+    def close(self) -> list[ReceivedFrame]:
+        self._stop.set()
+        rest = []
+        while (f := self.get(0)) is not None:
+            rest.append(f)
+        return rest
+
+
+class FileSource(_PacedSource):
+    def __init__(self, cfg: RadarConfig, bin_path: Path):
+        from mmhri.server.radar_source import file_frames
+
+        super().__init__(cfg, file_frames(bin_path, cfg))
+
+
+class SimSource(_PacedSource):
+    def __init__(self, cfg: RadarConfig, scene: str = "office-curtain", seed: int = 0):
+        from mmhri.server.radar_source import sim_frames
+
+        super().__init__(cfg, sim_frames(cfg, scene, seed))

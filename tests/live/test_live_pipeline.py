@@ -1,0 +1,115 @@
+"""The live loop end to end on loopback: emulator -> capture -> DSP -> perception -> HTR, stall, recording, view."""
+
+import json
+import shutil
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from mmhri.live.pipeline import LivePipeline, warm_up
+from mmhri.live.recorder import Recorder
+from mmhri.live.sources import UdpSource
+from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
+from mmhri.perception.streaming import Perceiver
+from mmhri.radar.dca1000 import frame_to_words
+from mmhri.radar.emulator import Dca1000Emulator
+from mmhri.radar.profiles import load_profile
+from mmhri.robot.session import RobotSession
+from mmhri.sim.capture import parse_script, scripted_episode
+from mmhri.sim.scene import load_scene
+from mmhri.sim.simulator import SceneSimulator
+
+CFG = load_profile()
+
+
+@pytest.fixture(scope="module")
+def sim_frames():
+    episode, surface = scripted_episode("office-curtain", parse_script("static:1.2"), 0, subject="S01")
+    sim = SceneSimulator(CFG, load_scene("office-curtain"), seed=0)
+    return [frame_to_words(f).tobytes() for f, _ in sim.run(episode, surface, 12)]
+
+
+def run_live(frames, tmp_path, loss=0.0, record=True, view=None):
+    import torch
+
+    torch.set_num_threads(1)  # as `mmhri live` runs: one inference thread, the receiver beside it
+    (tmp_path / "rec").mkdir(exist_ok=True)
+    model, _ = load_checkpoint(shipped_checkpoint())
+    session = RobotSession(None, Perceiver(model), CFG)
+    warm_up(session, CFG)
+    rx_port = _free_port()
+    emu = Dca1000Emulator(iter(frames), CFG.frame_period_s, host_data_port=rx_port, loss=loss, seed=1).start()
+    src = UdpSource(CFG, "127.0.0.1", "127.0.0.1", rx_port, 0, emu.config_address[1], record=tmp_path / "rec" / "adc_data.bin" if record else None)
+    recorder = Recorder(tmp_path / "rec", CFG, "udp", packets_recorded_by_receiver=True) if record else None
+    stalls, reports = [], []
+    pipe = LivePipeline(CFG, src, session, "Bring me water", recorder, view, on_frame=reports.append)
+    pipe.on_stall = lambda s: (stalls.append(s), pipe.stop())  # the sender ran out of frames
+    t0 = time.monotonic()
+    summary = pipe.run(max_seconds=CFG.frame_period_s * len(frames) + 20)
+    emu.close()
+    return summary, reports, stalls, session, src, time.monotonic() - t0
+
+
+def _free_port():
+    import socket
+
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+@pytest.fixture(scope="module")
+def tmp_module(tmp_path_factory):
+    (tmp_path_factory.getbasetemp() / "live").mkdir(exist_ok=True)
+    return tmp_path_factory.getbasetemp() / "live"
+
+
+def test_live_loop_processes_every_frame_then_reports_the_stall_and_pauses(sim_frames, tmp_module):
+    summary, reports, stalls, session, src, _ = run_live(sim_frames, tmp_module)
+    assert summary.frames == len(sim_frames) and summary.incomplete == 0 and src.stats["lost_packets"] == 0
+    assert [r.index for r in reports] == list(range(len(sim_frames)))
+    assert all(r.state.n_points > 0 for r in reports[3:])
+    assert summary.stalls == 1 and len(stalls) == 1
+    assert summary.stall_report_ms[0] < 1e3 * CFG.frame_period_s  # reported within a frame period of the missed frame
+    assert session.instruction.stage == "pause" and "radar stalled" in session.instruction.text
+    assert {"total", "dsp", "perception", "reassembly"} <= set(summary.percentiles())
+
+
+def test_recording_reads_back_through_radar_process(sim_frames, tmp_module):
+    rec = tmp_module / "rec"
+    meta = json.loads((rec / "capture.json").read_text())
+    assert meta["layout"] == "packet records" and [f["index"] for f in meta["frames"]] == list(range(len(sim_frames)))
+    assert all(f["complete"] for f in meta["frames"]) and meta["stats"]["packets"] > 0
+    out = tmp_module / "processed.npz"
+    res = subprocess.run([sys.executable, "-m", "mmhri.cli", "radar", "process", str(rec / "adc_data.cfg"), str(rec / "adc_data.bin"), "-o", str(out)], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    with np.load(out) as z:
+        assert z["rd"].shape[0] == len(sim_frames) and z["frame_complete"].all()
+
+
+def test_five_percent_loss_keeps_running_and_flags_frames(sim_frames, tmp_path):
+    summary, reports, _, _, src, _ = run_live(sim_frames, tmp_path, loss=0.05, record=False)
+    assert summary.frames == len(sim_frames) and [r.index for r in reports] == list(range(len(sim_frames)))
+    assert summary.incomplete == len(sim_frames)  # ~1080 packets a frame: every frame loses some
+    assert all(not r.state.valid and "incomplete" in r.state.reason for r in reports)
+    assert src.stats["lost_packets"] > 0
+
+
+def test_rerun_view_is_written_and_readable(sim_frames, tmp_path):
+    pytest.importorskip("rerun")
+    from mmhri.live.view import RerunView
+
+    rrd = tmp_path / "live.rrd"
+    summary, *_ = run_live(sim_frames[:6], tmp_path, record=False, view=RerunView(rrd))
+    assert summary.frames == 6 and rrd.stat().st_size > 10_000
+    cli = shutil.which("rerun") or str(__import__("pathlib").Path(sys.executable).with_name("rerun"))
+    env = {"RERUN_ANALYTICS": "false", "PATH": "/usr/bin:/bin"}
+    assert subprocess.run([cli, "rrd", "verify", str(rrd)], capture_output=True, env=env).returncode == 0
+    printed = subprocess.run([cli, "rrd", "print", str(rrd)], capture_output=True, text=True, env=env).stdout
+    for entity in ("/radar/rd_map", "/radar/range_time", "/radar/doppler_time", "/scene/points", "/scene/skeleton", "/scene/root", "/state/p/azimuth_wave"):
+        assert entity in printed, entity
