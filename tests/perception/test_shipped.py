@@ -11,25 +11,26 @@ from mmhri.radar.profiles import load_profile
 from mmhri.sim.scene import load_scene
 from mmhri.sim.simulator import SceneSimulator
 
-ACC_FLOOR = 0.50  # stated floor (measured 0.60 on this episode) for the shipped model on fresh clear-visibility episodes
+ACC_FLOOR = {"office": 0.85, "office-curtain": 0.75}  # stated floors; measured 0.98 and 0.91 with the shipped model (fine-tuned on clear + curtain)
 FRESH_SEED = 987_654  # the paper preset's seeds are preset_seed * 100000 + index < 100
 
 
-@pytest.fixture(scope="module")
-def fresh_run():
+@pytest.fixture(scope="module", params=["office", "office-curtain"])
+def fresh_run(request):
+    scene = request.param
     cfg = load_profile()
     proc = FrameProcessor(cfg)
     model, meta = load_checkpoint(shipped_checkpoint())
     true, pred, valid = [], [], []
     for k in range(1):
-        spec = EpisodeSpec(f"fresh{k}", "fresh", "office", f"S0{k + 1}", FRESH_SEED + 10 + k, seed=FRESH_SEED + k, duration_s=10.0)
+        spec = EpisodeSpec(f"fresh{k}", "fresh", scene, f"S0{k + 1}", FRESH_SEED + 10 + k, seed=FRESH_SEED + k, duration_s=10.0)
         episode, surface = build_episode(spec)
         perceiver = Perceiver(model, *proc.rd.shape)
-        for i, (frame, lab) in enumerate(SceneSimulator(cfg, load_scene("office"), seed=FRESH_SEED + k).run(episode, surface, 100)):
+        for i, (frame, lab) in enumerate(SceneSimulator(cfg, load_scene(scene), seed=FRESH_SEED + k).run(episode, surface, 100)):
             res = proc(frame)
             s = perceiver.step(res.rd_db, res.cloud.points, res.cloud.valid, i * 0.1)
             true.append(lab.action), pred.append(s.action), valid.append(s.valid)
-    return np.array(true), np.array(pred), np.array(valid), meta
+    return np.array(true), np.array(pred), np.array(valid), meta, scene
 
 
 def test_shipped_checkpoint_loads_and_is_small():
@@ -41,7 +42,8 @@ def test_shipped_checkpoint_loads_and_is_small():
 
 
 def test_shipped_checkpoint_accuracy_on_fresh_episodes(fresh_run):
-    true, pred, valid, meta = fresh_run
+    true, pred, valid, meta, scene = fresh_run
     acc = float((true == pred).mean())
-    assert acc >= ACC_FLOOR, f"accuracy {acc:.3f} below the stated floor {ACC_FLOOR}"
+    print(f"shipped model on a fresh {scene} episode: ACC {acc:.3f}")
+    assert acc >= ACC_FLOOR[scene], f"accuracy {acc:.3f} below the stated floor {ACC_FLOOR[scene]} in {scene}"
     assert valid.mean() > 0.8

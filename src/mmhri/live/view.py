@@ -26,7 +26,12 @@ def _to_u8(img: np.ndarray) -> np.ndarray:
 
 class RerunView:
     def __init__(self, rrd_path: Path | None = None, spawn: bool = False, application_id: str = "mmhri_live"):
-        import rerun as rr
+        try:
+            import rerun as rr
+        except ImportError:
+            from mmhri.errors import MmhriError
+
+            raise MmhriError("the live view needs rerun: pip install 'mmhri[viz]' (or rerun-sdk)") from None
 
         self.rr = rr
         self.rec = rr.RecordingStream(application_id)
