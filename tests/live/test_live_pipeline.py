@@ -113,3 +113,32 @@ def test_rerun_view_is_written_and_readable(sim_frames, tmp_path):
     printed = subprocess.run([cli, "rrd", "print", str(rrd)], capture_output=True, text=True, env=env).stdout
     for entity in ("/radar/rd_map", "/radar/range_time", "/radar/doppler_time", "/scene/points", "/scene/skeleton", "/scene/root", "/state/p/azimuth_wave"):
         assert entity in printed, entity
+
+
+def test_policy_server_takes_its_radar_from_the_live_stream(sim_frames):
+    import asyncio
+    import threading
+
+    import websockets.sync.client
+
+    from mmhri.live.feed import LiveFeed, live_clock_factory
+    from mmhri.policy import codec
+    from mmhri.server.app import PolicyServer, ServeConfig
+    from mmhri.server.factory import policy_factory, session_factory
+
+    port = _free_port()
+    emu = Dca1000Emulator(iter(sim_frames * 3), CFG.frame_period_s, host_data_port=port).start()
+    feed = LiveFeed(CFG, UdpSource(CFG, "127.0.0.1", "127.0.0.1", port, 0, emu.config_address[1]))
+    srv = PolicyServer(ServeConfig(host="127.0.0.1", port=0, need_images=False), session_factory(policy_factory("scripted"), CFG), live_clock_factory(feed))
+    threading.Thread(target=lambda: asyncio.run(srv.serve()), daemon=True).start()
+    assert srv.ready.wait(30)
+    ws = websockets.sync.client.connect(f"ws://127.0.0.1:{srv.bound_port}", max_size=None, legacy=True)
+    ws.recv()
+    points = []
+    for _ in range(8):
+        time.sleep(0.2)
+        ws.send(codec.packb({"state": np.zeros(14, np.float32), "prompt": "Bring me water"}))
+        points.append(codec.unpackb(ws.recv())["human_state"].get("n_points", 0))
+    ws.close()
+    srv.stop(), feed.close(), emu.close()
+    assert max(points) > 0 and points[-1] > 0  # the live frames reached the robot's perception
