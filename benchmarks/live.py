@@ -123,7 +123,10 @@ def main() -> None:
                 break
         res["sweep"][label] = {"rows": rows, "max_lossless_fps": best}
     a, b = (res["sweep"][k]["max_lossless_fps"] for k in res["sweep"])
-    print(f"highest lossless frame rate: {a:g} frames/s with mmHRI's buffer vs {b:g} with the default buffer (ratio {a / max(b, 1e-9):.1f}x)")
+    if b > 0:
+        print(f"highest lossless frame rate: {a:g} frames/s with mmHRI's buffer vs {b:g} with the default buffer (ratio {a / b:.1f}x)")
+    else:
+        print(f"highest lossless frame rate: {a:g} frames/s with mmHRI's buffer; the default buffer loses packets already at the lowest rate of the sweep")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(res, f, indent=1)

@@ -63,9 +63,12 @@ def start_bare() -> int:
 
     async def handler(ws):
         await ws.send(codec.packb({}))
-        async for msg in ws:
-            codec.unpackb(msg)
-            await ws.send(reply)
+        try:
+            async for msg in ws:
+                codec.unpackb(msg)
+                await ws.send(reply)
+        except websockets.ConnectionClosed:  # openpi-client leaves without a close frame
+            pass
 
     async def main():
         async with websockets.asyncio.server.serve(handler, "127.0.0.1", 0, compression=None, max_size=None) as s:

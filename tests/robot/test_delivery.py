@@ -101,10 +101,13 @@ def test_scores_follow_their_definitions():
     dist = [2.5] * 100 + [1.0] * 40 + [2.5] * 160
     stage = ["idle"] * 105 + ["pause"] * 35 + ["idle"] * 160
     speed = [0.3] * 110 + [0.0] * 30 + [0.3] * 160
-    ok = synthetic_log(true_distance_m=dist, stage=stage, joint_speed_radps=speed)
+    busy = ["deliver"] * 300
+    ok = synthetic_log(true_distance_m=dist, stage=stage, joint_speed_radps=speed, task_stage=busy)
     assert score(ok)[SUBTASKS[3]] == (True, True)
-    late = synthetic_log(true_distance_m=dist, stage=["idle"] * 125 + ["pause"] * 15 + ["idle"] * 160)
+    late = synthetic_log(true_distance_m=dist, stage=["idle"] * 125 + ["pause"] * 15 + ["idle"] * 160, task_stage=busy)
     assert score(late)[SUBTASKS[3]] == (False, False)
+    idle = synthetic_log(true_distance_m=dist, stage=["idle"] * 300, joint_speed_radps=[0.0] * 300)
+    assert score(idle)[SUBTASKS[3]] == (None, None)  # nothing would have moved: does not count
     tab = table({"radar": [score(good), score(early)], "gt": [score(good)]})
     assert tab[SUBTASKS[0]]["radar"]["PA"] == 50.0 and tab[SUBTASKS[0]]["MA"] == 100.0
     assert tab[SUBTASKS[3]]["radar"]["PA"] is None  # no trial stepped close

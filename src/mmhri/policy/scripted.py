@@ -23,7 +23,7 @@ from mmhri.robot.kinematics import GRIPPER, GRIPPER_CLOSED, GRIPPER_OPEN, arm_sl
 from mmhri.robot.task import OBJECT_HEIGHT_M, TableLayout
 from mmhri.sim.scene import RobotArms
 
-TOOL_SPEED_MPS = 0.35
+TOOL_SPEED_MPS = 0.2  # a cautious speed beside people
 CONTROL_DT_S = 0.02
 AT_M = 0.012  # a waypoint is reached within this
 HOVER_M = 0.12

@@ -20,7 +20,7 @@ from mmhri.sim.scene import Scene
 STATIC, AZIMUTH, RADIAL, MOVE = (ACTIONS.index(a) for a in ("static", "azimuth_wave", "radial_wave", "body_move"))
 GREET_S = 2.5
 ASK_S = 2.5
-DELIVERY_WAIT_S = 13.0  # the robot's delivery takes about 8–10 s
+DELIVERY_WAIT_S = 13.0  # the robot's delivery takes about 6–7 s (longer when it pauses)
 RETRIEVAL_WAIT_S = 9.0
 APPROACH_STOP_M = 0.9  # how close an approaching person comes (root, horizontal)
 CLOSE_HOLD_S = 2.0
@@ -54,7 +54,7 @@ def trial_person(scene: Scene, rng: np.random.Generator, subject_name: str, subj
     if approach:
         d0 = float(np.hypot(*start))
         walk_s = max(1.0, (d0 - APPROACH_STOP_M) / subject.walk_speed_mps)
-        before = float(rng.uniform(1.5, 3.0))  # mid-delivery
+        before = float(rng.uniform(0.2, 0.8))  # right after the greeting: inside while the robot delivers
         segs += [Segment(STATIC, before), Segment(MOVE, walk_s, move="approach"), Segment(STATIC, CLOSE_HOLD_S), Segment(MOVE, walk_s, move="leave")]
         wait = max(DELIVERY_WAIT_S - before, 4.0)
     segs += [Segment(STATIC, wait), Segment(RADIAL, ASK_S), Segment(STATIC, RETRIEVAL_WAIT_S)]

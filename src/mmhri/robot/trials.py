@@ -16,9 +16,10 @@ Scores per subtask (each a yes/no per trial; docs/results.md defines them):
   before the box arrived; success — the box with the object ended in the person's zone.
 - Box Retrieval: PA — retrieval triggered during the radial wave (or within 3 s after), never
   before it; success — the box back at the centre.
-- Collision Avoidance (trials where the person steps close): PA — paused within 1 s of the
-  person entering the safety distance and paused for >= 80 % of the rest of that time;
-  success — no arm moved faster than 0.05 rad/s while the person was inside (after that 1 s).
+- Collision Avoidance (trials where the person steps inside the safety distance while the robot
+  has work to do — task stage deliver or retrieve): PA — paused within 1 s of that moment and
+  paused for >= 80 % of the rest of it; success — no arm moved faster than 0.05 rad/s then
+  (after that 1 s). Trials where nothing would have moved do not count.
 """
 
 from __future__ import annotations
@@ -154,11 +155,14 @@ def score(log: TrialLog, safety_m: float = TRIAL_TRACKER.safety_distance_m) -> d
     out[SUBTASKS[1]] = (side_pa and spurious_s <= 1.0, log.delivered_side == log.side)
     retrieve_pa = log.retrieve_s is not None and a0 <= log.retrieve_s <= a1 + TRIGGER_GRACE_S
     out[SUBTASKS[2]] = (retrieve_pa, log.retrieved)
-    close = dist < safety_m
-    if log.approach and close.any():
-        enter = t[np.argmax(close)]
-        react = close & (t <= enter + REACT_S)
-        after = close & (t > enter + REACT_S)
+    # collision avoidance: the person inside the safety distance while the robot has work to do
+    # (its task stage is deliver or retrieve); when nothing would have moved, it does not apply
+    busy = np.isin(np.asarray(log.task_stage), ("deliver", "retrieve"))
+    danger = (dist < safety_m) & busy
+    if log.approach and danger.any():
+        enter = t[np.argmax(danger)]
+        react = (dist < safety_m) & (t >= enter) & (t <= enter + REACT_S)
+        after = danger & (t > enter + REACT_S)
         paused = stage == "pause"
         pa = bool(paused[react].any()) and (not after.any() or paused[after].mean() >= 0.8)
         still = not after.any() or float(np.asarray(log.joint_speed_radps)[after].max()) < STILL_RADPS
