@@ -66,7 +66,8 @@ def pipeline_run(cfg, frames: list[bytes], seconds: float) -> dict:
     summary = pipe.run(max_seconds=seconds + 5)
     emu.close()
     return {"frames_sent": emu.sent_frames, "frames_received": summary.frames, "frames_complete": summary.frames - summary.incomplete,
-            "lost_packets": src.stats["lost_packets"], "kernel_dropped": src.stats["kernel_dropped"], "latency_ms": summary.percentiles()}
+            "lost_packets": src.stats["lost_packets"], "kernel_dropped": src.stats["kernel_dropped"], "latency_ms": summary.percentiles(),
+            "stall_report_ms_after_due": summary.stall_report_ms[:1], "instruction_after_stall": session.instruction.stage}
 
 
 def capture_only(cfg, frames: list[bytes], fps: float, seconds: float, rcvbuf: int | None) -> dict:
@@ -105,6 +106,9 @@ def main() -> None:
     print(f"live pipeline, 10 frames/s for {args.seconds:g} s: sent {p['frames_sent']}, received {p['frames_received']}, complete {p['frames_complete']}, "
           f"lost packets {p['lost_packets']}")
     print("latency last packet -> HumanState (ms): " + "; ".join(f"{k} p50 {v['p50']:.1f} p99 {v['p99']:.1f}" for k, v in lat.items()))
+    if p["stall_report_ms_after_due"]:
+        print(f"sender stopped: stall reported {p['stall_report_ms_after_due'][0]:.0f} ms after the missed frame was due (goal: within a frame period, "
+              f"{1e3 * cfg.frame_period_s:.0f} ms); instruction then: {p['instruction_after_stall']}")
     print(f"goal p99 < 50 ms: {'met' if lat['total']['p99'] < 50 else 'NOT met'}; goal 0 loss, all complete: "
           f"{'met' if p['lost_packets'] == 0 and p['frames_complete'] == p['frames_sent'] else 'NOT met'}")
     res["sweep"] = {}

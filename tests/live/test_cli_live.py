@@ -27,12 +27,14 @@ def test_emulate_then_live_records_and_summarises(tmp_path):
 
     cfg_port, data_port, host_cfg = free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_DGRAM)
     emu = start("radar", "emulate", "--source", "sim", "--fpga-ip", "127.0.0.1", "--config-port", cfg_port, "--data-port", data_port)
-    time.sleep(2.0)
-    args = ["live", "--host-ip", "127.0.0.1", "--fpga-ip", "127.0.0.1", "--fpga-config-port", cfg_port,
-            "--config-port", host_cfg, "--data-port", data_port, "--frames", 8, "--record", tmp_path / "rec", "--summary", tmp_path / "s.json"]
-    live = subprocess.run([sys.executable, "-m", "mmhri.cli", *map(str, args)], capture_output=True, text=True, timeout=120)
-    emu.send_signal(signal.SIGTERM)
-    emu_err = emu.communicate(timeout=20)[1]
+    try:
+        time.sleep(2.0)
+        args = ["live", "--host-ip", "127.0.0.1", "--fpga-ip", "127.0.0.1", "--fpga-config-port", cfg_port,
+                "--config-port", host_cfg, "--data-port", data_port, "--frames", 8, "--record", tmp_path / "rec", "--summary", tmp_path / "s.json"]
+        live = subprocess.run([sys.executable, "-m", "mmhri.cli", *map(str, args)], capture_output=True, text=True, timeout=120)
+    finally:
+        emu.send_signal(signal.SIGTERM)
+        emu_err = emu.communicate(timeout=20)[1]
     assert live.returncode == 0, live.stderr[-2000:]
     assert emu.returncode == 0 and "START_RECORD, STOP_RECORD" in " ".join(emu_err.split())
     s = json.loads((tmp_path / "s.json").read_text())
@@ -55,6 +57,15 @@ def test_serve_answers_healthz_and_stops_on_sigterm():
 
     port = free_port(socket.SOCK_STREAM)
     srv = start("serve", "--host", "127.0.0.1", "--port", port, "--api-key", "k")
+    try:
+        _wait_healthy(port)
+    finally:
+        srv.send_signal(signal.SIGTERM)
+        srv.communicate(timeout=20)
+    assert srv.returncode == 0
+
+
+def _wait_healthy(port):
     for _ in range(100):
         try:
             c = http.client.HTTPConnection("127.0.0.1", port, timeout=2)
@@ -65,6 +76,3 @@ def test_serve_answers_healthz_and_stops_on_sigterm():
             time.sleep(0.2)
     else:
         raise AssertionError("server did not come up")
-    srv.send_signal(signal.SIGTERM)
-    srv.communicate(timeout=20)
-    assert srv.returncode == 0

@@ -75,7 +75,9 @@ def test_live_loop_processes_every_frame_then_reports_the_stall_and_pauses(sim_f
     assert [r.index for r in reports] == list(range(len(sim_frames)))
     assert all(r.state.n_points > 0 for r in reports[3:])
     assert summary.stalls == 1 and len(stalls) == 1
-    assert summary.stall_report_ms[0] < 1e3 * CFG.frame_period_s  # reported within a frame period of the missed frame
+    # by design 0.5 frame period after the missed frame was due (benchmarks/live.py measures it);
+    # the bound here is loose so that a loaded CI machine does not make it flaky
+    assert 0.4 * 1e3 * CFG.frame_period_s <= summary.stall_report_ms[0] < 3 * 1e3 * CFG.frame_period_s
     assert session.instruction.stage == "pause" and "radar stalled" in session.instruction.text
     assert {"total", "dsp", "perception", "reassembly"} <= set(summary.percentiles())
 

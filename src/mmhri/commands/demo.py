@@ -24,7 +24,7 @@ from mmhri.labels import ACTIONS
 def demo(
     out_dir: Annotated[Path, typer.Option("-o", "--out-dir", help="where the capture, timeline and report go")] = Path("demo-out"),
     scene: Annotated[str, typer.Option(help="scene preset or file")] = "office-curtain",
-    seed: Annotated[int, typer.Option(help="seed of the person, the table and the radar noise")] = 3,
+    seed: Annotated[int, typer.Option(help="seed of the person, the table and the radar noise")] = 0,
     approach: Annotated[bool, typer.Option(help="the person steps into the safety distance mid-delivery")] = True,
 ) -> None:
     """Run one closed-loop episode: radar -> perception -> instruction -> scripted policy -> robot."""
