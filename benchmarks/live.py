@@ -21,11 +21,10 @@ import json
 import socket
 import time
 
-import numpy as np
 import torch
 
-from mmhri.live.pipeline import LivePipeline, warm_up
-from mmhri.live.sources import UdpSource, frame_bytes
+from mmhri.live.pipeline import LivePipeline
+from mmhri.live.sources import UdpSource
 from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
 from mmhri.perception.streaming import Perceiver
 from mmhri.radar.dca1000 import frame_to_words
@@ -56,7 +55,7 @@ def pipeline_run(cfg, frames: list[bytes], seconds: float) -> dict:
     torch.set_num_threads(1)
     model, _ = load_checkpoint(shipped_checkpoint())
     session = RobotSession(None, Perceiver(model), cfg)
-    warm_up(session, cfg)
+    session.warm_up()
     n = int(seconds / cfg.frame_period_s)
     port = free_port()
     emu = Dca1000Emulator(itertools.islice(itertools.cycle(frames), n), cfg.frame_period_s, host_data_port=port).start()
@@ -76,7 +75,7 @@ def capture_only(cfg, frames: list[bytes], fps: float, seconds: float, rcvbuf: i
     kw = {} if rcvbuf is None else {"rcvbuf_bytes": rcvbuf}
     if rcvbuf is None:  # the kernel default: do not ask for more
         kw["rcvbuf_bytes"] = socket.socket(socket.AF_INET, socket.SOCK_DGRAM).getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) // 2
-    rx = UdpFrameReceiver(frame_bytes(cfg), "127.0.0.1", port, queue_frames=100_000, **kw).start()
+    rx = UdpFrameReceiver(cfg.bytes_per_frame, "127.0.0.1", port, queue_frames=100_000, **kw).start()
     emu = Dca1000Emulator(itertools.islice(itertools.cycle(frames), n), 1.0 / fps, host_data_port=port).start()
     client = Dca1000Client("127.0.0.1", "127.0.0.1", 0, emu.config_address[1])
     client.start_record()

@@ -10,3 +10,5 @@ JOINTS: tuple[str, ...] = (
     "head", "neck", "left_shoulder", "left_elbow", "left_wrist", "right_shoulder", "right_elbow", "right_wrist",
 )
 N_JOINTS = len(JOINTS)
+# Bones between those joints, for drawing: head-neck, then neck-shoulder-elbow-wrist each side.
+BONES: tuple[tuple[int, int], ...] = ((0, 1), (1, 2), (2, 3), (3, 4), (1, 5), (5, 6), (6, 7))

@@ -13,7 +13,7 @@ from mmhri.radar.profiles import load_profile
 from mmhri.radar.udp_capture import Dca1000Client, Dca1000Error, UdpFrameReceiver
 
 CFG = load_profile().replace(n_loops=4)  # 4 x 3 x 4 x 256 complex int16: 49152 bytes, 34 packets a frame
-FRAME_BYTES = 4 * int(np.prod(CFG.frame_shape))
+FRAME_BYTES = CFG.bytes_per_frame
 
 
 def frames(n, seed=0):

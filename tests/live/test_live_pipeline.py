@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from mmhri.live.pipeline import LivePipeline, warm_up
+from mmhri.live.pipeline import LivePipeline
 from mmhri.live.recorder import Recorder
 from mmhri.live.sources import UdpSource
 from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
@@ -39,7 +39,7 @@ def run_live(frames, tmp_path, loss=0.0, record=True, view=None):
     (tmp_path / "rec").mkdir(exist_ok=True)
     model, _ = load_checkpoint(shipped_checkpoint())
     session = RobotSession(None, Perceiver(model), CFG)
-    warm_up(session, CFG)
+    session.warm_up()
     rx_port = _free_port()
     emu = Dca1000Emulator(iter(frames), CFG.frame_period_s, host_data_port=rx_port, loss=loss, seed=1).start()
     src = UdpSource(CFG, "127.0.0.1", "127.0.0.1", rx_port, 0, emu.config_address[1], record=tmp_path / "rec" / "adc_data.bin" if record else None)

@@ -10,6 +10,7 @@ report.
 
 from __future__ import annotations
 
+import contextlib
 import json
 from pathlib import Path
 from typing import Annotated
@@ -44,14 +45,14 @@ def demo(
     perceiver = Perceiver(model)
     keep: dict = {}
     last = {"stage": None, "t": -1.0}
-    writer = None
+    files = contextlib.ExitStack()
 
     def on_frame(log, session, info):
-        nonlocal writer
-        if writer is None:
-            (out_dir / "adc_data.cfg").write_text(to_cfg_text(session._dsp.cfg))
-            writer = Dca1000Writer(out_dir / "adc_data.bin").__enter__()
-        writer.write(info["radar_frame"])
+        if "writer" not in keep:  # the session's radar config is the capture's
+            (out_dir / "adc_data.cfg").write_text(to_cfg_text(session.radar_cfg))
+            keep["writer"] = files.enter_context(Dca1000Writer(out_dir / "adc_data.bin"))
+            keep["axes"] = (session.dsp.range_m, session.dsp.velocity_mps)
+        keep["writer"].write(info["radar_frame"])
         bar.advance(task)
         t, stage = log.t_s[-1], log.stage[-1]
         s = session.state
@@ -66,13 +67,9 @@ def demo(
                       f"stage: {stage:<8} | {session.instruction.text}")
             last.update(stage=stage, t=t)
 
-    with progress() as bar:
+    with files, progress() as bar:
         task = bar.add_task(f"closed-loop episode in {scene}", total=None)
-        try:
-            log = run_trial(scene, "radar", seed, perceiver=perceiver, approach=approach, on_frame=on_frame)
-        finally:
-            if writer is not None:
-                writer.__exit__(None, None, None)
+        log = run_trial(scene, "radar", seed, perceiver=perceiver, approach=approach, on_frame=on_frame)
     s = score(log)
     t = np.asarray(log.t_s)
     key = int(np.argmin(np.abs(t - (log.greet_s[0] + log.greet_s[1]) / 2)))
@@ -80,11 +77,9 @@ def demo(
     rdt = np.stack([r.astype(np.float32) for r in keep["rd"][start : key + 1]])
     pts = np.concatenate([p for p, _ in keep["points"][max(0, key - 3) : key + 1]])
     val = np.concatenate([v for _, v in keep["points"][max(0, key - 3) : key + 1]])
-    from mmhri.dsp.pipeline import FrameProcessor
-
-    fp = FrameProcessor(_profile())
+    range_m, velocity_mps = keep["axes"]
     report = episode_report(out_dir / "report.png", t, np.asarray(log.true_action), np.asarray(log.perceived_action), log.stage, np.asarray(log.true_distance_m),
-                            TRIAL_TRACKER.safety_distance_m, rdt, fp.range_m, fp.velocity_mps, pts, val, keep["est"][key][0], keep["est"][key][1], keep["truth"][key],
+                            TRIAL_TRACKER.safety_distance_m, rdt, range_m, velocity_mps, pts, val, keep["est"][key][0], keep["est"][key][1], keep["truth"][key],
                             float(t[key]), f"mmHRI closed loop: '{scene}', seed {seed}, person on the robot's {log.side}")
     timeline = {"scene": scene, "seed": seed, "side": log.side, "approach": log.approach, "greet_s": log.greet_s, "ask_s": log.ask_s,
                 "t_s": log.t_s, "true_action": log.true_action, "perceived_action": log.perceived_action, "stage": log.stage,
@@ -95,9 +90,3 @@ def demo(
     for k, (pa, ok) in s.items():
         out.print(f"  {k:<26} {'n/a' if pa is None else ('yes' if pa else 'no'):>4} / {'n/a' if ok is None else ('yes' if ok else 'no')}")
     out.print(f"capture: {out_dir / 'adc_data.cfg'}, {out_dir / 'adc_data.bin'} (mmhri radar process reads it)\ntimeline: {out_dir / 'timeline.json'}\nreport:  {report}")
-
-
-def _profile():
-    from mmhri.radar.profiles import load_profile
-
-    return load_profile()

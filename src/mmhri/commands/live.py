@@ -53,7 +53,7 @@ def live(
     """Run the radar pipeline live: human state, instruction and per-stage latency each frame."""
     import torch
 
-    from mmhri.live.pipeline import LivePipeline, warm_up
+    from mmhri.live.pipeline import LivePipeline
     from mmhri.live.recorder import Recorder
     from mmhri.live.sources import FileSource, SimSource, UdpSource
     from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
@@ -76,7 +76,7 @@ def live(
     torch.set_num_threads(1)
     model, _ = load_checkpoint(checkpoint or shipped_checkpoint())
     session = RobotSession(None, Perceiver(model), radar)
-    warm_up(session, radar)
+    session.warm_up()
     if record is not None:
         record.mkdir(parents=True, exist_ok=True)
     if source == "udp":

@@ -54,16 +54,6 @@ class LiveSummary:
         return out
 
 
-def warm_up(session: RobotSession, cfg: RadarConfig) -> None:
-    """One throw-away frame through DSP and the model, so the first real frame is not slow.
-    Call it before the source starts streaming."""
-    if session.perceiver is None or session._dsp is None:
-        return
-    res = session._dsp(np.zeros(cfg.frame_shape, np.complex64))
-    session.perceiver.step(res.rd_db, res.cloud.points, res.cloud.valid)
-    session.perceiver.reset()
-
-
 class LivePipeline:
     def __init__(self, cfg: RadarConfig, source, session: RobotSession, task: str | None = "Bring me water", recorder=None, view=None,
                  on_frame: Callable[[FrameReport], None] | None = None, on_stall: Callable[[float], None] | None = None):
@@ -94,7 +84,10 @@ class LivePipeline:
                 fresh = getattr(self.source, "last_packet_s", None)
                 if fresh is not None and (last_seen is None or fresh > last_seen):
                     last_seen = fresh
-                deadline = (last_seen + STALL_PERIODS * period) if last_seen is not None else time.monotonic() + 0.5
+                if last_seen is None or stalled:
+                    deadline = time.monotonic() + (period if stalled else 0.5)
+                else:
+                    deadline = last_seen + STALL_PERIODS * period
                 f = self.source.get(timeout_s=max(0.0, deadline - time.monotonic()))
                 if f is None:
                     fresh = getattr(self.source, "last_packet_s", None)
@@ -104,12 +97,9 @@ class LivePipeline:
                         silent_s = time.monotonic() - last_seen
                         self.summary.stall_report_ms.append(1e3 * (silent_s - period))
                         now = self._radar_time()
-                        self.session.human_state(HumanState(now, 0.0, np.full(3, 1 / 3, np.float32), np.zeros(3, np.float32), np.zeros((8, 3), np.float32),
-                                                            False, 0, f"radar stalled: no frame for {1e3 * silent_s:.0f} ms"), now)
+                        self.session.human_state(HumanState.invalid(now, f"radar stalled: no frame for {1e3 * silent_s:.0f} ms"), now)
                         if self.on_stall:
                             self.on_stall(silent_s)
-                    elif stalled:
-                        time.sleep(0.01)
                     continue
                 stalled = False
                 last_seen = max(last_seen or 0.0, f.t_last_packet_s)

@@ -18,15 +18,11 @@ from mmhri.radar.config import RadarConfig
 from mmhri.radar.udp_capture import Dca1000Client, ReceivedFrame, UdpFrameReceiver
 
 
-def frame_bytes(cfg: RadarConfig) -> int:
-    return 4 * int(np.prod(cfg.frame_shape))  # complex int16: 4 bytes a sample
-
-
 class UdpSource:
     def __init__(self, cfg: RadarConfig, host_ip: str, fpga_ip: str, data_port: int, config_port: int, fpga_config_port: int,
                  record: Path | None = None, setup: bool = True, lanes: int = 2):
         self.cfg = cfg
-        self.receiver = UdpFrameReceiver(frame_bytes(cfg), host_ip, data_port, record=record).start()
+        self.receiver = UdpFrameReceiver(cfg.bytes_per_frame, host_ip, data_port, record=record).start()
         self.client = Dca1000Client(fpga_ip, host_ip, config_port, fpga_config_port) if setup else None
         self.version = None
         if self.client is not None:
@@ -116,13 +112,13 @@ class _PacedSource:
 
 class FileSource(_PacedSource):
     def __init__(self, cfg: RadarConfig, bin_path: Path):
-        from mmhri.server.radar_source import file_frames
+        from mmhri.radar.dca1000 import capture_frames
 
-        super().__init__(cfg, file_frames(bin_path, cfg))
+        super().__init__(cfg, capture_frames(bin_path, cfg))
 
 
 class SimSource(_PacedSource):
     def __init__(self, cfg: RadarConfig, scene: str = "office-curtain", seed: int = 0):
-        from mmhri.server.radar_source import sim_frames
+        from mmhri.sim.capture import scripted_frames
 
-        super().__init__(cfg, sim_frames(cfg, scene, seed))
+        super().__init__(cfg, scripted_frames(cfg, scene, seed))

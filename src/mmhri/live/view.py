@@ -12,11 +12,9 @@ from pathlib import Path
 import numpy as np
 
 from mmhri.dsp.rdt import pooled_views
-from mmhri.labels import ACTIONS
+from mmhri.labels import ACTIONS, BONES
 from mmhri.perception.state import HumanState
 from mmhri.reasoning.instruction import RobotInstruction
-
-BONES = ((0, 1), (1, 2), (2, 3), (3, 4), (1, 5), (5, 6), (6, 7))
 
 
 def _to_u8(img: np.ndarray) -> np.ndarray:

@@ -19,7 +19,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from mmhri.policy.protocol import ACTION_HORIZON
-from mmhri.robot.kinematics import GRIPPER, GRIPPER_CLOSED, GRIPPER_OPEN, arm_slice, solve_ik, tool_m
+from mmhri.robot.kinematics import (
+    GRIPPER,
+    GRIPPER_CLOSED,
+    GRIPPER_OPEN,
+    arm_slice,
+    solve_ik,
+    tool_m,
+)
 from mmhri.robot.task import OBJECT_HEIGHT_M, TableLayout
 from mmhri.sim.scene import RobotArms
 

@@ -344,6 +344,13 @@ class Dca1000Writer:
         self.close()
 
 
+def capture_frames(path: str | Path, cfg: RadarConfig) -> Iterator[tuple[np.ndarray, bool]]:
+    """(frame, complete) for every frame of a capture file, in order."""
+    with open_capture(path, cfg) as cap:
+        for i, frame in enumerate(cap.iter_frames()):
+            yield frame, bool(cap.frame_complete[i])
+
+
 def packetize(stream: bytes, payload_bytes: int = MAX_PACKET_PAYLOAD_BYTES) -> list[tuple[int, int, bytes]]:
     """Split a byte stream as the DCA1000 does: [(sequence from 1, byte count before, payload)]."""
     return [

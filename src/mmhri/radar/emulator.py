@@ -141,21 +141,20 @@ class Dca1000Emulator:
 
 def frames_from_capture(bin_path, cfg, loops: int = 1) -> Iterator[bytes]:
     """A capture's frames as DCA1000 byte strings (`loops` times over; 0: forever)."""
-    from mmhri.radar.dca1000 import frame_to_words, open_capture
+    from mmhri.radar.dca1000 import capture_frames, frame_to_words
 
     k = 0
     while loops == 0 or k < loops:
-        with open_capture(bin_path, cfg) as cap:
-            for frame in cap.iter_frames():
-                yield frame_to_words(frame).tobytes()
+        for frame, _ in capture_frames(bin_path, cfg):
+            yield frame_to_words(frame).tobytes()
         k += 1
 
 
 def frames_from_simulator(cfg, scene: str = "office-curtain", seed: int = 0, n_frames: int | None = None) -> Iterator[bytes]:
     from mmhri.radar.dca1000 import frame_to_words
-    from mmhri.server.radar_source import sim_frames
+    from mmhri.sim.capture import scripted_frames
 
-    for i, (frame, _) in enumerate(sim_frames(cfg, scene, seed)):
+    for i, (frame, _) in enumerate(scripted_frames(cfg, scene, seed)):
         if n_frames is not None and i >= n_frames:
             return
         yield frame_to_words(frame).tobytes()

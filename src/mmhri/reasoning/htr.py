@@ -22,6 +22,10 @@ class HumanAwareReasoner:
     _task: str = ""
     _last_state: HumanState | None = None
 
+    @property
+    def task(self) -> str:
+        return self._task
+
     def set_task(self, text: str) -> str:
         """Parse the task text (raises `UnknownObject` with a clear message); a new task restarts."""
         if text != self._task:

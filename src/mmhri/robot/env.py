@@ -18,7 +18,15 @@ from mmhri.perception.state import HumanState
 from mmhri.radar.config import RadarConfig
 from mmhri.radar.profiles import load_profile
 from mmhri.robot.cameras import render_cameras
-from mmhri.robot.kinematics import ACTION_DIM, ARMS, GRIPPER, HOME, arm_slice, sim_arm_joints, tool_m
+from mmhri.robot.kinematics import (
+    ACTION_DIM,
+    ARMS,
+    GRIPPER,
+    HOME,
+    arm_slice,
+    sim_arm_joints,
+    tool_m,
+)
 from mmhri.robot.person import TrialPerson, trial_person
 from mmhri.robot.task import TaskState, table_layout
 from mmhri.sim.body import LABEL_INDEX

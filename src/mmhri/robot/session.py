@@ -57,6 +57,24 @@ class RobotSession:
         if self.policy is not None:
             self.policy.reset()
 
+    @property
+    def radar_cfg(self) -> RadarConfig | None:
+        return None if self._dsp is None else self._dsp.cfg
+
+    @property
+    def dsp(self):
+        """The session's `FrameProcessor` (None without a radar configuration)."""
+        return self._dsp
+
+    def warm_up(self) -> None:
+        """One throw-away frame through DSP and the model, so the first real frame is not slow.
+        Call it before a live source starts streaming."""
+        if self.perceiver is None or self._dsp is None:
+            return
+        res = self._dsp(np.zeros(self._dsp.cfg.frame_shape, np.complex64))
+        self.perceiver.step(res.rd_db, res.cloud.points, res.cloud.valid)
+        self.perceiver.reset()
+
     # ------------------------------------------------------------------ radar in
     def radar_adc(self, frame: np.ndarray, t_s: float, complete: bool = True) -> HumanState:
         if self._dsp is None:
@@ -86,8 +104,8 @@ class RobotSession:
 
     # ------------------------------------------------------------------ act
     def set_task(self, text: str) -> None:
+        """A new task text (the next `act` builds the instruction from it)."""
         self.reasoner.set_task(text)
-        self.instruction = self.reasoner.step(None, self.reasoner.tracker._last_t or 0.0)
 
     def robot_event(self, event: str, now_s: float) -> None:
         self.instruction = self.reasoner.step(None, now_s, robot_event=event)
@@ -96,7 +114,7 @@ class RobotSession:
         """The next action chunk for this observation, with the instruction and the human state."""
         if self.policy is None:
             raise ValueError("this session has no policy (perception and reasoning only)")
-        if isinstance(obs.get("prompt"), str) and obs["prompt"] != self.reasoner._task:
+        if isinstance(obs.get("prompt"), str) and obs["prompt"] != self.reasoner.task:
             self.set_task(obs["prompt"])
         if isinstance(obs.get("robot_event"), str):
             self.robot_event(obs["robot_event"], now_s)

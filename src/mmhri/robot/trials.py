@@ -76,7 +76,7 @@ class TrialLog:
 
 def camera_state(truth: HumanState, visible: bool, rng: np.random.Generator) -> HumanState:
     if not visible:
-        return HumanState(truth.timestamp_s, 0.0, np.full(3, 1 / 3, np.float32), np.zeros(3, np.float32), np.zeros((8, 3), np.float32), False, 0, "person not visible to the camera")
+        return HumanState.invalid(truth.timestamp_s, "person not visible to the camera")
     noisy = truth.joints_m + rng.normal(0, CAMERA_NOISE_M, truth.joints_m.shape).astype(np.float32)
     return HumanState(truth.timestamp_s, truth.p_active, truth.p_action, truth.root_m + rng.normal(0, CAMERA_NOISE_M, 3).astype(np.float32), noisy, True, 0)
 
@@ -122,7 +122,7 @@ def run_trial(scene: str, mode: str, seed: int, perceiver: Perceiver | None = No
             if log.retrieve_s is None and tracker.stage == "retrieve":
                 log.retrieve_s = t
             log.t_s.append(t), log.stage.append(tracker.current), log.task_stage.append(tracker.stage)
-            log.true_action.append(int(np.argmax([1 - truth.p_active, *truth.p_action]))), log.perceived_action.append(state.action if state.valid else -1)
+            log.true_action.append(truth.action), log.perceived_action.append(state.action if state.valid else -1)
             log.valid.append(state.valid), log.true_distance_m.append(person_distance_m(truth))
             log.joint_speed_radps.append(float(np.abs(obs["state"] - q_prev).max()) / (STEPS_PER_RADAR_FRAME * env.dt))
             log.instruction_text.append(session.instruction.text)

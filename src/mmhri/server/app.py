@@ -104,11 +104,11 @@ class PolicyServer:
     def _adc_frame(session: RobotSession, words) -> np.ndarray:
         from mmhri.radar.dca1000 import words_to_frame
 
-        cfg = session._dsp.cfg if session._dsp is not None else None
+        cfg = session.radar_cfg
         if cfg is None:
             raise MmhriError("this server has no radar configuration for raw ADC frames")
         words = np.asarray(words)
-        n = 2 * int(np.prod(cfg.frame_shape))
+        n = cfg.bytes_per_frame // 2
         if words.dtype != np.int16 or words.size != n:
             raise MmhriError(f"observation['radar']['adc'] must be int16 [{n}] (one frame in the DCA1000 layout), got {words.dtype}{list(words.shape)}")
         return words_to_frame(words.reshape(-1), cfg)

@@ -10,9 +10,11 @@ import numpy as np
 from mmhri.errors import MmhriError
 from mmhri.policy.protocol import Policy
 from mmhri.radar.config import RadarConfig
+from mmhri.radar.dca1000 import capture_frames
 from mmhri.reasoning.stage import TrackerConfig
 from mmhri.robot.session import RobotSession
-from mmhri.server.radar_source import FrameClock, file_frames, parse_radar_spec, sim_frames
+from mmhri.server.radar_source import FrameClock, parse_radar_spec
+from mmhri.sim.capture import scripted_frames
 
 
 def policy_factory(spec: str, scene: str = "office-curtain") -> Callable[[], Policy]:
@@ -56,9 +58,9 @@ def clock_factory(radar_spec: str, radar_cfg: RadarConfig, live=None) -> Callabl
     kind, path = parse_radar_spec(radar_spec)
     period = radar_cfg.frame_period_s
     if kind == "file":
-        return lambda: FrameClock(file_frames(path, radar_cfg), period)
+        return lambda: FrameClock(capture_frames(path, radar_cfg), period)
     if kind == "sim":
-        return lambda: FrameClock(sim_frames(radar_cfg), period)
+        return lambda: FrameClock(scripted_frames(radar_cfg), period)
     if kind == "udp":
         if live is None:
             raise MmhriError("--radar udp needs the live DCA1000 capture (mmhri.radar.live)")

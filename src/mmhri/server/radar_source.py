@@ -1,4 +1,5 @@
-"""Where a server session's radar frames come from.
+"""Where a server session's radar frames come from (the frames themselves:
+`mmhri.radar.dca1000.capture_frames`, `mmhri.sim.capture.scripted_frames`).
 
 - "obs": inside each observation, as obs["radar"] = {"adc": int16 words of one frame in the
   DCA1000 layout} or {"rd_db", "points", "valid"} (already processed), with optional "t_s";
@@ -19,7 +20,6 @@ from pathlib import Path
 import numpy as np
 
 from mmhri.errors import MmhriError
-from mmhri.radar.config import RadarConfig
 
 
 class FrameClock:
@@ -46,29 +46,6 @@ class FrameClock:
             out.append((frame, self.released * self.period_s, complete))
             self.released += 1
         return out[-3:]  # a session that fell behind catches up on the newest frames only
-
-
-def file_frames(bin_path: Path, cfg: RadarConfig) -> Iterator[tuple[np.ndarray, bool]]:
-    from mmhri.radar.dca1000 import open_capture
-
-    with open_capture(bin_path, cfg) as cap:
-        for i, frame in enumerate(cap.iter_frames()):
-            yield frame, bool(cap.frame_complete[i])
-
-
-def sim_frames(cfg: RadarConfig, scene: str = "office-curtain", seed: int = 0) -> Iterator[tuple[np.ndarray, bool]]:
-    from mmhri.sim.capture import parse_script, scripted_episode
-    from mmhri.sim.scene import load_scene
-    from mmhri.sim.simulator import SceneSimulator
-
-    script = "static:2,azimuth_wave:2.5,static:12,radial_wave:2.5,static:10"
-    episode, surface = scripted_episode(scene, parse_script(script), seed, subject="S01")
-    sim = SceneSimulator(cfg, load_scene(scene), seed=seed)
-    f = 0
-    while True:
-        frame, _ = sim.frame(episode, surface, f)
-        yield frame, True
-        f += 1
 
 
 def parse_radar_spec(spec: str) -> tuple[str, Path | None]:

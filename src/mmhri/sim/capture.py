@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +47,20 @@ def scripted_episode(scene: str, segments: list[Segment], seed: int = 0, subject
     spec = EpisodeSpec(id="capture", split="capture", scene=scene, subject=subject, subject_seed=seed * 1000 + 1, seed=seed, duration_s=sum(s.duration_s for s in segments))
     base, surface = build_episode(spec)
     return Episode(base.subject, segments, base.start_xy_m, 0.0, seed=seed), surface
+
+
+def scripted_frames(cfg: RadarConfig, scene: str = "office-curtain", seed: int = 0,
+                    script: str = "static:2,azimuth_wave:2.5,static:12,radial_wave:2.5,static:10") -> Iterator[tuple[np.ndarray, bool]]:
+    """An endless stream of (ADC frame, complete) of a scripted person in `scene` (a live stand-in)."""
+    from mmhri.sim.scene import load_scene
+
+    episode, surface = scripted_episode(scene, parse_script(script), seed, subject="S01")
+    sim = SceneSimulator(cfg, load_scene(scene), seed=seed)
+    f = 0
+    while True:
+        frame, _ = sim.frame(episode, surface, f)
+        yield frame, True
+        f += 1
 
 
 def write_capture(cfg: RadarConfig, frames: Iterable[np.ndarray], out_dir: Path, name: str = "adc_data") -> tuple[Path, Path]:

@@ -12,10 +12,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from mmhri.dsp.rdt import pooled_views  # noqa: E402
-from mmhri.labels import ACTIONS  # noqa: E402
+from mmhri.labels import ACTIONS, BONES  # noqa: E402
 from mmhri.reasoning.stage import STAGES  # noqa: E402
 
-BONES = ((0, 1), (1, 2), (2, 3), (3, 4), (1, 5), (5, 6), (6, 7))  # labels.JOINTS order: head-neck, neck-shoulder-elbow-wrist each side
 
 
 def episode_report(path: Path, t_s: np.ndarray, true_action: np.ndarray, perceived: np.ndarray, stage: list[str], distance_m: np.ndarray,
