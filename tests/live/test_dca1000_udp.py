@@ -119,3 +119,72 @@ def test_recorded_packets_read_back_as_the_live_frames(tmp_path):
 
         for i, frame in enumerate(cap.iter_frames()):
             assert np.array_equal(frame_to_words(frame), got[i].words)
+
+
+def _feed(rx, data, first_seq=1, first_frame=0, t=1.0):
+    """Hand the packets of `data` (frames) to the receiver directly, as its thread would."""
+    from mmhri.radar.dca1000 import packetize
+
+    base = first_frame * FRAME_BYTES
+    for seq, count, payload in packetize(b"".join(data)):
+        rx._packet(memoryview(p.data_packet(first_seq + seq - 1, base + count, payload)), t)
+    return first_seq + len(packetize(b"".join(data)))
+
+
+def _drain(rx):
+    out = []
+    while (f := rx.get(0)) is not None:
+        out.append(f)
+    return out
+
+
+def test_spoofed_packets_are_ignored_and_the_stream_goes_on():
+    rx = UdpFrameReceiver(FRAME_BYTES, "127.0.0.1", 0, queue_frames=1000)
+    try:
+        data = frames(8)
+        seq = _feed(rx, data[:4])
+        t_before = rx.last_packet_s
+        for spoof in (p.data_packet(seq, 2**47, b"\0" * 1456), p.data_packet(2**31, 5 * FRAME_BYTES, b"\0" * 64), b"\0" * 1600):
+            rx._packet(memoryview(spoof), 99.0)
+        assert rx.last_packet_s == t_before  # strays never keep the stall detector quiet
+        _feed(rx, data[4:], first_seq=seq, first_frame=4)
+        got = _drain(rx)
+        assert [f.index for f in got] == list(range(8)) and all(f.complete for f in got)
+        assert all(f.words.tobytes() == data[f.index] for f in got)
+        assert rx.stats.malformed == 3 and rx.stats.lost_packets == 0 and rx.stats.frames_incomplete == 0
+    finally:
+        rx.stop(flush=False)
+
+
+def test_receiver_locks_on_mid_stream_and_follows_a_restarted_board():
+    rx = UdpFrameReceiver(FRAME_BYTES, "127.0.0.1", 0, queue_frames=1000, resync_packets=40)
+    try:
+        data = frames(10)
+        _feed(rx, data[:6], first_seq=50_001, first_frame=3000)  # started long after the board
+        got = _drain(rx)
+        assert [f.index for f in got] == list(range(3000, 3006)) and rx.stats.lost_packets == 0
+        _feed(rx, data[6:], first_seq=1, first_frame=0)  # the board restarted: counts from 0 again
+        rx.stop(flush=True)
+        got = _drain(rx)
+        # 34 packets a frame: the 40th packet (frame 1) is where the receiver follows the new stream
+        assert rx.stats.resyncs == 1 and rx.stats.malformed == 39 and [f.index for f in got] == [1, 2, 3]
+        assert not got[0].complete and got[0].received < 1 and all(f.complete and f.words.tobytes() == data[6 + f.index] for f in got[1:])
+    finally:
+        if rx.sock.fileno() >= 0:
+            rx.stop(flush=False)
+
+
+def test_partial_frames_carry_the_share_received():
+    rx = UdpFrameReceiver(FRAME_BYTES, "127.0.0.1", 0, queue_frames=1000)
+    try:
+        from mmhri.radar.dca1000 import packetize
+
+        data = frames(6)
+        for seq, count, payload in packetize(b"".join(data)):
+            if seq != 40:  # one packet of frame 1 lost
+                rx._packet(memoryview(p.data_packet(seq, count, payload)), 1.0)
+        got = {f.index: f for f in _drain(rx)}
+        assert not got[1].complete and got[1].received == pytest.approx(1 - 1456 / FRAME_BYTES)
+        assert got[0].received == 1.0 and got[2].received == 1.0 and rx.stats.lost_packets == 1
+    finally:
+        rx.stop(flush=False)

@@ -16,13 +16,13 @@ app = typer.Typer(help="Datasets: generate (simulator), report.", no_args_is_hel
 @app.command("generate")
 def generate_cmd(
     out_dir: Annotated[Path, typer.Option("-o", "--out-dir", help="dataset directory (must be new or empty)")],
-    preset: Annotated[str | None, typer.Option(help="'mmhri-paper': the paper-shaped dataset; 'curtain-train': add the curtain_train split to one (with --extend)")] = None,
+    preset: Annotated[str | None, typer.Option(help="'mmhri-paper': the paper-shaped dataset (clear office training, test worlds); 'randomised': --frames frames in randomised training worlds (alone, or added to a dataset with --extend)")] = None,
     scene: Annotated[str | None, typer.Option(help="a scene file or preset (instead of --preset)")] = None,
-    frames: Annotated[int, typer.Option(help="frames to make with --scene")] = 2000,
+    frames: Annotated[int, typer.Option(help="frames to make with --scene or --preset randomised (default 2000 / 20000)")] = 0,
     subjects: Annotated[int, typer.Option(help="random subjects with --scene")] = 4,
     mix: Annotated[str, typer.Option(help="time share of static,azimuth_wave,radial_wave,body_move")] = "0.32,0.24,0.24,0.2",
     scale: Annotated[float, typer.Option(help="scale the preset's frame counts (e.g. 0.1 for a quick look)")] = 1.0,
-    episode_seconds: Annotated[float, typer.Option(help="length of one episode")] = 20.0,
+    episode_seconds: Annotated[float, typer.Option(help="length of one episode (default 20 s; 10 s in randomised worlds)")] = 0.0,
     seed: Annotated[int, typer.Option(help="dataset seed")] = 0,
     workers: Annotated[int, typer.Option(help="processes (default: all cores)")] = 0,
     extend: Annotated[bool, typer.Option(help="add the episodes to the existing dataset in --out-dir")] = False,
@@ -32,10 +32,10 @@ def generate_cmd(
 
     from mmhri.data.generate import (
         cpu_count,
-        curtain_train_specs,
         default_options,
         generate,
         paper_preset,
+        randomised_specs,
         scene_specs,
     )
     from mmhri.io_utils import check_writable_dir
@@ -43,10 +43,12 @@ def generate_cmd(
 
     if (preset is None) == (scene is None):
         raise MmhriError("give exactly one of --preset mmhri-paper or --scene FILE")
-    if preset is not None and preset not in ("mmhri-paper", "curtain-train"):
-        raise MmhriError(f"unknown preset {preset!r} (known: mmhri-paper, curtain-train)")
-    if (preset == "curtain-train") != extend:
-        raise MmhriError("--preset curtain-train goes with --extend (it adds a split to an mmhri-paper dataset), and --extend only with it")
+    if preset is not None and preset not in ("mmhri-paper", "randomised"):
+        raise MmhriError(f"unknown preset {preset!r} (known: mmhri-paper, randomised)")
+    if extend and preset != "randomised":
+        raise MmhriError("--extend goes with --preset randomised (it adds randomised training worlds to a dataset)")
+    frames = frames or (20_000 if preset == "randomised" else 2000)
+    episode_seconds = episode_seconds or (10.0 if preset == "randomised" else 20.0)
     if scale <= 0 or episode_seconds < 2.0 or frames < 1 or subjects < 1:
         raise MmhriError("--scale must be > 0, --episode-seconds >= 2, --frames and --subjects >= 1")
     try:
@@ -66,9 +68,10 @@ def generate_cmd(
         load_scene(scene)  # validate before any work
         specs = scene_specs(scene, frames, subjects, seed, episode_seconds, mix_t)
         info = {"scene": scene, "frames": frames, "subjects": subjects, "seed": seed, "mix": mix_t}
-    elif preset == "curtain-train":
-        specs = curtain_train_specs(seed, int(round(4800 * scale)), episode_seconds)
-        info = None
+    elif preset == "randomised":
+        check_writable_dir(out_dir)
+        specs = randomised_specs(out_dir / "worlds", seed, int(round(frames * scale)), episode_seconds)
+        info = {"preset": preset, "frames": frames, "scale": scale, "seed": seed, "episode_s": episode_seconds}
     else:
         specs = paper_preset(seed, scale, episode_seconds)
         info = {"preset": preset, "scale": scale, "seed": seed, "episode_s": episode_seconds}

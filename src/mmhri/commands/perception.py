@@ -21,7 +21,8 @@ def train_cmd(
     epochs: Annotated[int, typer.Option(help="epochs (the paper's recipe: 10)")] = 10,
     lr: Annotated[float, typer.Option(help="AdamW learning rate (the paper's recipe: 1e-4)")] = 1e-4,
     batch: Annotated[int, typer.Option(help="frames per batch")] = 64,
-    clip: Annotated[int, typer.Option(help="consecutive frames per clip (the MSSM learns across them)")] = 2,
+    clip: Annotated[int, typer.Option(help="consecutive frames per clip: the memory runs over them (truncated BPTT)")] = 8,
+    scored: Annotated[int, typer.Option(help="last frames of each clip that get losses and the U-Nets (--batch / --scored clips a batch)")] = 2,
     seed: Annotated[int, typer.Option(help="seed")] = 0,
     max_steps: Annotated[int | None, typer.Option(help="cap on steps per epoch (quick runs)")] = None,
     val_split: Annotated[str | None, typer.Option(help="split evaluated after each epoch")] = None,
@@ -37,8 +38,8 @@ def train_cmd(
 
     if threads:
         torch.set_num_threads(threads)
-    if epochs < 1 or batch < clip or clip < 1 or lr <= 0:
-        raise MmhriError("--epochs >= 1, --clip >= 1, --batch >= --clip and --lr > 0 are required")
+    if epochs < 1 or clip < 1 or not 1 <= scored <= clip or batch < scored or lr <= 0:
+        raise MmhriError("--epochs >= 1, --clip >= 1, 1 <= --scored <= --clip, --batch >= --scored and --lr > 0 are required")
     ds = Dataset(data)
     ds.episodes(split)  # a missing split is one clear error
     if val_split:
@@ -56,7 +57,7 @@ def train_cmd(
         raise MmhriError(f"{out_dir}: nothing to resume (no config.json)")
     if not resume and (out_dir / "config.json").exists():
         raise MmhriError(f"{out_dir}: already holds a checkpoint; use --resume or another --out-dir")
-    tc = TrainConfig(epochs=epochs, batch_frames=batch, clip_len=clip, lr=lr, seed=seed, max_steps_per_epoch=max_steps)
+    tc = TrainConfig(epochs=epochs, batch_frames=batch, clip_len=clip, scored_frames=scored, lr=lr, seed=seed, max_steps_per_epoch=max_steps)
     with progress() as bar:
         task = bar.add_task("training", total=None)
 

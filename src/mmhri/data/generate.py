@@ -69,8 +69,11 @@ def _worker(spec: EpisodeSpec, options: GenerationOptions, episodes_dir: str) ->
 
     with threadpool_limits(1):
         arrays = simulate_episode(spec, options)
-    n = write_episode(Path(episodes_dir) / f"{spec.id}.h5", arrays, spec.subject, spec.scene, spec.seed)
-    return EpisodeMeta(spec.id, n, spec.subject, spec.scene, spec.seed, {"duration_s": spec.duration_s})
+    root = Path(episodes_dir).parent
+    scene = Path(spec.scene)  # a world written inside the dataset is recorded relative to it
+    label = scene.relative_to(root).as_posix() if scene.is_absolute() and scene.is_relative_to(root) else spec.scene
+    n = write_episode(Path(episodes_dir) / f"{spec.id}.h5", arrays, spec.subject, label, spec.seed)
+    return EpisodeMeta(spec.id, n, spec.subject, label, spec.seed, {"duration_s": spec.duration_s})
 
 
 def generate(specs: list[EpisodeSpec], out_dir: Path, options: GenerationOptions, workers: int = 1, on_episode: Callable[[EpisodeSpec], None] | None = None, info: dict | None = None,
@@ -156,15 +159,31 @@ def paper_preset(seed: int = 0, scale: float = 1.0, episode_s: float = 20.0) -> 
     return specs
 
 
-def curtain_train_specs(seed: int = 0, frames: int = 4800, episode_s: float = 20.0) -> list[EpisodeSpec]:
-    """`curtain_train`: the paper preset's training people (S01–S08) behind the office curtain, in
-    new episodes (seeds apart from every paper split). Used, with clear_train, for the shipped
-    model; the Table I protocol (train on clear only) never sees it."""
+def randomised_specs(worlds_dir: Path, seed: int = 0, frames: int = 20_000, episode_s: float = 10.0, val_every: int = 10) -> list[EpisodeSpec]:
+    """Episodes in randomised training worlds (`mmhri.sim.worlds`), one new world and one new
+    person per episode; every world is written to `worlds_dir` as a scene TOML (replayable).
+
+    Splits: `random_train`, and `random_val` (every `val_every`-th world: validation on worlds
+    the model never trained in). Subjects R00000… have seeds apart from every paper subject, and
+    no world is near a test preset (`near_test_world`).
+    """
+    from mmhri.sim.worlds import sample_world, world_to_toml
+
+    worlds_dir.mkdir(parents=True, exist_ok=True)
     frames_per_ep = int(round(episode_s * 10))
-    subjects = [f"S{i:02d}" for i in range(1, 9)]
-    return [EpisodeSpec(id=f"curtain_train_{k:03d}", split="curtain_train", scene="office-curtain", subject=subjects[k % 8],
-                        subject_seed=_subject_seed(subjects[k % 8], seed), seed=seed * 100_000 + 90_000 + k, duration_s=episode_s)
-            for k in range(max(1, int(round(frames / frames_per_ep))))]
+    specs = []
+    for k in range(max(1, int(round(frames / frames_per_ep)))):
+        world_seed = seed * 1_000_000 + k
+        path = worlds_dir / f"world_{world_seed:07d}.toml"
+        path.write_text(world_to_toml(sample_world(world_seed, name=path.stem)))
+        split = "random_val" if val_every and k % val_every == val_every - 1 else "random_train"
+        specs.append(EpisodeSpec(id=f"{split}_{k:05d}", split=split, scene=str(path), subject=f"R{k:05d}", subject_seed=RANDOM_SUBJECT_SEED0 + seed * 100_000 + k,
+                                 seed=RANDOM_EPISODE_SEED0 + seed * 1_000_000 + k, duration_s=episode_s))
+    return specs
+
+
+RANDOM_SUBJECT_SEED0 = 1_000_000  # paper subjects use seed·1000 + n (n ≤ 14), --scene subjects seed·1000 + 500 + k
+RANDOM_EPISODE_SEED0 = 1_000_000_000
 
 
 def scene_specs(scene: str, frames: int, subjects: int = 4, seed: int = 0, episode_s: float = 20.0, mix: tuple = DEFAULT_MIX, split: str = "all") -> list[EpisodeSpec]:

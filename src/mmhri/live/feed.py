@@ -29,7 +29,7 @@ class LiveFeed:
             f = self.source.get(0.2)
             if f is not None:
                 with self._lock:
-                    self._frames.append((f.index, words_to_frame(f.words, self.cfg), f.index * self.cfg.frame_period_s, f.complete))
+                    self._frames.append((f.index, words_to_frame(f.words, self.cfg), f.index * self.cfg.frame_period_s, f.received))
 
     def since(self, cursor: int) -> list[tuple[int, np.ndarray, float, bool]]:
         with self._lock:
@@ -49,7 +49,7 @@ class FeedCursor:
         new = self.feed.since(self.cursor)[-3:]
         if new:
             self.cursor = new[-1][0]
-        return [(frame, t_s, complete) for _, frame, t_s, complete in new]
+        return [(frame, t_s, received) for _, frame, t_s, received in new]
 
 
 def live_clock_factory(feed: LiveFeed):

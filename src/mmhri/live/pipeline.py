@@ -97,7 +97,7 @@ class LivePipeline:
                         silent_s = time.monotonic() - last_seen
                         self.summary.stall_report_ms.append(1e3 * (silent_s - period))
                         now = self._radar_time()
-                        self.session.human_state(HumanState.invalid(now, f"radar stalled: no frame for {1e3 * silent_s:.0f} ms"), now)
+                        self.session.human_state(HumanState.invalid(now, f"radar stalled: no frame for {1e3 * silent_s:.0f} ms"))
                         if self.on_stall:
                             self.on_stall(silent_s)
                     continue
@@ -123,7 +123,7 @@ class LivePipeline:
         frame = words_to_frame(f.words, self.cfg)
         t_s = f.index * self.cfg.frame_period_s
         s = self.session
-        state = s.radar_adc(frame, t_s, f.complete)
+        state = s.radar_adc(frame, t_s, f.received)
         t1 = time.monotonic()
         lat = {"reassembly": 1e3 * (f.t_emit_s - f.t_last_packet_s), "dsp": s.timing_ms.get("dsp_ms", 0.0), "perception": s.timing_ms.get("perception_ms", 0.0)}
         lat["htr"] = max(0.0, 1e3 * (t1 - t0) - lat["dsp"] - lat["perception"])

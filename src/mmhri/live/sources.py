@@ -66,7 +66,7 @@ class _PacedSource:
 
     records_packets = False
 
-    def __init__(self, cfg: RadarConfig, frames: Iterator[tuple[np.ndarray, bool]]):
+    def __init__(self, cfg: RadarConfig, frames: Iterator[tuple[np.ndarray, float]]):
         import queue
 
         self.cfg, self._frames = cfg, frames
@@ -84,14 +84,15 @@ class _PacedSource:
         from mmhri.radar.dca1000 import frame_to_words
 
         t_next = time.monotonic()
-        for i, (frame, complete) in enumerate(self._frames):
+        for i, (frame, received) in enumerate(self._frames):
             if self._stop.is_set():
                 return
             delay = t_next - time.monotonic()
             if delay > 0:
                 time.sleep(delay)
             now = time.monotonic()
-            self._q.put(ReceivedFrame(i, frame_to_words(np.rint(frame)), complete, 0, now, now))
+            missing = int(round((1.0 - float(received)) * self.cfg.bytes_per_frame))
+            self._q.put(ReceivedFrame(i, frame_to_words(np.rint(frame)), missing == 0, missing, now, now))
             t_next += self.cfg.frame_period_s
 
     def get(self, timeout_s: float) -> ReceivedFrame | None:

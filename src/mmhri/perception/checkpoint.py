@@ -33,7 +33,7 @@ def load_checkpoint(path: str | Path) -> tuple[DRPModel, dict]:
     except json.JSONDecodeError as e:
         raise MmhriError(f"{path / CONFIG}: corrupt ({e})") from None
     try:
-        cfg = DRPConfig(**meta["model"])
+        cfg = DRPConfig(**{"locate": False, **meta["model"]})  # checkpoints before localisation
     except (KeyError, TypeError) as e:
         raise MmhriError(f"{path / CONFIG}: model config does not match this mmHRI ({e})") from None
     model = DRPModel(cfg)

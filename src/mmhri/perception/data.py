@@ -74,13 +74,18 @@ class SplitTensors:
             f += n
         return out
 
-    def batch(self, frames: torch.Tensor) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
-        """Inputs and targets for global frame indices `frames` [B, T]."""
+    def batch(self, frames: torch.Tensor, scored: int | None = None) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+        """Inputs and targets for global frame indices `frames` [B, T].
+
+        `scored`: only the last `scored` frames get RT/DT views and targets (burn-in training:
+        the point stream and the memory see all T frames).
+        """
         first = self.first[frames]
         inputs: dict[str, torch.Tensor] = {}
+        tail = frames if scored is None else frames[:, -scored:]
         if self.rd is not None:
-            win = frames[..., None] - RDT_FRAMES + 1 + torch.arange(RDT_FRAMES)
-            win = torch.maximum(win, first[..., None])
+            win = tail[..., None] - RDT_FRAMES + 1 + torch.arange(RDT_FRAMES)
+            win = torch.maximum(win, self.first[tail][..., None])
             inputs["rt"], inputs["dt"] = rdt_views(self.rd[win], self.floor[win], self.doppler_pool)
         st = frames[..., None] - STACK + 1 + torch.arange(STACK)  # [B, T, 4]
         ok = st >= first[..., None]
@@ -90,8 +95,8 @@ class SplitTensors:
         age = (STACK - 1 - torch.arange(STACK, dtype=torch.float32)).reshape(1, 1, STACK, 1, 1).expand(*pts.shape[:-1], 1)
         stack = torch.cat([pts, age], dim=-1).flatten(-3, -2)
         inputs["points"], inputs["points_mask"] = point_inputs(stack, valid.flatten(-2), self.max_points, STACK)
-        targets = {"action": self.action[frames]}
+        targets = {"action": self.action[tail]}
         if self.root is not None:
-            targets["root_m"] = self.root[frames]
-            targets["pose_m"] = self.joints[frames] - self.root[frames][..., None, :]
+            targets["root_m"] = self.root[tail]
+            targets["pose_m"] = self.joints[tail] - self.root[tail][..., None, :]
         return inputs, targets

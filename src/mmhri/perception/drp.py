@@ -3,8 +3,16 @@
     RT view  [doppler, range, time] --U-Net--> x_RT ┐
     DT view  [range, doppler, time] --U-Net--> x_DT ├─ [x_RT; x_DT; y_RPC] ─> active (sigmoid)
     4-frame point stack --Point Transformer--> x_RPC ─MSSM over frames─> y_RPC ┘          action (softmax)
-                                                               │                          root (3)
-                                                               └────────────────────────> pose (8 x 3, root-normalised)
+                              │                   ▲                 │                      root (3) + σ
+                              └─ where: p_att ────┘                 └────────────────────> pose (8 x 3, root-normalised)
+
+Localisation (`locate=True`): a score per Point-Transformer centre, softmax over the valid
+centres, gives an attention-weighted position p_att in the radar frame — the network learns which
+returns are the person (moving, body-shaped) and which are walls, curtain, arms and ghosts. p_att
+and whether the frame had points enter the MSSM with the point feature, so the memory carries
+where the person was through frames with no person return (a still person behind a curtain).
+The root is p_att plus a learned offset (from the fused feature, which holds the memory), and a
+σ head estimates the root's error (metres) for reasoning to threshold.
 
 Variants by configuration: `use_rdt=False` (point-cloud only), `use_mssm=False` (Fusion without
 memory), `static_class=None` (datasets without a static class: no active head, the action head
@@ -43,6 +51,7 @@ class DRPConfig:
     feature_dim: int = 64
     point_dim: int = 32
     knn: int = 16
+    locate: bool = True  # root = attention-weighted point position + offset, with σ (needs points)
 
     @property
     def n_action_logits(self) -> int:
@@ -67,44 +76,89 @@ class DRPModel(nn.Module):
             self.rpc = PointTransformerEncoder(POINT_FEATURES, cfg.point_dim, cfg.feature_dim, cfg.knn, n_down=min(64, cfg.max_points))
             self.mssm = MSSM(cfg.feature_dim) if cfg.use_mssm else None
             fused += cfg.feature_dim
+        self.locating = cfg.locate and cfg.use_points
+        if self.locating:
+            self.where = nn.Linear(2 * cfg.point_dim, 1)
+            self.mem_in = nn.Linear(cfg.feature_dim + 4, cfg.feature_dim) if cfg.use_mssm else None
         self.fuse = nn.Sequential(nn.Linear(fused, 128), nn.ReLU(inplace=True), nn.Dropout(0.1), nn.Linear(128, 128), nn.ReLU(inplace=True))
         self.active_head = nn.Linear(128, 1) if cfg.static_class is not None else None
         self.action_head = nn.Linear(128, cfg.n_action_logits)
-        self.root_head = nn.Linear(128, 3)
-        pose_in = cfg.feature_dim if cfg.use_points else 128
+        if self.locating:
+            self.root_head = nn.Sequential(nn.Linear(128 + 4, 64), nn.ReLU(inplace=True), nn.Linear(64, 3))
+            self.sigma_head = nn.Linear(128 + 4, 1)
+        else:
+            self.root_head = nn.Linear(128, 3)
+        pose_in = (cfg.feature_dim if cfg.use_points else 0) + 128 if self.locating else (cfg.feature_dim if cfg.use_points else 128)
         self.pose_head = nn.Sequential(nn.Linear(pose_in, 128), nn.ReLU(inplace=True), nn.Linear(128, cfg.n_joints * 3)) if cfg.with_pose else None
 
-    def encode_frames(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor | None, torch.Tensor | None]:
-        """Per-frame features of [B, T, ...] inputs -> (x_rdt [B, T, 2F] or None, x_rpc [B, T, F] or None)."""
-        b, t = batch["points_mask"].shape[:2] if "points_mask" in batch else batch["rt"].shape[:2]
-        x_rdt = x_rpc = None
-        if self.cfg.use_rdt:
-            rt = self.rt(batch["rt"].flatten(0, 1))
-            dt = self.dt(batch["dt"].flatten(0, 1))
-            x_rdt = torch.cat([rt, dt], dim=-1).reshape(b, t, -1)
-        if self.cfg.use_points:
-            x_rpc = self.rpc(batch["points"].flatten(0, 1), batch["points_mask"].flatten(0, 1)).reshape(b, t, -1)
-        return x_rdt, x_rpc
+    def encode_points(self, points: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Point stacks [B, T, N, 6] -> (x_rpc [B, T, F], where [B, T, 4]: p_att xyz + has-points, or None)."""
+        b, t = mask.shape[:2]
+        x, pos, m = self.rpc.centres(points.flatten(0, 1), mask.flatten(0, 1))
+        x_rpc = self.rpc.pool(x, m).reshape(b, t, -1)
+        if not self.locating:
+            return x_rpc, None
+        w = torch.softmax(self.where(x)[..., 0].masked_fill(~m, -1e9), dim=-1) * m  # [BT, M]
+        has = m.any(-1, keepdim=True).float()
+        p_att = (w[..., None] * pos).sum(1) * has
+        return x_rpc, torch.cat([p_att, has], dim=-1).reshape(b, t, 4)
 
-    def heads(self, x_rdt, y_rpc) -> dict[str, torch.Tensor]:
+    def encode_rdt(self, rt: torch.Tensor, dt: torch.Tensor) -> torch.Tensor:
+        """RT/DT views [B, T, ...] -> x_rdt [B, T, 2F]."""
+        b, t = rt.shape[:2]
+        return torch.cat([self.rt(rt.flatten(0, 1)), self.dt(dt.flatten(0, 1))], dim=-1).reshape(b, t, -1)
+
+    def heads(self, x_rdt, y_rpc, where=None) -> dict[str, torch.Tensor]:
         parts = [p for p in (x_rdt, y_rpc) if p is not None]
         z = self.fuse(torch.cat(parts, dim=-1))
-        out = {"action_logits": self.action_head(z), "root_m": self.root_head(z)}
+        out = {"action_logits": self.action_head(z)}
+        if self.locating:
+            zw = torch.cat([z, where], dim=-1)
+            out["root_m"] = where[..., :3] + self.root_head(zw)
+            out["root_sigma_m"] = nn.functional.softplus(self.sigma_head(zw)[..., 0]) + 0.01
+        else:
+            out["root_m"] = self.root_head(z)
         if self.active_head is not None:
             out["active_logit"] = self.active_head(z)[..., 0]
         if self.pose_head is not None:
             pose_in = y_rpc if y_rpc is not None else z
+            if self.locating:
+                pose_in = torch.cat([z] + ([y_rpc] if y_rpc is not None else []), dim=-1)
             out["pose_m"] = self.pose_head(pose_in).reshape(*pose_in.shape[:-1], self.cfg.n_joints, 3)
         return out
 
-    def forward(self, batch: dict[str, torch.Tensor], h0: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
-        """Inputs [B, T, ...] (see `mmhri.perception.inputs`) -> outputs [B, T, ...] and the MSSM state `h`."""
-        x_rdt, x_rpc = self.encode_frames(batch)
-        h = None
+    def forward(self, batch: dict[str, torch.Tensor], h0: torch.Tensor | None = None, head_frames: int | None = None) -> dict[str, torch.Tensor]:
+        """Inputs [B, T, ...] (see `mmhri.perception.inputs`) -> outputs [B, T', ...] and the MSSM state `h`.
+
+        The point stream and the memory run over all T frames; the RDT stream and the heads over
+        the last `head_frames` (all by default: T' = T). Training uses this for burn-in: the
+        memory sees a long clip, the expensive U-Nets only the frames that are scored, and the
+        batch's RT/DT views may hold just those frames.
+        """
+        x_rpc = where = h = None
+        if self.cfg.use_points:
+            pts, mask = batch["points"], batch["points_mask"]
+            burn = pts.shape[1] - head_frames if head_frames is not None and self.training else 0
+            if burn > 0:  # truncated BPTT: the encoder learns on scored frames, the memory on all
+                with torch.no_grad():
+                    xb, wb = self.encode_points(pts[:, :burn], mask[:, :burn])
+                xs, ws = self.encode_points(pts[:, burn:], mask[:, burn:])
+                x_rpc, where = torch.cat([xb, xs], 1), (None if ws is None else torch.cat([wb, ws], 1))
+            else:
+                x_rpc, where = self.encode_points(pts, mask)
         y_rpc = x_rpc
         if x_rpc is not None and self.mssm is not None:
-            y_rpc, h = self.mssm(x_rpc, h0)
-        out = self.heads(x_rdt, y_rpc)
+            y_rpc, h = self.mssm(self.mem_in(torch.cat([x_rpc, where], -1)) if self.locating else x_rpc, h0)
+        if head_frames is not None:
+            y_rpc = None if y_rpc is None else y_rpc[:, -head_frames:]
+            where = None if where is None else where[:, -head_frames:]
+        x_rdt = None
+        if self.cfg.use_rdt:
+            rt, dt = batch["rt"], batch["dt"]
+            if head_frames is not None and rt.shape[1] > head_frames:
+                rt, dt = rt[:, -head_frames:], dt[:, -head_frames:]
+            x_rdt = self.encode_rdt(rt, dt)
+        out = self.heads(x_rdt, y_rpc, where)
         out["h"] = h
         return out
 

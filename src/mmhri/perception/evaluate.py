@@ -20,7 +20,7 @@ def predict_split(model: DRPModel, ds: Dataset, split: str) -> dict[str, np.ndar
     was_training = model.training
     model.eval()
     data = SplitTensors(ds, split, cfg.max_points, need_rd=cfg.use_rdt, doppler_pool=cfg.doppler_pool)
-    out = {k: [] for k in ("true", "pred", "p_active", "root_pred", "pose_pred", "episode")}
+    out = {k: [] for k in ("true", "pred", "p_active", "root_pred", "root_sigma", "pose_pred", "episode")}
     for e, (_, sl) in enumerate(data.episode_slices()):
         h = None
         for lo in range(sl.start, sl.stop, CHUNK):
@@ -31,6 +31,8 @@ def predict_split(model: DRPModel, ds: Dataset, split: str) -> dict[str, np.ndar
             out["pred"].append(predicted_class(o, cfg)[0].numpy())
             out["p_active"].append(torch.sigmoid(o["active_logit"])[0].numpy() if "active_logit" in o else np.ones(frames.shape[1]))
             out["root_pred"].append(o["root_m"][0].numpy())
+            if "root_sigma_m" in o:
+                out["root_sigma"].append(o["root_sigma_m"][0].numpy())
             if "pose_m" in o:
                 out["pose_pred"].append(o["pose_m"][0].numpy())
             out["episode"].append(np.full(frames.shape[1], e))
@@ -46,6 +48,10 @@ def metrics_from_predictions(p: dict[str, np.ndarray], static_class: int | None)
     m = classification(p["true"], p["pred"], static_class)
     if "pose_true" in p and "pose_pred" in p:
         m.update(pose_errors(p["root_true"], p["root_pred"], p["pose_true"], p["pose_pred"], p["episode"]))
+        if "root_sigma" in p:  # is σ honest? the share of frames whose root error is within 2σ
+            err_m = np.linalg.norm(p["root_pred"] - p["root_true"], axis=-1)
+            m["root_sigma_cm"] = float(p["root_sigma"].mean() * 100)
+            m["root_within_2sigma"] = float((err_m <= 2 * p["root_sigma"]).mean())
     m["frames"] = int(p["true"].size)
     return {k: round(v, 4) if isinstance(v, float) else v for k, v in m.items()}
 

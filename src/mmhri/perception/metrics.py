@@ -13,6 +13,8 @@ import numpy as np
 def classification(true: np.ndarray, pred: np.ndarray, static_class: int | None = 0) -> dict[str, float]:
     true, pred = np.asarray(true), np.asarray(pred)
     out = {"ACC": float((true == pred).mean()) if true.size else float("nan")}
+    for k in np.unique(true):  # per-class recall, keyed by class index
+        out[f"recall_{int(k)}"] = float((pred[true == k] == k).mean())
     if static_class is None:
         return out
     t_static, p_static = true == static_class, pred == static_class

@@ -14,7 +14,10 @@ class HumanState:
     p_active: probability that a non-static action is present; p_action: probabilities over the
     non-static actions (azimuth wave, radial wave, body move); root_m [3] and joints_m [8, 3]
     (absolute, radar frame); valid: False when the estimate must not be trusted (no radar points
-    in the last 4 frames, an incomplete or corrupt frame) — `reason` says why.
+    in the last 4 frames, an incomplete or corrupt frame) — `reason` says why; root_sigma_m: the
+    model's estimate of its root error (metres; NaN from a model without a σ head); quality: the
+    share of the radar frame's bytes that arrived (lost packets are zero-filled; 1.0: complete),
+    which reasoning thresholds.
     """
 
     timestamp_s: float
@@ -25,6 +28,8 @@ class HumanState:
     valid: bool
     n_points: int = 0
     reason: str = ""
+    root_sigma_m: float = float("nan")
+    quality: float = 1.0
 
     @classmethod
     def invalid(cls, timestamp_s: float, reason: str) -> HumanState:

@@ -19,6 +19,8 @@ from mmhri.perception.drp import DRPModel
 from mmhri.perception.inputs import frame_floor_db, point_inputs, rdt_views
 from mmhri.perception.state import HumanState
 
+MIN_RECEIVED = 0.5  # below this share of a frame's bytes the state is invalid (degrade, don't drop, above it)
+
 
 class Perceiver:
     def __init__(self, model: DRPModel, range_bins: int | None = None, doppler_bins: int | None = None):
@@ -61,8 +63,13 @@ class Perceiver:
         return inputs
 
     @torch.no_grad()
-    def step(self, rd_db: np.ndarray | None, points: np.ndarray, valid: np.ndarray, timestamp_s: float = 0.0, complete: bool = True) -> HumanState:
-        """rd_db [range, doppler] (dB), points [K, 5], valid [K] -> HumanState."""
+    def step(self, rd_db: np.ndarray | None, points: np.ndarray, valid: np.ndarray, timestamp_s: float = 0.0, received: float = 1.0) -> HumanState:
+        """rd_db [range, doppler] (dB), points [K, 5], valid [K] -> HumanState.
+
+        `received`: the share of the frame's bytes that arrived (True/False for complete or not);
+        a partial frame is perceived as it is and the state carries it as its quality.
+        """
+        received = float(received)
         reason = ""
         finite = np.isfinite(points[valid]).all() and (rd_db is None or np.isfinite(rd_db).all())
         if not finite:
@@ -80,12 +87,13 @@ class Perceiver:
         n_points = int(sum(v.sum() for _, v in self._points))
         if not reason and n_points == 0:
             reason = "no radar points in the last 4 frames"
-        if not reason and not complete:
-            reason = "incomplete frame (lost packets)"
+        if not reason and not received >= MIN_RECEIVED:
+            reason = f"only {100 * received:.0f} % of the frame received (lost packets)"
         p_active = float(torch.sigmoid(out["active_logit"][0, 0])) if "active_logit" in out else 1.0
         root = out["root_m"][0, 0].numpy()
         pose = out["pose_m"][0, 0].numpy() if "pose_m" in out else np.zeros((self.cfg.n_joints, 3), np.float32)
         return HumanState(
             timestamp_s=timestamp_s, p_active=p_active, p_action=torch.softmax(out["action_logits"][0, 0], -1).numpy(),
             root_m=root, joints_m=pose + root, valid=not reason, n_points=n_points, reason=reason,
+            root_sigma_m=float(out["root_sigma_m"][0, 0]) if "root_sigma_m" in out else float("nan"), quality=received,
         )

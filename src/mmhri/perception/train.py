@@ -34,12 +34,15 @@ METHODS = {
 class TrainConfig:
     epochs: int = 10
     batch_frames: int = 64
-    clip_len: int = 2  # 32 clips of 2 frames per batch: diverse batches train much faster than 8 x 8 (docs/results.md)
+    clip_len: int = 8  # frames the memory runs over per clip (truncated BPTT, 0.8 s + the 4-frame stack)
+    scored_frames: int = 2  # the last frames of each clip get losses and the U-Nets: 32 diverse clips a batch
     lr: float = 1e-4
     weight_decay: float = 1e-2
     seed: int = 0
     position_weight: float = 1.0
     max_steps_per_epoch: int | None = None
+    cosine: bool = True  # learning rate decays as a half cosine over all epochs, to 5 % of `lr`
+    rotate_deg: float = 20.0  # augmentation: the point cloud and labels rotated about the radar's z axis, ±deg per clip
 
 
 def model_config_for(ds: Dataset, method: str, split: str) -> DRPConfig:
@@ -71,8 +74,29 @@ def losses(out: dict, targets: dict, cfg: DRPConfig, position_weight: float) -> 
         parts["action"] = F.cross_entropy(out["action_logits"].flatten(0, 1), action.flatten())
     if "root_m" in targets and cfg.with_pose:
         parts["root"] = position_weight * F.smooth_l1_loss(out["root_m"] * 10, targets["root_m"] * 10, beta=0.5)
+        if "root_sigma_m" in out:  # σ learns the expected error (Laplace NLL, the error held fixed)
+            e = (out["root_m"] - targets["root_m"]).norm(dim=-1).detach()
+            parts["sigma"] = 0.1 * (e / out["root_sigma_m"] + out["root_sigma_m"].log()).mean()
         parts["pose"] = position_weight * F.smooth_l1_loss(out["pose_m"] * 10, targets["pose_m"] * 10, beta=0.5)
     return parts
+
+
+def rotate_about_z(inputs: dict, targets: dict, angle_rad: torch.Tensor) -> None:
+    """Rotate point positions [B, T, N, 6] and root/pose targets by angle [B] about the radar's z
+    axis, in place. Range and radial velocity do not change, so the RD views stay consistent."""
+    c, s = torch.cos(angle_rad), torch.sin(angle_rad)
+
+    def rot(v: torch.Tensor) -> torch.Tensor:  # v [B, ..., >=2]
+        shape = (-1,) + (1,) * (v.ndim - 2)
+        cc, ss = c.reshape(shape), s.reshape(shape)
+        x, y = v[..., 0].clone(), v[..., 1].clone()
+        v[..., 0], v[..., 1] = cc * x + ss * y, -ss * x + cc * y
+        return v
+
+    rot(inputs["points"])
+    for k in ("root_m", "pose_m"):
+        if k in targets:
+            rot(targets[k])
 
 
 def train(data_dir: str | Path, split: str, out_dir: str | Path, method: str = "drp-mssm", tc: TrainConfig = TrainConfig(), resume: bool = False,
@@ -105,28 +129,35 @@ def train(data_dir: str | Path, split: str, out_dir: str | Path, method: str = "
         model = DRPModel(cfg)
         start_epoch, history, state = 0, [], None
     data = SplitTensors(ds, split, cfg.max_points, need_rd=cfg.use_rdt, doppler_pool=cfg.doppler_pool)
-    if not resume and init is None and data.root is not None:
+    if not resume and init is None and data.root is not None and not model.locating:
         with torch.no_grad():  # start the root head at the mean position of the training people
             model.root_head.bias.copy_(data.root.mean(0))
     opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     if state is not None:
         opt.load_state_dict(state["optimizer"])
-    clips_per_batch = max(1, tc.batch_frames // tc.clip_len)
-    starts_all = data.clip_starts(tc.clip_len)
+    scored = min(tc.scored_frames, tc.clip_len) if tc.scored_frames else tc.clip_len
+    clips_per_batch = max(1, tc.batch_frames // scored)
+    ends_all = data.clip_starts(scored) + scored - 1  # last scored frame of each clip
     for epoch in range(start_epoch, tc.epochs):
         model.train()
-        phase = int(rng.integers(tc.clip_len))
-        starts = starts_all[(starts_all + phase) % tc.clip_len == 0]
-        starts = rng.permutation(starts)
-        n_steps = len(starts) // clips_per_batch
+        phase = int(rng.integers(scored))  # every frame is scored once an epoch
+        ends = rng.permutation(ends_all[(ends_all + phase) % scored == 0])
+        n_steps = len(ends) // clips_per_batch
         if tc.max_steps_per_epoch:
             n_steps = min(n_steps, tc.max_steps_per_epoch)
         run: dict[str, float] = {}
         t0 = time.perf_counter()
         for step in range(n_steps):
-            s = torch.as_tensor(starts[step * clips_per_batch : (step + 1) * clips_per_batch])
-            inputs, targets = data.batch(s[:, None] + torch.arange(tc.clip_len))
-            out = model(inputs)
+            e = torch.as_tensor(ends[step * clips_per_batch : (step + 1) * clips_per_batch])
+            frames = torch.maximum(e[:, None] - tc.clip_len + 1 + torch.arange(tc.clip_len), data.first[e][:, None])  # burn-in stops at the episode start
+            inputs, targets = data.batch(frames, scored=scored)
+            if tc.rotate_deg > 0 and cfg.use_points:
+                rotate_about_z(inputs, targets, torch.as_tensor(np.radians(rng.uniform(-tc.rotate_deg, tc.rotate_deg, len(e))), dtype=torch.float32))
+            if tc.cosine:
+                done = (epoch + step / max(n_steps, 1)) / tc.epochs
+                for g in opt.param_groups:
+                    g["lr"] = tc.lr * (0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * done)))
+            out = model(inputs, head_frames=scored)
             parts = losses(out, targets, cfg, tc.position_weight)
             loss = sum(parts.values())
             opt.zero_grad(set_to_none=True)
@@ -137,7 +168,7 @@ def train(data_dir: str | Path, split: str, out_dir: str | Path, method: str = "
                 run[k] = 0.9 * run.get(k, float(v.detach())) + 0.1 * float(v.detach())
             if on_step:
                 on_step(epoch, step, {**run, "n_steps": n_steps})
-        record = {"epoch": epoch + 1, "steps": n_steps, "seconds": round(time.perf_counter() - t0, 1), "frames_per_s": round(n_steps * clips_per_batch * tc.clip_len / max(time.perf_counter() - t0, 1e-9), 1), **{k: round(v, 4) for k, v in run.items()}}
+        record = {"epoch": epoch + 1, "steps": n_steps, "seconds": round(time.perf_counter() - t0, 1), "frames_per_s": round(n_steps * clips_per_batch * scored / max(time.perf_counter() - t0, 1e-9), 1), **{k: round(v, 4) for k, v in run.items()}}
         if val_split:
             from mmhri.perception.evaluate import evaluate_model
 

@@ -200,6 +200,7 @@ class Dca1000File:
     Attributes:
         n_frames: whole frames in the file.
         frame_complete: bool [n_frames]; False where packets were missing.
+        frame_received: float [n_frames]; the share of each frame's bytes present (the rest zero).
         leftover_bytes: bytes after the last whole frame (a truncated capture).
     """
 
@@ -244,8 +245,10 @@ class Dca1000File:
             starts = np.arange(self.n_frames, dtype=np.int64) * self.frame_bytes
             got = self._index.covered_bytes(starts, starts + self.frame_bytes)
             self.frame_complete = got == self.frame_bytes
+            self.frame_received = got / self.frame_bytes
         else:
             self.frame_complete = np.ones(self.n_frames, dtype=bool)
+            self.frame_received = np.ones(self.n_frames)
 
     # -- access
     def __len__(self) -> int:
@@ -344,11 +347,11 @@ class Dca1000Writer:
         self.close()
 
 
-def capture_frames(path: str | Path, cfg: RadarConfig) -> Iterator[tuple[np.ndarray, bool]]:
-    """(frame, complete) for every frame of a capture file, in order."""
+def capture_frames(path: str | Path, cfg: RadarConfig) -> Iterator[tuple[np.ndarray, float]]:
+    """(frame, share of its bytes received) for every frame of a capture file, in order."""
     with open_capture(path, cfg) as cap:
         for i, frame in enumerate(cap.iter_frames()):
-            yield frame, bool(cap.frame_complete[i])
+            yield frame, float(cap.frame_received[i])
 
 
 def packetize(stream: bytes, payload_bytes: int = MAX_PACKET_PAYLOAD_BYTES) -> list[tuple[int, int, bytes]]:

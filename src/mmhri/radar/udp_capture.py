@@ -12,6 +12,13 @@ lost (sequence gaps), late (arrived after their frame was handed over), duplicat
 full kernel buffer (Linux SO_RXQ_OVFL), frames complete / incomplete / dropped because the
 consumer fell behind. Optionally every packet is recorded as it arrived (TI's packet-record file,
 which `mmhri radar process` reads, zero-filling the same gaps).
+
+The receiver trusts no packet: it locks onto the stream at the first packet, and a packet whose
+sequence number or byte count lies outside a window around the stream (`max_ahead_frames`) — a
+spoofed, corrupt or stray datagram — is counted as malformed and ignored, so it can neither
+fast-forward the frame counter nor keep the stall detector quiet (`last_packet_s` moves only for
+packets of the stream). A board that restarted (byte counts from 0 again) is followed once
+`resync_packets` consecutive, self-consistent packets say so.
 """
 
 from __future__ import annotations
@@ -112,6 +119,11 @@ class ReceivedFrame:
     t_last_packet_s: float  # time.monotonic() of the frame's last packet
     t_emit_s: float
 
+    @property
+    def received(self) -> float:
+        """Share of the frame's bytes that arrived (the rest is zero-filled)."""
+        return 1.0 - self.missing_bytes / max(2 * self.words.size, 1)
+
 
 @dataclass
 class CaptureStats:
@@ -125,7 +137,8 @@ class CaptureStats:
     frames_complete: int = 0
     frames_incomplete: int = 0
     frames_dropped_consumer: int = 0
-    malformed: int = 0
+    malformed: int = 0  # too short, too long, or outside the stream's window (ignored)
+    resyncs: int = 0
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -141,8 +154,15 @@ class _Partial:
 
 class UdpFrameReceiver:
     def __init__(self, frame_bytes: int, host_ip: str = p.HOST_IP, data_port: int = p.DATA_PORT, rcvbuf_bytes: int = 16 << 20,
-                 hold_frames: int = 2, queue_frames: int = 32, record: Path | None = None):
+                 hold_frames: int = 2, queue_frames: int = 32, record: Path | None = None, max_ahead_frames: int = 16, resync_packets: int = 64):
         self.frame_bytes, self.hold_frames = frame_bytes, hold_frames
+        self.max_ahead_frames, self.resync_packets = max_ahead_frames, resync_packets
+        self._window_packets = max_ahead_frames * (-(-frame_bytes // p.MAX_PAYLOAD_BYTES))
+        self._synced = False
+        self._seq0 = 0  # sequence number before the first packet of the stream
+        self._stray: tuple[int, int, int] | None = None  # last out-of-window packet: seq, byte count, length
+        self._stray_run = 0
+        self._lost0 = self._good0 = 0
         self._record = open(record, "wb", buffering=1 << 20) if record is not None else None
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf_bytes)
@@ -216,13 +236,45 @@ class UdpFrameReceiver:
                 raise
             self._packet(view[:n], time.monotonic())
 
+    def _in_window(self, seq: int, count: int) -> bool:
+        """Whether a packet belongs to the stream: near the newest sequence number and the frame
+        being assembled, widened by what the kernel reports it dropped since the last packet."""
+        dropped = max(0, self.stats.kernel_dropped - self._kernel_seen)
+        ahead_frames = self.max_ahead_frames + -(-dropped * p.MAX_PAYLOAD_BYTES // self.frame_bytes)
+        f = count // self.frame_bytes
+        return -self._window_packets <= seq - self._max_seq <= self._window_packets + dropped and self._next - self.max_ahead_frames <= f <= self._next + ahead_frames
+
+    def _sync(self, seq: int, count: int) -> None:
+        """Lock onto the stream at this packet (the first one, or a restarted board)."""
+        self._partial.clear()
+        self._next = count // self.frame_bytes
+        self._newest = self._next - 1
+        self._seq0 = self._max_seq = seq - 1
+        self._lost0 = self.stats.lost_packets
+        self._good0 = self.stats.packets - self.stats.duplicate_packets
+        self._synced = True
+
     def _packet(self, pkt: memoryview, now: float) -> None:
-        if len(pkt) <= p.DATA_HEADER_BYTES:
+        if not p.DATA_HEADER_BYTES < len(pkt) <= p.DATA_HEADER_BYTES + p.MAX_PAYLOAD_BYTES:
             self.stats.malformed += 1
             return
         seq, count = p.parse_data_header(pkt)
         payload = pkt[p.DATA_HEADER_BYTES :]
         n = len(payload)
+        if not self._synced:
+            self._sync(seq, count)
+        elif not self._in_window(seq, count):
+            self.stats.malformed += 1
+            prev = self._stray
+            self._stray_run = self._stray_run + 1 if prev is not None and seq == prev[0] + 1 and count == prev[1] + prev[2] else 1
+            self._stray = (seq, count, n)
+            if self._stray_run < self.resync_packets:
+                return
+            self.stats.resyncs += 1
+            self.stats.malformed -= 1  # this one is taken: the stream restarts here
+            self._sync(seq, count)
+        self._stray_run = 0
+        self._kernel_seen = self.stats.kernel_dropped
         self.stats.packets += 1
         self.stats.bytes += n
         self.last_packet_s = now
@@ -263,7 +315,8 @@ class UdpFrameReceiver:
         else:
             self.stats.frames_incomplete += 1
         self._next = f + 1
-        self.stats.lost_packets = max(0, self._max_seq - (self.stats.packets - self.stats.duplicate_packets))
+        good = self.stats.packets - self.stats.duplicate_packets - self._good0
+        self.stats.lost_packets = self._lost0 + max(0, self._max_seq - self._seq0 - good)
         frame = ReceivedFrame(f, np.frombuffer(part.buf, np.int16), complete, self.frame_bytes - part.covered, part.t_last, time.monotonic())
         try:
             self.frames.put_nowait(frame)

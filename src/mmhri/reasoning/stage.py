@@ -34,11 +34,30 @@ class TrackerConfig:
     confirm_n: int = 6
     min_p_active: float = 0.6
     stale_after_s: float = 0.35  # > 3 frame periods without a radar frame -> pause
+    sigma_margin: float = 1.5  # the proximity check uses distance − this × root σ (the model's own error estimate)
+    min_quality: float = 0.9  # a state from a frame with less of its bytes received counts as invalid
+
+    def __post_init__(self) -> None:
+        checks = {"safety_distance_m": self.safety_distance_m > 0, "resume_margin_m": self.resume_margin_m >= 0, "pause_on": self.pause_on >= 1,
+                  "pause_off": self.pause_off >= 1, "confirm_n": self.confirm_n >= 1, "confirm_k": 1 <= self.confirm_k <= self.confirm_n,
+                  "min_p_active": 0 <= self.min_p_active <= 1, "stale_after_s": self.stale_after_s > 0, "sigma_margin": self.sigma_margin >= 0,
+                  "min_quality": 0 <= self.min_quality <= 1}
+        bad = [k for k, ok in checks.items() if not ok]
+        if bad:
+            raise ValueError(f"TrackerConfig: invalid {bad[0]} ({getattr(self, bad[0])!r})")
 
 
 def person_distance_m(state: HumanState) -> float:
     """Horizontal distance of the person's root from the radar (robot chest)."""
     return float(np.hypot(state.root_m[0], state.root_m[1]))
+
+
+def near_distance_m(state: HumanState, sigma_margin: float) -> float:
+    """The distance the proximity check uses: the estimate minus `sigma_margin` × its σ (capped at
+    1 m), so an unsure estimate counts as closer. NaN (a non-finite root) stays NaN: callers pause."""
+    sigma = state.root_sigma_m
+    margin = sigma_margin * min(sigma, 1.0) if np.isfinite(sigma) else 0.0
+    return person_distance_m(state) - margin
 
 
 @dataclass
@@ -75,20 +94,21 @@ class StageTracker:
             if self._last_t is not None and now_s - self._last_t <= c.stale_after_s:
                 return self.current
             self._valid_run, self._signal_reason = 0, "no radar frames"
-        elif not state.valid:
-            self._valid_run, self._signal_reason = 0, f"invalid human state ({state.reason or 'unknown'})"
+        elif not state.valid or not state.quality >= c.min_quality:
+            why = state.reason if not state.valid else f"only {100 * state.quality:.0f} % of the radar frame received"
+            self._valid_run, self._signal_reason = 0, f"invalid human state ({why or 'unknown'})"
             self._recent.append(-1)
         else:
             self._last_t = now_s
             self._valid_run += 1
-            d = person_distance_m(state)
-            if d < c.safety_distance_m:
+            d = near_distance_m(state, c.sigma_margin)
+            if not np.isfinite(d) or d < c.safety_distance_m:
                 self._close, self._far = self._close + 1, 0
             elif d > c.safety_distance_m + c.resume_margin_m:
                 self._close, self._far = 0, self._far + 1
             if self._close >= c.pause_on:
                 self._near = True
-                self._near_reason = f"person {d:.2f} m away, inside the {c.safety_distance_m:.2f} m safety distance"
+                self._near_reason = f"person {d:.2f} m away (σ-adjusted), inside the {c.safety_distance_m:.2f} m safety distance"
             elif self._far >= c.pause_off:
                 self._near = False
             self._recent.append(state.action if state.p_active >= c.min_p_active else 0)

@@ -3,14 +3,20 @@
 The policy server keeps one `RobotSession` per connected robot, the trials one per episode, so
 both run the same code. Radar frames feed `radar_adc` (raw ADC cube), `radar_processed` (RD map
 + point cloud) or `human_state` (a state from elsewhere: ground truth, a camera); each state
-steps the stage tracker once (it counts frames). `act(obs, now_s)` builds the instruction
-from the task text in the observation and the latest states, and asks the policy for a chunk.
+steps the stage tracker once (it counts frames). `act(obs)` builds the instruction from the
+task text in the observation and the latest states, and asks the policy for a chunk.
+
+One clock (DESIGN.md, "Failing safe"): the session judges the freshness of radar data by when
+it *arrived*, on its own `clock` (the receiving host's monotonic clock; the trials pass their
+simulated clock). A radar timestamp is kept in the human state for logs and never compared with
+the session's time, so a radar or a client on another clock cannot hold off the stall pause.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 
 import numpy as np
 
@@ -29,12 +35,13 @@ def state_dict(s: HumanState | None) -> dict:
     if s is None:
         return {"valid": False, "reason": "no radar frames"}
     return {"timestamp_s": s.timestamp_s, "valid": s.valid, "reason": s.reason, "p_active": s.p_active, "p_action": np.asarray(s.p_action, np.float32),
-            "action": s.action, "root_m": np.asarray(s.root_m, np.float32), "joints_m": np.asarray(s.joints_m, np.float32), "n_points": s.n_points}
+            "action": s.action, "root_m": np.asarray(s.root_m, np.float32), "joints_m": np.asarray(s.joints_m, np.float32), "n_points": s.n_points,
+            "root_sigma_m": s.root_sigma_m, "quality": s.quality}
 
 
 class RobotSession:
     def __init__(self, policy: Policy | None, perceiver: Perceiver | None = None, radar_cfg: RadarConfig | None = None,
-                 tracker: TrackerConfig | None = None, horizon: int = ACTION_HORIZON):
+                 tracker: TrackerConfig | None = None, horizon: int = ACTION_HORIZON, clock: Callable[[], float] = time.monotonic):
         self.reasoner = HumanAwareReasoner(tracker=StageTracker(tracker or TrackerConfig()))
         self.perceiver = perceiver
         self._dsp = None
@@ -46,8 +53,13 @@ class RobotSession:
         self.state: HumanState | None = None
         self.instruction: RobotInstruction = self.reasoner.step(None, 0.0)
         self.timing_ms: dict[str, float] = {}
-        self.started_s = time.monotonic()
+        self.clock = clock
+        self.started_s = clock()
         self.last_frame = None  # the last DSP result (RD map + point cloud), for views and logs
+
+    def now_s(self) -> float:
+        """Seconds since the session started, on the session's own clock."""
+        return self.clock() - self.started_s
 
     def reset(self) -> None:
         if self.perceiver is not None:
@@ -76,15 +88,16 @@ class RobotSession:
         self.perceiver.reset()
 
     # ------------------------------------------------------------------ radar in
-    def radar_adc(self, frame: np.ndarray, t_s: float, complete: bool = True) -> HumanState:
+    def radar_adc(self, frame: np.ndarray, t_s: float, received: float = 1.0) -> HumanState:
+        """One raw ADC frame [loops, tx, rx, samples]; `received`: share of its bytes that arrived."""
         if self._dsp is None:
             raise ValueError("this session has no radar configuration: raw ADC frames cannot be processed")
         t0 = time.perf_counter()
         res = self.last_frame = self._dsp(frame)
         self.timing_ms["dsp_ms"] = 1e3 * (time.perf_counter() - t0)
-        return self.radar_processed(res.rd_db, res.cloud.points, res.cloud.valid, t_s, complete)
+        return self.radar_processed(res.rd_db, res.cloud.points, res.cloud.valid, t_s, received)
 
-    def radar_processed(self, rd_db: np.ndarray | None, points: np.ndarray, valid: np.ndarray, t_s: float, complete: bool = True) -> HumanState:
+    def radar_processed(self, rd_db: np.ndarray | None, points: np.ndarray, valid: np.ndarray, t_s: float, received: float = 1.0) -> HumanState:
         if self.perceiver is None:
             raise ValueError("this session has no perception model")
         shape = self.perceiver.rd_shape
@@ -93,13 +106,14 @@ class RobotSession:
         if np.shape(points)[-1:] != (5,) or np.shape(valid) != np.shape(points)[:1]:
             raise MmhriError(f"radar points must be [K, 5] with valid [K], got {list(np.shape(points))} and {list(np.shape(valid))}")
         t0 = time.perf_counter()
-        state = self.perceiver.step(rd_db, points, valid, t_s, complete)
+        state = self.perceiver.step(rd_db, points, valid, t_s, received)
         self.timing_ms["perception_ms"] = 1e3 * (time.perf_counter() - t0)
-        return self.human_state(state, t_s)
+        return self.human_state(state)
 
-    def human_state(self, state: HumanState, now_s: float) -> HumanState:
+    def human_state(self, state: HumanState) -> HumanState:
+        """A state arrived now (its own timestamp is not used for freshness)."""
         self.state = state
-        self.instruction = self.reasoner.step(state, now_s)
+        self.instruction = self.reasoner.step(state, self.now_s())
         return state
 
     # ------------------------------------------------------------------ act
@@ -107,19 +121,19 @@ class RobotSession:
         """A new task text (the next `act` builds the instruction from it)."""
         self.reasoner.set_task(text)
 
-    def robot_event(self, event: str, now_s: float) -> None:
-        self.instruction = self.reasoner.step(None, now_s, robot_event=event)
+    def robot_event(self, event: str) -> None:
+        self.instruction = self.reasoner.step(None, self.now_s(), robot_event=event)
 
-    def act(self, obs: dict, now_s: float) -> dict:
+    def act(self, obs: dict) -> dict:
         """The next action chunk for this observation, with the instruction and the human state."""
         if self.policy is None:
             raise ValueError("this session has no policy (perception and reasoning only)")
         if isinstance(obs.get("prompt"), str) and obs["prompt"] != self.reasoner.task:
             self.set_task(obs["prompt"])
         if isinstance(obs.get("robot_event"), str):
-            self.robot_event(obs["robot_event"], now_s)
+            self.robot_event(obs["robot_event"])
         else:
-            self.instruction = self.reasoner.step(None, now_s)  # notices a stalled radar
+            self.instruction = self.reasoner.step(None, self.now_s())  # notices a stalled radar
         t0 = time.perf_counter()
         out = self.policy.infer({k: v for k, v in obs.items() if k != "prompt"})
         self.timing_ms["policy_ms"] = 1e3 * (time.perf_counter() - t0)

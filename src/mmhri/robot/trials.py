@@ -89,7 +89,7 @@ def run_trial(scene: str, mode: str, seed: int, perceiver: Perceiver | None = No
     policy = ScriptedDeliveryPolicy(env.task.layout, env.scene.arms, env.sim.origin)
     if perceiver is not None:
         perceiver.reset()
-    session = RobotSession(policy, perceiver if mode == "radar" else None, env.radar_cfg if mode == "radar" else None, TRIAL_TRACKER)
+    session = RobotSession(policy, perceiver if mode == "radar" else None, env.radar_cfg if mode == "radar" else None, TRIAL_TRACKER, clock=lambda: env.t_s)
     person = env.person
     log = TrialLog(mode, person.side, person.approach, person.greet_s, person.ask_s)
     rng = np.random.default_rng(seed + 17)
@@ -97,8 +97,7 @@ def run_trial(scene: str, mode: str, seed: int, perceiver: Perceiver | None = No
     event, chunk, k, q_prev = None, None, 0, obs["state"].copy()
     while True:
         if env.steps % STEPS_PER_RADAR_FRAME == 0:
-            now = env.t_s
-            out = session.act({"state": obs["state"], "task": obs["task"], "prompt": TASK_TEXT, **({"robot_event": event} if event else {})}, now)
+            out = session.act({"state": obs["state"], "task": obs["task"], "prompt": TASK_TEXT, **({"robot_event": event} if event else {})})
             event, chunk, k = None, out["actions"], 0
         obs, _, terminated, truncated, info = env.step(chunk[min(k, len(chunk) - 1)])
         k += 1
@@ -113,9 +112,9 @@ def run_trial(scene: str, mode: str, seed: int, perceiver: Perceiver | None = No
             if mode == "radar":
                 state = session.radar_adc(info["radar_frame"], t)
             elif mode == "gt":
-                state = session.human_state(truth, t)
+                state = session.human_state(truth)
             else:
-                state = session.human_state(camera_state(truth, visible, rng), t)
+                state = session.human_state(camera_state(truth, visible, rng))
             tracker = session.reasoner.tracker
             if log.trigger_s is None and tracker.stage == "deliver":
                 log.trigger_s, log.side_locked = t, session.reasoner.side

@@ -82,21 +82,24 @@ class PolicyServer:
     def _step(self, session: RobotSession, clock: FrameClock | None, obs: dict, t_recv: float) -> dict:
         """Radar in, decision, chunk out (runs on a worker thread). Times are session seconds."""
         t0 = time.perf_counter()
-        now = time.monotonic() - session.started_s
         radar = obs.get("radar")
         if isinstance(radar, dict):
-            now = float(radar.get("t_s", now))
-            complete = bool(radar.get("complete", True))
+            # the client's t_s is its own clock: kept for logs, never compared with ours
+            t_s = radar.get("t_s", session.now_s())
+            t_s = float(t_s) if isinstance(t_s, (int, float)) and not isinstance(t_s, bool) and np.isfinite(t_s) else session.now_s()
+            received = radar.get("received", 1.0 if radar.get("complete", True) else 0.0)  # share of the frame's bytes
+            if isinstance(received, bool) or not isinstance(received, (int, float)) or not 0 <= received <= 1:
+                raise MmhriError("observation['radar']['received'] must be a number in [0, 1] (the share of the frame's bytes received)")
             if "adc" in radar:
-                session.radar_adc(self._adc_frame(session, radar["adc"]), now, complete)
+                session.radar_adc(self._adc_frame(session, radar["adc"]), t_s, received)
             else:
-                session.radar_processed(radar.get("rd_db"), np.asarray(radar["points"], np.float32), np.asarray(radar["valid"], bool), now, complete)
+                session.radar_processed(radar.get("rd_db"), np.asarray(radar["points"], np.float32), np.asarray(radar["valid"], bool), t_s, received)
         elif radar is not None:
             raise MmhriError("observation['radar'] must be a map with 'adc' or 'rd_db'/'points'/'valid'")
         elif clock is not None:
-            for frame, t_s, complete in clock.due(now):
-                session.radar_adc(frame, t_s, complete)
-        out = session.act(obs, now_s=now)
+            for frame, t_s, received in clock.due():
+                session.radar_adc(frame, t_s, received)
+        out = session.act(obs)
         out["server_timing"] = {"queue_ms": 1e3 * (t0 - t_recv), "infer_ms": 1e3 * (time.perf_counter() - t0), **session.timing_ms}
         return out
 

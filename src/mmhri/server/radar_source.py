@@ -25,7 +25,7 @@ from mmhri.errors import MmhriError
 class FrameClock:
     """Frames of an iterator released at the frame rate from the first `due()` call."""
 
-    def __init__(self, frames: Iterator[tuple[np.ndarray, bool]], period_s: float):
+    def __init__(self, frames: Iterator[tuple[np.ndarray, float]], period_s: float):
         self.frames, self.period_s = frames, period_s
         self.t0: float | None = None
         self.released = 0
@@ -39,11 +39,11 @@ class FrameClock:
         out = []
         while self.released < n_due and not self.exhausted:
             try:
-                frame, complete = next(self.frames)
+                frame, received = next(self.frames)
             except StopIteration:
                 self.exhausted = True
                 break
-            out.append((frame, self.released * self.period_s, complete))
+            out.append((frame, self.released * self.period_s, received))
             self.released += 1
         return out[-3:]  # a session that fell behind catches up on the newest frames only
 

@@ -50,8 +50,8 @@ def scripted_episode(scene: str, segments: list[Segment], seed: int = 0, subject
 
 
 def scripted_frames(cfg: RadarConfig, scene: str = "office-curtain", seed: int = 0,
-                    script: str = "static:2,azimuth_wave:2.5,static:12,radial_wave:2.5,static:10") -> Iterator[tuple[np.ndarray, bool]]:
-    """An endless stream of (ADC frame, complete) of a scripted person in `scene` (a live stand-in)."""
+                    script: str = "static:2,azimuth_wave:2.5,static:12,radial_wave:2.5,static:10") -> Iterator[tuple[np.ndarray, float]]:
+    """An endless stream of (ADC frame, share of bytes received: 1.0) of a scripted person in `scene` (a live stand-in)."""
     from mmhri.sim.scene import load_scene
 
     episode, surface = scripted_episode(scene, parse_script(script), seed, subject="S01")
@@ -59,7 +59,7 @@ def scripted_frames(cfg: RadarConfig, scene: str = "office-curtain", seed: int =
     f = 0
     while True:
         frame, _ = sim.frame(episode, surface, f)
-        yield frame, True
+        yield frame, 1.0
         f += 1
 
 

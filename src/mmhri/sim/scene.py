@@ -29,6 +29,16 @@ class RadarMount:
 
 
 @dataclass(frozen=True)
+class Receiver:
+    """The radar's receiver as built: noise figure and the per-virtual-channel gain/phase error
+    left after calibration (0: ideal). Defaults are `mmhri.sim.frontend.FrontEnd`'s."""
+
+    noise_figure_db: float = 15.0
+    channel_gain_std_db: float = 0.0
+    channel_phase_std_deg: float = 0.0
+
+
+@dataclass(frozen=True)
 class Reflection:
     """Amplitude reflection coefficients of the room surfaces (0..1)."""
 
@@ -101,6 +111,7 @@ class PersonArea:
 class Scene:
     name: str
     radar: RadarMount = RadarMount()
+    receiver: Receiver = Receiver()
     room: Room = Room()
     boxes: tuple[Box, ...] = ()
     curtains: tuple[Curtain, ...] = ()
@@ -124,6 +135,8 @@ def _check(s: Scene) -> None:
     need(r.y_m[0] < 0 < r.y_m[1], "room.y_m", "the radar (y = 0) must be inside the room")
     need(0 < s.radar.height_m < r.height_m, "radar.height_m", "must be between the floor and the ceiling")
     need(-45 <= s.radar.tilt_deg <= 45, "radar.tilt_deg", "must be within ±45°")
+    need(0 <= s.receiver.noise_figure_db <= 40, "receiver.noise_figure_db", "must be in [0, 40] dB")
+    need(s.receiver.channel_gain_std_db >= 0 and s.receiver.channel_phase_std_deg >= 0, "receiver", "mismatch std must be >= 0")
     for name in ("side", "back", "front", "floor", "ceiling"):
         need(0 <= getattr(r.reflection, name) <= 1, f"room.reflection.{name}", "must be in [0, 1]")
     for i, b in enumerate(s.boxes):

@@ -54,7 +54,9 @@ class SceneSimulator:
     """Raw ADC frames of a scene, reproducible from `seed`."""
 
     def __init__(self, cfg: RadarConfig, scene: Scene, frontend: FrontEnd | None = None, seed: int = 0, fast_time_blocks: int = 8, arm_joints: ArmJoints | None = None):
-        self.cfg, self.scene, self.frontend = cfg, scene, frontend or FrontEnd()
+        rx = scene.receiver  # the scene's receiver unless a front end is given explicitly
+        self.frontend = frontend or FrontEnd(noise_figure_db=rx.noise_figure_db, channel_gain_std_db=rx.channel_gain_std_db, channel_phase_std_deg=rx.channel_phase_std_deg)
+        self.cfg, self.scene = cfg, scene
         self.engine = SynthesisEngine(cfg, fast_time_blocks)
         self.rng = np.random.default_rng(seed)
         self.origin = np.array([0.0, 0.0, scene.radar.height_m])

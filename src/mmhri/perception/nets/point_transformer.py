@@ -93,15 +93,23 @@ class PointTransformerEncoder(nn.Module):
         self.head = nn.Linear(4 * dim, out_dim)
         self.out_dim = out_dim
 
-    def forward(self, points: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    def centres(self, points: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Per-centre features after the last block: (x [B, M, 2·dim], pos [B, M, 3], mask [B, M])."""
         pos = points[..., :3]
         x = self.embed(points) * mask[..., None]
         x = self.block1(x, pos, mask)
         x, pos, mask = self.down(x, pos, mask)
-        x = self.block2(x, pos, mask)
+        return self.block2(x, pos, mask), pos, mask
+
+    def pool(self, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """Masked mean + max of centre features -> [B, out_dim]."""
         m = mask[..., None].float()
         n = m.sum(1).clamp(min=1.0)
         mean = (x * m).sum(1) / n
         mx = x.masked_fill(m == 0, NEG).amax(1)
         mx = torch.where(mask.any(1, keepdim=True), mx, torch.zeros_like(mx))
         return self.head(torch.cat([mean, mx], dim=-1))
+
+    def forward(self, points: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        x, _, mask = self.centres(points, mask)
+        return self.pool(x, mask)
