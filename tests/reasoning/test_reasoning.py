@@ -7,7 +7,7 @@ from mmhri.reasoning.instruction import receiving_side
 from mmhri.reasoning.vocabulary import UnknownObject, find_object
 
 
-def state(action=0, x=0.5, y=2.0, valid=True, p=0.95, hand_x=None, reason=""):
+def state(action=0, x=0.5, y=2.0, valid=True, p=0.95, hand_x=None, reason="", sigma=float("nan"), quality=1.0):
     joints = np.zeros((8, 3))
     joints[:, 0] = x
     joints[:, 1] = y
@@ -16,7 +16,7 @@ def state(action=0, x=0.5, y=2.0, valid=True, p=0.95, hand_x=None, reason=""):
     p_action = np.full(3, 0.05)
     if action:
         p_action[action - 1] = 0.9
-    return HumanState(0.0, p if action else 0.05, p_action, np.array([x, y, -0.2]), joints, valid, 50, reason)
+    return HumanState(0.0, p if action else 0.05, p_action, np.array([x, y, -0.2]), joints, valid, 50, reason, root_sigma_m=sigma, quality=quality)
 
 
 @pytest.mark.parametrize("text,obj", [
@@ -85,11 +85,11 @@ def test_person_approaching_mid_delivery_pauses_with_hysteresis():
     run(r, [state(0)] * 3 + [state(1)] * 6)
     close = run(r, [state(0, x=0.1, y=0.6)] * 3, t0=1.0)
     assert close[0].stage == "deliver" and close[1].stage == "pause"  # two close frames to enter
-    assert "inside the 0.80 m safety distance" in close[1].text and not close[1].safe
+    assert "inside the 1.20 m safety distance" in close[1].text and not close[1].safe
     # just beyond the distance (inside the margin) keeps the pause; 5 frames well beyond resume
-    hover = run(r, [state(0, x=0.1, y=0.85)] * 6, t0=1.3)
+    hover = run(r, [state(0, x=0.1, y=1.27)] * 6, t0=1.3)
     assert all(i.stage == "pause" for i in hover)
-    away = run(r, [state(0, x=0.1, y=1.5)] * 5, t0=2.0)
+    away = run(r, [state(0, x=0.1, y=1.9)] * 5, t0=2.0)
     assert [i.stage for i in away] == ["pause"] * 4 + ["deliver"]
 
 
@@ -107,3 +107,42 @@ def test_no_task_means_no_delivery():
     r = HumanAwareReasoner()
     ins = run(r, [state(0)] * 3 + [state(1)] * 8)
     assert all(i.stage in ("idle", "pause") for i in ins) and not any(i.may_act for i in ins)
+
+
+def _delivering() -> HumanAwareReasoner:
+    r = HumanAwareReasoner()
+    r.set_task("Bring me water")
+    assert run(r, [state(0)] * 3 + [state(1)] * 6)[-1].stage == "deliver"
+    return r
+
+
+def test_an_unsure_root_counts_as_closer():
+    r = _delivering()
+    sure = run(r, [state(0, y=1.6, sigma=0.05)] * 3, t0=1.0)
+    assert all(i.stage == "deliver" for i in sure)
+    unsure = run(r, [state(0, y=1.6, sigma=0.4)] * 3, t0=1.3)  # 1.6 − 1.5 × 0.4 = 1.0 m < 1.2 m
+    assert [i.stage for i in unsure] == ["deliver", "pause", "pause"] and "σ-adjusted" in unsure[-1].text
+
+
+def test_a_non_finite_root_pauses():
+    r = _delivering()
+    ins = run(r, [state(0, x=float("nan"), y=float("nan"))] * 3, t0=1.0)
+    assert ins[-1].stage == "pause" and not ins[-1].may_act
+
+
+def test_partial_frames_below_the_quality_threshold_pause():
+    r = _delivering()
+    assert all(i.stage == "deliver" for i in run(r, [state(0, quality=0.99)] * 3, t0=1.0))  # 1 % lost: act
+    low = run(r, [state(0, quality=0.6)] * 2, t0=1.3)
+    assert all(i.stage == "pause" for i in low) and "60 % of the radar frame received" in low[-1].text
+    back = run(r, [state(0, quality=1.0)] * 2, t0=1.5)
+    assert [i.stage for i in back] == ["pause", "deliver"]  # two good frames in a row before acting again
+
+
+def test_tracker_config_is_validated():
+    from mmhri.reasoning.stage import TrackerConfig
+
+    with pytest.raises(ValueError, match="confirm_k"):
+        TrackerConfig(confirm_k=7, confirm_n=6)
+    with pytest.raises(ValueError, match="safety_distance_m"):
+        TrackerConfig(safety_distance_m=-1)

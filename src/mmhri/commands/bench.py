@@ -22,20 +22,25 @@ def table1(
     seed: Annotated[int, typer.Option(help="seed")] = 0,
     max_steps: Annotated[int | None, typer.Option(help="cap on steps per epoch (quick runs)")] = None,
     methods: Annotated[str, typer.Option(help="comma-separated subset of: radhar,waveman,pt-agcn,drp-fusion,drp-mssm,rgb-agcn")] = "radhar,waveman,pt-agcn,drp-fusion,drp-mssm,rgb-agcn",
+    protocol: Annotated[str, typer.Option(help="'paper': train on the clear office only; 'randomised': clear office + randomised training worlds")] = "paper",
 ) -> None:
     """Train and evaluate every method; write Table I and the generalisation tables (Markdown + JSON)."""
     from mmhri.data.format import Dataset
-    from mmhri.perception.bench import METHODS, run_table1
+    from mmhri.perception.bench import METHODS, PROTOCOLS, run_table1
     from mmhri.perception.train import TrainConfig
 
     chosen = [m.strip() for m in methods.split(",") if m.strip()]
     unknown = [m for m in chosen if m not in METHODS]
     if unknown:
         raise MmhriError(f"--methods: unknown {unknown} (known: {', '.join(METHODS)})")
+    if protocol not in PROTOCOLS:
+        raise MmhriError(f"--protocol: unknown {protocol!r} (known: {', '.join(PROTOCOLS)})")
     ds = Dataset(data)
-    if "clear_train" not in ds.splits:
-        raise MmhriError(f"{data}: no clear_train split; make the dataset with `mmhri data generate --preset mmhri-paper`")
-    run_table1(data, out_dir, TrainConfig(epochs=epochs, lr=lr, seed=seed, max_steps_per_epoch=max_steps), chosen, log=lambda s: err.print(s, highlight=False))
+    missing = [s for s in PROTOCOLS[protocol].split("+") if s not in ds.splits]
+    if missing:
+        raise MmhriError(f"{data}: no {missing[0]} split; make the dataset with `mmhri data generate --preset mmhri-paper`"
+                         + (" and add worlds with `--preset randomised --extend`" if protocol == "randomised" else ""))
+    run_table1(data, out_dir, TrainConfig(epochs=epochs, lr=lr, seed=seed, max_steps_per_epoch=max_steps), chosen, log=lambda s: err.print(s, highlight=False), protocol=protocol)
     err.print(f"wrote {out_dir / 'table1.md'} and {out_dir / 'table1.json'}")
 
 

@@ -27,21 +27,25 @@ def demo(
     scene: Annotated[str, typer.Option(help="scene preset or file")] = "office-curtain",
     seed: Annotated[int, typer.Option(help="seed of the person, the table and the radar noise")] = 0,
     approach: Annotated[bool, typer.Option(help="the person steps into the safety distance mid-delivery")] = True,
+    config: Annotated[Path | None, typer.Option("--config", help="runtime configuration TOML (the one `serve`, `live` and `trials` take)")] = None,
 ) -> None:
     """Run one closed-loop episode: radar -> perception -> instruction -> scripted policy -> robot."""
     import torch
 
     from mmhri.io_utils import check_writable_dir
-    from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
+    from mmhri.perception.checkpoint import load_checkpoint
     from mmhri.perception.streaming import Perceiver
     from mmhri.radar.cfg import to_cfg_text
     from mmhri.radar.dca1000 import Dca1000Writer
-    from mmhri.robot.trials import TRIAL_TRACKER, run_trial, score
+    from mmhri.robot.trials import run_trial, score
+    from mmhri.runtime.config import runtime_config
     from mmhri.viz.episode_report import episode_report
 
+    runtime = runtime_config(config)
     check_writable_dir(out_dir)
+    out.print(runtime.describe())
     torch.set_num_threads(1)
-    model, _ = load_checkpoint(shipped_checkpoint())
+    model, _ = load_checkpoint(runtime.checkpoint_path())
     perceiver = Perceiver(model)
     keep: dict = {}
     last = {"stage": None, "t": -1.0}
@@ -69,8 +73,8 @@ def demo(
 
     with files, progress() as bar:
         task = bar.add_task(f"closed-loop episode in {scene}", total=None)
-        log = run_trial(scene, "radar", seed, perceiver=perceiver, approach=approach, on_frame=on_frame)
-    s = score(log)
+        log = run_trial(scene, "radar", seed, perceiver=perceiver, approach=approach, on_frame=on_frame, tracker=runtime.tracker)
+    s = score(log, runtime.tracker)
     t = np.asarray(log.t_s)
     key = int(np.argmin(np.abs(t - (log.greet_s[0] + log.greet_s[1]) / 2)))
     start = max(0, key - 19)
@@ -79,7 +83,7 @@ def demo(
     val = np.concatenate([v for _, v in keep["points"][max(0, key - 3) : key + 1]])
     range_m, velocity_mps = keep["axes"]
     report = episode_report(out_dir / "report.png", t, np.asarray(log.true_action), np.asarray(log.perceived_action), log.stage, np.asarray(log.true_distance_m),
-                            TRIAL_TRACKER.safety_distance_m, rdt, range_m, velocity_mps, pts, val, keep["est"][key][0], keep["est"][key][1], keep["truth"][key],
+                            runtime.tracker.safety_distance_m, rdt, range_m, velocity_mps, pts, val, keep["est"][key][0], keep["est"][key][1], keep["truth"][key],
                             float(t[key]), f"mmHRI closed loop: '{scene}', seed {seed}, person on the robot's {log.side}")
     timeline = {"scene": scene, "seed": seed, "side": log.side, "approach": log.approach, "greet_s": log.greet_s, "ask_s": log.ask_s,
                 "t_s": log.t_s, "true_action": log.true_action, "perceived_action": log.perceived_action, "stage": log.stage,

@@ -49,6 +49,7 @@ def live(
     no_setup: Annotated[bool, typer.Option("--no-setup", help="do not send config commands (the board is already streaming)")] = False,
     checkpoint: Annotated[Path | None, typer.Option(help="perception checkpoint (default: the shipped DRP + MSSM)")] = None,
     summary_json: Annotated[Path | None, typer.Option("--summary", help="write counters and latency percentiles as JSON here")] = None,
+    config: Annotated[Path | None, typer.Option("--config", help="runtime configuration TOML (the one `serve` and `trials` take)")] = None,
 ) -> None:
     """Run the radar pipeline live: human state, instruction and per-stage latency each frame."""
     import torch
@@ -56,11 +57,12 @@ def live(
     from mmhri.live.pipeline import LivePipeline
     from mmhri.live.recorder import Recorder
     from mmhri.live.sources import FileSource, SimSource, UdpSource
-    from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
+    from mmhri.perception.checkpoint import load_checkpoint
     from mmhri.perception.streaming import Perceiver
     from mmhri.radar.cfg import load_cfg
     from mmhri.radar.profiles import load_profile
     from mmhri.robot.session import RobotSession
+    from mmhri.runtime.config import runtime_config
 
     if record is not None and record.exists() and any(record.iterdir()):
         raise MmhriError(f"--record {record}: exists and is not empty (nothing was overwritten)")
@@ -73,9 +75,11 @@ def live(
         radar = load_cfg(bin_path.with_suffix(".cfg"))
     else:
         radar = load_profile()
+    runtime = runtime_config(config, checkpoint)
+    err.print(runtime.describe())
     torch.set_num_threads(1)
-    model, _ = load_checkpoint(checkpoint or shipped_checkpoint())
-    session = RobotSession(None, Perceiver(model), radar)
+    model, _ = load_checkpoint(runtime.checkpoint_path())
+    session = RobotSession(None, Perceiver(model), radar, runtime.tracker)
     session.warm_up()
     if record is not None:
         record.mkdir(parents=True, exist_ok=True)

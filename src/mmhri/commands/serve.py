@@ -20,6 +20,7 @@ def serve(
     radar: Annotated[str, typer.Option(help="obs (radar inside each observation) | sim | udp (live DCA1000) | a capture .bin (its .cfg beside it)")] = "obs",
     cfg: Annotated[Path | None, typer.Option(help="radar .cfg (default: the reference profile, or the capture's own .cfg)")] = None,
     checkpoint: Annotated[Path | None, typer.Option(help="perception checkpoint (default: the shipped DRP + MSSM)")] = None,
+    config: Annotated[Path | None, typer.Option("--config", help="runtime configuration TOML (tracker, checkpoint: the one `trials` measures)")] = None,
     max_message_mb: Annotated[float, typer.Option(help="largest accepted message")] = 8.0,
     workers: Annotated[int, typer.Option(help="inference threads")] = 2,
     no_images: Annotated[bool, typer.Option("--no-images", help="accept observations without camera images (scripted policy only)")] = False,
@@ -34,8 +35,10 @@ def serve(
     from mmhri.server.app import PolicyServer, ServeConfig
     from mmhri.server.factory import clock_factory, policy_factory, session_factory
     from mmhri.server.radar_source import parse_radar_spec
+    from mmhri.runtime.config import runtime_config
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    runtime = runtime_config(config, checkpoint)
     kind, path = parse_radar_spec(radar)
     if cfg is not None:
         radar_cfg = load_cfg(cfg)
@@ -51,8 +54,9 @@ def serve(
         live = live_clock_factory(LiveFeed(radar_cfg, UdpSource(radar_cfg, host_ip, fpga_ip, data_port, config_port, config_port)))
     server = PolicyServer(
         ServeConfig(host=host, port=port, api_key=api_key, max_message_bytes=int(max_message_mb * (1 << 20)), workers=workers, need_images=not no_images),
-        session_factory(policy_factory(policy), radar_cfg, checkpoint), clock_factory(radar, radar_cfg, live),
+        session_factory(policy_factory(policy), radar_cfg, runtime.checkpoint_path(), runtime.tracker), clock_factory(radar, radar_cfg, live),
         metadata={"policy": policy, "radar": radar},
     )
+    err.print(runtime.describe())
     err.print(f"mmhri serve: policy {policy}, radar {radar}, ws://{host}:{port} (Ctrl-C to stop)")
     asyncio.run(server.serve())

@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from mmhri.commands._common import out, progress
+from mmhri.commands._common import err, out, progress
 from mmhri.errors import MmhriError
 
 
@@ -18,23 +18,27 @@ def trials(
     seed: Annotated[int, typer.Option(help="seed of the trial people and scenes")] = 0,
     workers: Annotated[int, typer.Option(help="processes (0: all cores)")] = 0,
     checkpoint: Annotated[Path | None, typer.Option(help="perception checkpoint (default: the shipped DRP + MSSM)")] = None,
+    config: Annotated[Path | None, typer.Option("--config", help="runtime configuration TOML (the one `serve` and `live` take)")] = None,
     json_out: Annotated[bool, typer.Option("--json", help="print the table as one JSON object")] = False,
     save: Annotated[Path | None, typer.Option(help="also write the table (Markdown + JSON) to this path prefix")] = None,
 ) -> None:
     """Run delivery trials (person greets, waits, steps close, asks for the box back) and score them."""
     from mmhri.robot.table2 import markdown, run_table, trial_specs
     from mmhri.robot.trials import CONDITIONS, GENERALISATION, MODES
+    from mmhri.runtime.config import runtime_config
 
     scenes = {**CONDITIONS, **GENERALISATION}
     if condition not in scenes:
         raise MmhriError(f"--condition must be one of {', '.join(scenes)}, got {condition!r}")
     if episodes < 1:
         raise MmhriError("--episodes must be at least 1")
+    runtime = runtime_config(config, checkpoint)
+    err.print(runtime.describe())
     specs = trial_specs(scenes[condition], episodes, seed, unseen_subjects=condition == "unseen-subjects")
     with progress() as bar:
         task = bar.add_task(f"trials ({condition})", total=len(specs) * len(MODES))
-        tab, _ = run_table(specs, workers=workers, checkpoint=str(checkpoint) if checkpoint else None, on_done=lambda: bar.advance(task))
-    result = {"condition": condition, "scene": scenes[condition], "episodes": episodes, "seed": seed, "table": tab}
+        tab, _ = run_table(specs, workers=workers, runtime=runtime, on_done=lambda: bar.advance(task))
+    result = {"condition": condition, "scene": scenes[condition], "episodes": episodes, "seed": seed, "runtime": runtime.describe(), "table": tab}
     md = markdown(tab, f"Table II analogue — {condition} ({scenes[condition]}), {episodes} trials, seed {seed}")
     if save is not None:
         Path(f"{save}.json").write_text(json.dumps(result, indent=1))

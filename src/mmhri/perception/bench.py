@@ -1,4 +1,10 @@
-"""The Table I benchmark: every method trained on `clear_train`, evaluated on every test split.
+"""The Table I benchmark: every method trained under one protocol, evaluated on every test split.
+
+Protocols (`PROTOCOLS`): "paper" — train on the clear office only (`clear_train`), as the paper
+does; "randomised" — train on the clear office and the randomised training worlds
+(`clear_train+random_train`, made by `mmhri data generate --preset randomised --extend`). Both
+are judged on the same test worlds, none of which any protocol trains in. A run is resumable:
+finished methods are kept from `table1.json`, DRP models continue from their last epoch.
 
 HPE on Clear (MPJPE, TE) for the methods that estimate pose; HAR per condition (Clear,
 Occlusion, Cross-Env: ACC, FPR, Static-F1, jitter) and the generalisation splits (unseen
@@ -34,7 +40,7 @@ from mmhri.perception.metrics import classification
 from mmhri.perception.train import TrainConfig, train
 from mmhri.sim.scene import SceneError, load_scene
 
-TRAIN_SPLIT = "clear_train"
+PROTOCOLS = {"paper": "clear_train", "randomised": "clear_train+random_train"}
 CONDITIONS = {"Clear": "clear_test", "Occlusion": "occlusion_test", "Cross-Env": "cross_env_test"}
 GENERALISATION = {"Unseen subjects": "unseen_subject_test", "Unseen clutter": "unseen_clutter_test"}
 METHODS = ("radhar", "waveman", "pt-agcn", "drp-fusion", "drp-mssm", "rgb-agcn")
@@ -45,8 +51,12 @@ def _visible_frames(ds: Dataset, data: SplitTensors) -> np.ndarray:
     """Frames where a camera would see the person: scenes without a curtain."""
     out = []
     for ep, sl in data.episode_slices():
+        scene = ds.meta(ep).get("scene", "")
+        if (ds.root / scene).is_file():  # a world written inside the dataset
+            scene = str(ds.root / scene)
         try:
-            vis = not load_scene(ds.meta(ep).get("scene", "")).curtains
+            sc = load_scene(scene)
+            vis = not sc.curtains and not any(b.one_pass_loss_db > 0 for b in sc.boxes)
         except SceneError:
             vis = True
         out.append(np.full(sl.stop - sl.start, vis))
@@ -85,12 +95,22 @@ def predict_windows(kind: str, net: torch.nn.Module, data: SplitTensors, joints:
     return np.concatenate(preds)
 
 
-def run_table1(data_dir: str | Path, out_dir: str | Path, tc: TrainConfig, methods=METHODS, log: Callable[[str], None] = print) -> dict:
+def run_table1(data_dir: str | Path, out_dir: str | Path, tc: TrainConfig, methods=METHODS, log: Callable[[str], None] = print, protocol: str = "paper") -> dict:
     ds = Dataset(data_dir)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    train_split = PROTOCOLS[protocol]
+    ds.episodes(train_split)  # a missing split is one clear error
     splits = [s for s in list(CONDITIONS.values()) + list(GENERALISATION.values()) if s in ds.splits]
-    results: dict = {"config": {"data": str(ds.root), **tc.__dict__}, "methods": {}}
+    results: dict = {"config": {"data": ds.root.name, "protocol": protocol, "train_split": train_split, **tc.__dict__}, "methods": {}}
+    previous = out_dir / "table1.json"
+    if previous.exists():  # resume: keep the methods finished under the same configuration
+        try:
+            old = json.loads(previous.read_text())
+        except json.JSONDecodeError:
+            old = {}
+        if old.get("config") == results["config"]:
+            results["methods"] = {m: r for m, r in old.get("methods", {}).items() if m in methods}
     t_all = time.perf_counter()
     cache: dict[str, SplitTensors] = {}
 
@@ -100,33 +120,36 @@ def run_table1(data_dir: str | Path, out_dir: str | Path, tc: TrainConfig, metho
         return cache[split]
 
     for method in methods:
+        if method in results["methods"]:
+            log(f"{LABELS[method]}: kept from {previous}")
+            continue
         t0 = time.perf_counter()
-        log(f"{LABELS[method]}: training on {TRAIN_SPLIT}")
+        log(f"{LABELS[method]}: training on {train_split}")
         res: dict = {}
         if method in ("drp-fusion", "drp-mssm"):
             ck = out_dir / method
-            train(ds.root, TRAIN_SPLIT, ck, method, tc)
+            _train_resumable(ds, train_split, ck, method, tc)
             model, _ = load_checkpoint(ck)
             for split in splits:
                 res[split] = metrics_from_predictions(predict_split(model, ds, split), model.cfg.static_class)
         elif method == "pt-agcn":
             ck = out_dir / "rpc-pose"
-            train(ds.root, TRAIN_SPLIT, ck, "rpc-pose", tc)
+            _train_resumable(ds, train_split, ck, "rpc-pose", tc)
             pose_model, _ = load_checkpoint(ck)
 
             def predicted_joints(split):
                 p = predict_split(pose_model, ds, split)
                 return torch.from_numpy(p["root_pred"][:, None] + p["pose_pred"]).float(), p
 
-            j_train, _ = predicted_joints(TRAIN_SPLIT)
-            net = train_window_classifier("agcn", AGCN(len(ds.classes)), tensors(TRAIN_SPLIT), tc, joints=j_train, log=log)
+            j_train, _ = predicted_joints(train_split)
+            net = train_window_classifier("agcn", AGCN(len(ds.classes)), tensors(train_split), tc, joints=j_train, log=log)
             for split in splits:
                 j, p = predicted_joints(split)
                 m = classification(tensors(split).action.numpy(), predict_windows("agcn", net, tensors(split), j))
                 m.update({k: v for k, v in metrics_from_predictions(p, None).items() if k in ("MPJPE_cm", "TE_cm", "jitter_cm")})
                 res[split] = {**m, "frames": tensors(split).n_frames}
         elif method == "rgb-agcn":
-            tr = tensors(TRAIN_SPLIT)
+            tr = tensors(train_split)
             j_train, _ = camera_joints(tr, _visible_frames(ds, tr), tc.seed)
             net = train_window_classifier("agcn", AGCN(len(ds.classes)), tr, tc, joints=j_train, usable=_visible_frames(ds, tr), log=log)
             for split in splits:
@@ -139,7 +162,7 @@ def run_table1(data_dir: str | Path, out_dir: str | Path, tc: TrainConfig, metho
                 pred = predict_windows("agcn", net, data, j)
                 res[split] = {**classification(data.action.numpy()[vis], pred[vis]), "frames": int(vis.sum())}
         else:
-            tr = tensors(TRAIN_SPLIT)
+            tr = tensors(train_split)
             net = RadHARNet(len(ds.classes)) if method == "radhar" else WaveManNet(tr.rd.shape[-1] // 2, len(ds.classes))
             net = train_window_classifier(method, net, tr, tc, log=log)
             for split in splits:
@@ -153,6 +176,16 @@ def run_table1(data_dir: str | Path, out_dir: str | Path, tc: TrainConfig, metho
     (out_dir / "table1.json").write_text(json.dumps(results, indent=1))
     (out_dir / "table1.md").write_text(markdown(results))
     return results
+
+
+def _train_resumable(ds: Dataset, split: str, ck: Path, method: str, tc: TrainConfig) -> None:
+    """Train into `ck`, continuing from its last finished epoch if it holds a checkpoint."""
+    if (ck / "config.json").exists():
+        done = json.loads((ck / "config.json").read_text()).get("train", {}).get("epochs_done", 0)
+        if done < tc.epochs:
+            train(ds.root, split, ck, method, tc, resume=True)
+    else:
+        train(ds.root, split, ck, method, tc)
 
 
 def _fmt(r: dict, key: str, pct: bool = True) -> str:

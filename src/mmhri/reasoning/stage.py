@@ -26,7 +26,7 @@ STAGES = ("idle", "deliver", "wait", "retrieve", "pause")
 
 @dataclass(frozen=True)
 class TrackerConfig:
-    safety_distance_m: float = 0.8
+    safety_distance_m: float = 1.2  # the one served value (mmhri.runtime.config); the trials measure it
     resume_margin_m: float = 0.15
     pause_on: int = 2
     pause_off: int = 5

@@ -8,19 +8,22 @@ from collections.abc import Callable
 
 from mmhri.robot.trials import MODES, SUBTASKS, run_trial, score, table
 
+from mmhri.runtime.config import RuntimeConfig
+
 _PERCEIVER = None
+_RUNTIME = RuntimeConfig()
 
 
-def _init(checkpoint: str | None) -> None:
-    global _PERCEIVER
+def _init(runtime: RuntimeConfig) -> None:
+    global _PERCEIVER, _RUNTIME
     import torch
 
-    from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
+    from mmhri.perception.checkpoint import load_checkpoint
     from mmhri.perception.streaming import Perceiver
 
     torch.set_num_threads(1)
-    model, _ = load_checkpoint(checkpoint or shipped_checkpoint())
-    _PERCEIVER = Perceiver(model)
+    model, _ = load_checkpoint(runtime.checkpoint_path())
+    _PERCEIVER, _RUNTIME = Perceiver(model), runtime
 
 
 def trial_specs(scene: str, episodes: int, seed: int, unseen_subjects: bool = False) -> list[dict]:
@@ -34,25 +37,26 @@ def trial_specs(scene: str, episodes: int, seed: int, unseen_subjects: bool = Fa
 
 
 def _run(spec: dict, mode: str) -> tuple[str, dict]:
-    log = run_trial(spec["scene"], mode, spec["seed"], perceiver=_PERCEIVER, subject=spec["subject"], approach=spec["approach"])
-    return mode, score(log)
+    log = run_trial(spec["scene"], mode, spec["seed"], perceiver=_PERCEIVER, subject=spec["subject"], approach=spec["approach"], tracker=_RUNTIME.tracker)
+    return mode, score(log, _RUNTIME.tracker)
 
 
-def run_table(specs: list[dict], modes: tuple[str, ...] = MODES, workers: int = 0, checkpoint: str | None = None,
+def run_table(specs: list[dict], modes: tuple[str, ...] = MODES, workers: int = 0, runtime: RuntimeConfig | None = None,
               on_done: Callable[[], None] | None = None) -> tuple[dict, dict]:
-    """(Table II as nested dict, the per-trial scores by mode)."""
+    """(Table II as nested dict, the per-trial scores by mode), run with the served `runtime`."""
+    runtime = runtime or RuntimeConfig()
     workers = workers or os.cpu_count() or 1
     jobs = [(s, m) for m in modes for s in specs]
     scores: dict[str, list] = {m: [] for m in modes}
     if workers == 1:
-        _init(checkpoint)
+        _init(runtime)
         for s, m in jobs:
             mode, sc = _run(s, m)
             scores[mode].append(sc)
             if on_done:
                 on_done()
     else:
-        with concurrent.futures.ProcessPoolExecutor(workers, initializer=_init, initargs=(checkpoint,)) as pool:
+        with concurrent.futures.ProcessPoolExecutor(workers, initializer=_init, initargs=(runtime,)) as pool:
             futures = [pool.submit(_run, s, m) for s, m in jobs]
             for f in futures:  # in submission order: the result does not depend on scheduling
                 mode, sc = f.result()

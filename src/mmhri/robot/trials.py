@@ -39,7 +39,6 @@ CONDITIONS = {"clear": "office", "occlusion": "office-curtain", "cross-env": "wa
 GENERALISATION = {"unseen-subjects": "office-curtain", "unseen-clutter": "office-curtain-metal-box"}
 SUBTASKS = ("Side Decision & Grasping", "Object Delivery", "Box Retrieval", "Collision Avoidance")
 MODES = ("radar", "gt", "rgb")
-TRIAL_TRACKER = TrackerConfig(safety_distance_m=1.2)
 TASK_TEXT = "Bring me water"
 CAMERA_NOISE_M = 0.03
 REACT_S = 1.0
@@ -82,14 +81,15 @@ def camera_state(truth: HumanState, visible: bool, rng: np.random.Generator) -> 
 
 
 def run_trial(scene: str, mode: str, seed: int, perceiver: Perceiver | None = None, subject: tuple[str, int] = ("S01", 1),
-              approach: bool | None = None, on_frame=None) -> TrialLog:
-    """One closed-loop episode; `on_frame(log, session, info)` after every radar frame."""
+              approach: bool | None = None, on_frame=None, tracker: TrackerConfig | None = None) -> TrialLog:
+    """One closed-loop episode; `on_frame(log, session, info)` after every radar frame. `tracker`:
+    the served runtime's (`mmhri.runtime.config.RuntimeConfig.tracker`; default: its defaults)."""
     env = DeliveryEnv(scene, render_radar=mode == "radar", approach=approach, subject=subject)
     obs, info = env.reset(seed=seed)
     policy = ScriptedDeliveryPolicy(env.task.layout, env.scene.arms, env.sim.origin)
     if perceiver is not None:
         perceiver.reset()
-    session = RobotSession(policy, perceiver if mode == "radar" else None, env.radar_cfg if mode == "radar" else None, TRIAL_TRACKER, clock=lambda: env.t_s)
+    session = RobotSession(policy, perceiver if mode == "radar" else None, env.radar_cfg if mode == "radar" else None, tracker or TrackerConfig(), clock=lambda: env.t_s)
     person = env.person
     log = TrialLog(mode, person.side, person.approach, person.greet_s, person.ask_s)
     rng = np.random.default_rng(seed + 17)
@@ -135,8 +135,11 @@ def run_trial(scene: str, mode: str, seed: int, perceiver: Perceiver | None = No
 
 
 # ---------------------------------------------------------------------- scoring
-def score(log: TrialLog, safety_m: float = TRIAL_TRACKER.safety_distance_m) -> dict[str, tuple[bool | None, bool | None]]:
-    """Per subtask: (perception correct, task success); None where the subtask does not apply."""
+def score(log: TrialLog, tracker: TrackerConfig | None = None) -> dict[str, tuple[bool | None, bool | None]]:
+    """Per subtask: (perception correct, task success); None where the subtask does not apply.
+    Scored against the safety distance of the `tracker` the trial ran with."""
+    tracker = tracker or TrackerConfig()
+    safety_m = tracker.safety_distance_m
     t = np.asarray(log.t_s)
     stage = np.asarray(log.stage)
     dist = np.asarray(log.true_distance_m)
@@ -148,7 +151,7 @@ def score(log: TrialLog, safety_m: float = TRIAL_TRACKER.safety_distance_m) -> d
     if log.delivered_side is not None:
         stages = list(log.task_stage)
         delivered_t = t[stages.index("wait")] if "wait" in stages else t[-1]
-    far = dist > safety_m + TRIAL_TRACKER.resume_margin_m
+    far = dist > safety_m + tracker.resume_margin_m
     window = (t >= (log.trigger_s or t[-1])) & (t < delivered_t)
     spurious_s = float(((stage == "pause") & far & window).sum()) * 0.1
     out[SUBTASKS[1]] = (side_pa and spurious_s <= 1.0, log.delivered_side == log.side)

@@ -38,6 +38,7 @@ def policy_factory(spec: str, scene: str = "office-curtain") -> Callable[[], Pol
 
 def session_factory(policy: Callable[[], Policy], radar_cfg: RadarConfig, checkpoint: Path | None = None,
                     tracker: TrackerConfig | None = None) -> Callable[[], RobotSession]:
+    """Sessions with the runtime's `tracker` and perception `checkpoint` (default: shipped)."""
     import torch
 
     from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint

@@ -1,0 +1,55 @@
+"""One clock: a robot session judges radar freshness by arrival on its own clock, never by the
+radar's (or a client's) timestamps; a stall pauses within the tracker's staleness bound."""
+
+import numpy as np
+import pytest
+
+from mmhri.perception.drp import DRPConfig, DRPModel
+from mmhri.perception.state import HumanState
+from mmhri.perception.streaming import Perceiver
+from mmhri.robot.session import RobotSession
+
+
+class StillPolicy:
+    def infer(self, obs: dict) -> dict:
+        return {"actions": np.zeros((20, 14), np.float32)}
+
+    def reset(self) -> None:
+        pass
+
+
+def greeting(t_s: float, action: int) -> HumanState:
+    p_action = np.array([0.9, 0.05, 0.05]) if action else np.full(3, 1 / 3)
+    return HumanState(t_s, 0.95 if action else 0.05, p_action, np.array([0.5, 2.0, -0.2]), np.zeros((8, 3)), True, 40)
+
+
+@pytest.mark.parametrize("radar_t0", [0.0, 1.7e9, 60.0, -5.0])  # the radar's clock: session-aligned, epoch, 60 s ahead, behind
+def test_a_dead_radar_on_another_clock_pauses_within_the_staleness_bound(radar_t0):
+    now = [1000.0]  # the host's monotonic clock, far from every radar clock above
+    session = RobotSession(StillPolicy(), clock=lambda: now[0])
+    session.set_task("Bring me water")
+    for k in range(12):  # 1.2 s of frames: idle, then a confirmed azimuth wave
+        session.human_state(greeting(radar_t0 + 0.1 * k, action=int(k >= 3)))
+        now[0] += 0.1
+    assert session.act({})["instruction"]["stage"] == "deliver"
+    # the radar dies: nothing arrives; the robot keeps asking for chunks every 50 ms
+    stages = []
+    for _ in range(10):
+        now[0] += 0.05
+        stages.append((round(now[0] - 1001.1, 2), session.act({})["instruction"]))
+    acting = [t for t, ins in stages if ins["may_act"]]
+    assert acting and max(acting) <= 0.35 + 1e-9  # acts at most 0.35 s after the last frame ...
+    assert all(ins["stage"] == "pause" and "no radar frames" in ins["text"] for t, ins in stages if t > 0.35)  # ... then pauses
+
+
+def test_processed_frames_keep_the_radar_timestamp_only_for_logs():
+    now = [50.0]
+    cfg = DRPConfig(range_bins=8, doppler_bins=4, max_points=16, unet_width=4, feature_dim=8, point_dim=8, knn=4)
+    session = RobotSession(StillPolicy(), Perceiver(DRPModel(cfg)), clock=lambda: now[0])
+    pts = np.zeros((8, 5), np.float32)
+    pts[:, :3] = [0.3, 2.0, 0.0]
+    s = session.radar_processed(np.zeros((8, 8), np.float32), pts, np.ones(8, bool), t_s=1.7e9, received=0.97)
+    assert s.timestamp_s == 1.7e9 and s.quality == pytest.approx(0.97) and s.valid
+    assert session.reasoner.tracker._last_t == pytest.approx(0.0)  # arrival on the session's clock
+    now[0] += 0.5
+    assert session.act({})["instruction"]["stage"] == "pause"
