@@ -107,3 +107,71 @@ def test_raw_adc_frame_inside_the_observation(server):
     ws.send(codec.packb(obs))
     assert "int16" in ws.recv()
     ws.close()
+
+
+def _status(server, path="/", headers=()):
+    c = http.client.HTTPConnection("127.0.0.1", server.bound_port, timeout=5)
+    c.putrequest("GET", path)
+    for k, v in headers:
+        c.putheader(k, v)
+    c.endheaders()
+    r = c.getresponse()
+    r.read()
+    return r.status
+
+
+def test_healthz_with_a_query_and_repeated_key_headers(server):
+    assert _status(server, "/healthz?probe=1") == 200
+    upgrade = [("Connection", "Upgrade"), ("Upgrade", "websocket"), ("Sec-WebSocket-Key", "dGhlIHNhbXBsZSBub25jZQ=="), ("Sec-WebSocket-Version", "13")]
+    assert _status(server, "/", upgrade + [("Authorization", "Api-Key s3cret"), ("Authorization", "Api-Key s3cret")]) == 401
+    assert _status(server, "/", upgrade + [("Authorization", "Api-Key s3cre\u00e9")]) == 401
+
+
+def test_absurd_inputs_are_refused_and_the_session_stays(server):
+    ws, _ = connect(server)
+    cases = [("prompt", "Bring me water " + "x" * 5000, "characters"), ("state", np.full(14, 1e308), "finite"),
+             ("task", np.array([0, 0, 0, 0, 0, 0, 7, 0.0]), "gripper"), ("task", "deliver", "shape [8]")]
+    for key, value, msg in cases:
+        obs = observation()
+        obs[key] = value
+        ws.send(codec.packb(obs))
+        reply = ws.recv()
+        assert isinstance(reply, str) and msg in reply and "Traceback" not in reply, reply
+    obs = observation()
+    obs["radar"]["points"] = np.full((128, 5), np.inf, np.float32)
+    ws.send(codec.packb(obs))
+    assert "NaN or inf" in ws.recv()
+    ws.send(codec.packb(observation()))
+    out = codec.unpackb(ws.recv())
+    assert out["actions"].shape == (20, 14) and np.isfinite(out["actions"]).all()
+    ws.close()
+
+
+def test_the_connection_cap_answers_503():
+    import threading
+
+    from mmhri.server.app import PolicyServer, ServeConfig
+    from mmhri.server.factory import policy_factory, session_factory
+
+    srv = PolicyServer(ServeConfig(host="127.0.0.1", port=0, max_connections=1, workers=1), session_factory(policy_factory("scripted"), load_profile()))
+    th = threading.Thread(target=lambda: __import__("asyncio").run(srv.serve()), daemon=True)
+    th.start()
+    assert srv.ready.wait(30)
+    try:
+        first, _ = connect(srv, key=None)
+        with pytest.raises(websockets.exceptions.InvalidStatus) as e:
+            connect(srv, key=None)
+        assert e.value.response.status_code == 503
+        first.close()
+    finally:
+        srv.stop()
+        th.join(10)
+
+
+@pytest.mark.parametrize("kw,msg", [({"workers": 0}, "--workers"), ({"max_message_bytes": -1}, "--max-message-mb"), ({"port": 70000}, "--port")])
+def test_serve_options_are_validated(kw, msg):
+    from mmhri.errors import MmhriError
+    from mmhri.server.app import ServeConfig
+
+    with pytest.raises(MmhriError, match=msg):
+        ServeConfig(**kw)

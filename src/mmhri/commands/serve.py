@@ -14,7 +14,7 @@ from mmhri.commands._common import err
 
 def serve(
     port: Annotated[int, typer.Option(help="TCP port (openpi's default: 8000)")] = 8000,
-    host: Annotated[str, typer.Option(help="interface to listen on")] = "0.0.0.0",
+    host: Annotated[str, typer.Option(help="interface to listen on (default loopback; 0.0.0.0 serves every host on the network: set --api-key)")] = "127.0.0.1",
     api_key: Annotated[str | None, typer.Option("--api-key", help="require 'Authorization: Api-Key <key>' (openpi-client's api_key)")] = None,
     policy: Annotated[str, typer.Option(help="scripted | openpi://HOST:PORT (pi0.5 served by openpi's serve_policy)")] = "scripted",
     radar: Annotated[str, typer.Option(help="obs (radar inside each observation) | sim | udp (live DCA1000) | a capture .bin (its .cfg beside it)")] = "obs",
@@ -23,6 +23,7 @@ def serve(
     config: Annotated[Path | None, typer.Option("--config", help="runtime configuration TOML (tracker, checkpoint: the one `trials` measures)")] = None,
     max_message_mb: Annotated[float, typer.Option(help="largest accepted message")] = 8.0,
     workers: Annotated[int, typer.Option(help="inference threads")] = 2,
+    max_connections: Annotated[int, typer.Option(help="robots served at once (503 beyond)")] = 8,
     no_images: Annotated[bool, typer.Option("--no-images", help="accept observations without camera images (scripted policy only)")] = False,
     host_ip: Annotated[str, typer.Option(help="with --radar udp: this host's address on the DCA1000 link")] = "192.168.33.30",
     fpga_ip: Annotated[str, typer.Option(help="with --radar udp: the DCA1000's address")] = "192.168.33.180",
@@ -37,7 +38,29 @@ def serve(
     from mmhri.server.radar_source import parse_radar_spec
     from mmhri.runtime.config import runtime_config
 
+    import ipaddress
+    import socket
+
+    from mmhri.errors import MmhriError
+
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
+    serve_cfg = ServeConfig(host=host, port=port, api_key=api_key, max_message_bytes=int(max_message_mb * (1 << 20)), workers=workers,
+                            need_images=not no_images, max_connections=max_connections)
+    try:
+        socket.getaddrinfo(host, port)
+    except (socket.gaierror, UnicodeError, OverflowError):
+        raise MmhriError(f"--host {host!r}: not an address or host name of this machine") from None
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as probe:  # a port in use is one line, now
+        try:
+            probe.bind((host, port))
+        except OSError as e:
+            raise MmhriError(f"cannot listen on {host}:{port} ({e.strerror})") from None
+    try:
+        exposed = not ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        exposed = host != "localhost"
+    if exposed and api_key is None:
+        err.print(f"warning: serving {host}:{port} to the network without --api-key: any host can drive this robot")
     runtime = runtime_config(config, checkpoint)
     kind, path = parse_radar_spec(radar)
     if cfg is not None:
@@ -53,7 +76,7 @@ def serve(
 
         live = live_clock_factory(LiveFeed(radar_cfg, UdpSource(radar_cfg, host_ip, fpga_ip, data_port, config_port, config_port)))
     server = PolicyServer(
-        ServeConfig(host=host, port=port, api_key=api_key, max_message_bytes=int(max_message_mb * (1 << 20)), workers=workers, need_images=not no_images),
+        serve_cfg,
         session_factory(policy_factory(policy), radar_cfg, runtime.checkpoint_path(), runtime.tracker), clock_factory(radar, radar_cfg, live),
         metadata={"policy": policy, "radar": radar},
     )

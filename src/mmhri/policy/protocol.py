@@ -47,6 +47,13 @@ def check_observation(obs: object, need_images: bool = True) -> dict:
         raise ObservationError(f"observation['state'] must be a numeric array of shape [{ACTION_DIM}], got {got}")
     if not np.isfinite(state).all():
         raise ObservationError("observation['state'] contains NaN or inf")
+    if "task" in obs:
+        task = obs["task"]
+        if not isinstance(task, np.ndarray) or task.shape != (8,) or task.dtype.kind not in "fiu" or not np.isfinite(task).all():
+            got = f"{task.dtype}{list(task.shape)}" if isinstance(task, np.ndarray) else type(task).__name__
+            raise ObservationError(f"observation['task'] must be a finite numeric array of shape [8] (the simulated table state), got {got}")
+        if task[6] not in (0, 1, 2) or task[7] not in (0, 1, 2):
+            raise ObservationError("observation['task'][6:8] (what each gripper holds) must be 0, 1 or 2")
     if "prompt" in obs and not isinstance(obs["prompt"], str):
         raise ObservationError(f"observation['prompt'] must be text, got {type(obs['prompt']).__name__}")
     if need_images:

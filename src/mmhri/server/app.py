@@ -6,11 +6,17 @@ observation frame gets one reply frame with "actions" [20, 14] plus, for logging
 "instruction", the "human_state" and "server_timing" (ms). The radar arrives inside the
 observation or from a source attached to the server (`radar_source`).
 
-- `GET /healthz` answers 200 OK (load balancers, readiness probes);
-- `--api-key`: the `Authorization: Api-Key <key>` header is required (401 otherwise);
-- messages above `max_message_bytes` close the connection with 1009 (message too big);
-- a malformed observation gets a text error frame (openpi's error convention) and the connection
-  stays open; an internal error sends the traceback as text and closes with 1011 as openpi does;
+- `GET /healthz` (any query string) answers 200 OK (load balancers, readiness probes);
+- `--api-key`: exactly one `Authorization: Api-Key <key>` header is required, compared in
+  constant time (401 otherwise); the default bind is loopback (127.0.0.1): serving other hosts
+  is a choice (`--host 0.0.0.0`), and without a key the server says so at start;
+- at most `max_connections` robots at once (503 beyond); messages above `max_message_bytes`
+  close the connection with 1009 (message too big); a task text longer than
+  `MAX_PROMPT_CHARS` is refused before it is parsed;
+- a malformed observation (wrong shape, non-finite or absurd numbers) gets a text error frame
+  (openpi's error convention) and the connection stays open; an internal error (DSP, model,
+  policy) is logged with an id and answered with one line naming that id — no traceback leaves
+  the server — and the robot's session is kept; actions that are not finite never leave it;
 - inference runs in a thread pool, never on the event loop, so pings are answered while a
   model runs; one `RobotSession` (perception state, tracker, policy) per connection;
 - SIGINT / SIGTERM: stop accepting, close connections, finish.
@@ -20,14 +26,16 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures
+import hmac
 import http
 import logging
 import signal
 import threading
 import time
-import traceback
+import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
+from urllib.parse import urlsplit
 
 import numpy as np
 import websockets
@@ -43,16 +51,48 @@ from mmhri.server.radar_source import FrameClock
 
 log = logging.getLogger("mmhri.serve")
 DEFAULT_MAX_MESSAGE_BYTES = 8 << 20  # three 224x224 images + one raw ADC frame (1.5 MB) fit easily
+MAX_PROMPT_CHARS = 2000  # a task text; pi0.5's prompt budget is 200 tokens
+MAX_STATE_ABS = 100.0  # joint positions (rad) and gripper openings: anything larger is not a robot
 
 
 @dataclass
 class ServeConfig:
-    host: str = "0.0.0.0"
+    host: str = "127.0.0.1"
     port: int = 8000
     api_key: str | None = None
     max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES
     workers: int = 2
     need_images: bool = True
+    max_connections: int = 8
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.port <= 65535:
+            raise MmhriError(f"--port must be in 0..65535, got {self.port}")
+        if self.max_message_bytes < 1 << 16:
+            raise MmhriError(f"--max-message-mb must be at least 0.0625 (64 KiB), got {self.max_message_bytes / (1 << 20):g}")
+        if self.workers < 1:
+            raise MmhriError(f"--workers must be at least 1, got {self.workers}")
+        if self.max_connections < 1:
+            raise MmhriError(f"--max-connections must be at least 1, got {self.max_connections}")
+        if self.api_key is not None and not self.api_key:
+            raise MmhriError("--api-key must not be empty")
+
+
+def check_inputs(obs: dict) -> None:
+    """Refuse what a robot cannot mean: a huge task text, non-finite or absurd joint states."""
+    prompt = obs.get("prompt")
+    if isinstance(prompt, str) and len(prompt) > MAX_PROMPT_CHARS:
+        raise MmhriError(f"the task text has {len(prompt)} characters; at most {MAX_PROMPT_CHARS} are accepted")
+    state = obs.get("state")
+    if isinstance(state, np.ndarray) and state.dtype.kind in "fiu":
+        if not np.isfinite(state).all() or np.abs(state).max(initial=0) > MAX_STATE_ABS:
+            raise MmhriError(f"observation['state'] must be finite joint positions within ±{MAX_STATE_ABS:g}")
+    radar = obs.get("radar")
+    if isinstance(radar, dict):
+        for key in ("rd_db", "points"):
+            v = radar.get(key)
+            if isinstance(v, np.ndarray) and v.dtype.kind == "f" and not np.isfinite(v).all():
+                raise MmhriError(f"observation['radar']['{key}'] has NaN or inf")
 
 
 class PolicyServer:
@@ -70,12 +110,17 @@ class PolicyServer:
 
     # ------------------------------------------------------------------ HTTP side
     def process_request(self, connection, request):
-        if request.path == "/healthz":
+        if urlsplit(request.path).path == "/healthz":
             return connection.respond(http.HTTPStatus.OK, "OK\n")
         if self.cfg.api_key is not None:
-            if request.headers.get("Authorization", "") != f"Api-Key {self.cfg.api_key}":
-                log.warning("refused %s: missing or wrong API key", connection.remote_address)
-                return connection.respond(http.HTTPStatus.UNAUTHORIZED, "missing or wrong API key (send 'Authorization: Api-Key <key>')\n")
+            sent = request.headers.get_all("Authorization")
+            expected = f"Api-Key {self.cfg.api_key}".encode()
+            if len(sent) != 1 or not hmac.compare_digest(sent[0].encode("utf-8", "surrogateescape"), expected):
+                log.warning("refused %s: missing, repeated or wrong API key", connection.remote_address)
+                return connection.respond(http.HTTPStatus.UNAUTHORIZED, "missing or wrong API key (send one 'Authorization: Api-Key <key>')\n")
+        if self.connections >= self.cfg.max_connections:
+            log.warning("refused %s: %d robots connected (--max-connections)", connection.remote_address, self.connections)
+            return connection.respond(http.HTTPStatus.SERVICE_UNAVAILABLE, f"server full: {self.connections} robots connected\n")
         return None
 
     # ------------------------------------------------------------------ one robot
@@ -100,6 +145,8 @@ class PolicyServer:
             for frame, t_s, received in clock.due():
                 session.radar_adc(frame, t_s, received)
         out = session.act(obs)
+        if not np.isfinite(out["actions"]).all():
+            raise RuntimeError("the policy returned non-finite actions")
         out["server_timing"] = {"queue_ms": 1e3 * (t0 - t_recv), "infer_ms": 1e3 * (time.perf_counter() - t0), **session.timing_ms}
         return out
 
@@ -136,13 +183,20 @@ class PolicyServer:
                         obs = codec.unpackb(msg)
                     except Exception as e:  # noqa: BLE001 - any decoding failure is the client's
                         raise MmhriError(f"cannot decode the observation as msgpack: {e}") from None
+                    check_inputs(obs)
                     check_observation(obs, need_images=self.cfg.need_images)
-                    out = await loop.run_in_executor(self.pool, self._step, session, clock, obs, t_recv)
-                except MmhriError as e:
+                except (MmhriError, ValueError, KeyError, TypeError) as e:
                     await ws.send(f"mmhri: bad observation: {e}")
                     continue
-                except (ValueError, KeyError, TypeError) as e:
-                    await ws.send(f"mmhri: bad observation: {type(e).__name__}: {e}")
+                try:
+                    out = await loop.run_in_executor(self.pool, self._step, session, clock, obs, t_recv)
+                except MmhriError as e:  # the observation's content, found while processing it
+                    await ws.send(f"mmhri: bad observation: {e}")
+                    continue
+                except Exception:  # noqa: BLE001 - ours, not the robot's: log it, answer one line, keep the session
+                    err_id = uuid.uuid4().hex[:8]
+                    log.exception("internal error %s serving %s", err_id, peer)
+                    await ws.send(f"mmhri: internal error {err_id} (logged on the server); the robot must hold still until a chunk arrives")
                     continue
                 if prev_total_ms is not None:
                     out["server_timing"]["prev_total_ms"] = prev_total_ms
@@ -150,11 +204,12 @@ class PolicyServer:
                 prev_total_ms = 1e3 * (time.perf_counter() - t_recv)
         except websockets.ConnectionClosed:
             pass
-        except Exception:  # noqa: BLE001 - report to the robot, as openpi does, then close
-            log.exception("internal error serving %s", peer)
+        except Exception:  # noqa: BLE001 - log with an id; the robot gets one line, never a traceback
+            err_id = uuid.uuid4().hex[:8]
+            log.exception("internal error %s serving %s", err_id, peer)
             try:
-                await ws.send(traceback.format_exc())
-                await ws.close(code=websockets.frames.CloseCode.INTERNAL_ERROR, reason="internal server error")
+                await ws.send(f"mmhri: internal error {err_id} (logged on the server)")
+                await ws.close(code=websockets.frames.CloseCode.INTERNAL_ERROR, reason=f"internal error {err_id}")
             except websockets.ConnectionClosed:
                 pass
         finally:

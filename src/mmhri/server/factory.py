@@ -45,13 +45,11 @@ def session_factory(policy: Callable[[], Policy], radar_cfg: RadarConfig, checkp
     from mmhri.perception.streaming import Perceiver
 
     torch.set_num_threads(1)  # one inference per worker thread
-    model, _ = load_checkpoint(checkpoint or shipped_checkpoint())  # checked once, at start-up
+    model, _ = load_checkpoint(checkpoint or shipped_checkpoint())  # loaded once, shared: inference never changes it
 
     def make() -> RobotSession:
-        m, _ = load_checkpoint(checkpoint or shipped_checkpoint())  # each robot its own copy and state
-        return RobotSession(policy(), Perceiver(m), radar_cfg, tracker)
+        return RobotSession(policy(), Perceiver(model), radar_cfg, tracker)  # each robot its own windows, memory and tracker
 
-    del model
     return make
 
 
