@@ -73,7 +73,7 @@ def demo(
 
     with files, progress() as bar:
         task = bar.add_task(f"closed-loop episode in {scene}", total=None)
-        log = run_trial(scene, "radar", seed, perceiver=perceiver, approach=approach, on_frame=on_frame, tracker=runtime.tracker)
+        log = run_trial(scene, "radar", seed, perceiver=perceiver, approach=approach, on_frame=on_frame, runtime=runtime)
     s = score(log, runtime.tracker)
     t = np.asarray(log.t_s)
     key = int(np.argmin(np.abs(t - (log.greet_s[0] + log.greet_s[1]) / 2)))

@@ -61,7 +61,6 @@ def live(
     from mmhri.perception.streaming import Perceiver
     from mmhri.radar.cfg import load_cfg
     from mmhri.radar.profiles import load_profile
-    from mmhri.robot.session import RobotSession
     from mmhri.runtime.config import runtime_config
 
     if record is not None and record.exists() and any(record.iterdir()):
@@ -79,7 +78,7 @@ def live(
     err.print(runtime.describe())
     torch.set_num_threads(1)
     model, _ = load_checkpoint(runtime.checkpoint_path())
-    session = RobotSession(None, Perceiver(model), radar, runtime.tracker)
+    session = runtime.session(None, Perceiver(model), radar)
     session.warm_up()
     if record is not None:
         record.mkdir(parents=True, exist_ok=True)

@@ -77,7 +77,7 @@ def serve(
         live = live_clock_factory(LiveFeed(radar_cfg, UdpSource(radar_cfg, host_ip, fpga_ip, data_port, config_port, config_port)))
     server = PolicyServer(
         serve_cfg,
-        session_factory(policy_factory(policy), radar_cfg, runtime.checkpoint_path(), runtime.tracker), clock_factory(radar, radar_cfg, live),
+        session_factory(policy_factory(policy), radar_cfg, runtime), clock_factory(radar, radar_cfg, live),
         metadata={"policy": policy, "radar": radar},
     )
     err.print(runtime.describe())

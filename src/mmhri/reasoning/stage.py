@@ -74,6 +74,8 @@ class StageTracker:
     _valid_run: int = 0
     _signal_reason: str = "no radar frames yet"
     _last_t: float | None = None
+    _hold_until: float = float("-inf")
+    _hold_reason: str = ""
 
     @property
     def current(self) -> str:
@@ -82,6 +84,12 @@ class StageTracker:
 
     def reset(self) -> None:
         self.__init__(self.cfg)
+
+    def hold_pause(self, reason: str, until_s: float) -> None:
+        """Pause until `until_s` whatever the human state says (the independent proximity check)."""
+        if until_s > self._hold_until:
+            self._hold_until, self._hold_reason = until_s, reason
+        self.paused, self.pause_reason = True, reason
 
     def confirmed(self, action: int) -> bool:
         last = list(self._recent)[-self.cfg.confirm_n :]
@@ -113,8 +121,9 @@ class StageTracker:
                 self._near = False
             self._recent.append(state.action if state.p_active >= c.min_p_active else 0)
         signal = self._valid_run < 2  # two valid frames in a row before acting again
-        self.paused = signal or self._near
-        self.pause_reason = self._signal_reason if signal else (self._near_reason if self._near else "")
+        held = now_s < self._hold_until
+        self.paused = signal or self._near or held
+        self.pause_reason = self._signal_reason if signal else (self._near_reason if self._near else (self._hold_reason if held else ""))
         if not self.paused:
             if self.stage == "idle" and self.confirmed(AZIMUTH_WAVE):
                 self.stage = "deliver"

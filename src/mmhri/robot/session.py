@@ -28,6 +28,7 @@ from mmhri.policy.wrappers import ChunkCut, InstructionInjection
 from mmhri.radar.config import RadarConfig
 from mmhri.reasoning.htr import HumanAwareReasoner
 from mmhri.reasoning.instruction import RobotInstruction
+from mmhri.reasoning.proximity import ProximityCheck, ProximityConfig
 from mmhri.reasoning.stage import StageTracker, TrackerConfig
 
 
@@ -41,8 +42,10 @@ def state_dict(s: HumanState | None) -> dict:
 
 class RobotSession:
     def __init__(self, policy: Policy | None, perceiver: Perceiver | None = None, radar_cfg: RadarConfig | None = None,
-                 tracker: TrackerConfig | None = None, horizon: int = ACTION_HORIZON, clock: Callable[[], float] = time.monotonic):
+                 tracker: TrackerConfig | None = None, horizon: int = ACTION_HORIZON, clock: Callable[[], float] = time.monotonic,
+                 proximity: ProximityConfig | None = None):
         self.reasoner = HumanAwareReasoner(tracker=StageTracker(tracker or TrackerConfig()))
+        self.proximity = ProximityCheck(proximity or ProximityConfig(), self.reasoner.tracker.cfg.safety_distance_m)
         self.perceiver = perceiver
         self._dsp = None
         if radar_cfg is not None:
@@ -64,6 +67,7 @@ class RobotSession:
     def reset(self) -> None:
         if self.perceiver is not None:
             self.perceiver.reset()
+        self.proximity.reset()
         self.reasoner.tracker.reset()
         self.state = None
         if self.policy is not None:
@@ -108,6 +112,9 @@ class RobotSession:
         t0 = time.perf_counter()
         state = self.perceiver.step(rd_db, points, valid, t_s, received)
         self.timing_ms["perception_ms"] = 1e3 * (time.perf_counter() - t0)
+        reason = self.proximity.update(np.asarray(points), np.asarray(valid, bool))
+        if reason is not None:  # the non-learned channel: pauses whatever the network says
+            self.reasoner.tracker.hold_pause(reason, self.now_s() + self.proximity.cfg.hold_s)
         return self.human_state(state)
 
     def human_state(self, state: HumanState) -> HumanState:

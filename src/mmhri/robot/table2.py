@@ -37,7 +37,7 @@ def trial_specs(scene: str, episodes: int, seed: int, unseen_subjects: bool = Fa
 
 
 def _run(spec: dict, mode: str) -> tuple[str, dict]:
-    log = run_trial(spec["scene"], mode, spec["seed"], perceiver=_PERCEIVER, subject=spec["subject"], approach=spec["approach"], tracker=_RUNTIME.tracker)
+    log = run_trial(spec["scene"], mode, spec["seed"], perceiver=_PERCEIVER, subject=spec["subject"], approach=spec["approach"], runtime=_RUNTIME)
     return mode, score(log, _RUNTIME.tracker)
 
 

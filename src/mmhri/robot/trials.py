@@ -33,7 +33,7 @@ from mmhri.perception.streaming import Perceiver
 from mmhri.policy.scripted import ScriptedDeliveryPolicy
 from mmhri.reasoning.stage import TrackerConfig, person_distance_m
 from mmhri.robot.env import STEPS_PER_RADAR_FRAME, DeliveryEnv
-from mmhri.robot.session import RobotSession
+from mmhri.runtime.config import RuntimeConfig
 
 CONDITIONS = {"clear": "office", "occlusion": "office-curtain", "cross-env": "ward-curtain"}
 GENERALISATION = {"unseen-subjects": "office-curtain", "unseen-clutter": "office-curtain-metal-box"}
@@ -81,15 +81,16 @@ def camera_state(truth: HumanState, visible: bool, rng: np.random.Generator) -> 
 
 
 def run_trial(scene: str, mode: str, seed: int, perceiver: Perceiver | None = None, subject: tuple[str, int] = ("S01", 1),
-              approach: bool | None = None, on_frame=None, tracker: TrackerConfig | None = None) -> TrialLog:
-    """One closed-loop episode; `on_frame(log, session, info)` after every radar frame. `tracker`:
-    the served runtime's (`mmhri.runtime.config.RuntimeConfig.tracker`; default: its defaults)."""
+              approach: bool | None = None, on_frame=None, runtime: RuntimeConfig | None = None) -> TrialLog:
+    """One closed-loop episode; `on_frame(log, session, info)` after every radar frame. `runtime`:
+    the served configuration (tracker, proximity check; default: `RuntimeConfig()`)."""
+    runtime = runtime or RuntimeConfig()
     env = DeliveryEnv(scene, render_radar=mode == "radar", approach=approach, subject=subject)
     obs, info = env.reset(seed=seed)
     policy = ScriptedDeliveryPolicy(env.task.layout, env.scene.arms, env.sim.origin)
     if perceiver is not None:
         perceiver.reset()
-    session = RobotSession(policy, perceiver if mode == "radar" else None, env.radar_cfg if mode == "radar" else None, tracker or TrackerConfig(), clock=lambda: env.t_s)
+    session = runtime.session(policy, perceiver if mode == "radar" else None, env.radar_cfg if mode == "radar" else None, clock=lambda: env.t_s)
     person = env.person
     log = TrialLog(mode, person.side, person.approach, person.greet_s, person.ask_s)
     rng = np.random.default_rng(seed + 17)

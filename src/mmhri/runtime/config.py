@@ -22,13 +22,23 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from mmhri.errors import MmhriError
+from mmhri.reasoning.proximity import ProximityConfig
 from mmhri.reasoning.stage import TrackerConfig
 
 
 @dataclass(frozen=True)
 class RuntimeConfig:
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    proximity: ProximityConfig = field(default_factory=ProximityConfig)
     checkpoint: str = "shipped"  # "shipped" or a checkpoint directory
+
+    def session(self, policy=None, perceiver=None, radar_cfg=None, clock=None):
+        """A `RobotSession` with this configuration's tracker and proximity check."""
+        import time
+
+        from mmhri.robot.session import RobotSession
+
+        return RobotSession(policy, perceiver, radar_cfg, self.tracker, clock=clock or time.monotonic, proximity=self.proximity)
 
     def checkpoint_path(self) -> Path:
         from mmhri.perception.checkpoint import shipped_checkpoint
@@ -38,7 +48,8 @@ class RuntimeConfig:
     def describe(self) -> str:
         t = self.tracker
         return (f"runtime: checkpoint {self.checkpoint}; safety distance {t.safety_distance_m:.2f} m (σ margin {t.sigma_margin:g}), "
-                f"stale after {1e3 * t.stale_after_s:.0f} ms, min frame quality {t.min_quality:.2f}, gestures {t.confirm_k} of {t.confirm_n} frames")
+                f"stale after {1e3 * t.stale_after_s:.0f} ms, min frame quality {t.min_quality:.2f}, gestures {t.confirm_k} of {t.confirm_n} frames; "
+                f"proximity check {'on' if self.proximity.enabled else 'OFF'} (≥ {self.proximity.min_points} moving returns ≥ {self.proximity.min_speed_mps:g} m/s)")
 
 
 def _coerce(name: str, default, value):
@@ -56,6 +67,28 @@ def _coerce(name: str, default, value):
     return value
 
 
+def _table(path, data: dict, name: str, default):
+    """The dataclass `default` with the TOML table `name` applied, every key and value checked."""
+    table = data.get(name, {})
+    if not isinstance(table, dict):
+        raise MmhriError(f"--config {path}: [{name}] must be a table")
+    fields = {f.name for f in dataclasses.fields(default)}
+    values = {}
+    for key, value in table.items():
+        if key not in fields:
+            raise MmhriError(f"--config {path}: unknown key {name}.{key} (known: {', '.join(sorted(fields))})")
+        if key == "exclude_m":
+            if not isinstance(value, list) or not all(isinstance(b, list) and len(b) == 6 and all(isinstance(v, (int, float)) for v in b) for b in value):
+                raise MmhriError(f"--config {path}: {name}.{key} must be a list of [x0, x1, y0, y1, z0, z1] boxes")
+            values[key] = tuple(tuple(float(v) for v in b) for b in value)
+        else:
+            values[key] = _coerce(f"--config {path}: {name}.{key}", getattr(default, key), value)
+    try:
+        return dataclasses.replace(default, **values)
+    except ValueError as e:
+        raise MmhriError(f"--config {path}: {e}") from None
+
+
 def runtime_config(path: str | Path | None = None, checkpoint: str | Path | None = None) -> RuntimeConfig:
     """The runtime configuration: defaults, then the TOML file at `path`, then a CLI `checkpoint`."""
     data: dict = {}
@@ -66,26 +99,15 @@ def runtime_config(path: str | Path | None = None, checkpoint: str | Path | None
             raise MmhriError(f"--config {path}: no such file") from None
         except (UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
             raise MmhriError(f"--config {path}: not a valid UTF-8 TOML file ({e})") from None
-    unknown = set(data) - {"tracker", "checkpoint"}
+    unknown = set(data) - {"tracker", "proximity", "checkpoint"}
     if unknown:
-        raise MmhriError(f"--config {path}: unknown key {sorted(unknown)[0]!r} (known: checkpoint, tracker)")
-    tracker = TrackerConfig()
-    table = data.get("tracker", {})
-    if not isinstance(table, dict):
-        raise MmhriError(f"--config {path}: [tracker] must be a table")
-    fields = {f.name for f in dataclasses.fields(TrackerConfig)}
-    for key, value in table.items():
-        if key not in fields:
-            raise MmhriError(f"--config {path}: unknown key tracker.{key} (known: {', '.join(sorted(fields))})")
-        table[key] = _coerce(f"--config {path}: tracker.{key}", getattr(tracker, key), value)
-    try:
-        tracker = dataclasses.replace(tracker, **table)
-    except ValueError as e:
-        raise MmhriError(f"--config {path}: {e}") from None
+        raise MmhriError(f"--config {path}: unknown key {sorted(unknown)[0]!r} (known: checkpoint, proximity, tracker)")
+    tracker = _table(path, data, "tracker", TrackerConfig())
+    proximity = _table(path, data, "proximity", ProximityConfig())
     ck = str(checkpoint) if checkpoint is not None else data.get("checkpoint", "shipped")
     if not isinstance(ck, str):
         raise MmhriError(f"--config {path}: checkpoint must be a string")
-    cfg = RuntimeConfig(tracker=tracker, checkpoint=ck)
+    cfg = RuntimeConfig(tracker=tracker, proximity=proximity, checkpoint=ck)
     if cfg.checkpoint != "shipped" and not (cfg.checkpoint_path() / "config.json").is_file():
         raise MmhriError(f"checkpoint {cfg.checkpoint}: not a checkpoint directory (no config.json)")
     return cfg

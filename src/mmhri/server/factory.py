@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
 
@@ -11,8 +10,8 @@ from mmhri.errors import MmhriError
 from mmhri.policy.protocol import Policy
 from mmhri.radar.config import RadarConfig
 from mmhri.radar.dca1000 import capture_frames
-from mmhri.reasoning.stage import TrackerConfig
 from mmhri.robot.session import RobotSession
+from mmhri.runtime.config import RuntimeConfig
 from mmhri.server.radar_source import FrameClock, parse_radar_spec
 from mmhri.sim.capture import scripted_frames
 
@@ -36,19 +35,19 @@ def policy_factory(spec: str, scene: str = "office-curtain") -> Callable[[], Pol
     raise MmhriError(f"--policy must be 'scripted' or 'openpi://HOST:PORT', got {spec!r}")
 
 
-def session_factory(policy: Callable[[], Policy], radar_cfg: RadarConfig, checkpoint: Path | None = None,
-                    tracker: TrackerConfig | None = None) -> Callable[[], RobotSession]:
-    """Sessions with the runtime's `tracker` and perception `checkpoint` (default: shipped)."""
+def session_factory(policy: Callable[[], Policy], radar_cfg: RadarConfig, runtime: RuntimeConfig | None = None) -> Callable[[], RobotSession]:
+    """Sessions with the runtime's tracker, proximity check and perception checkpoint (default: `RuntimeConfig()`)."""
+    runtime = runtime or RuntimeConfig()
     import torch
 
-    from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
+    from mmhri.perception.checkpoint import load_checkpoint
     from mmhri.perception.streaming import Perceiver
 
     torch.set_num_threads(1)  # one inference per worker thread
-    model, _ = load_checkpoint(checkpoint or shipped_checkpoint())  # loaded once, shared: inference never changes it
+    model, _ = load_checkpoint(runtime.checkpoint_path())  # loaded once, shared: inference never changes it
 
     def make() -> RobotSession:
-        return RobotSession(policy(), Perceiver(model), radar_cfg, tracker)  # each robot its own windows, memory and tracker
+        return runtime.session(policy(), Perceiver(model), radar_cfg)  # each robot its own windows, memory and tracker
 
     return make
 
