@@ -96,9 +96,12 @@ def test_recording_reads_back_through_radar_process(sim_frames, tmp_module):
 
 def test_five_percent_loss_keeps_running_and_flags_frames(sim_frames, tmp_path):
     summary, reports, _, _, src, _ = run_live(sim_frames, tmp_path, loss=0.05, record=False)
-    assert summary.frames == len(sim_frames) and [r.index for r in reports] == list(range(len(sim_frames)))
-    assert summary.incomplete == len(sim_frames)  # ~1080 packets a frame: every frame loses some
-    assert all(not r.state.valid and "incomplete" in r.state.reason for r in reports)
+    # newest first: a frame the loop could not reach in time is dropped, never a newer one
+    assert summary.frames + summary.stale_dropped == len(sim_frames) and summary.frames >= len(sim_frames) - 2
+    assert [r.index for r in reports] == sorted(r.index for r in reports) and reports[-1].index == len(sim_frames) - 1
+    assert summary.incomplete == summary.frames  # ~1080 packets a frame: every frame loses some
+    # degrade, don't drop: the zero-filled frames are perceived, each state carries its share received
+    assert all(r.state.valid and 0.9 < r.state.quality < 0.99 for r in reports[1:])
     assert src.stats["lost_packets"] > 0
 
 
@@ -144,3 +147,29 @@ def test_policy_server_takes_its_radar_from_the_live_stream(sim_frames):
     ws.close()
     srv.stop(), feed.close(), emu.close()
     assert max(points) > 0 and points[-1] > 0  # the live frames reached the robot's perception
+
+
+class _BacklogSource:
+    """A source whose frames have all arrived already (a loop that fell far behind)."""
+
+    def __init__(self, frames):
+        from mmhri.radar.udp_capture import ReceivedFrame
+
+        now = time.monotonic()
+        self.frames = [ReceivedFrame(i, np.frombuffer(w, np.int16), True, 0, now, now) for i, w in enumerate(frames)]
+        self.stats = {}
+
+    def get(self, timeout_s=None):
+        return self.frames.pop(0) if self.frames else None
+
+    def close(self):
+        return []
+
+
+def test_a_loop_that_fell_behind_takes_the_newest_frame(sim_frames):
+    model, _ = load_checkpoint(shipped_checkpoint())
+    session = RobotSession(None, Perceiver(model), CFG)
+    reports = []
+    pipe = LivePipeline(CFG, _BacklogSource(sim_frames), session, "Bring me water", on_frame=reports.append)
+    summary = pipe.run(max_frames=1)
+    assert [r.index for r in reports] == [len(sim_frames) - 1] and summary.stale_dropped == len(sim_frames) - 1

@@ -112,9 +112,9 @@ def live(
     finally:
         if live_ui is not None:
             live_ui.stop()
-    res = {"frames": summary.frames, "incomplete": summary.incomplete, "stalls": summary.stalls, "latency_ms": summary.percentiles(), "capture": src.stats}
+    res = {"frames": summary.frames, "incomplete": summary.incomplete, "stalls": summary.stalls, "stale_dropped": summary.stale_dropped, "latency_ms": summary.percentiles(), "capture": src.stats}
     if summary_json is not None:
         summary_json.write_text(json.dumps(res, indent=1))
-    err.print(f"{summary.frames} frames ({summary.incomplete} incomplete, {summary.stalls} stalls); latency last packet -> human state: "
+    err.print(f"{summary.frames} frames ({summary.incomplete} incomplete, {summary.stalls} stalls, {summary.stale_dropped} stale frames dropped); latency last packet -> human state: "
               + (f"p50 {res['latency_ms']['total']['p50']:.1f} ms, p99 {res['latency_ms']['total']['p99']:.1f} ms" if summary.frames else "n/a")
               + (f"; recorded in {record}" if record else "") + (f"; view in {rrd}" if rrd else ""))

@@ -3,8 +3,10 @@
 Per frame it measures the latency of each stage from the frame's last packet: reassembly (until
 the receiver hands the frame over), DSP, perception, HTR, and the total. A source that stops
 is noticed after 1.5 frame periods (reported, and an invalid state puts HTR into pause: the
-robot never acts blind). `stop()` (Ctrl-C, SIGTERM) ends the loop; the frames still in flight
-are processed and recorded before the recording is closed.
+robot never acts blind). Newest first: a loop that fell behind (a loaded CPU) takes the newest
+frame waiting and drops the older ones (recorded, counted as `stale_dropped`, never perceived),
+so it is never more than one frame behind the radar. `stop()` (Ctrl-C, SIGTERM) ends the loop;
+the frames still in flight are processed and recorded before the recording is closed.
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ class LiveSummary:
     frames: int = 0
     incomplete: int = 0
     stalls: int = 0
+    stale_dropped: int = 0  # frames older than a newer waiting one: recorded, not perceived
     latency_ms: list = field(default_factory=list)  # last packet -> HumanState, per frame
     stage_ms: dict = field(default_factory=lambda: {"reassembly": [], "dsp": [], "perception": [], "htr": []})
     stall_report_ms: list = field(default_factory=list)  # how long after the missed frame's due time a stall was reported
@@ -102,10 +105,13 @@ class LivePipeline:
                             self.on_stall(silent_s)
                     continue
                 stalled = False
+                while (newer := self.source.get(timeout_s=0)) is not None:  # newest first
+                    self._drop_stale(f)
+                    f = newer
                 last_seen = max(last_seen or 0.0, f.t_last_packet_s)
                 self._process(f)
         finally:
-            for f in self.source.close():
+            for f in self.source.close():  # the stream has ended: the last frames are all perceived
                 self._process(f)
             if self.recorder is not None:
                 self.recorder.close(self.source.stats)
@@ -115,6 +121,11 @@ class LivePipeline:
 
     def _radar_time(self) -> float:
         return self.summary.indices[-1] * self.cfg.frame_period_s if self.summary.indices else 0.0
+
+    def _drop_stale(self, f: ReceivedFrame) -> None:
+        if self.recorder is not None:
+            self.recorder.frame(f)
+        self.summary.stale_dropped += 1
 
     def _process(self, f: ReceivedFrame) -> None:
         if self.recorder is not None:

@@ -13,7 +13,6 @@ from mmhri.radar.dca1000 import capture_frames
 from mmhri.robot.session import RobotSession
 from mmhri.runtime.config import RuntimeConfig
 from mmhri.server.radar_source import FrameClock, parse_radar_spec
-from mmhri.sim.capture import scripted_frames
 
 
 def policy_factory(spec: str, scene: str = "office-curtain") -> Callable[[], Policy]:
@@ -57,8 +56,11 @@ def clock_factory(radar_spec: str, radar_cfg: RadarConfig, live=None) -> Callabl
     period = radar_cfg.frame_period_s
     if kind == "file":
         return lambda: FrameClock(capture_frames(path, radar_cfg), period)
-    if kind == "sim":
-        return lambda: FrameClock(scripted_frames(radar_cfg), period)
+    if kind == "sim":  # rendered by a producer thread at the radar's rate, never in a request
+        from mmhri.live.feed import LiveFeed, live_clock_factory
+        from mmhri.live.sources import SimSource
+
+        return live_clock_factory(LiveFeed(radar_cfg, SimSource(radar_cfg)))
     if kind == "udp":
         if live is None:
             raise MmhriError("--radar udp needs the live DCA1000 capture (mmhri.radar.live)")
