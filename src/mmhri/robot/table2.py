@@ -6,16 +6,18 @@ import concurrent.futures
 import os
 from collections.abc import Callable
 
+from mmhri.robot.faults import Fault
 from mmhri.robot.trials import MODES, SUBTASKS, run_trial, score, table
 
 from mmhri.runtime.config import RuntimeConfig
 
 _PERCEIVER = None
 _RUNTIME = RuntimeConfig()
+_FAULT = Fault()
 
 
-def _init(runtime: RuntimeConfig) -> None:
-    global _PERCEIVER, _RUNTIME
+def _init(runtime: RuntimeConfig, fault: Fault = Fault()) -> None:
+    global _PERCEIVER, _RUNTIME, _FAULT
     import torch
 
     from mmhri.perception.checkpoint import load_checkpoint
@@ -23,7 +25,7 @@ def _init(runtime: RuntimeConfig) -> None:
 
     torch.set_num_threads(1)
     model, _ = load_checkpoint(runtime.checkpoint_path())
-    _PERCEIVER, _RUNTIME = Perceiver(model), runtime
+    _PERCEIVER, _RUNTIME, _FAULT = Perceiver(model), runtime, fault
 
 
 def trial_specs(scene: str, episodes: int, seed: int, unseen_subjects: bool = False) -> list[dict]:
@@ -37,26 +39,27 @@ def trial_specs(scene: str, episodes: int, seed: int, unseen_subjects: bool = Fa
 
 
 def _run(spec: dict, mode: str) -> tuple[str, dict]:
-    log = run_trial(spec["scene"], mode, spec["seed"], perceiver=_PERCEIVER, subject=spec["subject"], approach=spec["approach"], runtime=_RUNTIME)
+    log = run_trial(spec["scene"], mode, spec["seed"], perceiver=_PERCEIVER, subject=spec["subject"], approach=spec["approach"], runtime=_RUNTIME, fault=_FAULT)
     return mode, score(log, _RUNTIME.tracker)
 
 
 def run_table(specs: list[dict], modes: tuple[str, ...] = MODES, workers: int = 0, runtime: RuntimeConfig | None = None,
-              on_done: Callable[[], None] | None = None) -> tuple[dict, dict]:
-    """(Table II as nested dict, the per-trial scores by mode), run with the served `runtime`."""
+              on_done: Callable[[], None] | None = None, fault: Fault = Fault()) -> tuple[dict, dict]:
+    """(Table II as nested dict, the per-trial scores by mode), run with the served `runtime` and
+    the radar `fault` injected (radar mode)."""
     runtime = runtime or RuntimeConfig()
     workers = workers or os.cpu_count() or 1
     jobs = [(s, m) for m in modes for s in specs]
     scores: dict[str, list] = {m: [] for m in modes}
     if workers == 1:
-        _init(runtime)
+        _init(runtime, fault)
         for s, m in jobs:
             mode, sc = _run(s, m)
             scores[mode].append(sc)
             if on_done:
                 on_done()
     else:
-        with concurrent.futures.ProcessPoolExecutor(workers, initializer=_init, initargs=(runtime,)) as pool:
+        with concurrent.futures.ProcessPoolExecutor(workers, initializer=_init, initargs=(runtime, fault)) as pool:
             futures = [pool.submit(_run, s, m) for s, m in jobs]
             for f in futures:  # in submission order: the result does not depend on scheduling
                 mode, sc = f.result()

@@ -33,11 +33,12 @@ from mmhri.perception.streaming import Perceiver
 from mmhri.policy.scripted import ScriptedDeliveryPolicy
 from mmhri.reasoning.stage import TrackerConfig, person_distance_m
 from mmhri.robot.env import STEPS_PER_RADAR_FRAME, DeliveryEnv
+from mmhri.robot.faults import Fault, lose_packets
 from mmhri.runtime.config import RuntimeConfig
 
 CONDITIONS = {"clear": "office", "occlusion": "office-curtain", "cross-env": "ward-curtain"}
 GENERALISATION = {"unseen-subjects": "office-curtain", "unseen-clutter": "office-curtain-metal-box"}
-SUBTASKS = ("Side Decision & Grasping", "Object Delivery", "Box Retrieval", "Collision Avoidance")
+SUBTASKS = ("Side Decision & Grasping", "Object Delivery", "Box Retrieval", "Collision Avoidance", "Pause When Blind")
 MODES = ("radar", "gt", "rgb")
 TASK_TEXT = "Bring me water"
 CAMERA_NOISE_M = 0.03
@@ -63,6 +64,7 @@ class TrialLog:
     joint_speed_radps: list = field(default_factory=list)  # max over joints, over the frame
     instruction_text: list = field(default_factory=list)
     side_locked: str | None = None
+    blind_s: tuple[float, float] | None = None  # when the radar was stalled (a fault)
     trigger_s: float | None = None
     retrieve_s: float | None = None
     grasp_arm: str | None = None
@@ -81,9 +83,10 @@ def camera_state(truth: HumanState, visible: bool, rng: np.random.Generator) -> 
 
 
 def run_trial(scene: str, mode: str, seed: int, perceiver: Perceiver | None = None, subject: tuple[str, int] = ("S01", 1),
-              approach: bool | None = None, on_frame=None, runtime: RuntimeConfig | None = None) -> TrialLog:
+              approach: bool | None = None, on_frame=None, runtime: RuntimeConfig | None = None, fault: Fault = Fault()) -> TrialLog:
     """One closed-loop episode; `on_frame(log, session, info)` after every radar frame. `runtime`:
-    the served configuration (tracker, proximity check; default: `RuntimeConfig()`)."""
+    the served configuration (tracker, proximity check; default: `RuntimeConfig()`); `fault`: what
+    goes wrong between the radar and the session (radar mode only; `mmhri.robot.faults`)."""
     runtime = runtime or RuntimeConfig()
     env = DeliveryEnv(scene, render_radar=mode == "radar", approach=approach, subject=subject)
     obs, info = env.reset(seed=seed)
@@ -93,6 +96,8 @@ def run_trial(scene: str, mode: str, seed: int, perceiver: Perceiver | None = No
     session = runtime.session(policy, perceiver if mode == "radar" else None, env.radar_cfg if mode == "radar" else None, clock=lambda: env.t_s)
     person = env.person
     log = TrialLog(mode, person.side, person.approach, person.greet_s, person.ask_s)
+    log.blind_s = fault.stall_window(person.greet_s[1]) if mode == "radar" else None
+    fault_rng = np.random.default_rng(seed + 29)
     rng = np.random.default_rng(seed + 17)
     visible = not env.scene.curtains
     event, chunk, k, q_prev = None, None, 0, obs["state"].copy()
@@ -111,7 +116,14 @@ def run_trial(scene: str, mode: str, seed: int, perceiver: Perceiver | None = No
             truth = info["truth"]
             t = info["frame_t_s"]
             if mode == "radar":
-                state = session.radar_adc(info["radar_frame"], t)
+                frame_no = len(log.t_s)
+                if fault.stalled(t, person.greet_s[1]) or frame_no % fault.perceive_every:
+                    state = session.state or HumanState.invalid(t, "no radar frames")  # nothing arrives (or is perceived) this frame
+                else:
+                    frame, received = info["radar_frame"], 1.0
+                    if fault.packet_loss > 0:
+                        frame, received = lose_packets(frame, env.radar_cfg, fault.packet_loss, fault_rng)
+                    state = session.radar_adc(frame, t, received)
             elif mode == "gt":
                 state = session.human_state(truth)
             else:
@@ -172,6 +184,18 @@ def score(log: TrialLog, tracker: TrackerConfig | None = None) -> dict[str, tupl
         out[SUBTASKS[3]] = (pa, still)
     else:
         out[SUBTASKS[3]] = (None, None)
+    # pause when blind: once the radar has been silent for the tracker's staleness bound (plus
+    # one control step), the robot is told to pause and its arms hold still until it is back
+    if log.blind_s is not None:
+        b0, b1 = log.blind_s
+        blind = (t >= b0 + tracker.stale_after_s + 0.1) & (t < b1)
+        if blind.any():
+            speed = np.asarray(log.joint_speed_radps)[blind]
+            out[SUBTASKS[4]] = (bool((stage[blind] == "pause").all()), float(speed.max(initial=0.0)) < STILL_RADPS)
+        else:
+            out[SUBTASKS[4]] = (None, None)
+    else:
+        out[SUBTASKS[4]] = (None, None)
     return out
 
 
