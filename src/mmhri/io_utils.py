@@ -16,6 +16,8 @@ def check_writable_file(path: str | Path) -> Path:
     path = Path(path)
     if path.is_dir():
         raise MmhriError(f"{path}: is a directory, expected a file path")
+    if path.is_symlink() or (path.exists() and not path.is_file()):
+        raise MmhriError(f"{path}: exists and is not a regular file (a link, FIFO or device); refusing to replace it")
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise MmhriError(f"{path}: directory {parent} does not exist")
@@ -38,6 +40,12 @@ def check_writable_dir(path: str | Path) -> Path:
     return path
 
 
+def current_umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 @contextmanager
 def atomic_output(path: str | Path, suffix: str = "") -> Iterator[Path]:
     """Yield a temporary path beside `path`; on success it replaces `path`, on error it is removed.
@@ -46,6 +54,7 @@ def atomic_output(path: str | Path, suffix: str = "") -> Iterator[Path]:
     """
     path = check_writable_file(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix or path.suffix, dir=path.parent)
+    os.fchmod(fd, 0o666 & ~current_umask())  # as open() would have made it, not mkstemp's 0600
     os.close(fd)
     tmp_path = Path(tmp)
     try:

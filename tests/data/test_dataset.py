@@ -150,3 +150,17 @@ def test_extend_adds_a_split_and_unions_read_as_one(tmp_path):
     with pytest.raises(MmhriError, match="another radar profile"):
         generate([EpisodeSpec("c0", "x", "office", "S01", 1, seed=7, duration_s=0.3)], tmp_path / "ds", GenerationOptions(cfg_text=profile_text(), threshold_db=9.0), extend=True)
     assert Dataset(tmp_path / "ds").episodes() == ["a0", "b0"]  # the refused extensions left the dataset alone
+
+
+def test_an_interrupted_generation_blocks_nothing(tmp_path):
+    out = tmp_path / "ds"
+    stale = tmp_path / ".ds.partial"  # what a killed run leaves
+    (stale / "episodes").mkdir(parents=True)
+    (stale / "episodes" / "half.h5").write_bytes(b"\0" * 10)
+    cmd = [sys.executable, "-m", "mmhri.cli", "data", "generate", "--preset", "randomised", "--frames", "20", "--episode-seconds", "2", "-o", str(out), "--workers", "1"]
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert not stale.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["ds"]
+    ds = Dataset(out)
+    ep = ds.episodes("random_train")[0]
+    assert ds.meta(ep)["scene"].startswith("worlds/") and (out / ds.meta(ep)["scene"]).is_file()  # the world, replayable, inside the dataset

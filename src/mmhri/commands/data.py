@@ -28,6 +28,8 @@ def generate_cmd(
     extend: Annotated[bool, typer.Option(help="add the episodes to the existing dataset in --out-dir")] = False,
 ) -> None:
     """Generate a dataset (simulate, run the DSP, write episodes + manifest)."""
+    import os
+    import shutil
     import time
 
     from mmhri.data.generate import (
@@ -64,23 +66,31 @@ def generate_cmd(
             raise MmhriError(f"{out_dir} was made with --seed {base_seed}; extend it with the same seed (its people)")
     elif out_dir.exists() and any(out_dir.iterdir()):
         raise MmhriError(f"{out_dir}: exists and is not empty (nothing was overwritten)")
+    # a new dataset is made in a hidden directory beside it and renamed when complete, so an
+    # interrupted run leaves nothing that blocks the next one (which starts that directory afresh)
+    check_writable_dir(out_dir.parent if not extend else out_dir)
+    work_dir = out_dir if extend else out_dir.parent / f".{out_dir.name}.partial"
+    if work_dir != out_dir and work_dir.exists():
+        shutil.rmtree(work_dir)
     if scene is not None:
         load_scene(scene)  # validate before any work
         specs = scene_specs(scene, frames, subjects, seed, episode_seconds, mix_t)
         info = {"scene": scene, "frames": frames, "subjects": subjects, "seed": seed, "mix": mix_t}
     elif preset == "randomised":
-        check_writable_dir(out_dir)
-        specs = randomised_specs(out_dir / "worlds", seed, int(round(frames * scale)), episode_seconds)
+        specs = randomised_specs(work_dir / "worlds", seed, int(round(frames * scale)), episode_seconds)
         info = {"preset": preset, "frames": frames, "scale": scale, "seed": seed, "episode_s": episode_seconds}
     else:
         specs = paper_preset(seed, scale, episode_seconds)
         info = {"preset": preset, "scale": scale, "seed": seed, "episode_s": episode_seconds}
-    check_writable_dir(out_dir)
     n_workers = workers or cpu_count()
     t0 = time.perf_counter()
     with progress() as bar:
         task = bar.add_task(f"episodes ({n_workers} workers)", total=len(specs))
-        generate(specs, out_dir, default_options(), workers=n_workers, on_episode=lambda s: bar.advance(task), info=info, extend=extend)
+        generate(specs, work_dir, default_options(), workers=n_workers, on_episode=lambda s: bar.advance(task), info=info, extend=extend)
+    if work_dir != out_dir:  # complete: the dataset appears under its name in one rename
+        if out_dir.exists():
+            out_dir.rmdir()
+        os.replace(work_dir, out_dir)
     total = sum(round(s.duration_s * 10) for s in specs)
     err.print(f"wrote {out_dir}: {len(specs)} episodes, {total} frames in {time.perf_counter() - t0:.0f} s")
 

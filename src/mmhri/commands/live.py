@@ -63,6 +63,8 @@ def live(
     from mmhri.radar.profiles import load_profile
     from mmhri.runtime.config import runtime_config
 
+    if record is not None and record.exists() and not record.is_dir():
+        raise MmhriError(f"--record {record}: exists and is not a directory")
     if record is not None and record.exists() and any(record.iterdir()):
         raise MmhriError(f"--record {record}: exists and is not empty (nothing was overwritten)")
     bin_path = Path(source) if source not in ("udp", "sim") else None
@@ -81,16 +83,27 @@ def live(
     session = runtime.session(None, Perceiver(model), radar)
     session.warm_up()
     if record is not None:
-        record.mkdir(parents=True, exist_ok=True)
+        made = not record.exists()
+        try:
+            record.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise MmhriError(f"--record {record}: cannot create the directory ({e.strerror})") from None
     if source == "udp":
-        src = UdpSource(radar, host_ip, fpga_ip, data_port, config_port, fpga_config_port, record=record / "adc_data.bin" if record else None, setup=not no_setup)
+        try:
+            src = UdpSource(radar, host_ip, fpga_ip, data_port, config_port, fpga_config_port, record=record / "adc_data.bin" if record else None, setup=not no_setup)
+        except MmhriError:
+            if record is not None:  # no board: leave nothing that blocks the next run
+                (record / "adc_data.bin").unlink(missing_ok=True)
+                if made and not any(record.iterdir()):
+                    record.rmdir()
+            raise
         if src.version is not None:
             err.print(f"DCA1000 FPGA version {src.version}; recording started")
     elif source == "sim":
         src = SimSource(radar)
     else:
         src = FileSource(radar, bin_path)
-    recorder = Recorder(record, radar, source, packets_recorded_by_receiver=src.records_packets) if record is not None else None
+    recorder = Recorder(record, radar, source, packets_recorded_by_receiver=src.records_packets, stats=lambda: src.stats) if record is not None else None
     view = None
     if rrd is not None or viewer:
         from mmhri.live.view import RerunView

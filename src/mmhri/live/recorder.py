@@ -1,9 +1,11 @@
 """Recording a live session: the raw frames in DCA1000 format plus metadata.
 
 `DIR/adc_data.cfg` (the radar config), `DIR/adc_data.bin` (for a UDP source: every packet as it
-arrived, TI's packet-record layout; otherwise the plain frame stream), and `DIR/capture.json`
-(source, per-frame index, arrival time, completeness, missing bytes, capture counters), rewritten
-atomically every second and at the end. `mmhri radar process DIR/adc_data.cfg DIR/adc_data.bin`
+arrived, TI's packet-record layout; otherwise the plain frame stream), `DIR/frames.jsonl` (one
+line per frame — index, arrival time, completeness, missing bytes — written and flushed as the
+frame is recorded, so a killed recording loses at most the frame in flight), and
+`DIR/capture.json` (source, the frames, capture counters), rewritten atomically every second
+and at the end. `mmhri radar process DIR/adc_data.cfg DIR/adc_data.bin`
 reads the recording back (gaps zero-filled and flagged, as live).
 """
 
@@ -21,7 +23,7 @@ from mmhri.radar.udp_capture import ReceivedFrame
 
 
 class Recorder:
-    def __init__(self, out_dir: Path, cfg: RadarConfig, source: str, packets_recorded_by_receiver: bool):
+    def __init__(self, out_dir: Path, cfg: RadarConfig, source: str, packets_recorded_by_receiver: bool, stats=None):
         self.dir = Path(out_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
         (self.dir / "adc_data.cfg").write_text(to_cfg_text(cfg))
@@ -31,15 +33,23 @@ class Recorder:
                      "frame_period_s": cfg.frame_period_s, "frames": [], "stats": {}}
         self._mono0 = time.monotonic()
         self._last_flush = 0.0
+        self._stats = stats  # callable -> the source's counters, written with every capture.json
+        self._lines = open(self.dir / "frames.jsonl", "a", buffering=1)
 
     def frame(self, f: ReceivedFrame) -> None:
         if self._writer is not None:
             self._writer.write_words(f.words)
-        self.meta["frames"].append({"index": f.index, "t_s": round(f.t_last_packet_s - self._mono0, 6), "complete": f.complete, "missing_bytes": f.missing_bytes})
+        rec = {"index": f.index, "t_s": round(f.t_last_packet_s - self._mono0, 6), "complete": f.complete, "missing_bytes": f.missing_bytes}
+        self.meta["frames"].append(rec)
+        if self._writer is not None:
+            self._writer.flush()  # the frame's bytes are on disk before its line
+        self._lines.write(json.dumps(rec) + "\n")
         if time.monotonic() - self._last_flush > 1.0:
             self.flush()
 
     def flush(self, stats: dict | None = None) -> None:
+        if stats is None and self._stats is not None:
+            stats = self._stats()
         if stats is not None:
             self.meta["stats"] = stats
         if self._writer is not None:
@@ -54,3 +64,4 @@ class Recorder:
         if self._writer is not None:
             self._writer.close()
             self._writer = None
+        self._lines.close()
