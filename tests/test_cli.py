@@ -100,6 +100,10 @@ def test_missing_files(tmp_path, capture):
         ("profileCfg 0 77 10 6 62", "profileCfg 0 77 10 6 30", "after the ramp ends"),
         ("frameCfg 0 2 128", "frameCfg 0 2 0", "loops"),
         ("frameCfg 0 2", "frameCfg 0 3", "no chirpCfg defines"),
+        ("frameCfg 0 2 128", "frameCfg 0 2 nan", "not a finite number"),
+        ("frameCfg 0 2 128", "frameCfg 0 2 1e400", "not a finite number"),
+        ("profileCfg 0 77 10 6 62", "profileCfg 0 77 nan 6 62", "not a finite number"),
+        ("profileCfg 0 77 10 6 62", "profileCfg 0 77 10 inf 62", "not a finite number"),
     ],
 )
 def test_bad_cfg(tmp_path, old, new, pattern):
@@ -160,3 +164,53 @@ def test_sim_perceive_runs_end_to_end(tmp_path):
     with np.load(tmp_path / "demo" / "processed.npz") as z, np.load(tmp_path / "demo" / "labels.npz") as lab:
         assert z["rd"].shape[0] == 10 and lab["action"].tolist() == [0] * 5 + [1] * 5
         assert z["points_valid"].any(axis=1).all()
+
+
+def _bad_checkpoint(tmp_path, what):
+    import shutil
+
+    from mmhri.perception.checkpoint import shipped_checkpoint
+
+    ck = tmp_path / "ck"
+    shutil.copytree(shipped_checkpoint(), ck)
+    if what == "truncated":
+        data = (ck / "model.safetensors").read_bytes()
+        (ck / "model.safetensors").write_bytes(data[: len(data) // 3])
+    elif what == "empty":
+        (ck / "model.safetensors").write_bytes(b"")
+    else:
+        cfg = json.loads((ck / "config.json").read_text())
+        cfg["model"]["range_bins"] = "ninety-two"
+        (ck / "config.json").write_text(json.dumps(cfg))
+    return ck
+
+
+@pytest.mark.parametrize("what,pattern", [("truncated", "corrupt or truncated"), ("empty", "corrupt or truncated"), ("wrong-type", "does not match")])
+def test_broken_checkpoints_are_one_line(tmp_path, what, pattern):
+    _assert_one_line_error(mmhri("trials", "--episodes", "1", "--checkpoint", _bad_checkpoint(tmp_path, what)), pattern)
+
+
+def test_bad_scene_files_are_one_line(tmp_path):
+    latin = tmp_path / "latin.toml"
+    latin.write_bytes(b'description = "caf\xe9"\n')
+    empty = tmp_path / "empty.toml"
+    empty.write_text("")
+    _assert_one_line_error(mmhri("sim", "capture", "--scene", latin, "--seconds", "1", "-o", tmp_path / "c1"), "not a UTF-8 text file")
+    _assert_one_line_error(mmhri("sim", "capture", "--scene", empty, "--seconds", "1", "-o", tmp_path / "c2"), "empty scene file")
+
+
+def test_broken_datasets_are_one_line(tmp_path):
+    out = tmp_path / "ds"
+    res = mmhri("data", "generate", "--preset", "randomised", "--frames", "20", "--episode-seconds", "2", "-o", out, "--workers", "1")
+    assert res.returncode == 0, res.stderr
+    m = json.loads((out / "manifest.json").read_text())
+    first = out / m["episodes"][0]["file"]
+    first.write_bytes(first.read_bytes()[:200])
+    from mmhri.perception.checkpoint import shipped_checkpoint
+
+    ck = shipped_checkpoint()
+    _assert_one_line_error(mmhri("evaluate", "--checkpoint", ck, "--data", out, "--split", "random_train"), "truncated or corrupt episode")
+    first.unlink()
+    _assert_one_line_error(mmhri("evaluate", "--checkpoint", ck, "--data", out, "--split", "random_train"), "is missing")
+    (tmp_path / "file").write_text("x")
+    _assert_one_line_error(mmhri("train", "--data", out, "--split", "random_train", "-o", tmp_path / "file"), "not a directory")

@@ -53,6 +53,8 @@ def train_cmd(
             raise MmhriError("--init and --resume exclude each other")
         if not (Path(init_path) / "config.json").exists():
             raise MmhriError(f"--init {init}: not a checkpoint directory (no config.json)")
+    if out_dir.exists() and not out_dir.is_dir():
+        raise MmhriError(f"-o {out_dir}: exists and is not a directory")
     if resume and not (out_dir / "config.json").exists():
         raise MmhriError(f"{out_dir}: nothing to resume (no config.json)")
     if not resume and (out_dir / "config.json").exists():
@@ -85,8 +87,8 @@ def evaluate_cmd(
     if ds.classes != meta["classes"]:
         raise MmhriError(f"{data}: classes {ds.classes} differ from the checkpoint's {meta['classes']}")
     m = evaluate_model(model, ds, split)
-    if as_json:
-        print(json.dumps(m))
+    if as_json:  # strict JSON: a metric that is undefined on this split (NaN) is null
+        print(json.dumps({k: (None if isinstance(v, float) and v != v else v) for k, v in m.items()}))
         return
     t = Table(title=f"{meta.get('method', '?')} on {data}:{split}")
     t.add_column("metric"), t.add_column("value")

@@ -162,9 +162,15 @@ class Dataset:
 
     def load(self, episode_id: str, keys: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
         """Arrays of one episode (all present keys, or `keys`); RD maps come back as float32."""
-        with h5py.File(self.root / self._meta[episode_id]["file"], "r") as f:
-            names = [k for k in (keys or f.keys()) if k in f]
-            out = {k: f[k][()] for k in names}
+        path = self.root / self._meta[episode_id]["file"]
+        try:
+            with h5py.File(path, "r") as f:
+                names = [k for k in (keys or f.keys()) if k in f]
+                out = {k: f[k][()] for k in names}
+        except FileNotFoundError:
+            raise MmhriError(f"{self.root}: the manifest names episode {episode_id}, but {path} is missing") from None
+        except OSError as e:
+            raise MmhriError(f"{path}: truncated or corrupt episode file ({str(e).splitlines()[0]})") from None
         if "rd" in out:
             out["rd"] = out["rd"].astype(np.float32)
         return out

@@ -30,17 +30,21 @@ def load_checkpoint(path: str | Path) -> tuple[DRPModel, dict]:
         meta = json.loads((path / CONFIG).read_text())
     except FileNotFoundError:
         raise MmhriError(f"{path}: not a checkpoint (no {CONFIG})") from None
-    except json.JSONDecodeError as e:
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise MmhriError(f"{path / CONFIG}: corrupt ({e})") from None
+    if not isinstance(meta, dict) or not isinstance(meta.get("model"), dict):
+        raise MmhriError(f"{path / CONFIG}: not a checkpoint config (no 'model' table)")
     try:
         cfg = DRPConfig(**{"locate": False, **meta["model"]})  # checkpoints before localisation
-    except (KeyError, TypeError) as e:
+        model = DRPModel(cfg)
+    except (KeyError, TypeError, ValueError, RuntimeError) as e:
         raise MmhriError(f"{path / CONFIG}: model config does not match this mmHRI ({e})") from None
-    model = DRPModel(cfg)
     try:
         state = load_file(str(path / WEIGHTS))
     except FileNotFoundError:
         raise MmhriError(f"{path}: no {WEIGHTS}") from None
+    except Exception as e:  # noqa: BLE001 - safetensors raises its own error type for truncated or corrupt files
+        raise MmhriError(f"{path / WEIGHTS}: corrupt or truncated weights ({str(e).splitlines()[0] if str(e) else type(e).__name__})") from None
     missing, unexpected = set(model.state_dict()) - set(state), set(state) - set(model.state_dict())
     if missing or unexpected:
         raise MmhriError(f"{path}: weights do not match the model config ({len(missing)} missing, {len(unexpected)} unexpected tensors)")

@@ -55,7 +55,10 @@ def model_config_for(ds: Dataset, method: str, split: str) -> DRPConfig:
     kw = dict(METHODS[method])
     if not range_bins:
         kw["use_rdt"] = False
-    first = ds.load(ds.episodes(split)[0], ("joints_m", "points"))
+    episodes = ds.episodes(split)
+    if not episodes:
+        raise MmhriError(f"{ds.root}: split {split} has no episodes")
+    first = ds.load(episodes[0], ("joints_m", "points"))
     return DRPConfig(range_bins=max(range_bins, 1), doppler_bins=max(doppler // 2, 1), n_classes=len(classes), static_class=static,
                      with_pose="joints_m" in first, max_points=min(256, 4 * first["points"].shape[1]), **kw)
 

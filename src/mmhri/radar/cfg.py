@@ -10,6 +10,8 @@ TI units in the file: GHz, us, MHz/us, ksps, ms. `RadarConfig` holds SI units.
 
 from __future__ import annotations
 
+import math
+
 from pathlib import Path
 
 from mmhri.errors import ConfigError, MmhriError
@@ -67,9 +69,12 @@ def parse_cfg_text(text: str, board: str = "IWR1843BOOST", source: str = "<cfg>"
         values = []
         for tok in args:
             try:
-                values.append(float(tok))
+                v = float(tok)
             except ValueError:
                 raise ConfigError(f"{where}: malformed number {tok!r} in {cmd}") from None
+            if not math.isfinite(v):  # nan, inf, 1e400: no radar parameter is one
+                raise ConfigError(f"{where}: {tok!r} in {cmd} is not a finite number")
+            values.append(v)
         if cmd == "profileCfg":
             profiles[int(values[0])] = (line_no, values)
         elif cmd == "chirpCfg":

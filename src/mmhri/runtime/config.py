@@ -108,6 +108,10 @@ def runtime_config(path: str | Path | None = None, checkpoint: str | Path | None
     if not isinstance(ck, str):
         raise MmhriError(f"--config {path}: checkpoint must be a string")
     cfg = RuntimeConfig(tracker=tracker, proximity=proximity, checkpoint=ck)
-    if cfg.checkpoint != "shipped" and not (cfg.checkpoint_path() / "config.json").is_file():
-        raise MmhriError(f"checkpoint {cfg.checkpoint}: not a checkpoint directory (no config.json)")
+    if cfg.checkpoint != "shipped":
+        if not (cfg.checkpoint_path() / "config.json").is_file():
+            raise MmhriError(f"checkpoint {cfg.checkpoint}: not a checkpoint directory (no config.json)")
+        from mmhri.perception.checkpoint import load_checkpoint
+
+        load_checkpoint(cfg.checkpoint_path())  # a broken checkpoint is one error now, not in a worker later
     return cfg

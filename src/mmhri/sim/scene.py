@@ -219,14 +219,20 @@ def load_scene(path_or_preset: str | Path) -> Scene:
         source = f"{path_or_preset}.toml"
     else:
         try:
-            text = text_path.read_text()
+            text = text_path.read_text(encoding="utf-8")
         except FileNotFoundError:
             raise SceneError(f"{text_path}: no such scene file or preset (presets: {', '.join(preset_names())})") from None
+        except UnicodeDecodeError as e:
+            raise SceneError(f"{text_path}: not a UTF-8 text file ({e.reason} at byte {e.start})") from None
+        except (IsADirectoryError, PermissionError) as e:
+            raise SceneError(f"{text_path}: cannot read ({e.strerror})") from None
         source = str(text_path)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise SceneError(f"{source}: not valid TOML ({e})") from None
+    if not data:
+        raise SceneError(f"{source}: empty scene file (see the shipped presets: mmhri sim scenes)")
     return scene_from_dict(data, source)
 
 
