@@ -12,7 +12,9 @@ def tiny_dataset(tmp_path_factory):
     """Random radar-shaped episodes whose class is readable from the data (so a model can learn)."""
     root = tmp_path_factory.mktemp("tiny") / "ds"
     rng = np.random.default_rng(0)
-    w = DatasetWriter(root, classes=ACTIONS, joints=JOINTS, range_m=np.linspace(0.5, 5, R), velocity_mps=np.linspace(-4, 4, D, endpoint=False))
+    from mmhri.radar.profiles import profile_text
+
+    w = DatasetWriter(root, classes=ACTIONS, joints=JOINTS, radar_cfg_text=profile_text(), range_m=np.linspace(0.5, 5, R), velocity_mps=np.linspace(-4, 4, D, endpoint=False))
     for e in range(6):
         n = 40
         action = np.repeat(rng.integers(0, 4, n // 10), 10).astype(np.int8)

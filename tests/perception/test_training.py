@@ -119,6 +119,27 @@ def test_fine_tuning_starts_from_the_given_weights(tiny_dataset, tmp_path, monke
     train(tiny_dataset, "train+test", tuned, tc=TrainConfig(epochs=1, batch_frames=32, clip_len=4, lr=1e-9, seed=1), init=base)
     a, _ = load_checkpoint(base)
     b, meta = load_checkpoint(tuned)
-    assert meta["split"] == "train+test" and meta["train"]["init"] == str(base)
+    assert meta["split"] == "train+test" and meta["train"]["init"] == base.name  # by name: no path of this machine
     for (name, p), q in zip(a.named_parameters(), b.parameters()):  # (batch-norm statistics do move)
         assert torch.allclose(p, q, atol=1e-5), name  # lr 1e-9: the weights are the initial ones
+
+
+def test_checkpoint_records_its_input_spec_and_refuses_another_radar(tiny_dataset, tmp_path):
+    import json
+
+    from mmhri.errors import MmhriError
+    from mmhri.perception.checkpoint import check_radar_profile, load_checkpoint
+    from mmhri.radar.profiles import load_profile
+
+    ck = tmp_path / "ck"
+    train(tiny_dataset, "train", ck, tc=TrainConfig(epochs=1, batch_frames=16, clip_len=4, max_steps_per_epoch=1))
+    meta = json.loads((ck / "config.json").read_text())
+    spec = meta["input"]
+    assert spec["rdt_frames"] == 20 and spec["point_stack"] == 4 and spec["doppler_pool"] == 2 and "dsp" in spec
+    assert str(tmp_path) not in (ck / "config.json").read_text() and not meta["dataset"].startswith("/")
+    _, meta = load_checkpoint(ck)
+    cfg = load_profile()
+    assert spec["radar_profile"]["n_loops"] == cfg.n_loops
+    check_radar_profile(meta, cfg)  # the profile it was trained on
+    with pytest.raises(MmhriError, match="another radar profile: n_loops"):
+        check_radar_profile(meta, cfg.replace(n_loops=64))

@@ -33,7 +33,7 @@ def demo(
     import torch
 
     from mmhri.io_utils import check_writable_dir
-    from mmhri.perception.checkpoint import load_checkpoint
+    from mmhri.radar.profiles import load_profile
     from mmhri.perception.streaming import Perceiver
     from mmhri.radar.cfg import to_cfg_text
     from mmhri.radar.dca1000 import Dca1000Writer
@@ -45,7 +45,7 @@ def demo(
     check_writable_dir(out_dir)
     out.print(runtime.describe())
     torch.set_num_threads(1)
-    model, _ = load_checkpoint(runtime.checkpoint_path())
+    model = runtime.load_model(load_profile())
     perceiver = Perceiver(model)
     keep: dict = {}
     last = {"stage": None, "t": -1.0}

@@ -57,7 +57,6 @@ def live(
     from mmhri.live.pipeline import LivePipeline
     from mmhri.live.recorder import Recorder
     from mmhri.live.sources import FileSource, SimSource, UdpSource
-    from mmhri.perception.checkpoint import load_checkpoint
     from mmhri.perception.streaming import Perceiver
     from mmhri.radar.cfg import load_cfg
     from mmhri.radar.profiles import load_profile
@@ -79,7 +78,7 @@ def live(
     runtime = runtime_config(config, checkpoint)
     err.print(runtime.describe())
     torch.set_num_threads(1)
-    model, _ = load_checkpoint(runtime.checkpoint_path())
+    model = runtime.load_model(radar)
     session = runtime.session(None, Perceiver(model), radar)
     session.warm_up()
     if record is not None:

@@ -4,6 +4,7 @@ training record). The optimizer state for resuming lives beside them in `train_s
 from __future__ import annotations
 
 import json
+import math
 import os
 from pathlib import Path
 
@@ -61,3 +62,36 @@ def shipped_checkpoint() -> Path:
     from importlib import resources
 
     return Path(str(resources.files("mmhri.perception").joinpath("checkpoints", "drp_mssm")))
+
+
+# ------------------------------------------------------------------------- input spec
+def radar_profile_spec(cfg) -> dict:
+    """The numbers of a radar profile that a model's inputs depend on (`RadarConfig`)."""
+    return {"n_tx": cfg.n_tx, "n_rx": cfg.n_rx, "n_samples": cfg.n_samples, "n_loops": cfg.n_loops,
+            "sample_rate_hz": round(cfg.profile.sample_rate_hz, 3), "slope_hz_per_s": round(cfg.profile.slope_hz_per_s, 3),
+            "chirp_period_s": round(cfg.chirp_period_s, 12), "frame_period_s": round(cfg.frame_period_s, 9),
+            "range_resolution_m": round(cfg.range_resolution_m, 9), "velocity_resolution_mps": round(cfg.velocity_resolution_mps, 9)}
+
+
+def input_spec(ds_manifest: dict, model_cfg) -> dict:
+    """What a model was trained on: windows, point stack, Doppler pooling, DSP options and the
+    radar profile (None for point-cloud datasets without a .cfg)."""
+    from mmhri.dsp.rdt import RDT_FRAMES
+    from mmhri.perception.data import STACK
+    from mmhri.radar.cfg import parse_cfg_text
+
+    cfg_text = ds_manifest.get("radar_cfg") or ""
+    return {"rdt_frames": RDT_FRAMES, "point_stack": STACK, "doppler_pool": model_cfg.doppler_pool, "max_points": model_cfg.max_points,
+            "dsp": ds_manifest.get("dsp", {}), "radar_profile": radar_profile_spec(parse_cfg_text(cfg_text)) if cfg_text else None}
+
+
+def check_radar_profile(meta: dict, cfg, source: str = "checkpoint") -> None:
+    """Refuse (one line) a radar profile the checkpoint was not trained for."""
+    trained = (meta.get("input") or {}).get("radar_profile")
+    if not trained:
+        return  # an older checkpoint, or one trained on point clouds without a profile
+    now = radar_profile_spec(cfg)
+    for key, value in trained.items():
+        if key in now and not math.isclose(float(now[key]), float(value), rel_tol=1e-6, abs_tol=1e-12):
+            raise MmhriError(f"{source} was trained for another radar profile: {key} {value} there, {now[key]} in this radar's .cfg "
+                             "(train or fine-tune a model on data of this profile)")

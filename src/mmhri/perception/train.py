@@ -18,7 +18,7 @@ import torch.nn.functional as F
 
 from mmhri.data.format import Dataset
 from mmhri.errors import MmhriError
-from mmhri.perception.checkpoint import TRAIN_STATE, load_checkpoint, save_checkpoint
+from mmhri.perception.checkpoint import TRAIN_STATE, input_spec, load_checkpoint, save_checkpoint
 from mmhri.perception.data import SplitTensors
 from mmhri.perception.drp import DRPConfig, DRPModel
 
@@ -178,8 +178,10 @@ def train(data_dir: str | Path, split: str, out_dir: str | Path, method: str = "
             record["val"] = evaluate_model(model, ds, val_split)
             model.train()
         history.append(record)
-        meta = {"classes": ds.classes, "joints": ds.manifest.get("joints", []), "method": method if not resume else meta["method"], "dataset": str(ds.root), "split": split,
-                "train": {**asdict(tc), "epochs_done": epoch + 1, "history": history, **({"init": str(init)} if init is not None else {})}}
+        # no absolute path of this machine: the dataset and the init checkpoint by name only
+        meta = {"classes": ds.classes, "joints": ds.manifest.get("joints", []), "method": method if not resume else meta["method"], "dataset": ds.root.name, "split": split,
+                "input": input_spec(ds.manifest, cfg),
+                "train": {**asdict(tc), "epochs_done": epoch + 1, "history": history, **({"init": Path(init).name} if init is not None else {})}}
         save_checkpoint(out_dir, model, meta)
         torch.save({"optimizer": opt.state_dict(), "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state()}, out_dir / TRAIN_STATE)
     return out_dir

@@ -20,11 +20,12 @@ def _init(runtime: RuntimeConfig, fault: Fault = Fault()) -> None:
     global _PERCEIVER, _RUNTIME, _FAULT
     import torch
 
-    from mmhri.perception.checkpoint import load_checkpoint
     from mmhri.perception.streaming import Perceiver
 
     torch.set_num_threads(1)
-    model, _ = load_checkpoint(runtime.checkpoint_path())
+    from mmhri.radar.profiles import load_profile
+
+    model = runtime.load_model(load_profile())  # the trials' radar: the reference profile
     _PERCEIVER, _RUNTIME, _FAULT = Perceiver(model), runtime, fault
 
 

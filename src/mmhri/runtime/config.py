@@ -45,6 +45,15 @@ class RuntimeConfig:
 
         return shipped_checkpoint() if self.checkpoint == "shipped" else Path(self.checkpoint)
 
+    def load_model(self, radar_cfg=None):
+        """The perception model, checked against the radar profile it will see (one-line error)."""
+        from mmhri.perception.checkpoint import check_radar_profile, load_checkpoint
+
+        model, meta = load_checkpoint(self.checkpoint_path())
+        if radar_cfg is not None:
+            check_radar_profile(meta, radar_cfg, f"checkpoint {self.checkpoint}")
+        return model
+
     def describe(self) -> str:
         t = self.tracker
         return (f"runtime: checkpoint {self.checkpoint}; safety distance {t.safety_distance_m:.2f} m (σ margin {t.sigma_margin:g}), "

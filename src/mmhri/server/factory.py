@@ -39,11 +39,10 @@ def session_factory(policy: Callable[[], Policy], radar_cfg: RadarConfig, runtim
     runtime = runtime or RuntimeConfig()
     import torch
 
-    from mmhri.perception.checkpoint import load_checkpoint
     from mmhri.perception.streaming import Perceiver
 
     torch.set_num_threads(1)  # one inference per worker thread
-    model, _ = load_checkpoint(runtime.checkpoint_path())  # loaded once, shared: inference never changes it
+    model = runtime.load_model(radar_cfg)  # loaded once, shared: inference never changes it
 
     def make() -> RobotSession:
         return runtime.session(policy(), Perceiver(model), radar_cfg)  # each robot its own windows, memory and tracker
