@@ -27,14 +27,20 @@ def test_emulate_then_live_records_and_summarises(tmp_path):
 
     cfg_port, data_port, host_cfg = free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_DGRAM)
     emu = start("radar", "emulate", "--source", "sim", "--fpga-ip", "127.0.0.1", "--config-port", cfg_port, "--data-port", data_port)
+    head = []
     try:
-        time.sleep(2.0)
+        # the emulator says it is listening once its signal handlers are in place: no fixed sleep,
+        # so a loaded machine cannot make the SIGTERM below arrive before it can be handled
+        while "DCA1000 emulator on" not in (line := emu.stderr.readline()):
+            assert line, "the emulator exited before it was ready: " + "".join(head)
+            head.append(line)
+        head.append(line)
         args = ["live", "--host-ip", "127.0.0.1", "--fpga-ip", "127.0.0.1", "--fpga-config-port", cfg_port,
                 "--config-port", host_cfg, "--data-port", data_port, "--frames", 8, "--record", tmp_path / "rec", "--summary", tmp_path / "s.json"]
         live = subprocess.run([sys.executable, "-m", "mmhri.cli", *map(str, args)], capture_output=True, text=True, timeout=120)
     finally:
         emu.send_signal(signal.SIGTERM)
-        emu_err = emu.communicate(timeout=20)[1]
+        emu_err = "".join(head) + emu.communicate(timeout=60)[1]
     assert live.returncode == 0, live.stderr[-2000:]
     assert emu.returncode == 0 and "START_RECORD, STOP_RECORD" in " ".join(emu_err.split())
     s = json.loads((tmp_path / "s.json").read_text())

@@ -21,7 +21,7 @@ def train_cmd(
     epochs: Annotated[int, typer.Option(help="epochs (the paper's recipe: 10)")] = 10,
     lr: Annotated[float, typer.Option(help="AdamW learning rate (the paper's recipe: 1e-4)")] = 1e-4,
     batch: Annotated[int, typer.Option(help="frames per batch")] = 64,
-    clip: Annotated[int, typer.Option(help="consecutive frames per clip: the memory runs over them (truncated BPTT)")] = 8,
+    clip: Annotated[int, typer.Option(help="consecutive frames per clip: the memory runs over them (truncated BPTT)")] = 4,
     scored: Annotated[int, typer.Option(help="last frames of each clip that get losses and the U-Nets (--batch / --scored clips a batch)")] = 2,
     seed: Annotated[int, typer.Option(help="seed")] = 0,
     max_steps: Annotated[int | None, typer.Option(help="cap on steps per epoch (quick runs)")] = None,

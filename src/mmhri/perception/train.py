@@ -34,7 +34,7 @@ METHODS = {
 class TrainConfig:
     epochs: int = 10
     batch_frames: int = 64
-    clip_len: int = 8  # frames the memory runs over per clip (truncated BPTT, 0.8 s + the 4-frame stack)
+    clip_len: int = 4  # frames the memory runs over per clip (truncated BPTT: 0.4 s + the 4-frame stack; 8 costs 1.8x, docs/results.md)
     scored_frames: int = 2  # the last frames of each clip get losses and the U-Nets: 32 diverse clips a batch
     lr: float = 1e-4
     weight_decay: float = 1e-2
