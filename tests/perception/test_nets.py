@@ -87,3 +87,32 @@ def test_streaming_flags_empty_and_corrupt_frames(tiny_dataset):
     bad_rd[0, 0] = np.nan
     bad = p.step(bad_rd, a["points"][2], a["points_valid"][2])
     assert not bad.valid and "non-finite" in bad.reason and np.isfinite(bad.p_action).all()
+
+
+def test_localisation_attends_to_every_input_point_and_finds_a_planted_person():
+    """p_att is a convex combination of the valid input points (not only the strongest centres):
+    with the score favouring one cluster it lands there, wherever the strong clutter is."""
+    import torch
+
+    from mmhri.perception.drp import DRPConfig, DRPModel
+
+    torch.manual_seed(0)
+    m = DRPModel(DRPConfig(use_rdt=False, max_points=32, point_dim=8, feature_dim=8, knn=4)).eval()
+    pts = torch.zeros(1, 1, 32, 6)
+    mask = torch.zeros(1, 1, 32, dtype=torch.bool)
+    pts[0, 0, :16, :3] = torch.tensor([0.3, 0.5, -0.2])  # strong clutter first (the robot's arm)
+    pts[0, 0, 16:24, :3] = torch.tensor([-0.8, 2.6, 0.1])  # the person, weaker, later in the list
+    pts[0, 0, :24, 4] = torch.cat([torch.zeros(16), torch.full((8,), -1.0)])
+    mask[0, 0, :24] = True
+    with torch.no_grad():
+        _, where = m.encode_points(pts, mask)
+        w_all = where[0, 0, :3]
+        lo, hi = pts[0, 0, :24, :3].min(0).values, pts[0, 0, :24, :3].max(0).values
+        assert torch.all(w_all >= lo - 1e-5) and torch.all(w_all <= hi + 1e-5) and where[0, 0, 3] == 1
+        last = m.where[-1]  # make the score a function of the point's own features only: favour x < 0
+        x1 = m.rpc.per_point(pts[0], mask[0])
+        sep = x1[0, 16] - x1[0, 0]
+        m.where[0].weight.copy_(torch.eye(8)), m.where[0].bias.zero_()
+        last.weight.copy_(50 * sep[None] / sep.norm() ** 2), last.bias.zero_()
+        _, where = m.encode_points(pts, mask)
+    assert torch.allclose(where[0, 0, :3], torch.tensor([-0.8, 2.6, 0.1]), atol=0.05)

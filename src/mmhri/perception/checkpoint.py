@@ -24,8 +24,11 @@ def save_checkpoint(out_dir: Path, model: DRPModel, meta: dict) -> None:
     (out_dir / CONFIG).write_text(json.dumps({"model": model.cfg.as_dict(), **meta}, indent=1))
 
 
-def load_checkpoint(path: str | Path) -> tuple[DRPModel, dict]:
-    """A model ready for inference (eval mode) and the checkpoint's config record."""
+def load_checkpoint(path: str | Path, warm_start: bool = False) -> tuple[DRPModel, dict]:
+    """A model ready for inference (eval mode) and the checkpoint's config record.
+
+    `warm_start` (fine-tuning): tensors whose name or shape no longer match this mmHRI's model
+    (a changed head) start fresh instead of being an error; the record lists them."""
     path = Path(path)
     try:
         meta = json.loads((path / CONFIG).read_text())
@@ -47,6 +50,13 @@ def load_checkpoint(path: str | Path) -> tuple[DRPModel, dict]:
     except Exception as e:  # noqa: BLE001 - safetensors raises its own error type for truncated or corrupt files
         raise MmhriError(f"{path / WEIGHTS}: corrupt or truncated weights ({str(e).splitlines()[0] if str(e) else type(e).__name__})") from None
     missing, unexpected = set(model.state_dict()) - set(state), set(state) - set(model.state_dict())
+    if warm_start:
+        own = model.state_dict()
+        keep = {k: v for k, v in state.items() if k in own and own[k].shape == v.shape}
+        model.load_state_dict(keep, strict=False)
+        meta["warm_start_fresh"] = sorted(set(own) - set(keep))
+        model.eval()
+        return model, meta
     if missing or unexpected:
         raise MmhriError(f"{path}: weights do not match the model config ({len(missing)} missing, {len(unexpected)} unexpected tensors)")
     try:

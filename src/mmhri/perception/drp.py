@@ -78,7 +78,7 @@ class DRPModel(nn.Module):
             fused += cfg.feature_dim
         self.locating = cfg.locate and cfg.use_points
         if self.locating:
-            self.where = nn.Linear(2 * cfg.point_dim, 1)
+            self.where = nn.Sequential(nn.Linear(cfg.point_dim, cfg.point_dim), nn.ReLU(inplace=True), nn.Linear(cfg.point_dim, 1))
             self.mem_in = nn.Linear(cfg.feature_dim + 4, cfg.feature_dim) if cfg.use_mssm else None
         self.fuse = nn.Sequential(nn.Linear(fused, 128), nn.ReLU(inplace=True), nn.Dropout(0.1), nn.Linear(128, 128), nn.ReLU(inplace=True))
         self.active_head = nn.Linear(128, 1) if cfg.static_class is not None else None
@@ -94,13 +94,15 @@ class DRPModel(nn.Module):
     def encode_points(self, points: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Point stacks [B, T, N, 6] -> (x_rpc [B, T, F], where [B, T, 4]: p_att xyz + has-points, or None)."""
         b, t = mask.shape[:2]
-        x, pos, m = self.rpc.centres(points.flatten(0, 1), mask.flatten(0, 1))
+        pts, msk = points.flatten(0, 1), mask.flatten(0, 1)
+        x1 = self.rpc.per_point(pts, msk)
+        x, _, m = self.rpc.centres(pts, msk, x1)
         x_rpc = self.rpc.pool(x, m).reshape(b, t, -1)
         if not self.locating:
             return x_rpc, None
-        w = torch.softmax(self.where(x)[..., 0].masked_fill(~m, -1e9), dim=-1) * m  # [BT, M]
-        has = m.any(-1, keepdim=True).float()
-        p_att = (w[..., None] * pos).sum(1) * has
+        w = torch.softmax(self.where(x1)[..., 0].masked_fill(~msk, -1e9), dim=-1) * msk  # [BT, N]
+        has = msk.any(-1, keepdim=True).float()
+        p_att = (w[..., None] * pts[..., :3]).sum(1) * has
         return x_rpc, torch.cat([p_att, has], dim=-1).reshape(b, t, 4)
 
     def encode_rdt(self, rt: torch.Tensor, dt: torch.Tensor) -> torch.Tensor:

@@ -122,7 +122,7 @@ def train(data_dir: str | Path, split: str, out_dir: str | Path, method: str = "
         rng.bit_generator.state = state["rng"]
         torch.set_rng_state(state["torch_rng"])
     elif init is not None:
-        model, init_meta = load_checkpoint(init)
+        model, init_meta = load_checkpoint(init, warm_start=True)
         model.train()
         cfg = model.cfg
         method = init_meta.get("method", method)

@@ -93,12 +93,15 @@ class PointTransformerEncoder(nn.Module):
         self.head = nn.Linear(4 * dim, out_dim)
         self.out_dim = out_dim
 
-    def centres(self, points: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Per-centre features after the last block: (x [B, M, 2·dim], pos [B, M, 3], mask [B, M])."""
-        pos = points[..., :3]
-        x = self.embed(points) * mask[..., None]
-        x = self.block1(x, pos, mask)
-        x, pos, mask = self.down(x, pos, mask)
+    def per_point(self, points: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """Features of every input point after the first block: [B, N, dim] (full resolution)."""
+        return self.block1(self.embed(points) * mask[..., None], points[..., :3], mask)
+
+    def centres(self, points: torch.Tensor, mask: torch.Tensor, x1: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Per-centre features after the last block: (x [B, M, 2·dim], pos [B, M, 3], mask [B, M]).
+        `x1`: the `per_point` features, if already computed."""
+        x = self.per_point(points, mask) if x1 is None else x1
+        x, pos, mask = self.down(x, points[..., :3], mask)
         return self.block2(x, pos, mask), pos, mask
 
     def pool(self, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
