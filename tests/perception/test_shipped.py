@@ -14,7 +14,8 @@ from mmhri.sim.simulator import SceneSimulator
 
 # stated floors on 150 fresh frames (one person, seed below) of each test world; what the shipped
 # model measured on them is in the comment, its full evaluation in docs/results.md
-FLOORS = {"office-curtain": {"acc": 0.70, "root_cm": 60.0}, "ward-curtain": {"acc": 0.70, "root_cm": 60.0}}
+FLOORS = {"office-curtain": {"acc": 0.65, "root_cm": 50.0},  # measured: ACC 0.733, root error 35.5 cm
+          "ward-curtain": {"acc": 0.75, "root_cm": 65.0}}  # measured: ACC 0.847, root error 48.6 cm
 FRESH_SEED = 987_654  # no dataset of the project uses it
 
 

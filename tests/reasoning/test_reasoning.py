@@ -120,7 +120,7 @@ def test_an_unsure_root_counts_as_closer():
     r = _delivering()
     sure = run(r, [state(0, y=1.6, sigma=0.05)] * 3, t0=1.0)
     assert all(i.stage == "deliver" for i in sure)
-    unsure = run(r, [state(0, y=1.6, sigma=0.4)] * 3, t0=1.3)  # 1.6 − 1.5 × 0.4 = 1.0 m < 1.2 m
+    unsure = run(r, [state(0, y=1.6, sigma=0.5)] * 3, t0=1.3)  # 1.6 − 1.0 × 0.5 = 1.1 m < 1.2 m
     assert [i.stage for i in unsure] == ["deliver", "pause", "pause"] and "σ-adjusted" in unsure[-1].text
 
 

@@ -21,7 +21,9 @@ def save_checkpoint(out_dir: Path, model: DRPModel, meta: dict) -> None:
     tmp = out_dir / (WEIGHTS + ".tmp")
     save_file({k: v.contiguous() for k, v in model.state_dict().items()}, str(tmp))
     os.replace(tmp, out_dir / WEIGHTS)
-    (out_dir / CONFIG).write_text(json.dumps({"model": model.cfg.as_dict(), **meta}, indent=1))
+    tmp_cfg = out_dir / (CONFIG + ".tmp")  # a reader never sees a half-written config
+    tmp_cfg.write_text(json.dumps({"model": model.cfg.as_dict(), **meta}, indent=1))
+    os.replace(tmp_cfg, out_dir / CONFIG)
 
 
 def load_checkpoint(path: str | Path, warm_start: bool = False) -> tuple[DRPModel, dict]:

@@ -34,7 +34,7 @@ class TrackerConfig:
     confirm_n: int = 6
     min_p_active: float = 0.6
     stale_after_s: float = 0.35  # > 3 frame periods without a radar frame -> pause
-    sigma_margin: float = 1.5  # the proximity check uses distance − this × root σ (the model's own error estimate)
+    sigma_margin: float = 1.0  # the proximity check uses distance − this × root σ (the model's own error estimate)
     min_quality: float = 0.9  # a state from a frame with less of its bytes received counts as invalid
 
     def __post_init__(self) -> None:
