@@ -116,3 +116,23 @@ def test_phase_calibration_corrects_channel_mismatch(reference_cfg):
     p_cal = _nearest_cell_point(FrameProcessor(cal), FrameProcessor(cal)(bad), t[0])
     u_true = np.sin(np.radians(25.0)) * np.cos(np.radians(8.0))
     assert abs(p_cal[0] / np.linalg.norm(p_cal[:3]) - u_true) < 0.05
+
+
+def test_lost_packets_are_filled_before_the_ffts():
+    """Zero-filled packets, left as zeros, become broadband returns after clutter removal; filled
+    with the loop mean they cost next to nothing."""
+    from mmhri.dsp.pipeline import fill_lost_samples
+    from mmhri.radar.profiles import load_profile
+
+    rng = np.random.default_rng(5)
+    cfg = load_profile().replace(n_loops=32)
+    frame = (rng.normal(0, 3, cfg.frame_shape) + 1j * rng.normal(0, 3, cfg.frame_shape)).astype(np.complex64)
+    frame += (400 * np.exp(2j * np.pi * 0.2 * np.arange(cfg.n_samples))).astype(np.complex64)  # a strong static target
+    lossy = frame.copy()
+    lossy[5, 1, :, 40:200] = 0  # one packet's worth of one chirp
+    filled = fill_lost_samples(lossy)
+    assert np.array_equal(filled[6], frame[6]) and np.count_nonzero(filled == 0) == 0
+    proc = FrameProcessor(cfg)
+    clean, zeros, fixed = proc(frame).rd_db, proc(lossy).rd_db, proc(lossy, received=0.99).rd_db
+    assert np.abs(fixed - clean).mean() < 0.5 * np.abs(zeros - clean).mean()
+    assert fill_lost_samples(frame) is frame  # nothing lost: untouched

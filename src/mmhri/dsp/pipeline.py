@@ -18,6 +18,24 @@ class FrameResult:
     cloud: PointCloud
 
 
+def fill_lost_samples(frame: np.ndarray) -> np.ndarray:
+    """Fill the samples of lost packets (exactly zero: a real ADC sample almost never is, in both
+    I and Q) with the mean over the frame's other loops of the same TX, RX and sample.
+
+    Zeros left in place are a step in fast time and a hole in slow time: after static clutter
+    removal (minus the mean over loops) they become strong broadband returns across range and
+    Doppler. Filled with the loop mean, clutter removal turns them into nothing.
+    frame complex [loops, tx, rx, samples] -> the same shape (a new array when anything was lost).
+    """
+    lost = frame == 0
+    if not lost.any():
+        return frame
+    good = ~lost
+    n = good.sum(axis=0)
+    mean = np.where(n > 0, np.where(good, frame, 0).sum(axis=0) / np.maximum(n, 1), 0)
+    return np.where(lost, mean[None].astype(frame.dtype), frame)
+
+
 class FrameProcessor:
     """The per-frame DSP chain for one configuration: ADC frame -> `FrameResult`."""
 
@@ -34,8 +52,11 @@ class FrameProcessor:
     def velocity_mps(self) -> np.ndarray:
         return self.rd.velocity_mps
 
-    def __call__(self, frame: np.ndarray) -> FrameResult:
-        """complex [loops, tx, rx, samples] -> `FrameResult`."""
+    def __call__(self, frame: np.ndarray, received: float = 1.0) -> FrameResult:
+        """complex [loops, tx, rx, samples] -> `FrameResult`. `received` < 1: the frame lost
+        packets (zero-filled); the lost samples are filled first (`fill_lost_samples`)."""
+        if received < 1.0:
+            frame = fill_lost_samples(frame)
         spectrum, rd_db = self.rd.process(frame)
         return FrameResult(rd_db=rd_db, cloud=self.pc.extract(spectrum, rd_db))
 

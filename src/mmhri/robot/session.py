@@ -97,7 +97,7 @@ class RobotSession:
         if self._dsp is None:
             raise ValueError("this session has no radar configuration: raw ADC frames cannot be processed")
         t0 = time.perf_counter()
-        res = self.last_frame = self._dsp(frame)
+        res = self.last_frame = self._dsp(frame, received)
         self.timing_ms["dsp_ms"] = 1e3 * (time.perf_counter() - t0)
         return self.radar_processed(res.rd_db, res.cloud.points, res.cloud.valid, t_s, received)
 
