@@ -24,6 +24,7 @@ from mmhri.robot.kinematics import ACTION_DIM
 ACTION_HORIZON = 20
 IMAGE_KEYS = ("cam_high", "cam_left_wrist", "cam_right_wrist")
 IMAGE_SHAPE = (3, 224, 224)
+MAX_STATE_ABS = 100.0  # joint positions (rad) and gripper openings: anything larger is not a robot
 
 
 @runtime_checkable
@@ -45,8 +46,8 @@ def check_observation(obs: object, need_images: bool = True) -> dict:
     if not isinstance(state, np.ndarray) or state.shape != (ACTION_DIM,) or state.dtype.kind not in "fiu":
         got = f"{state.dtype}{list(state.shape)}" if isinstance(state, np.ndarray) else type(state).__name__
         raise ObservationError(f"observation['state'] must be a numeric array of shape [{ACTION_DIM}], got {got}")
-    if not np.isfinite(state).all():
-        raise ObservationError("observation['state'] contains NaN or inf")
+    if not np.isfinite(state).all() or np.abs(state).max(initial=0) > MAX_STATE_ABS:
+        raise ObservationError(f"observation['state'] must be finite joint positions within ±{MAX_STATE_ABS:g} (no NaN or inf)")
     if "task" in obs:
         task = obs["task"]
         if not isinstance(task, np.ndarray) or task.shape != (8,) or task.dtype.kind not in "fiu" or not np.isfinite(task).all():

@@ -52,7 +52,6 @@ from mmhri.server.radar_source import FrameClock
 log = logging.getLogger("mmhri.serve")
 DEFAULT_MAX_MESSAGE_BYTES = 8 << 20  # three 224x224 images + one raw ADC frame (1.5 MB) fit easily
 MAX_PROMPT_CHARS = 2000  # a task text; pi0.5's prompt budget is 200 tokens
-MAX_STATE_ABS = 100.0  # joint positions (rad) and gripper openings: anything larger is not a robot
 
 
 @dataclass
@@ -79,14 +78,11 @@ class ServeConfig:
 
 
 def check_inputs(obs: dict) -> None:
-    """Refuse what a robot cannot mean: a huge task text, non-finite or absurd joint states."""
+    """Refuse what a robot cannot mean before it is parsed: a huge task text, non-finite radar
+    arrays (the joint state is checked by `check_observation`, with the rest of the layout)."""
     prompt = obs.get("prompt")
     if isinstance(prompt, str) and len(prompt) > MAX_PROMPT_CHARS:
         raise MmhriError(f"the task text has {len(prompt)} characters; at most {MAX_PROMPT_CHARS} are accepted")
-    state = obs.get("state")
-    if isinstance(state, np.ndarray) and state.dtype.kind in "fiu":
-        if not np.isfinite(state).all() or np.abs(state).max(initial=0) > MAX_STATE_ABS:
-            raise MmhriError(f"observation['state'] must be finite joint positions within ±{MAX_STATE_ABS:g}")
     radar = obs.get("radar")
     if isinstance(radar, dict):
         for key in ("rd_db", "points"):
