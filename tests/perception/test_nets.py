@@ -6,6 +6,7 @@ from mmhri.perception.data import SplitTensors
 from mmhri.perception.drp import DRPModel
 from mmhri.perception.nets.mssm import MSSM
 from mmhri.perception.nets.point_transformer import PointTransformerEncoder
+from mmhri.perception.root_hold import hold_roots
 from mmhri.perception.streaming import Perceiver
 
 from .conftest import tiny_config
@@ -63,11 +64,13 @@ def test_streaming_equals_the_batched_sequence(tiny_dataset):
     with torch.no_grad():
         inputs, _ = data.batch(torch.arange(n)[None])
         batched = model(inputs)
+    held, held_sigma = hold_roots(batched["root_m"][0].numpy(), batched["root_sigma_m"][0].numpy(), np.zeros(n, int))
     perceiver = Perceiver(model)
     for t in range(n):
         s = perceiver.step(a["rd"][t], a["points"][t], a["points_valid"][t], timestamp_s=t * 0.1)
         np.testing.assert_allclose(s.p_active, torch.sigmoid(batched["active_logit"][0, t]).item(), atol=1e-5)
-        np.testing.assert_allclose(s.root_m, batched["root_m"][0, t].numpy(), atol=1e-5)
+        np.testing.assert_allclose(s.root_m, held[t], atol=1e-5)
+        np.testing.assert_allclose(s.root_sigma_m, held_sigma[t], atol=1e-5)
         np.testing.assert_allclose(s.joints_m - s.root_m, batched["pose_m"][0, t].numpy(), atol=1e-5)
     perceiver.reset()
     first = perceiver.step(a["rd"][0], a["points"][0], a["points_valid"][0])

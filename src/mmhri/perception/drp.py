@@ -21,13 +21,14 @@ covers every class).
 
 from __future__ import annotations
 
+import copy
 from dataclasses import asdict, dataclass
 
 import torch
 from torch import nn
 
 from mmhri.perception.nets.mssm import MSSM
-from mmhri.perception.nets.point_transformer import PointTransformerEncoder
+from mmhri.perception.nets.point_transformer import PointTransformerEncoder, knn
 from mmhri.perception.nets.unet import UNetEncoder
 
 POINT_FEATURES = 3  # after xyz: velocity, relative energy, age
@@ -91,12 +92,22 @@ class DRPModel(nn.Module):
         pose_in = (cfg.feature_dim if cfg.use_points else 0) + 128 if self.locating else (cfg.feature_dim if cfg.use_points else 128)
         self.pose_head = nn.Sequential(nn.Linear(pose_in, 128), nn.ReLU(inplace=True), nn.Linear(128, cfg.n_joints * 3)) if cfg.with_pose else None
 
+    def for_streaming(self) -> DRPModel:
+        """An inference copy for one frame at a time: batch norms folded into the U-Nets'
+        convolutions (`UNetEncoder.fuse_for_inference`). Same outputs within float rounding."""
+        m = copy.deepcopy(self).eval()
+        if self.cfg.use_rdt:
+            m.rt.fuse_for_inference()
+            m.dt.fuse_for_inference()
+        return m
+
     def encode_points(self, points: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Point stacks [B, T, N, 6] -> (x_rpc [B, T, F], where [B, T, 4]: p_att xyz + has-points, or None)."""
         b, t = mask.shape[:2]
         pts, msk = points.flatten(0, 1), mask.flatten(0, 1)
-        x1 = self.rpc.per_point(pts, msk)
-        x, _, m = self.rpc.centres(pts, msk, x1)
+        idx = knn(pts[..., :3], msk, self.cfg.knn)
+        x1 = self.rpc.per_point(pts, msk, idx)
+        x, _, m = self.rpc.centres(pts, msk, x1, idx)
         x_rpc = self.rpc.pool(x, m).reshape(b, t, -1)
         if not self.locating:
             return x_rpc, None

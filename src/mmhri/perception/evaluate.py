@@ -1,5 +1,5 @@
 """Evaluation of a checkpoint on a split: whole episodes, frame by frame in order (the MSSM state
-runs through each episode as it would on a robot)."""
+and the root hold run through each episode as they would on a robot)."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ from mmhri.data.format import Dataset
 from mmhri.perception.data import SplitTensors
 from mmhri.perception.drp import DRPModel, predicted_class
 from mmhri.perception.metrics import classification, pose_errors
+from mmhri.perception.root_hold import hold_roots
 
 CHUNK = 100  # frames per forward pass; the MSSM state is carried between chunks
 
@@ -39,6 +40,9 @@ def predict_split(model: DRPModel, ds: Dataset, split: str) -> dict[str, np.ndar
         out["true"].append(data.action[sl].numpy())
     model.train(was_training)
     res = {k: np.concatenate(v) for k, v in out.items() if v}
+    if "root_sigma" in res:  # what the robot gets: the network's root held through frames it cannot place (`root_hold`)
+        res["root_net"], res["sigma_net"] = res["root_pred"], res["root_sigma"]
+        res["root_pred"], res["root_sigma"] = hold_roots(res["root_net"], res["sigma_net"], res["episode"])
     if data.root is not None:
         res["root_true"], res["pose_true"] = data.root.numpy(), (data.joints - data.root[:, None]).numpy()
     return res
@@ -52,6 +56,8 @@ def metrics_from_predictions(p: dict[str, np.ndarray], static_class: int | None)
             err_m = np.linalg.norm(p["root_pred"] - p["root_true"], axis=-1)
             m["root_sigma_cm"] = float(p["root_sigma"].mean() * 100)
             m["root_within_2sigma"] = float((err_m <= 2 * p["root_sigma"]).mean())
+        if "root_net" in p:  # the network's own per-frame root, before the hold
+            m["TE_net_cm"] = float(np.linalg.norm(p["root_net"] - p["root_true"], axis=-1).mean() * 100)
     m["frames"] = int(p["true"].size)
     return {k: round(v, 4) if isinstance(v, float) else v for k, v in m.items()}
 

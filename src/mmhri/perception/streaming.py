@@ -1,9 +1,9 @@
 """Streaming perception: one frame in (RD map + point cloud), one `HumanState` out.
 
 The perceiver keeps what the batched model sees as windows: the last 20 RD maps (with their
-noise floors), the last 4 point clouds, and the MSSM state. Fed an episode frame by frame it
-gives the same outputs as the batched model on the whole sequence (tested). `reset()` between
-people or sessions.
+noise floors), the last 4 point clouds, the MSSM state and the root hold (`root_hold`). Fed an
+episode frame by frame it gives the same outputs as the batched model on the whole sequence
+(tested). `reset()` between people or sessions.
 """
 
 from __future__ import annotations
@@ -17,20 +17,23 @@ from mmhri.dsp.rdt import RDT_FRAMES, RdtBuffer
 from mmhri.perception.data import STACK
 from mmhri.perception.drp import DRPModel
 from mmhri.perception.inputs import frame_floor_db, point_inputs, rdt_views
+from mmhri.perception.root_hold import RootHold
 from mmhri.perception.state import HumanState
 
 MIN_RECEIVED = 0.5  # below this share of a frame's bytes the state is invalid (degrade, don't drop, above it)
 
 
 class Perceiver:
-    def __init__(self, model: DRPModel, range_bins: int | None = None, doppler_bins: int | None = None):
-        self.model = model.eval()
+    def __init__(self, model: DRPModel, range_bins: int | None = None, doppler_bins: int | None = None, frame_period_s: float = 0.1):
+        self.model = model.for_streaming()
         cfg = model.cfg
         self.cfg = cfg
         self._rd = RdtBuffer(range_bins or cfg.range_bins, doppler_bins or cfg.doppler_bins * cfg.doppler_pool, RDT_FRAMES) if cfg.use_rdt else None
         self._floors: deque[float] = deque(maxlen=RDT_FRAMES)
         self._points: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=STACK)
         self._h: torch.Tensor | None = None
+        self._hold = RootHold()
+        self.frame_period_s = frame_period_s
 
     @property
     def rd_shape(self) -> tuple[int, int] | None:
@@ -43,6 +46,7 @@ class Perceiver:
         self._floors.clear()
         self._points.clear()
         self._h = None
+        self._hold.reset()
 
     def _inputs(self) -> dict[str, torch.Tensor]:
         inputs = {}
@@ -59,7 +63,9 @@ class Perceiver:
             pts[offset + i, :, :5], valid[offset + i] = p, v
         pts[..., 5] = (STACK - 1 - np.arange(STACK))[:, None]
         stack = torch.from_numpy(pts.reshape(1, 1, STACK * k, 6))
-        inputs["points"], inputs["points_mask"] = point_inputs(stack, torch.from_numpy(valid.reshape(1, 1, -1)), self.cfg.max_points, STACK)
+        pts, mask = point_inputs(stack, torch.from_numpy(valid.reshape(1, 1, -1)), self.cfg.max_points, STACK)
+        n = max(int(mask.sum()), 1)  # valid points come first; masked ones never reach a neighbourhood or a pool
+        inputs["points"], inputs["points_mask"] = pts[:, :, :n], mask[:, :, :n]
         return inputs
 
     @torch.no_grad()
@@ -91,9 +97,12 @@ class Perceiver:
             reason = f"only {100 * received:.0f} % of the frame received (lost packets)"
         p_active = float(torch.sigmoid(out["active_logit"][0, 0])) if "active_logit" in out else 1.0
         root = out["root_m"][0, 0].numpy()
+        sigma = float(out["root_sigma_m"][0, 0]) if "root_sigma_m" in out else float("nan")
+        if "root_sigma_m" in out:
+            root, sigma = self._hold.step(root, sigma, self.frame_period_s)
         pose = out["pose_m"][0, 0].numpy() if "pose_m" in out else np.zeros((self.cfg.n_joints, 3), np.float32)
         return HumanState(
             timestamp_s=timestamp_s, p_active=p_active, p_action=torch.softmax(out["action_logits"][0, 0], -1).numpy(),
             root_m=root, joints_m=pose + root, valid=not reason, n_points=n_points, reason=reason,
-            root_sigma_m=float(out["root_sigma_m"][0, 0]) if "root_sigma_m" in out else float("nan"), quality=received,
+            root_sigma_m=sigma, quality=received,
         )

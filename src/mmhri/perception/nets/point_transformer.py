@@ -28,10 +28,11 @@ def knn(pos: torch.Tensor, mask: torch.Tensor, k: int, query: torch.Tensor | Non
 
 
 def gather(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
-    """x [B, N, C], idx [B, M, k] -> [B, M, k, C]."""
-    b, m, k = idx.shape
-    flat = idx.reshape(b, m * k, 1).expand(-1, -1, x.shape[-1])
-    return x.gather(1, flat).reshape(b, m, k, x.shape[-1])
+    """x [B, N, C], idx [B, M, k] -> [B, M, k, C] (rows of one flat table: several times faster on
+    CPU than `Tensor.gather` with an expanded index)."""
+    b, n, c = x.shape
+    flat = (idx + (torch.arange(b, device=idx.device) * n)[:, None, None]).reshape(-1)
+    return x.reshape(b * n, c).index_select(0, flat).reshape(*idx.shape, c)
 
 
 class PointTransformerLayer(nn.Module):
@@ -42,8 +43,9 @@ class PointTransformerLayer(nn.Module):
         self.theta = nn.Sequential(nn.Linear(3, dim), nn.ReLU(inplace=True), nn.Linear(dim, dim))
         self.gamma = nn.Sequential(nn.Linear(dim, dim), nn.ReLU(inplace=True), nn.Linear(dim, dim))
 
-    def forward(self, x: torch.Tensor, pos: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        idx = knn(pos, mask, self.k)  # [B, N, k]
+    def forward(self, x: torch.Tensor, pos: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor | None = None) -> torch.Tensor:
+        """`idx`: the k-nearest-neighbour indices of `pos` [B, N, k], if already computed."""
+        idx = knn(pos, mask, self.k) if idx is None else idx
         nb_valid = gather(mask[..., None].float(), idx)[..., 0] > 0  # [B, N, k]
         delta = self.theta(pos[:, :, None, :] - gather(pos, idx))  # [B, N, k, C]
         logits = self.gamma(self.phi(x)[:, :, None, :] - gather(self.psi(x), idx) + delta)
@@ -59,22 +61,25 @@ class PointTransformerBlock(nn.Module):
         self.attn = PointTransformerLayer(dim, k)
         self.norm1, self.norm2 = nn.LayerNorm(dim), nn.LayerNorm(dim)
 
-    def forward(self, x: torch.Tensor, pos: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        y = self.attn(self.norm1(self.lin_in(x)).relu(), pos, mask)
+    def forward(self, x: torch.Tensor, pos: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor | None = None) -> torch.Tensor:
+        y = self.attn(self.norm1(self.lin_in(x)).relu(), pos, mask, idx)
         return (x + self.lin_out(self.norm2(y).relu())) * mask[..., None]
 
 
 class TransitionDown(nn.Module):
-    """Keep `n_out` centres (the first `n_out` points: the caller sorts them strongest first)."""
+    """Keep `n_out` centres (the first `n_out` points: the caller sorts them strongest first).
+
+    The centres' neighbourhoods are the first `n_out` rows of the points' own kNN (`idx`), when
+    the caller has it: the same distances, computed once."""
 
     def __init__(self, c_in: int, c_out: int, n_out: int, k: int = 16):
         super().__init__()
         self.n_out, self.k = n_out, k
         self.mlp = nn.Sequential(nn.Linear(c_in + 3, c_out), nn.LayerNorm(c_out), nn.ReLU(inplace=True))
 
-    def forward(self, x, pos, mask):
+    def forward(self, x, pos, mask, idx: torch.Tensor | None = None):
         c_pos, c_mask = pos[:, : self.n_out], mask[:, : self.n_out]
-        idx = knn(pos, mask, self.k, query=c_pos)
+        idx = knn(pos, mask, self.k, query=c_pos) if idx is None else idx[:, : self.n_out]
         nb_valid = gather(mask[..., None].float(), idx)[..., 0] > 0
         feat = self.mlp(torch.cat([gather(x, idx), gather(pos, idx) - c_pos[:, :, None, :]], dim=-1))
         feat = feat.masked_fill(~nb_valid[..., None], NEG).amax(2)
@@ -93,15 +98,18 @@ class PointTransformerEncoder(nn.Module):
         self.head = nn.Linear(4 * dim, out_dim)
         self.out_dim = out_dim
 
-    def per_point(self, points: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        """Features of every input point after the first block: [B, N, dim] (full resolution)."""
-        return self.block1(self.embed(points) * mask[..., None], points[..., :3], mask)
+    def per_point(self, points: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor | None = None) -> torch.Tensor:
+        """Features of every input point after the first block: [B, N, dim] (full resolution).
+        `idx`: `knn(points[..., :3], mask, k)`, if already computed."""
+        return self.block1(self.embed(points) * mask[..., None], points[..., :3], mask, idx)
 
-    def centres(self, points: torch.Tensor, mask: torch.Tensor, x1: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def centres(self, points: torch.Tensor, mask: torch.Tensor, x1: torch.Tensor | None = None, idx: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Per-centre features after the last block: (x [B, M, 2·dim], pos [B, M, 3], mask [B, M]).
-        `x1`: the `per_point` features, if already computed."""
-        x = self.per_point(points, mask) if x1 is None else x1
-        x, pos, mask = self.down(x, points[..., :3], mask)
+        `x1`, `idx`: the `per_point` features and the points' kNN, if already computed."""
+        if idx is None:
+            idx = knn(points[..., :3], mask, self.block1.attn.k)
+        x = self.per_point(points, mask, idx) if x1 is None else x1
+        x, pos, mask = self.down(x, points[..., :3], mask, idx)
         return self.block2(x, pos, mask), pos, mask
 
     def pool(self, x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:

@@ -4,12 +4,17 @@ Input [B, C_in, H, W] (e.g. the Range-Time view: Doppler bins as channels, range
 A 1x1 convolution first reduces the many radar channels, then three encoder levels (two 3x3
 convolutions each, max-pool between), a decoder with skip connections back to the first level,
 and a global average + max pool to a vector [B, out_dim].
+
+`fuse_for_inference()` folds each batch norm into its convolution and stores the weights
+channels-last (the layout oneDNN's CPU convolutions are fastest in): the same function, ~35 %
+faster for the streaming step (benchmarks/perception.py). Inference only.
 """
 
 from __future__ import annotations
 
 import torch
 from torch import nn
+from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 
 def _block(c_in: int, c_out: int) -> nn.Sequential:
@@ -32,12 +37,28 @@ class UNetEncoder(nn.Module):
         self.dec1 = _block(2 * w1, w1)
         self.head = nn.Linear(2 * (w1 + w3), out_dim)
         self.out_dim = out_dim
+        self.channels_last = False
+
+    def fuse_for_inference(self) -> UNetEncoder:
+        """Fold every (Conv2d, BatchNorm2d) pair into one convolution and go channels-last. In place;
+        the module is put in eval mode and must stay there (the batch statistics are gone)."""
+        self.eval()
+        for seq in self.modules():
+            if isinstance(seq, nn.Sequential):
+                for i in range(len(seq) - 1):
+                    if isinstance(seq[i], nn.Conv2d) and isinstance(seq[i + 1], nn.BatchNorm2d):
+                        seq[i], seq[i + 1] = fuse_conv_bn_eval(seq[i], seq[i + 1]), nn.Identity()
+        self.to(memory_format=torch.channels_last)
+        self.channels_last = True
+        return self
 
     @staticmethod
     def _fit(x: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
         return x[..., : like.shape[-2], : like.shape[-1]]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
         e1 = self.enc1(self.reduce(x))
         e2 = self.enc2(self.pool(e1))
         e3 = self.enc3(self.pool(e2))
