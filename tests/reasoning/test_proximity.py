@@ -67,7 +67,7 @@ def test_a_trip_pauses_the_session_even_when_the_network_says_far():
         assert tracker.paused
     assert isinstance(far_pause, bool)
     state = HumanState(0.0, 0.1, np.full(3, 1 / 3), np.array([0.0, 3.0, 0.0]), np.zeros((8, 3)), True, 10, root_sigma_m=0.05)
-    now[0] += 0.5
+    now[0] += 0.3  # within the staleness bound (a longer gap would start a warm-up pause)
     session.human_state(state)
     session.human_state(state)
     assert not tracker.paused  # the hold has expired; a valid far state resumes

@@ -75,8 +75,16 @@ def test_missing_frames_and_invalid_states_pause_then_resume():
     assert p.stage == "pause" and not p.may_act and "no radar frames" in p.text
     bad = r.step(state(0, valid=False, reason="no radar points in the last 4 frames"), 1.6)
     assert bad.stage == "pause" and "invalid human state" in bad.text
-    back = run(r, [state(0)] * 2, t0=1.7)
-    assert back[0].stage == "pause" and back[1].stage == "deliver"  # two valid frames in a row
+    back = run(r, [state(0)] * 25, t0=1.7)  # the radar came back at 1.6 s after a 0.7 s gap: 2 s of warm-up
+    t = 1.7 + 0.1 * np.arange(25)
+    assert all(i.stage == "pause" for i, tk in zip(back, t) if tk < 3.55) and all("warming up" in i.text for i in back[1:18])
+    assert all(i.stage == "deliver" for i, tk in zip(back, t) if tk > 3.65)
+    r2 = HumanAwareReasoner()
+    r2.set_task("Bring me water")
+    run(r2, [state(0)] * 3 + [state(1)] * 6)
+    bad = r2.step(state(0, valid=False, reason="no radar points in the last 4 frames"), 1.0)  # no gap, one invalid state
+    back = run(r2, [state(0)] * 2, t0=1.1)
+    assert bad.stage == "pause" and back[0].stage == "pause" and back[1].stage == "deliver"  # two valid frames in a row
 
 
 def test_person_approaching_mid_delivery_pauses_with_hysteresis():

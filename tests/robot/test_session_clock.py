@@ -53,3 +53,42 @@ def test_processed_frames_keep_the_radar_timestamp_only_for_logs():
     assert session.reasoner.tracker._last_t == pytest.approx(0.0)  # arrival on the session's clock
     now[0] += 0.5
     assert session.act({})["instruction"]["stage"] == "pause"
+
+
+def test_after_a_radar_gap_the_pause_holds_while_perception_warms_up():
+    now = [10.0]
+    session = RobotSession(StillPolicy(), clock=lambda: now[0])
+    session.set_task("Bring me water")
+    for k in range(12):
+        session.human_state(greeting(0.1 * k, action=int(k >= 3)))
+        now[0] += 0.1
+    assert session.act({})["instruction"]["stage"] == "deliver"
+    now[0] += 1.0  # the radar is silent for a second, then comes back with good states
+    warm = session.reasoner.tracker.cfg.warm_up_after_gap_s
+    stages = []
+    for k in range(40):
+        session.human_state(greeting(5.0 + 0.1 * k, action=0))
+        stages.append((0.1 * k, session.act({})["instruction"]))
+        now[0] += 0.1
+    held = [ins for t, ins in stages if t < warm - 1e-6]
+    assert held and all(ins["stage"] == "pause" and "warming up" in ins["text"] for ins in held)
+    assert all(ins["stage"] == "deliver" for t, ins in stages if t > warm + 0.05)  # then the task goes on
+
+
+def test_a_radar_gap_resets_the_perceiver_windows_and_memory():
+    now = [50.0]
+    cfg = DRPConfig(range_bins=8, doppler_bins=4, max_points=16, unet_width=4, feature_dim=8, point_dim=8, knn=4)
+    session = RobotSession(StillPolicy(), Perceiver(DRPModel(cfg)), clock=lambda: now[0])
+    pts = np.zeros((8, 5), np.float32)
+    pts[:, :3] = [0.3, 2.0, 0.0]
+    rd = np.zeros((8, 8), np.float32)
+    first = session.radar_processed(rd, pts, np.ones(8, bool), t_s=0.0)
+    for _ in range(5):
+        now[0] += 0.1
+        later = session.radar_processed(rd, pts * 1.5, np.ones(8, bool), t_s=0.0)
+    now[0] += 0.1
+    cont = session.radar_processed(rd, pts, np.ones(8, bool), t_s=0.0)  # no gap: memory carries on
+    now[0] += 1.0
+    after_gap = session.radar_processed(rd, pts, np.ones(8, bool), t_s=0.0)  # same frame after a gap: as at the start
+    np.testing.assert_allclose(after_gap.root_m, first.root_m, atol=1e-6)
+    assert not np.allclose(cont.p_action, first.p_action, atol=1e-7) or not np.allclose(later.root_m, first.root_m)

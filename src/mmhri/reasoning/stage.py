@@ -34,13 +34,15 @@ class TrackerConfig:
     confirm_n: int = 6
     min_p_active: float = 0.6
     stale_after_s: float = 0.35  # > 3 frame periods without a radar frame -> pause
+    warm_up_after_gap_s: float = 2.0  # after such a gap the pause holds this long (the 20-frame RDT window refills)
     sigma_margin: float = 1.0  # the proximity check uses distance − this × root σ (the model's own error estimate)
     min_quality: float = 0.9  # a state from a frame with less of its bytes received counts as invalid
 
     def __post_init__(self) -> None:
         checks = {"safety_distance_m": self.safety_distance_m > 0, "resume_margin_m": self.resume_margin_m >= 0, "pause_on": self.pause_on >= 1,
                   "pause_off": self.pause_off >= 1, "confirm_n": self.confirm_n >= 1, "confirm_k": 1 <= self.confirm_k <= self.confirm_n,
-                  "min_p_active": 0 <= self.min_p_active <= 1, "stale_after_s": self.stale_after_s > 0, "sigma_margin": self.sigma_margin >= 0,
+                  "min_p_active": 0 <= self.min_p_active <= 1, "stale_after_s": self.stale_after_s > 0,
+                  "warm_up_after_gap_s": self.warm_up_after_gap_s >= 0, "sigma_margin": self.sigma_margin >= 0,
                   "min_quality": 0 <= self.min_quality <= 1}
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
@@ -74,6 +76,7 @@ class StageTracker:
     _valid_run: int = 0
     _signal_reason: str = "no radar frames yet"
     _last_t: float | None = None
+    _last_arrival_s: float | None = None
     _hold_until: float = float("-inf")
     _hold_reason: str = ""
 
@@ -91,6 +94,10 @@ class StageTracker:
             self._hold_until, self._hold_reason = until_s, reason
         self.paused, self.pause_reason = True, reason
 
+    def gap_s(self, now_s: float) -> float:
+        """Seconds since the last state arrived (valid or not); 0 before the first."""
+        return 0.0 if self._last_arrival_s is None else now_s - self._last_arrival_s
+
     def confirmed(self, action: int) -> bool:
         last = list(self._recent)[-self.cfg.confirm_n :]
         return sum(a == action for a in last) >= self.cfg.confirm_k
@@ -98,6 +105,11 @@ class StageTracker:
     def update(self, state: HumanState | None, now_s: float) -> str:
         """Feed one frame's state (None: no frame arrived by `now_s`); returns the stage to act on."""
         c = self.cfg
+        if state is not None:  # back after a gap: what was perceived before it is stale, and so is the person's position
+            gap = self.gap_s(now_s)
+            if gap > c.stale_after_s:
+                self.hold_pause(f"radar back after {gap:.1f} s without frames: perception warming up", now_s + c.warm_up_after_gap_s)
+            self._last_arrival_s = now_s
         if state is None:
             if self._last_t is not None and now_s - self._last_t <= c.stale_after_s:
                 return self.current

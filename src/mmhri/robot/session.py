@@ -109,6 +109,8 @@ class RobotSession:
             raise MmhriError(f"radar RD map must be [{shape[0]}, {shape[1]}] (range x Doppler bins of this model), got {list(np.shape(rd_db))}")
         if np.shape(points)[-1:] != (5,) or np.shape(valid) != np.shape(points)[:1]:
             raise MmhriError(f"radar points must be [K, 5] with valid [K], got {list(np.shape(points))} and {list(np.shape(valid))}")
+        if self.reasoner.tracker.gap_s(self.now_s()) > self.reasoner.tracker.cfg.stale_after_s:
+            self.perceiver.reset()  # its windows, memory and held root describe the time before the gap
         t0 = time.perf_counter()
         state = self.perceiver.step(rd_db, points, valid, t_s, received)
         self.timing_ms["perception_ms"] = 1e3 * (time.perf_counter() - t0)
