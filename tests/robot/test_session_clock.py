@@ -23,6 +23,15 @@ def greeting(t_s: float, action: int) -> HumanState:
     return HumanState(t_s, 0.95 if action else 0.05, p_action, np.array([0.5, 2.0, -0.2]), np.zeros((8, 3)), True, 40)
 
 
+def radar_session(now: list[float]) -> tuple[RobotSession, np.ndarray]:
+    """A session with a tiny untrained model on the clock `now[0]`, and 8 points of a person 2 m away."""
+    cfg = DRPConfig(range_bins=8, doppler_bins=4, max_points=16, unet_width=4, feature_dim=8, point_dim=8, knn=4)
+    session = RobotSession(StillPolicy(), Perceiver(DRPModel(cfg)), clock=lambda: now[0])
+    pts = np.zeros((8, 5), np.float32)
+    pts[:, :3] = [0.3, 2.0, 0.0]
+    return session, pts
+
+
 @pytest.mark.parametrize("radar_t0", [0.0, 1.7e9, 60.0, -5.0])  # the radar's clock: session-aligned, epoch, 60 s ahead, behind
 def test_a_dead_radar_on_another_clock_pauses_within_the_staleness_bound(radar_t0):
     now = [1000.0]  # the host's monotonic clock, far from every radar clock above
@@ -44,10 +53,7 @@ def test_a_dead_radar_on_another_clock_pauses_within_the_staleness_bound(radar_t
 
 def test_processed_frames_keep_the_radar_timestamp_only_for_logs():
     now = [50.0]
-    cfg = DRPConfig(range_bins=8, doppler_bins=4, max_points=16, unet_width=4, feature_dim=8, point_dim=8, knn=4)
-    session = RobotSession(StillPolicy(), Perceiver(DRPModel(cfg)), clock=lambda: now[0])
-    pts = np.zeros((8, 5), np.float32)
-    pts[:, :3] = [0.3, 2.0, 0.0]
+    session, pts = radar_session(now)
     s = session.radar_processed(np.zeros((8, 8), np.float32), pts, np.ones(8, bool), t_s=1.7e9, received=0.97)
     assert s.timestamp_s == 1.7e9 and s.quality == pytest.approx(0.97) and s.valid
     assert session.reasoner.tracker._last_t == pytest.approx(0.0)  # arrival on the session's clock
@@ -77,10 +83,7 @@ def test_after_a_radar_gap_the_pause_holds_while_perception_warms_up():
 
 def test_a_radar_gap_resets_the_perceiver_windows_and_memory():
     now = [50.0]
-    cfg = DRPConfig(range_bins=8, doppler_bins=4, max_points=16, unet_width=4, feature_dim=8, point_dim=8, knn=4)
-    session = RobotSession(StillPolicy(), Perceiver(DRPModel(cfg)), clock=lambda: now[0])
-    pts = np.zeros((8, 5), np.float32)
-    pts[:, :3] = [0.3, 2.0, 0.0]
+    session, pts = radar_session(now)
     rd = np.zeros((8, 8), np.float32)
     first = session.radar_processed(rd, pts, np.ones(8, bool), t_s=0.0)
     for _ in range(5):
