@@ -120,7 +120,7 @@ def test_bin_too_short_for_one_frame(tmp_path, capture):
     assert not (tmp_path / "o.npz").exists()
 
 
-def test_partial_last_frame_warns_and_processes_whole_frames(tmp_path, capture):
+def test_partial_last_frame_warns_and_is_processed_flagged(tmp_path, capture):
     cfg_path, bin_path = capture
     cut = tmp_path / "cut.bin"
     data = bin_path.read_bytes()
@@ -129,9 +129,9 @@ def test_partial_last_frame_warns_and_processes_whole_frames(tmp_path, capture):
     out = tmp_path / "cut.npz"
     res = mmhri("radar", "process", cfg_path, cut, "-o", out)
     assert res.returncode == 0
-    assert "777 bytes after the last whole frame" in res.stderr
+    assert "the last frame is partial (777 of" in res.stderr
     with np.load(out) as z:
-        assert z["rd"].shape[0] == 3 and z["frame_complete"].tolist() == [True] * 3
+        assert z["rd"].shape[0] == 4 and z["frame_complete"].tolist() == [True] * 3 + [False]
 
 
 def test_unwritable_output_fails_before_processing_and_keeps_old_file(tmp_path, capture):

@@ -10,6 +10,7 @@ from mmhri.radar.dca1000 import (
     decode_chirps,
     encode_chirps,
     open_capture,
+    frame_to_words,
     write_packet_records,
 )
 
@@ -137,7 +138,7 @@ def test_file_shorter_than_one_frame_is_an_error(tmp_path, small_cfg):
         Dca1000File(empty, small_cfg)
 
 
-def test_trailing_partial_frame_is_dropped_with_a_warning(tmp_path, small_cfg, rng):
+def test_trailing_partial_frame_is_kept_zero_filled_and_flagged(tmp_path, small_cfg, rng):
     frames = _random_frames(small_cfg, 2, rng)
     path = tmp_path / "cut.bin"
     with Dca1000Writer(path) as w:
@@ -145,11 +146,26 @@ def test_trailing_partial_frame_is_dropped_with_a_warning(tmp_path, small_cfg, r
             w.write(f)
     with open(path, "ab") as f:
         f.write(b"\x01" * 1000)
-    with pytest.warns(UserWarning, match="1000 bytes after the last whole frame"):
+    with pytest.warns(UserWarning, match=f"last frame is partial \\(1000 of {small_cfg.bytes_per_frame} bytes\\)"):
         cap = open_capture(path, small_cfg)
     with cap:
-        assert cap.n_frames == 2 and cap.frame_complete.all()
+        assert cap.n_frames == 3 and cap.frame_complete.tolist() == [True, True, False]
+        assert cap.frame_received[2] == pytest.approx(1000 / small_cfg.bytes_per_frame)
         np.testing.assert_array_equal(cap.frame(1), frames[1])
+        words = cap.frame_words(2)
+        assert (words[:500] == 0x0101).all() and (words[500:] == 0).all()  # what arrived, then zeros
+
+
+def test_packet_record_capture_stopped_mid_frame_keeps_the_partial_frame(tmp_path, small_cfg, rng):
+    frames = _random_frames(small_cfg, 2, rng)
+    stream = np.concatenate([frame_to_words(f) for f in frames]).astype("<i2").tobytes()
+    path = tmp_path / "rec.bin"
+    write_packet_records(path, stream[: len(stream) - small_cfg.bytes_per_frame // 2])  # Ctrl-C half way through frame 2
+    with pytest.warns(UserWarning, match="last frame is partial"):
+        cap = open_capture(path, small_cfg)
+    with cap:
+        assert cap.packet_records and cap.n_frames == 2 and cap.frame_complete.tolist() == [True, False]
+        assert cap.frame_received[1] == pytest.approx(0.5)
 
 
 def test_plain_file_is_not_mistaken_for_packet_records(tmp_path, small_cfg, rng):

@@ -96,7 +96,7 @@ def radar_process(
         with progress() as bar:
             task = bar.add_task(f"processing {bin_file.name}", total=cap.n_frames)
             result = process_frames(processor, cap.iter_frames(), cap.n_frames, cap.frame_complete, on_frame=lambda i: bar.advance(task))
-        leftover = cap.leftover_bytes
+        tail = cap.tail_bytes
     arrays = result.as_arrays()
     arrays["config_cfg"] = np.array(to_cfg_text(c))
     arrays["frame_period_s"] = np.float64(c.frame_period_s)
@@ -106,7 +106,7 @@ def radar_process(
     err.print(
         f"wrote {output}: {result.rd.shape[0]} frames ({int((~result.frame_complete).sum())} incomplete), "
         f"RD {result.rd.shape[1]}x{result.rd.shape[2]}, valid points per frame median {np.median(n_pts):.0f} "
-        f"(min {n_pts.min()}, max {n_pts.max()})" + (f", {leftover} trailing bytes ignored" if leftover else "")
+        f"(min {n_pts.min()}, max {n_pts.max()})" + (f", the last frame partial ({tail} bytes, zero-filled)" if tail else "")
     )
 
 

@@ -198,10 +198,11 @@ class Dca1000File:
         packet_records: "auto" (detect), True or False.
 
     Attributes:
-        n_frames: whole frames in the file.
-        frame_complete: bool [n_frames]; False where packets were missing.
+        n_frames: frames in the file, a partial last one included (a capture stopped mid-frame).
+        frame_complete: bool [n_frames]; False where packets were missing or the file ended.
         frame_received: float [n_frames]; the share of each frame's bytes present (the rest zero).
-        leftover_bytes: bytes after the last whole frame (a truncated capture).
+        tail_bytes: bytes of the partial last frame (0: the stream is whole frames); that frame
+            is read zero-filled and flagged, never dropped.
     """
 
     def __init__(self, path: str | Path, cfg: RadarConfig, lanes: Lanes = 2, iq_order: IqOrder = "iq", packet_records: bool | str = "auto"):
@@ -233,9 +234,11 @@ class Dca1000File:
         else:
             self._index = None
             stream_bytes = size
-        self.n_frames = stream_bytes // self.frame_bytes
-        self.leftover_bytes = stream_bytes - self.n_frames * self.frame_bytes
-        if self.n_frames == 0:
+        whole = stream_bytes // self.frame_bytes
+        self.tail_bytes = stream_bytes - whole * self.frame_bytes
+        self.n_frames = whole + (self.tail_bytes > 0)
+        self._stream_bytes = stream_bytes
+        if whole == 0:
             self.close()
             raise CaptureError(
                 f"{self.path}: {stream_bytes} bytes of samples, shorter than one frame of the config "
@@ -247,8 +250,9 @@ class Dca1000File:
             self.frame_complete = got == self.frame_bytes
             self.frame_received = got / self.frame_bytes
         else:
-            self.frame_complete = np.ones(self.n_frames, dtype=bool)
             self.frame_received = np.ones(self.n_frames)
+            self.frame_received[whole:] = self.tail_bytes / self.frame_bytes
+            self.frame_complete = self.frame_received == 1.0
 
     # -- access
     def __len__(self) -> int:
@@ -260,7 +264,12 @@ class Dca1000File:
             raise IndexError(f"frame {i} out of range 0..{self.n_frames - 1}")
         a, b = i * self.frame_bytes, (i + 1) * self.frame_bytes
         if not self.packet_records:
-            return np.frombuffer(self._mm, dtype="<i2", count=self.frame_bytes // 2, offset=a).copy()
+            if b <= self._stream_bytes:
+                return np.frombuffer(self._mm, dtype="<i2", count=self.frame_bytes // 2, offset=a).copy()
+            out = np.zeros(self.frame_bytes // 2, dtype="<i2")  # the partial last frame, zero-filled
+            n = (self._stream_bytes - a) // 2
+            out[:n] = np.frombuffer(self._mm, dtype="<i2", count=n, offset=a)
+            return out
         out = np.zeros(self.frame_bytes, dtype=np.uint8)
         idx = self._index
         lo = np.searchsorted(idx.stream_offset, a - self._max_packet_bytes, side="left")
@@ -304,12 +313,12 @@ class Dca1000File:
 
 
 def open_capture(path: str | Path, cfg: RadarConfig, **kw) -> Dca1000File:
-    """Open a capture and warn (once) about bytes after the last whole frame."""
+    """Open a capture and warn (once) when its last frame is partial (read zero-filled, flagged)."""
     cap = Dca1000File(path, cfg, **kw)
-    if cap.leftover_bytes:
+    if cap.tail_bytes:
         warnings.warn(
-            f"{cap.path}: {cap.leftover_bytes} bytes after the last whole frame are ignored "
-            f"({cap.n_frames} whole frames of {cap.frame_bytes} bytes)",
+            f"{cap.path}: the last frame is partial ({cap.tail_bytes} of {cap.frame_bytes} bytes): "
+            f"zero-filled and flagged incomplete ({cap.n_frames} frames)",
             stacklevel=2,
         )
     return cap
