@@ -46,7 +46,8 @@ def test_emulate_then_live_records_and_summarises(tmp_path):
     s = json.loads((tmp_path / "s.json").read_text())
     assert s["frames"] >= 8 and s["capture"]["packets"] > 0 and "total" in s["latency_ms"]
     meta = json.loads((tmp_path / "rec" / "capture.json").read_text())
-    assert len(meta["frames"]) == s["frames"] and (tmp_path / "rec" / "adc_data.cfg").exists()
+    # every frame is recorded: the perceived ones and those dropped as stale (a loaded machine)
+    assert len(meta["frames"]) == s["frames"] + s["stale_dropped"] and (tmp_path / "rec" / "adc_data.cfg").exists()
 
 
 def test_live_refuses_a_non_empty_record_dir_and_a_missing_capture(tmp_path):

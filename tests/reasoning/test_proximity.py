@@ -48,7 +48,7 @@ def test_check_trips_over_its_window_only():
 def test_a_trip_pauses_the_session_even_when_the_network_says_far():
     from mmhri.perception.drp import DRPConfig, DRPModel
     from mmhri.perception.streaming import Perceiver
-    from mmhri.robot.session import RobotSession
+    from mmhri.runtime.session import RobotSession
 
     now = [0.0]
     cfg = DRPConfig(range_bins=8, doppler_bins=4, max_points=128, unet_width=4, feature_dim=8, point_dim=8, knn=4)

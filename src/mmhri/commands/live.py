@@ -54,7 +54,7 @@ def live(
     """Run the radar pipeline live: human state, instruction and per-stage latency each frame."""
     import torch
 
-    from mmhri.live.pipeline import LivePipeline
+    from mmhri.runtime.live_loop import LivePipeline
     from mmhri.live.recorder import Recorder
     from mmhri.live.sources import FileSource, SimSource, UdpSource
     from mmhri.perception.streaming import Perceiver

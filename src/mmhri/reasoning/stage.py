@@ -94,6 +94,12 @@ class StageTracker:
             self._hold_until, self._hold_reason = until_s, reason
         self.paused, self.pause_reason = True, reason
 
+    def radar_stalled(self, reason: str) -> None:
+        """The radar's source noticed that frames stopped: pause now (before the staleness bound),
+        and need two valid frames to act again. Not an arrival: the gap keeps counting."""
+        self._valid_run, self._signal_reason = 0, reason
+        self.paused, self.pause_reason = True, reason
+
     def gap_s(self, now_s: float) -> float:
         """Seconds since the last state arrived (valid or not); 0 before the first."""
         return 0.0 if self._last_arrival_s is None else now_s - self._last_arrival_s

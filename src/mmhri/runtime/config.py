@@ -36,7 +36,7 @@ class RuntimeConfig:
         """A `RobotSession` with this configuration's tracker and proximity check."""
         import time
 
-        from mmhri.robot.session import RobotSession
+        from mmhri.runtime.session import RobotSession
 
         return RobotSession(policy, perceiver, radar_cfg, self.tracker, clock=clock or time.monotonic, proximity=self.proximity)
 

@@ -46,7 +46,7 @@ from mmhri.errors import MmhriError
 from mmhri.policy import codec
 from mmhri.policy.protocol import ACTION_HORIZON, check_observation
 from mmhri.robot.kinematics import ACTION_DIM
-from mmhri.robot.session import RobotSession
+from mmhri.runtime.session import RobotSession
 from mmhri.server.radar_source import FrameClock
 
 log = logging.getLogger("mmhri.serve")

@@ -10,7 +10,7 @@ from mmhri.errors import MmhriError
 from mmhri.policy.protocol import Policy
 from mmhri.radar.config import RadarConfig
 from mmhri.radar.dca1000 import capture_frames
-from mmhri.robot.session import RobotSession
+from mmhri.runtime.session import RobotSession
 from mmhri.runtime.config import RuntimeConfig
 from mmhri.server.radar_source import FrameClock, parse_radar_spec
 

@@ -7,7 +7,7 @@ import pytest
 from mmhri.perception.drp import DRPConfig, DRPModel
 from mmhri.perception.state import HumanState
 from mmhri.perception.streaming import Perceiver
-from mmhri.robot.session import RobotSession
+from mmhri.runtime.session import RobotSession
 
 
 class StillPolicy:
@@ -21,6 +21,17 @@ class StillPolicy:
 def greeting(t_s: float, action: int) -> HumanState:
     p_action = np.array([0.9, 0.05, 0.05]) if action else np.full(3, 1 / 3)
     return HumanState(t_s, 0.95 if action else 0.05, p_action, np.array([0.5, 2.0, -0.2]), np.zeros((8, 3)), True, 40)
+
+
+def delivering_session(now: list[float]) -> RobotSession:
+    """A session on the clock `now[0]` that has seen 1.2 s of frames: idle, then a confirmed azimuth wave."""
+    session = RobotSession(StillPolicy(), clock=lambda: now[0])
+    session.set_task("Bring me water")
+    for k in range(12):
+        session.human_state(greeting(0.1 * k, action=int(k >= 3)))
+        now[0] += 0.1
+    assert session.act({})["instruction"]["stage"] == "deliver"
+    return session
 
 
 def radar_session(now: list[float]) -> tuple[RobotSession, np.ndarray]:
@@ -63,12 +74,7 @@ def test_processed_frames_keep_the_radar_timestamp_only_for_logs():
 
 def test_after_a_radar_gap_the_pause_holds_while_perception_warms_up():
     now = [10.0]
-    session = RobotSession(StillPolicy(), clock=lambda: now[0])
-    session.set_task("Bring me water")
-    for k in range(12):
-        session.human_state(greeting(0.1 * k, action=int(k >= 3)))
-        now[0] += 0.1
-    assert session.act({})["instruction"]["stage"] == "deliver"
+    session = delivering_session(now)
     now[0] += 1.0  # the radar is silent for a second, then comes back with good states
     warm = session.reasoner.tracker.cfg.warm_up_after_gap_s
     stages = []
@@ -95,3 +101,16 @@ def test_a_radar_gap_resets_the_perceiver_windows_and_memory():
     after_gap = session.radar_processed(rd, pts, np.ones(8, bool), t_s=0.0)  # same frame after a gap: as at the start
     np.testing.assert_allclose(after_gap.root_m, first.root_m, atol=1e-6)
     assert not np.allclose(cont.p_action, first.p_action, atol=1e-7) or not np.allclose(later.root_m, first.root_m)
+
+
+def test_a_stall_reported_by_the_source_pauses_at_once_and_still_counts_as_a_gap():
+    now = [10.0]
+    session = delivering_session(now)
+    now[0] += 0.05
+    session.radar_stalled("radar stalled: no frame for 150 ms")  # before the 0.35 s staleness bound
+    assert session.instruction.stage == "pause" and "radar stalled" in session.instruction.text
+    now[0] += 0.6
+    for k in range(2):  # back after 0.75 s: two valid frames, and the warm-up hold applies
+        session.human_state(greeting(9.0 + 0.1 * k, action=0))
+        now[0] += 0.1
+    assert session.instruction.stage == "pause" and "warming up" in session.instruction.text

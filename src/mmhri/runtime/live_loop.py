@@ -24,7 +24,7 @@ from mmhri.radar.config import RadarConfig
 from mmhri.radar.dca1000 import words_to_frame
 from mmhri.radar.udp_capture import ReceivedFrame
 from mmhri.reasoning.instruction import RobotInstruction
-from mmhri.robot.session import RobotSession
+from mmhri.runtime.session import RobotSession
 
 STALL_PERIODS = 1.5
 
@@ -99,8 +99,7 @@ class LivePipeline:
                         self.summary.stalls += 1
                         silent_s = time.monotonic() - last_seen
                         self.summary.stall_report_ms.append(1e3 * (silent_s - period))
-                        now = self._radar_time()
-                        self.session.human_state(HumanState.invalid(now, f"radar stalled: no frame for {1e3 * silent_s:.0f} ms"))
+                        self.session.radar_stalled(f"radar stalled: no frame for {1e3 * silent_s:.0f} ms")
                         if self.on_stall:
                             self.on_stall(silent_s)
                     continue
@@ -118,9 +117,6 @@ class LivePipeline:
             if self.view is not None:
                 self.view.close()
         return self.summary
-
-    def _radar_time(self) -> float:
-        return self.summary.indices[-1] * self.cfg.frame_period_s if self.summary.indices else 0.0
 
     def _drop_stale(self, f: ReceivedFrame) -> None:
         if self.recorder is not None:

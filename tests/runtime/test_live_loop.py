@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from mmhri.live.pipeline import LivePipeline
+from mmhri.runtime.live_loop import LivePipeline
 from mmhri.live.recorder import Recorder
 from mmhri.live.sources import UdpSource
 from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
@@ -17,7 +17,7 @@ from mmhri.perception.streaming import Perceiver
 from mmhri.radar.dca1000 import frame_to_words
 from mmhri.radar.emulator import Dca1000Emulator
 from mmhri.radar.profiles import load_profile
-from mmhri.robot.session import RobotSession
+from mmhri.runtime.session import RobotSession
 from mmhri.sim.capture import parse_script, scripted_episode
 from mmhri.sim.scene import load_scene
 from mmhri.sim.simulator import SceneSimulator

@@ -125,6 +125,11 @@ class RobotSession:
         self.instruction = self.reasoner.step(state, self.now_s())
         return state
 
+    def radar_stalled(self, reason: str) -> None:
+        """The radar source noticed that frames stopped: pause now (see `StageTracker.radar_stalled`)."""
+        self.reasoner.tracker.radar_stalled(reason)
+        self.instruction = self.reasoner.step(None, self.now_s())
+
     # ------------------------------------------------------------------ act
     def set_task(self, text: str) -> None:
         """A new task text (the next `act` builds the instruction from it)."""
