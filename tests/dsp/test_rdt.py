@@ -73,3 +73,20 @@ def test_stack_frames_adds_age_and_masks(rng):
     few, few_mask = stack_frames(pts[:2], valid[:2], 4)
     assert not few_mask[:8].any()
     np.testing.assert_array_equal(few_mask[8:], valid[:2].reshape(-1))
+
+
+def test_model_views_are_the_numpy_views_normalised():
+    """The model's RT/DT tensors (`perception.inputs.rdt_views`) use the same axis orders as the
+    numpy views here: one definition of the views."""
+    import torch
+
+    from mmhri.perception.inputs import rdt_views
+
+    rng = np.random.default_rng(0)
+    rdt = rng.uniform(0, 40, (2, 20, 6, 8)).astype(np.float32)
+    floors = np.full((2, 20), 10.0, np.float32)
+    rt, dt = rdt_views(torch.from_numpy(rdt), torch.from_numpy(floors), doppler_pool=1)
+    norm = np.clip((rdt - 10.0) / 20.0, -1, 4)
+    np.testing.assert_allclose(rt.numpy(), range_time_view(norm), rtol=1e-6)
+    np.testing.assert_allclose(dt.numpy(), doppler_time_view(norm), rtol=1e-6)
+    assert rt.shape == (2, 8, 6, 20) and dt.shape == (2, 6, 8, 20)

@@ -119,3 +119,20 @@ def test_localisation_attends_to_every_input_point_and_finds_a_planted_person():
         last.weight.copy_(50 * sep[None] / sep.norm() ** 2), last.bias.zero_()
         _, where = m.encode_points(pts, mask)
     assert torch.allclose(where[0, 0, :3], torch.tensor([-0.8, 2.6, 0.1]), atol=0.05)
+
+
+def test_training_batches_stack_points_as_the_numpy_window_reader_does(tiny_dataset):
+    """One convention for the 4-frame point stack: the batched tensors (training, evaluation)
+    equal `dsp.pointcloud.stack_frames` (the numpy reader and the streaming perceiver)."""
+    from mmhri.data.loader import cut_window
+    from mmhri.perception.inputs import point_inputs
+
+    ds = Dataset(tiny_dataset)
+    data = SplitTensors(ds, "test", 32)
+    a = ds.load(ds.episodes("test")[0])
+    for end in (0, 2, 7):
+        inputs, _ = data.batch(torch.tensor([[end]]))
+        w = cut_window(a, end)
+        pts, mask = point_inputs(torch.from_numpy(w["points"])[None, None], torch.from_numpy(w["points_mask"])[None, None], 32)
+        torch.testing.assert_close(inputs["points"], pts)
+        assert torch.equal(inputs["points_mask"], mask)

@@ -33,6 +33,8 @@ def demo(
     import torch
 
     from mmhri.io_utils import check_writable_dir
+    from mmhri.dsp.pointcloud import POINT_STACK_FRAMES
+    from mmhri.dsp.rdt import RDT_FRAMES
     from mmhri.radar.profiles import load_profile
     from mmhri.perception.streaming import Perceiver
     from mmhri.radar.cfg import to_cfg_text
@@ -77,10 +79,10 @@ def demo(
     s = score(log, runtime.tracker)
     t = np.asarray(log.t_s)
     key = int(np.argmin(np.abs(t - (log.greet_s[0] + log.greet_s[1]) / 2)))
-    start = max(0, key - 19)
+    start = max(0, key - RDT_FRAMES + 1)
     rdt = np.stack([r.astype(np.float32) for r in keep["rd"][start : key + 1]])
-    pts = np.concatenate([p for p, _ in keep["points"][max(0, key - 3) : key + 1]])
-    val = np.concatenate([v for _, v in keep["points"][max(0, key - 3) : key + 1]])
+    clouds = keep["points"][max(0, key - POINT_STACK_FRAMES + 1) : key + 1]
+    pts, val = np.concatenate([p for p, _ in clouds]), np.concatenate([v for _, v in clouds])
     range_m, velocity_mps = keep["axes"]
     report = episode_report(out_dir / "report.png", t, np.asarray(log.true_action), np.asarray(log.perceived_action), log.stage, np.asarray(log.true_distance_m),
                             runtime.tracker.safety_distance_m, rdt, range_m, velocity_mps, pts, val, keep["est"][key][0], keep["est"][key][1], keep["truth"][key],

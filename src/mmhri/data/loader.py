@@ -12,13 +12,11 @@ from functools import lru_cache
 import numpy as np
 
 from mmhri.data.format import Dataset
-from mmhri.dsp.pointcloud import stack_frames
+from mmhri.dsp.pointcloud import POINT_STACK_FRAMES, stack_frames
 from mmhri.dsp.rdt import RDT_FRAMES
 
-POINT_STACK = 4
 
-
-def cut_window(arrays: dict[str, np.ndarray], end: int, rdt_frames: int = RDT_FRAMES, stack: int = POINT_STACK) -> dict[str, np.ndarray]:
+def cut_window(arrays: dict[str, np.ndarray], end: int, rdt_frames: int = RDT_FRAMES, stack: int = POINT_STACK_FRAMES) -> dict[str, np.ndarray]:
     """The inputs and labels of the window ending at frame `end` of one episode's arrays."""
     out: dict[str, np.ndarray] = {}
     if "rd" in arrays:
@@ -41,7 +39,7 @@ def cut_window(arrays: dict[str, np.ndarray], end: int, rdt_frames: int = RDT_FR
 class WindowDataset:
     """All windows of a split: `ds[i]` -> dict of arrays (see `cut_window`)."""
 
-    def __init__(self, dataset: Dataset | str, split: str, rdt_frames: int = RDT_FRAMES, stack: int = POINT_STACK, min_history: int | None = None, cache_episodes: int = 8):
+    def __init__(self, dataset: Dataset | str, split: str, rdt_frames: int = RDT_FRAMES, stack: int = POINT_STACK_FRAMES, min_history: int | None = None, cache_episodes: int = 8):
         self.dataset = dataset if isinstance(dataset, Dataset) else Dataset(dataset)
         self.rdt_frames, self.stack = rdt_frames, stack
         first = rdt_frames - 1 if min_history is None else max(0, min_history - 1)

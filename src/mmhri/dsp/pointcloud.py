@@ -146,7 +146,15 @@ class PointCloudExtractor:
         return PointCloud(points=pts, valid=mask, noise_floor_db=floor)
 
 
-def stack_frames(points: np.ndarray, valid: np.ndarray, n_frames: int = 4) -> tuple[np.ndarray, np.ndarray]:
+POINT_STACK_FRAMES = 4  # the model's point cloud: the last 4 frames' clouds stacked, with an age column
+
+
+def stack_ages(n_frames: int = POINT_STACK_FRAMES) -> np.ndarray:
+    """Age in frames of each stacked cloud, oldest first: [n_frames - 1, ..., 1, 0] (0 = newest)."""
+    return (n_frames - 1 - np.arange(n_frames)).astype(np.float32)
+
+
+def stack_frames(points: np.ndarray, valid: np.ndarray, n_frames: int = POINT_STACK_FRAMES) -> tuple[np.ndarray, np.ndarray]:
     """Stack the last `n_frames` clouds into one with an age column.
 
     Args:
@@ -161,6 +169,6 @@ def stack_frames(points: np.ndarray, valid: np.ndarray, n_frames: int = 4) -> tu
     mask = np.zeros((n_frames, k), dtype=bool)
     out[n_frames - take :, :, :c] = points[f - take :]
     mask[n_frames - take :] = valid[f - take :]
-    out[:, :, c] = (n_frames - 1 - np.arange(n_frames))[:, None]
+    out[:, :, c] = stack_ages(n_frames)[:, None]
     out[~mask] = 0
     return out.reshape(n_frames * k, c + 1), mask.reshape(-1)

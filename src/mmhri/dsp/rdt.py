@@ -28,14 +28,25 @@ def rdt_windows(rd_db: np.ndarray, n_frames: int = RDT_FRAMES) -> np.ndarray:
     return sliding_window_view(rd_db, n_frames, axis=0).transpose(0, 3, 1, 2)
 
 
+# The views as orders of the last three axes [time, range, doppler] (one definition: numpy here,
+# torch in `mmhri.perception.inputs.rdt_views`).
+RANGE_TIME_AXES = (2, 1, 0)  # -> [doppler, range, time]
+DOPPLER_TIME_AXES = (1, 2, 0)  # -> [range, doppler, time]
+
+
+def view_axes(ndim: int, axes: tuple[int, int, int]) -> tuple[int, ...]:
+    """The full permutation of an array with `ndim` dims that applies `axes` to its last three."""
+    return tuple(range(ndim - 3)) + tuple(ndim - 3 + a for a in axes)
+
+
 def range_time_view(rdt: np.ndarray) -> np.ndarray:
     """[..., time, range, doppler] -> [..., doppler, range, time]."""
-    return np.moveaxis(rdt, (-3, -2, -1), (-1, -2, -3))
+    return np.transpose(rdt, view_axes(rdt.ndim, RANGE_TIME_AXES))
 
 
 def doppler_time_view(rdt: np.ndarray) -> np.ndarray:
     """[..., time, range, doppler] -> [..., range, doppler, time]."""
-    return np.moveaxis(rdt, (-3, -2, -1), (-1, -3, -2))
+    return np.transpose(rdt, view_axes(rdt.ndim, DOPPLER_TIME_AXES))
 
 
 def pooled_views(rdt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

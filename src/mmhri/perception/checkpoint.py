@@ -88,12 +88,11 @@ def radar_profile_spec(cfg) -> dict:
 def input_spec(ds_manifest: dict, model_cfg) -> dict:
     """What a model was trained on: windows, point stack, Doppler pooling, DSP options and the
     radar profile (None for point-cloud datasets without a .cfg)."""
-    from mmhri.dsp.rdt import RDT_FRAMES
-    from mmhri.perception.data import STACK
+    from mmhri.dsp.pointcloud import POINT_STACK_FRAMES
     from mmhri.radar.cfg import parse_cfg_text
 
     cfg_text = ds_manifest.get("radar_cfg") or ""
-    return {"rdt_frames": RDT_FRAMES, "point_stack": STACK, "doppler_pool": model_cfg.doppler_pool, "max_points": model_cfg.max_points,
+    return {"rdt_frames": model_cfg.rdt_frames, "point_stack": POINT_STACK_FRAMES, "doppler_pool": model_cfg.doppler_pool, "max_points": model_cfg.max_points,
             "dsp": ds_manifest.get("dsp", {}), "radar_profile": radar_profile_spec(parse_cfg_text(cfg_text)) if cfg_text else None}
 
 

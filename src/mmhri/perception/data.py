@@ -7,22 +7,27 @@ one episode, so the MSSM learns across time; a batch is several clips.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import torch
 
 from mmhri.data.format import Dataset
+from mmhri.dsp.pointcloud import POINT_STACK_FRAMES, stack_ages
 from mmhri.dsp.rdt import RDT_FRAMES
 from mmhri.errors import MmhriError
 from mmhri.perception.inputs import frame_floor_db, point_inputs, rdt_views
 
-STACK = 4
+if TYPE_CHECKING:
+    from mmhri.perception.drp import DRPConfig
 
 
 class SplitTensors:
     """All frames of the episodes of a split, concatenated, with per-frame episode bookkeeping."""
 
-    def __init__(self, dataset: Dataset, split: str | list[str], max_points: int = 256, need_rd: bool = True, doppler_pool: int = 2):
-        self.doppler_pool = doppler_pool
+    def __init__(self, dataset: Dataset, split: str | list[str], max_points: int = 256, need_rd: bool = True, doppler_pool: int = 2,
+                 rdt_frames: int = RDT_FRAMES):
+        self.doppler_pool, self.rdt_frames = doppler_pool, rdt_frames
         splits = [split] if isinstance(split, str) else list(split)
         ids = [ep for s in splits for ep in dataset.episodes(s)]
         if not ids:
@@ -60,6 +65,11 @@ class SplitTensors:
         self.max_points = max_points
         self.n_frames = int(self.action.numel())
 
+    @classmethod
+    def for_model(cls, dataset: Dataset, split: str | list[str], cfg: DRPConfig) -> SplitTensors:
+        """The split as the model with `DRPConfig` `cfg` reads it (points kept, RD maps, window)."""
+        return cls(dataset, split, cfg.max_points, need_rd=cfg.use_rdt, doppler_pool=cfg.doppler_pool, rdt_frames=cfg.rdt_frames)
+
     def clip_starts(self, clip_len: int) -> np.ndarray:
         """Global frame indices where a clip of `clip_len` fits inside its episode."""
         idx = np.arange(self.n_frames)
@@ -84,17 +94,18 @@ class SplitTensors:
         inputs: dict[str, torch.Tensor] = {}
         tail = frames if scored is None else frames[:, -scored:]
         if self.rd is not None:
-            win = tail[..., None] - RDT_FRAMES + 1 + torch.arange(RDT_FRAMES)
+            win = tail[..., None] - self.rdt_frames + 1 + torch.arange(self.rdt_frames)
             win = torch.maximum(win, self.first[tail][..., None])
             inputs["rt"], inputs["dt"] = rdt_views(self.rd[win], self.floor[win], self.doppler_pool)
-        st = frames[..., None] - STACK + 1 + torch.arange(STACK)  # [B, T, 4]
+        n = POINT_STACK_FRAMES
+        st = frames[..., None] - n + 1 + torch.arange(n)  # [B, T, 4]
         ok = st >= first[..., None]
         st = torch.maximum(st, first[..., None])
         pts = self.points[st]  # [B, T, 4, K, 5]
         valid = self.valid[st] & ok[..., None]
-        age = (STACK - 1 - torch.arange(STACK, dtype=torch.float32)).reshape(1, 1, STACK, 1, 1).expand(*pts.shape[:-1], 1)
+        age = torch.from_numpy(stack_ages(n)).reshape(1, 1, n, 1, 1).expand(*pts.shape[:-1], 1)
         stack = torch.cat([pts, age], dim=-1).flatten(-3, -2)
-        inputs["points"], inputs["points_mask"] = point_inputs(stack, valid.flatten(-2), self.max_points, STACK)
+        inputs["points"], inputs["points_mask"] = point_inputs(stack, valid.flatten(-2), self.max_points, n)
         targets = {"action": self.action[tail]}
         if self.root is not None:
             targets["root_m"] = self.root[tail]

@@ -20,7 +20,7 @@ def predict_split(model: DRPModel, ds: Dataset, split: str) -> dict[str, np.ndar
     cfg = model.cfg
     was_training = model.training
     model.eval()
-    data = SplitTensors(ds, split, cfg.max_points, need_rd=cfg.use_rdt, doppler_pool=cfg.doppler_pool)
+    data = SplitTensors.for_model(ds, split, cfg)
     out = {k: [] for k in ("true", "pred", "p_active", "root_pred", "root_sigma", "pose_pred", "episode")}
     for e, (_, sl) in enumerate(data.episode_slices()):
         h = None

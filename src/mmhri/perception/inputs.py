@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import torch
 
+from mmhri.dsp.rdt import DOPPLER_TIME_AXES, RANGE_TIME_AXES, view_axes
+
 RD_SCALE_DB = 20.0
 
 
@@ -29,9 +31,8 @@ def rdt_views(rdt: torch.Tensor, floors: torch.Tensor, doppler_pool: int = 2) ->
     x = ((rdt.float() - floors.float().mean(-1)[..., None, None, None]) / RD_SCALE_DB).clamp(-1.0, 4.0)
     if doppler_pool > 1:
         x = x.unflatten(-1, (-1, doppler_pool)).amax(-1)
-    lead = tuple(range(x.ndim - 3))
-    rt = x.permute(*lead, x.ndim - 1, x.ndim - 2, x.ndim - 3).contiguous()
-    dt = x.permute(*lead, x.ndim - 2, x.ndim - 1, x.ndim - 3).contiguous()
+    rt = x.permute(view_axes(x.ndim, RANGE_TIME_AXES)).contiguous()
+    dt = x.permute(view_axes(x.ndim, DOPPLER_TIME_AXES)).contiguous()
     return rt, dt
 
 

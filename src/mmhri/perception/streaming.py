@@ -1,9 +1,9 @@
 """Streaming perception: one frame in (RD map + point cloud), one `HumanState` out.
 
-The perceiver keeps what the batched model sees as windows: the last 20 RD maps (with their
-noise floors), the last 4 point clouds, the MSSM state and the root hold (`root_hold`). Fed an
-episode frame by frame it gives the same outputs as the batched model on the whole sequence
-(tested). `reset()` between people or sessions.
+The perceiver keeps what the batched model sees as windows: the last `rdt_frames` (20) RD maps
+with their noise floors, the last 4 point clouds (`dsp.pointcloud.stack_frames`), the MSSM state
+and the root hold (`root_hold`). Fed an episode frame by frame it gives the same outputs as the
+batched model on the whole sequence (tested). `reset()` between people or sessions.
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ from collections import deque
 import numpy as np
 import torch
 
-from mmhri.dsp.rdt import RDT_FRAMES, RdtBuffer
-from mmhri.perception.data import STACK
+from mmhri.dsp.pointcloud import POINT_STACK_FRAMES, stack_frames
+from mmhri.dsp.rdt import RdtBuffer
 from mmhri.perception.drp import DRPModel
 from mmhri.perception.inputs import frame_floor_db, point_inputs, rdt_views
 from mmhri.perception.root_hold import RootHold
@@ -28,9 +28,9 @@ class Perceiver:
         self.model = model.for_streaming()
         cfg = model.cfg
         self.cfg = cfg
-        self._rd = RdtBuffer(range_bins or cfg.range_bins, doppler_bins or cfg.doppler_bins * cfg.doppler_pool, RDT_FRAMES) if cfg.use_rdt else None
-        self._floors: deque[float] = deque(maxlen=RDT_FRAMES)
-        self._points: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=STACK)
+        self._rd = RdtBuffer(range_bins or cfg.range_bins, doppler_bins or cfg.doppler_bins * cfg.doppler_pool, cfg.rdt_frames) if cfg.use_rdt else None
+        self._floors: deque[float] = deque(maxlen=cfg.rdt_frames)
+        self._points: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=POINT_STACK_FRAMES)
         self._h: torch.Tensor | None = None
         self._hold = RootHold()
         self.frame_period_s = frame_period_s
@@ -53,17 +53,10 @@ class Perceiver:
         if self._rd is not None:
             rdt = torch.from_numpy(self._rd.window())[None, None]  # [1, 1, T, R, D]
             floors = list(self._floors)
-            floors = [floors[0]] * (RDT_FRAMES - len(floors)) + floors
+            floors = [floors[0]] * (self.cfg.rdt_frames - len(floors)) + floors
             inputs["rt"], inputs["dt"] = rdt_views(rdt.half(), torch.tensor(floors)[None, None], self.cfg.doppler_pool)
-        k = self._points[-1][0].shape[0]
-        pts = np.zeros((STACK, k, 6), np.float32)
-        valid = np.zeros((STACK, k), bool)
-        offset = STACK - len(self._points)
-        for i, (p, v) in enumerate(self._points):
-            pts[offset + i, :, :5], valid[offset + i] = p, v
-        pts[..., 5] = (STACK - 1 - np.arange(STACK))[:, None]
-        stack = torch.from_numpy(pts.reshape(1, 1, STACK * k, 6))
-        pts, mask = point_inputs(stack, torch.from_numpy(valid.reshape(1, 1, -1)), self.cfg.max_points, STACK)
+        stack, valid = stack_frames(np.stack([p for p, _ in self._points]), np.stack([v for _, v in self._points]))
+        pts, mask = point_inputs(torch.from_numpy(stack)[None, None], torch.from_numpy(valid)[None, None], self.cfg.max_points, POINT_STACK_FRAMES)
         n = max(int(mask.sum()), 1)  # valid points come first; masked ones never reach a neighbourhood or a pool
         inputs["points"], inputs["points_mask"] = pts[:, :, :n], mask[:, :, :n]
         return inputs

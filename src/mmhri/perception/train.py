@@ -131,7 +131,7 @@ def train(data_dir: str | Path, split: str, out_dir: str | Path, method: str = "
         cfg = model_config_for(ds, method, split)
         model = DRPModel(cfg)
         start_epoch, history, state = 0, [], None
-    data = SplitTensors(ds, split, cfg.max_points, need_rd=cfg.use_rdt, doppler_pool=cfg.doppler_pool)
+    data = SplitTensors.for_model(ds, split, cfg)
     if not resume and init is None and data.root is not None and not model.locating:
         with torch.no_grad():  # start the root head at the mean position of the training people
             model.root_head.bias.copy_(data.root.mean(0))

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mmhri.dsp.pointcloud import POINT_STACK_FRAMES
 from mmhri.dsp.rdt import RDT_FRAMES
 from mmhri.perception.state import HumanState
 from mmhri.radar.config import RadarConfig
@@ -146,7 +147,7 @@ class LivePipeline:
         if self.view is not None:
             res = s.last_frame
             self._rd = (self._rd + [res.rd_db])[-RDT_FRAMES:]
-            self._points = (self._points + [(res.cloud.points, res.cloud.valid)])[-4:]
+            self._points = (self._points + [(res.cloud.points, res.cloud.valid)])[-POINT_STACK_FRAMES:]
             self.view.frame(f.index, np.stack(self._rd), np.concatenate([p for p, _ in self._points]), np.concatenate([v for _, v in self._points]),
                             state, s.instruction, lat["total"])
         if self.on_frame:
