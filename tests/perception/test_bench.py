@@ -41,10 +41,15 @@ def test_table1_runs_every_method_and_marks_the_camera_invalid_behind_curtains(t
     _paper_like(tmp_path / "ds", rng)
     res = run_table1(tmp_path / "ds", tmp_path / "out", TrainConfig(epochs=1, max_steps_per_epoch=1, batch_frames=16, clip_len=8), log=lambda s: None)
     assert set(res["methods"]) == {"radhar", "waveman", "pt-agcn", "drp-fusion", "drp-mssm", "rgb-agcn"}
-    for m, r in res["methods"].items():
-        assert 0 <= r["clear_test"]["ACC"] <= 1, m
+    for m, r in res["methods"].items():  # every method scored every frame of the clear test
+        assert r["clear_test"]["frames"] == 24 and "seconds" in r, m
     assert res["methods"]["rgb-agcn"]["occlusion_test"]["valid"] is False
     assert "MPJPE_cm" in res["methods"]["drp-mssm"]["clear_test"] and "MPJPE_cm" in res["methods"]["pt-agcn"]["clear_test"]
     md = (tmp_path / "out" / "table1.md").read_text()
     assert "DRP Fusion + MSSM" in md and "n/a" in md
-    assert json.loads((tmp_path / "out" / "table1.json").read_text())["methods"]["waveman"]["seconds"] >= 0
+    same = lambda a, b: json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)  # noqa: E731 - NaN-safe equality
+    assert same(json.loads((tmp_path / "out" / "table1.json").read_text())["methods"], res["methods"])
+    logged = []  # a rerun with the same configuration resumes: nothing is trained again
+    again = run_table1(tmp_path / "ds", tmp_path / "out", TrainConfig(epochs=1, max_steps_per_epoch=1, batch_frames=16, clip_len=8), log=logged.append)
+    assert same(again["methods"], res["methods"]) and all("kept from" in line for line in logged if "training" not in line)
+    assert not any("training on" in line for line in logged)

@@ -14,8 +14,8 @@ from mmhri.sim.simulator import SceneSimulator
 
 # stated floors on 150 fresh frames (one person, seed below) of each test world; what the shipped
 # model measured on them is in the comment, its full evaluation in docs/results.md
-FLOORS = {"office-curtain": {"acc": 0.65, "root_cm": 50.0},  # measured: ACC 0.733, root error 35.5 cm
-          "ward-curtain": {"acc": 0.75, "root_cm": 65.0}}  # measured: ACC 0.847, root error 48.6 cm
+FLOORS = {"office-curtain": {"acc": 0.65, "root_cm": 35.0},  # measured: ACC 0.733, root error 23.7 cm (held root)
+          "ward-curtain": {"acc": 0.75, "root_cm": 55.0}}  # measured: ACC 0.847, root error 43.6 cm
 FRESH_SEED = 987_654  # no dataset of the project uses it
 
 
@@ -49,6 +49,7 @@ def test_shipped_checkpoint_is_small_and_never_trained_in_a_test_world():
     assert "/" not in meta["dataset"]  # no path of the training machine
 
 
+@pytest.mark.slow
 def test_shipped_checkpoint_on_fresh_episodes_of_unseen_test_worlds(fresh_run):
     true, pred, valid, root_err, scene = fresh_run
     acc = float((true == pred).mean())

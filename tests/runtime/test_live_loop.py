@@ -74,10 +74,9 @@ def test_live_loop_processes_every_frame_then_reports_the_stall_and_pauses(sim_f
     assert summary.frames == len(sim_frames) and summary.incomplete == 0 and src.stats["lost_packets"] == 0
     assert [r.index for r in reports] == list(range(len(sim_frames)))
     assert all(r.state.n_points > 0 for r in reports[3:])
-    assert summary.stalls == 1 and len(stalls) == 1
-    # by design 0.5 frame period after the missed frame was due (benchmarks/live.py measures it);
-    # the bound here is loose so that a loaded CI machine does not make it flaky
-    assert 0.4 * 1e3 * CFG.frame_period_s <= summary.stall_report_ms[0] < 3 * 1e3 * CFG.frame_period_s
+    # one stall, reported no earlier than 1.5 frame periods after the last frame (how late is a
+    # timing, measured by benchmarks/live.py, not asserted here)
+    assert summary.stalls == 1 and len(stalls) == 1 and summary.stall_report_ms[0] >= 0.5 * 1e3 * CFG.frame_period_s - 1.0
     assert session.instruction.stage == "pause" and "radar stalled" in session.instruction.text
     assert {"total", "dsp", "perception", "reassembly"} <= set(summary.percentiles())
 

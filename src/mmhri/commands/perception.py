@@ -80,18 +80,28 @@ def evaluate_cmd(
     """Metrics of a checkpoint on a split (docs/metrics.md)."""
     from mmhri.data.format import Dataset
     from mmhri.perception.checkpoint import load_checkpoint
-    from mmhri.perception.evaluate import evaluate_model
+    from mmhri.perception.evaluate import metrics_from_predictions, predict_split
+    from mmhri.perception.metrics import confusion
 
     model, meta = load_checkpoint(checkpoint)
     ds = Dataset(data)
     if ds.classes != meta["classes"]:
         raise MmhriError(f"{data}: classes {ds.classes} differ from the checkpoint's {meta['classes']}")
-    m = evaluate_model(model, ds, split)
+    p = predict_split(model, ds, split)
+    m = metrics_from_predictions(p, model.cfg.static_class)
+    cm = confusion(p["true"], p["pred"], len(ds.classes))  # rows: true class, columns: predicted
     if as_json:  # strict JSON: a metric that is undefined on this split (NaN) is null
-        print(json.dumps({k: (None if isinstance(v, float) and v != v else v) for k, v in m.items()}))
+        print(json.dumps({**{k: (None if isinstance(v, float) and v != v else v) for k, v in m.items()}, "confusion": cm.tolist()}))
         return
     t = Table(title=f"{meta.get('method', '?')} on {data}:{split}")
     t.add_column("metric"), t.add_column("value")
     for k, v in m.items():
         t.add_row(k, f"{v:.4f}" if isinstance(v, float) else str(v))
     out.print(t)
+    c = Table(title="confusion (frames; rows: true class, columns: predicted)")
+    c.add_column("true \\ predicted")
+    for name in ds.classes:
+        c.add_column(name, justify="right")
+    for name, row in zip(ds.classes, cm):
+        c.add_row(name, *map(str, row))
+    out.print(c)

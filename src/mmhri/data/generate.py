@@ -17,7 +17,7 @@ import numpy as np
 
 from mmhri.data.format import DatasetWriter, EpisodeMeta, write_episode
 from mmhri.dsp.pipeline import FrameProcessor
-from mmhri.dsp.pointcloud import PointCloudParams
+from mmhri.dsp.pointcloud import POINT_COLUMNS, PointCloudParams
 from mmhri.dsp.range_doppler import RangeDopplerParams
 from mmhri.labels import ACTIONS, JOINTS
 from mmhri.radar.cfg import parse_cfg_text
@@ -50,7 +50,7 @@ def simulate_episode(spec: EpisodeSpec, options: GenerationOptions, progress: Ca
     sim = SceneSimulator(cfg, scene, seed=spec.seed)
     r, d = proc.rd.shape
     out = {
-        "rd": np.empty((n, r, d), np.float16), "points": np.empty((n, options.top_k, 5), np.float32),
+        "rd": np.empty((n, r, d), np.float16), "points": np.empty((n, options.top_k, len(POINT_COLUMNS)), np.float32),
         "points_valid": np.empty((n, options.top_k), bool), "action": np.empty(n, np.int8),
         "root_m": np.empty((n, 3), np.float32), "joints_m": np.empty((n, len(JOINTS), 3), np.float32),
         "frame_complete": np.ones(n, bool), "timestamp_s": np.arange(n) * cfg.frame_period_s,

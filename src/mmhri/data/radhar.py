@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mmhri.dsp.pointcloud import POINT_COLUMNS
 from mmhri.errors import MmhriError
 
 RADHAR_CLASSES = ("boxing", "jack", "jump", "squats", "walk")
@@ -71,7 +72,7 @@ def import_radhar(root: str | Path, out_dir: str | Path, max_points: int = 64, s
             frames = read_frames(path)[::stride]
             if not frames:
                 continue
-            pts = np.zeros((len(frames), max_points, 5), np.float32)
+            pts = np.zeros((len(frames), max_points, len(POINT_COLUMNS)), np.float32)
             valid = np.zeros((len(frames), max_points), bool)
             for i, f in enumerate(frames):
                 if len(f) > max_points:

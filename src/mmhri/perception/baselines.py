@@ -18,14 +18,13 @@ import torch
 from torch import nn
 
 from mmhri.dsp.rdt import RDT_FRAMES
+from mmhri.labels import BONES, N_JOINTS
 from mmhri.perception.data import SplitTensors
 from mmhri.perception.inputs import rdt_views
 
 # Fixed metric voxel grid (radar frame): x right, y boresight, z up (radar at z = 0).
 VOXEL_BOUNDS_M = ((-2.5, 2.5), (0.5, 5.0), (-1.6, 1.4))
 VOXEL_SHAPE = (32, 32, 10)  # x, y, z cells
-# Skeleton edges of the 8 label joints (head, neck, l-shoulder, l-elbow, l-wrist, r-shoulder, r-elbow, r-wrist)
-EDGES = ((0, 1), (1, 2), (2, 3), (3, 4), (1, 5), (5, 6), (6, 7))
 CAMERA_NOISE_M = 0.03
 
 
@@ -122,7 +121,7 @@ class AdaptiveGraphConv(nn.Module):
 class AGCN(nn.Module):
     """Skeleton sequence [B, T, J, 3] -> class logits."""
 
-    def __init__(self, n_classes: int, n_joints: int = 8, edges=EDGES):
+    def __init__(self, n_classes: int, n_joints: int = N_JOINTS, edges=BONES):
         super().__init__()
         eye = torch.eye(n_joints)
         inward = torch.zeros(n_joints, n_joints)

@@ -27,6 +27,7 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import nn
 
+from mmhri.labels import N_JOINTS
 from mmhri.perception.nets.mssm import MSSM
 from mmhri.perception.nets.point_transformer import PointTransformerEncoder, knn
 from mmhri.perception.nets.unet import UNetEncoder
@@ -43,7 +44,7 @@ class DRPConfig:
     max_points: int = 256
     n_classes: int = 4
     static_class: int | None = 0
-    n_joints: int = 8
+    n_joints: int = N_JOINTS
     use_rdt: bool = True
     use_points: bool = True
     use_mssm: bool = True

@@ -116,7 +116,7 @@ def train(data_dir: str | Path, split: str, out_dir: str | Path, method: str = "
         model, meta = load_checkpoint(out_dir)
         model.train()
         cfg = model.cfg
-        state = torch.load(out_dir / TRAIN_STATE, weights_only=False)
+        state = torch.load(out_dir / TRAIN_STATE, weights_only=True)  # tensors, numbers and strings only
         start_epoch = meta["train"]["epochs_done"]
         history = meta["train"]["history"]
         rng.bit_generator.state = state["rng"]

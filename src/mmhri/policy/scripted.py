@@ -69,16 +69,13 @@ class ScriptedDeliveryPolicy:
                 above_box = np.array([box[0], box[1], top + OBJECT_HEIGHT_M + HOVER_M])
                 return (above_box, GRIPPER_OPEN) if self._at(tool, above_box) else (above_box, GRIPPER_CLOSED)
             return self._take(tool, gripper, np.array([obj[0], obj[1], top + OBJECT_HEIGHT_M / 2]))
-        goal_xy = self.layout.zone_xy_m(self._side_of(arm)) if stage == "deliver" else self.layout.box_start_xy_m
+        goal_xy = self.layout.zone_xy_m(arm) if stage == "deliver" else self.layout.box_start_xy_m
         grasp_goal = self.layout.box_grasp_m(goal_xy)
         if holds == "box":
             return (grasp_goal, GRIPPER_OPEN) if self._at(tool, grasp_goal) else (grasp_goal, GRIPPER_CLOSED)
         if np.linalg.norm(box - goal_xy) < 0.02:  # box where it belongs: back off above it
             return np.array([tool[0], tool[1], top + HOVER_M + 0.1]), GRIPPER_OPEN
         return self._take(tool, gripper, self.layout.box_grasp_m(box))
-
-    def _side_of(self, arm: str) -> str:
-        return arm  # the arm on the receiving side pushes the box to its own side
 
     def _take(self, tool: np.ndarray, gripper: float, at: np.ndarray) -> tuple[np.ndarray, float]:
         """Approach from above, descend, close."""

@@ -20,6 +20,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from mmhri.dsp.pointcloud import POINT_COLUMNS
 from mmhri.errors import MmhriError
 from mmhri.perception.state import HumanState
 from mmhri.perception.streaming import Perceiver
@@ -107,8 +108,8 @@ class RobotSession:
         shape = self.perceiver.rd_shape
         if rd_db is not None and shape is not None and np.shape(rd_db) != shape:
             raise MmhriError(f"radar RD map must be [{shape[0]}, {shape[1]}] (range x Doppler bins of this model), got {list(np.shape(rd_db))}")
-        if np.shape(points)[-1:] != (5,) or np.shape(valid) != np.shape(points)[:1]:
-            raise MmhriError(f"radar points must be [K, 5] with valid [K], got {list(np.shape(points))} and {list(np.shape(valid))}")
+        if np.shape(points)[-1:] != (len(POINT_COLUMNS),) or np.shape(valid) != np.shape(points)[:1]:
+            raise MmhriError(f"radar points must be [K, {len(POINT_COLUMNS)}] ({', '.join(POINT_COLUMNS)}) with valid [K], got {list(np.shape(points))} and {list(np.shape(valid))}")
         if self.reasoner.tracker.gap_s(self.now_s()) > self.reasoner.tracker.cfg.stale_after_s:
             self.perceiver.reset()  # its windows, memory and held root describe the time before the gap
         t0 = time.perf_counter()

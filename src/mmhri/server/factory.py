@@ -62,6 +62,6 @@ def clock_factory(radar_spec: str, radar_cfg: RadarConfig, live=None) -> Callabl
         return live_clock_factory(LiveFeed(radar_cfg, SimSource(radar_cfg)))
     if kind == "udp":
         if live is None:
-            raise MmhriError("--radar udp needs the live DCA1000 capture (mmhri.radar.live)")
+            raise MmhriError("--radar udp needs a live DCA1000 source (mmhri.live.sources.UdpSource)")
         return live
     return lambda: None

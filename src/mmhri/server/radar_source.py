@@ -5,7 +5,7 @@
   DCA1000 layout} or {"rd_db", "points", "valid"} (already processed), with optional "t_s";
 - a capture file (`.bin` + its `.cfg`), replayed at the frame rate from the session's start;
 - "sim": the simulator (a scripted person behind the curtain), rendered at the frame rate;
-- "udp" (the live DCA1000): see `mmhri.radar.live`.
+- "udp" (the live DCA1000): `mmhri.live.sources.UdpSource` through `mmhri.live.feed.LiveFeed`.
 
 An attached source is a clock-driven stream: each request takes the frames due since the
 session began (none due: the tracker notices the stall after 3 frame periods and pauses).
