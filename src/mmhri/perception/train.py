@@ -159,7 +159,7 @@ def train(data_dir: str | Path, split: str, out_dir: str | Path, method: str = "
             if tc.cosine:
                 done = (epoch + step / max(n_steps, 1)) / tc.epochs
                 for g in opt.param_groups:
-                    g["lr"] = tc.lr * (0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * done)))
+                    g["lr"] = float(tc.lr * (0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * done))))  # a Python float: the train state loads weights-only
             out = model(inputs, head_frames=scored)
             parts = losses(out, targets, cfg, tc.position_weight)
             loss = sum(parts.values())
