@@ -126,14 +126,19 @@ def main() -> None:
     print(f"profile: {cfg.n_loops} loops x {cfg.n_tx} TX x {cfg.n_rx} RX x {cfg.n_samples} samples, single thread")
     spec = EpisodeSpec("bench", "bench", "office-curtain", "S01", 1, seed=0, duration_s=args.frames / 10)
     episode, surface = build_episode(spec)
-    frames = [f for f, _ in SceneSimulator(cfg, load_scene("office-curtain"), seed=0).run(episode, surface, args.frames)]
+    frames = [
+        f for f, _ in SceneSimulator(cfg, load_scene("office-curtain"), seed=0).run(episode, surface, args.frames)
+    ]
     proc = FrameProcessor(cfg)
     naive_n = max(4, args.frames // 4)
     fast = frames_per_second(proc, frames, repeat=3)
     naive = frames_per_second(lambda f: naive_frame(f, cfg), frames[:naive_n], repeat=3)
     n_pts = [int(proc(f).cloud.valid.sum()) for f in frames[:naive_n]]
     n_naive = [len(naive_frame(f, cfg)[1]) for f in frames[:naive_n]]
-    print(f"mmhri FrameProcessor : {fast:8.1f} frames/s  ({fast * cfg.frame_period_s:.1f}x real time at {1 / cfg.frame_period_s:g} Hz)")
+    print(
+        f"mmhri FrameProcessor : {fast:8.1f} frames/s  ({fast * cfg.frame_period_s:.1f}x real time at "
+        f"{1 / cfg.frame_period_s:g} Hz)"
+    )
     print(f"straightforward numpy: {naive:8.1f} frames/s")
     print(f"ratio                : {fast / naive:8.1f}x")
     print(f"valid points per frame (first {naive_n} frames): mmhri {n_pts}, straightforward {n_naive}")
@@ -147,9 +152,17 @@ def main() -> None:
                 for _ in range(n_big):
                     words.tofile(f)
             size_gb = path.stat().st_size / 2**30
-            res = subprocess.run([sys.executable, __file__, "--stream-child", str(path), str(size_gb)], capture_output=True, text=True, check=True)
+            res = subprocess.run(
+                [sys.executable, __file__, "--stream-child", str(path), str(size_gb)],
+                capture_output=True,
+                text=True,
+                check=True,
+            )
             n, dt, rss = res.stdout.split()
-            print(f"streamed {size_gb:.2f} GiB capture ({n} frames) through reader + DSP: {int(n) / float(dt):.1f} frames/s, peak RSS {float(rss):.0f} MB")
+            print(
+                f"streamed {size_gb:.2f} GiB capture ({n} frames) through reader + DSP: {int(n) / float(dt):.1f} "
+                f"frames/s, peak RSS {float(rss):.0f} MB"
+            )
 
 
 if __name__ == "__main__":

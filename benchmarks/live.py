@@ -23,7 +23,6 @@ import time
 
 import torch
 
-from mmhri.runtime.live_loop import LivePipeline
 from mmhri.live.sources import UdpSource
 from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
 from mmhri.perception.streaming import Perceiver
@@ -31,6 +30,7 @@ from mmhri.radar.dca1000 import frame_to_words
 from mmhri.radar.emulator import Dca1000Emulator
 from mmhri.radar.profiles import load_profile
 from mmhri.radar.udp_capture import Dca1000Client, UdpFrameReceiver
+from mmhri.runtime.live_loop import LivePipeline
 from mmhri.runtime.session import RobotSession
 from mmhri.sim.capture import parse_script, scripted_episode
 from mmhri.sim.scene import load_scene
@@ -64,9 +64,16 @@ def pipeline_run(cfg, frames: list[bytes], seconds: float) -> dict:
     pipe.on_stall = lambda s: pipe.stop() if emu.finished.is_set() else None
     summary = pipe.run(max_seconds=seconds + 5)
     emu.close()
-    return {"frames_sent": emu.sent_frames, "frames_received": summary.frames, "frames_complete": summary.frames - summary.incomplete,
-            "lost_packets": src.stats["lost_packets"], "kernel_dropped": src.stats["kernel_dropped"], "latency_ms": summary.percentiles(),
-            "stall_report_ms_after_due": summary.stall_report_ms[:1], "instruction_after_stall": session.instruction.stage}
+    return {
+        "frames_sent": emu.sent_frames,
+        "frames_received": summary.frames,
+        "frames_complete": summary.frames - summary.incomplete,
+        "lost_packets": src.stats["lost_packets"],
+        "kernel_dropped": src.stats["kernel_dropped"],
+        "latency_ms": summary.percentiles(),
+        "stall_report_ms_after_due": summary.stall_report_ms[:1],
+        "instruction_after_stall": session.instruction.stage,
+    }
 
 
 def capture_only(cfg, frames: list[bytes], fps: float, seconds: float, rcvbuf: int | None) -> dict:
@@ -74,19 +81,35 @@ def capture_only(cfg, frames: list[bytes], fps: float, seconds: float, rcvbuf: i
     n = max(10, int(seconds * fps))
     kw = {} if rcvbuf is None else {"rcvbuf_bytes": rcvbuf}
     if rcvbuf is None:  # the kernel default: do not ask for more
-        kw["rcvbuf_bytes"] = socket.socket(socket.AF_INET, socket.SOCK_DGRAM).getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) // 2
+        kw["rcvbuf_bytes"] = (
+            socket.socket(socket.AF_INET, socket.SOCK_DGRAM).getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) // 2
+        )
     rx = UdpFrameReceiver(cfg.bytes_per_frame, "127.0.0.1", port, queue_frames=100_000, **kw).start()
     emu = Dca1000Emulator(itertools.islice(itertools.cycle(frames), n), 1.0 / fps, host_data_port=port).start()
     client = Dca1000Client("127.0.0.1", "127.0.0.1", 0, emu.config_address[1])
     client.start_record()
     emu.finished.wait(seconds * 4 + 10)
     time.sleep(0.3)
-    achieved = emu.sent_frames / max(emu.send_times_s[-1] - emu.send_times_s[0], 1e-9) * (emu.sent_frames - 1) / emu.sent_frames if emu.sent_frames > 1 else 0
+    achieved = (
+        emu.sent_frames
+        / max(emu.send_times_s[-1] - emu.send_times_s[0], 1e-9)
+        * (emu.sent_frames - 1)
+        / emu.sent_frames
+        if emu.sent_frames > 1
+        else 0
+    )
     rx.stop(flush=True)
     client.close(), emu.close()
     s = rx.stats
-    return {"fps_asked": fps, "fps_sent": round(achieved, 1), "frames": emu.sent_frames, "complete": s.frames_complete, "lost_packets": s.lost_packets,
-            "kernel_dropped": s.kernel_dropped, "rcvbuf_bytes": rx.rcvbuf_bytes}
+    return {
+        "fps_asked": fps,
+        "fps_sent": round(achieved, 1),
+        "frames": emu.sent_frames,
+        "complete": s.frames_complete,
+        "lost_packets": s.lost_packets,
+        "kernel_dropped": s.kernel_dropped,
+        "rcvbuf_bytes": rx.rcvbuf_bytes,
+    }
 
 
 def main() -> None:
@@ -102,14 +125,25 @@ def main() -> None:
     res = {"pipeline_10hz": pipeline_run(cfg, frames, args.seconds)}
     p = res["pipeline_10hz"]
     lat = p["latency_ms"]
-    print(f"live pipeline, 10 frames/s for {args.seconds:g} s: sent {p['frames_sent']}, received {p['frames_received']}, complete {p['frames_complete']}, "
-          f"lost packets {p['lost_packets']}")
-    print("latency last packet -> HumanState (ms): " + "; ".join(f"{k} p50 {v['p50']:.1f} p99 {v['p99']:.1f}" for k, v in lat.items()))
+    print(
+        f"live pipeline, 10 frames/s for {args.seconds:g} s: sent {p['frames_sent']}, received {p['frames_received']}, "
+        f"complete {p['frames_complete']}, "
+        f"lost packets {p['lost_packets']}"
+    )
+    print(
+        "latency last packet -> HumanState (ms): "
+        + "; ".join(f"{k} p50 {v['p50']:.1f} p99 {v['p99']:.1f}" for k, v in lat.items())
+    )
     if p["stall_report_ms_after_due"]:
-        print(f"sender stopped: stall reported {p['stall_report_ms_after_due'][0]:.0f} ms after the missed frame was due (goal: within a frame period, "
-              f"{1e3 * cfg.frame_period_s:.0f} ms); instruction then: {p['instruction_after_stall']}")
-    print(f"goal p99 < 50 ms: {'met' if lat['total']['p99'] < 50 else 'NOT met'}; goal 0 loss, all complete: "
-          f"{'met' if p['lost_packets'] == 0 and p['frames_complete'] == p['frames_sent'] else 'NOT met'}")
+        print(
+            f"sender stopped: stall reported {p['stall_report_ms_after_due'][0]:.0f} ms after the missed frame was due "
+            "(goal: within a frame period, "
+            f"{1e3 * cfg.frame_period_s:.0f} ms); instruction then: {p['instruction_after_stall']}"
+        )
+    print(
+        f"goal p99 < 50 ms: {'met' if lat['total']['p99'] < 50 else 'NOT met'}; goal 0 loss, all complete: "
+        f"{'met' if p['lost_packets'] == 0 and p['frames_complete'] == p['frames_sent'] else 'NOT met'}"
+    )
     res["sweep"] = {}
     for label, buf in (("mmhri 16 MiB buffer", 16 << 20), ("kernel default buffer (baseline)", None)):
         best = 0.0
@@ -118,8 +152,11 @@ def main() -> None:
             r = capture_only(cfg, frames, fps, 3.0, buf)
             rows.append(r)
             ok = r["lost_packets"] == 0 and r["complete"] == r["frames"]
-            print(f"  {label}: asked {fps:g} frames/s, sent {r['fps_sent']:g}: {r['complete']}/{r['frames']} complete, {r['lost_packets']} packets lost "
-                  f"({r['kernel_dropped']} by the kernel buffer, {r['rcvbuf_bytes']} bytes)")
+            print(
+                f"  {label}: asked {fps:g} frames/s, sent {r['fps_sent']:g}: {r['complete']}/{r['frames']} complete, "
+                f"{r['lost_packets']} packets lost "
+                f"({r['kernel_dropped']} by the kernel buffer, {r['rcvbuf_bytes']} bytes)"
+            )
             if ok:
                 best = max(best, r["fps_sent"])
             else:
@@ -127,9 +164,15 @@ def main() -> None:
         res["sweep"][label] = {"rows": rows, "max_lossless_fps": best}
     a, b = (res["sweep"][k]["max_lossless_fps"] for k in res["sweep"])
     if b > 0:
-        print(f"highest lossless frame rate: {a:g} frames/s with mmHRI's buffer vs {b:g} with the default buffer (ratio {a / b:.1f}x)")
+        print(
+            f"highest lossless frame rate: {a:g} frames/s with mmHRI's buffer vs {b:g} with the default buffer (ratio "
+            f"{a / b:.1f}x)"
+        )
     else:
-        print(f"highest lossless frame rate: {a:g} frames/s with mmHRI's buffer; the default buffer loses packets already at the lowest rate of the sweep")
+        print(
+            f"highest lossless frame rate: {a:g} frames/s with mmHRI's buffer; the default buffer loses packets "
+            "already at the lowest rate of the sweep"
+        )
     if args.json:
         with open(args.json, "w") as f:
             json.dump(res, f, indent=1)

@@ -18,7 +18,9 @@ port, n, rate, radar_kind = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3
 key = sys.argv[5] if len(sys.argv) > 5 else None
 policy = websocket_client_policy.WebsocketClientPolicy(host="127.0.0.1", port=port, api_key=key)
 rng = np.random.default_rng(0)
-images = {k: rng.integers(0, 255, (3, 224, 224), dtype=np.uint8) for k in ("cam_high", "cam_left_wrist", "cam_right_wrist")}
+images = {
+    k: rng.integers(0, 255, (3, 224, 224), dtype=np.uint8) for k in ("cam_high", "cam_left_wrist", "cam_right_wrist")
+}
 points = np.zeros((128, 5), np.float32)
 valid = np.zeros(128, bool)
 points[:30, :3] = rng.normal([0.5, 2.4, 0.0], 0.15, (30, 3))

@@ -15,12 +15,12 @@ import time
 import numpy as np
 import torch
 
-from mmhri.sim.episodes import EpisodeSpec, build_episode
 from mmhri.dsp.pipeline import FrameProcessor
 from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
 from mmhri.perception.drp import DRPConfig, DRPModel
 from mmhri.perception.streaming import Perceiver
 from mmhri.radar.profiles import load_profile
+from mmhri.sim.episodes import EpisodeSpec, build_episode
 from mmhri.sim.scene import load_scene
 from mmhri.sim.simulator import SceneSimulator
 
@@ -34,7 +34,9 @@ def main() -> None:
     cfg = load_profile()
     spec = EpisodeSpec("bench", "bench", "office-curtain", "S01", 1, seed=0, duration_s=args.frames / 10)
     episode, surface = build_episode(spec)
-    frames = [f for f, _ in SceneSimulator(cfg, load_scene("office-curtain"), seed=0).run(episode, surface, args.frames)]
+    frames = [
+        f for f, _ in SceneSimulator(cfg, load_scene("office-curtain"), seed=0).run(episode, surface, args.frames)
+    ]
     proc = FrameProcessor(cfg)
     path = args.checkpoint or shipped_checkpoint()
     try:
@@ -57,7 +59,10 @@ def main() -> None:
     print(f"model: {path}")
     print(f"DSP per frame            : median {np.median(dsp_ms):6.1f} ms, p99 {np.percentile(dsp_ms, 99):6.1f} ms")
     print(f"perceiver step per frame : median {np.median(model_ms):6.1f} ms, p99 {np.percentile(model_ms, 99):6.1f} ms")
-    print(f"streaming step (both)    : median {np.median(total):6.1f} ms, p99 {np.percentile(total, 99):6.1f} ms  = {np.median(total) / 100:.1%} of the 100 ms frame budget")
+    print(
+        f"streaming step (both)    : median {np.median(total):6.1f} ms, p99 {np.percentile(total, 99):6.1f} ms  = "
+        f"{np.median(total) / 100:.1%} of the 100 ms frame budget"
+    )
 
 
 if __name__ == "__main__":

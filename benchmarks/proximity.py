@@ -22,14 +22,20 @@ from mmhri.reasoning.proximity import ProximityCheck, ProximityConfig
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", required=True)
-    ap.add_argument("--splits", default="clear_test,occlusion_test,cross_env_test,unseen_subject_test,unseen_clutter_test,random_val")
+    ap.add_argument(
+        "--splits",
+        default="clear_test,occlusion_test,cross_env_test,unseen_subject_test,unseen_clutter_test,random_val",
+    )
     ap.add_argument("--safety-m", type=float, default=1.2)
     ap.add_argument("--min-points", type=int, default=ProximityConfig().min_points)
     ap.add_argument("--min-speed", type=float, default=ProximityConfig().min_speed_mps)
     args = ap.parse_args()
     ds = Dataset(args.data)
     cfg = ProximityConfig(min_points=args.min_points, min_speed_mps=args.min_speed)
-    print(f"proximity check: >= {cfg.min_points} moving returns (>= {cfg.min_speed_mps} m/s) in {cfg.window_frames} frames inside {args.safety_m} m")
+    print(
+        f"proximity check: >= {cfg.min_points} moving returns (>= {cfg.min_speed_mps} m/s) in {cfg.window_frames} "
+        f"frames inside {args.safety_m} m"
+    )
     print("| split | frames | false pauses (person > safety + 0.3 m) | frames with the person inside | hits |")
     print("|---|---|---|---|---|")
     for split in [s for s in args.splits.split(",") if s in ds.splits]:

@@ -40,7 +40,10 @@ CLIENT = Path(__file__).with_name("openpi_client_load.py")
 def openpi_python() -> str:
     py = os.environ.get("MMHRI_OPENPI_PYTHON") or str(ROOT / "build" / "openpi-client-env" / "bin" / "python")
     if not Path(py).exists():
-        sys.exit("no openpi-client environment: run `pytest tests/server/test_openpi_client.py` once (it builds one), or set MMHRI_OPENPI_PYTHON")
+        sys.exit(
+            "no openpi-client environment: run `pytest tests/server/test_openpi_client.py` once (it builds one), or "
+            "set MMHRI_OPENPI_PYTHON"
+        )
     return py
 
 
@@ -49,7 +52,9 @@ def in_thread(coro_fn) -> None:
 
 
 def start_mmhri() -> PolicyServer:
-    srv = PolicyServer(ServeConfig(host="127.0.0.1", port=0, workers=2), session_factory(policy_factory("scripted"), load_profile()))
+    srv = PolicyServer(
+        ServeConfig(host="127.0.0.1", port=0, workers=2), session_factory(policy_factory("scripted"), load_profile())
+    )
     in_thread(srv.serve)
     srv.ready.wait(60)
     return srv
@@ -82,7 +87,10 @@ def start_bare() -> int:
 
 
 def clients(py: str, port: int, n: int, rate: float, radar: str, count: int = 1) -> list[list[dict]]:
-    procs = [subprocess.Popen([py, str(CLIENT), str(port), str(n), str(rate), radar], stdout=subprocess.PIPE, text=True) for _ in range(count)]
+    procs = [
+        subprocess.Popen([py, str(CLIENT), str(port), str(n), str(rate), radar], stdout=subprocess.PIPE, text=True)
+        for _ in range(count)
+    ]
     return [json.loads(p.communicate(timeout=600)[0].strip().splitlines()[-1]) for p in procs]
 
 
@@ -104,18 +112,37 @@ def main() -> None:
         compute = np.array([r.get("dsp_ms", 0.0) + r.get("perception_ms", 0.0) + r.get("policy_ms", 0.0) for r in rows])
         over = rt - compute
         base_rt = np.array([r["rt_ms"] for r in base])
-        res[radar] = {"round_trip_ms_p50": float(np.median(rt)), "compute_ms_p50": float(np.median(compute)), "overhead_ms_p50": float(np.median(over)),
-                      "overhead_ms_p99": float(np.percentile(over, 99)), "bare_protocol_ms_p50": float(np.median(base_rt))}
+        res[radar] = {
+            "round_trip_ms_p50": float(np.median(rt)),
+            "compute_ms_p50": float(np.median(compute)),
+            "overhead_ms_p50": float(np.median(over)),
+            "overhead_ms_p99": float(np.percentile(over, 99)),
+            "bare_protocol_ms_p50": float(np.median(base_rt)),
+        }
         r = res[radar]
-        print(f"radar {radar:>9}: round trip p50 {r['round_trip_ms_p50']:.1f} ms = compute {r['compute_ms_p50']:.1f} + overhead {r['overhead_ms_p50']:.2f} ms "
-              f"(p99 {r['overhead_ms_p99']:.2f}); bare openpi-style server on the same observation {r['bare_protocol_ms_p50']:.2f} ms "
-              f"(overhead / bare = {r['overhead_ms_p50'] / r['bare_protocol_ms_p50']:.2f}x); goal < 5 ms: {'met' if r['overhead_ms_p50'] < 5 else 'NOT met'}")
+        print(
+            f"radar {radar:>9}: round trip p50 {r['round_trip_ms_p50']:.1f} ms = compute {r['compute_ms_p50']:.1f} + "
+            f"overhead {r['overhead_ms_p50']:.2f} ms "
+            f"(p99 {r['overhead_ms_p99']:.2f}); bare openpi-style server on the same observation "
+            f"{r['bare_protocol_ms_p50']:.2f} ms "
+            f"(overhead / bare = {r['overhead_ms_p50'] / r['bare_protocol_ms_p50']:.2f}x); goal < 5 ms: "
+            f"{'met' if r['overhead_ms_p50'] < 5 else 'NOT met'}"
+        )
     n = int(args.seconds * 10)
     runs = clients(py, srv.bound_port, n, 10.0, "processed", args.robots)
     late = [sum(r["late"] for r in rows[5:]) for rows in runs]
     rts = np.concatenate([[r["rt_ms"] for r in rows[5:]] for rows in runs])
-    res["robots"] = {"robots": args.robots, "requests_each": n, "missed_deadlines": late, "round_trip_ms_p50": float(np.median(rts)), "round_trip_ms_p99": float(np.percentile(rts, 99))}
-    print(f"{args.robots} robots at 10 Hz for {args.seconds:g} s: missed deadlines {late} of {n - 5} each; round trip p50 {np.median(rts):.1f} ms, p99 {np.percentile(rts, 99):.1f} ms")
+    res["robots"] = {
+        "robots": args.robots,
+        "requests_each": n,
+        "missed_deadlines": late,
+        "round_trip_ms_p50": float(np.median(rts)),
+        "round_trip_ms_p99": float(np.percentile(rts, 99)),
+    }
+    print(
+        f"{args.robots} robots at 10 Hz for {args.seconds:g} s: missed deadlines {late} of {n - 5} each; round trip "
+        f"p50 {np.median(rts):.1f} ms, p99 {np.percentile(rts, 99):.1f} ms"
+    )
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=1))
     srv.stop()

@@ -23,8 +23,8 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 from mmhri.constants import SPEED_OF_LIGHT_MPS  # noqa: E402
-from mmhri.sim.episodes import EpisodeSpec, build_episode  # noqa: E402
 from mmhri.radar.profiles import load_profile  # noqa: E402
+from mmhri.sim.episodes import EpisodeSpec, build_episode  # noqa: E402
 from mmhri.sim.scene import load_scene  # noqa: E402
 from mmhri.sim.simulator import SceneSimulator  # noqa: E402
 
@@ -44,7 +44,11 @@ def naive_synthesis(cfg, q: np.ndarray, amp: np.ndarray) -> np.ndarray:
         for tx in range(n_tx):
             for rx in range(n_rx):
                 v = tx * n_rx + rx
-                phase = 2 * np.pi * beta * r[:, tx, None] * samples + 4 * np.pi / cfg.wavelength_m * r[:, tx, None] + np.pi * (va.a_x[v] * u[:, tx, None] - va.a_z[v] * w[:, tx, None])
+                phase = (
+                    2 * np.pi * beta * r[:, tx, None] * samples
+                    + 4 * np.pi / cfg.wavelength_m * r[:, tx, None]
+                    + np.pi * (va.a_x[v] * u[:, tx, None] - va.a_z[v] * w[:, tx, None])
+                )
                 out[:, tx, rx, :] += amp[p] * np.exp(1j * phase)
     return out.astype(np.complex64)
 
@@ -88,11 +92,17 @@ def main() -> None:
     naive = naive_synthesis(cfg, q[:n_naive], a[:n_naive])
     naive_s = (time.perf_counter() - t0) / n_naive * len(q)
     err = np.linalg.norm(engine_synth(q[:n_naive], a[:n_naive]) - naive) / np.linalg.norm(naive)
-    print(f"profile {cfg.n_loops} loops x {cfg.n_tx} TX x {cfg.n_rx} RX x {cfg.n_samples} samples; scene {args.scene}; {len(q)} scatterers/paths in frame 5")
+    print(
+        f"profile {cfg.n_loops} loops x {cfg.n_tx} TX x {cfg.n_rx} RX x {cfg.n_samples} samples; scene {args.scene}; "
+        f"{len(q)} scatterers/paths in frame 5"
+    )
     print(f"whole simulated frame (person, curtain, arms, ghosts, noise, ADC): {full_fps:7.1f} frames/s")
     print(f"synthesis engine                                               : {1 / fast_s:7.1f} frames/s")
     print(f"naive per-scatterer loop (timed on {n_naive}, scaled to {len(q)})          : {1 / naive_s:7.2f} frames/s")
-    print(f"ratio engine / naive                                           : {naive_s / fast_s:7.1f}x   (relative difference of the two signals: {err:.3%})")
+    print(
+        f"ratio engine / naive                                           : {naive_s / fast_s:7.1f}x   (relative "
+        f"difference of the two signals: {err:.3%})"
+    )
 
 
 if __name__ == "__main__":

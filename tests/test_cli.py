@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from mmhri.radar.profiles import profile_text
+from mmhri.sim.body import SurfaceModel
 from mmhri.sim.capture import parse_script, simulate_capture
 from mmhri.sim.motion import Episode, Subject
-from mmhri.sim.body import SurfaceModel
 from mmhri.sim.scene import load_scene
 from mmhri.sim.simulator import SceneSimulator
 
@@ -27,13 +27,15 @@ def capture(tmp_path_factory, reference_cfg):
     subject = Subject("T01")
     episode = Episode(subject, parse_script("azimuth_wave:0.6"), (0.0, 2.0), 0.0, seed=1)
     surface = SurfaceModel.build(subject.shape, np.random.default_rng(1))
-    cfg_path, bin_path, labels = simulate_capture(SceneSimulator(cfg, load_scene("office"), seed=1), episode, surface, 6, d)
+    cfg_path, bin_path, labels = simulate_capture(
+        SceneSimulator(cfg, load_scene("office"), seed=1), episode, surface, 6, d
+    )
     return cfg_path, bin_path
 
 
 def _assert_one_line_error(res, pattern):
     assert res.returncode == 2, res.stderr
-    lines = [l for l in res.stderr.strip().splitlines() if l.strip()]
+    lines = [line for line in res.stderr.strip().splitlines() if line.strip()]
     assert len(lines) == 1, res.stderr
     assert "Traceback" not in res.stderr
     assert pattern in lines[0], lines[0]
@@ -88,7 +90,9 @@ def test_process_writes_the_documented_arrays(tmp_path, capture):
 def test_missing_files(tmp_path, capture):
     cfg_path, bin_path = capture
     _assert_one_line_error(mmhri("radar", "info", tmp_path / "nope.cfg"), "no such file")
-    _assert_one_line_error(mmhri("radar", "process", cfg_path, tmp_path / "nope.bin", "-o", tmp_path / "o.npz"), "no such file")
+    _assert_one_line_error(
+        mmhri("radar", "process", cfg_path, tmp_path / "nope.bin", "-o", tmp_path / "o.npz"), "no such file"
+    )
     _assert_one_line_error(mmhri("radar", "plot", tmp_path / "nope.npz"), "no such file")
 
 
@@ -116,7 +120,9 @@ def test_bin_too_short_for_one_frame(tmp_path, capture):
     cfg_path, _ = capture
     short = tmp_path / "short.bin"
     short.write_bytes(b"\0" * 1000)
-    _assert_one_line_error(mmhri("radar", "process", cfg_path, short, "-o", tmp_path / "o.npz"), "shorter than one frame")
+    _assert_one_line_error(
+        mmhri("radar", "process", cfg_path, short, "-o", tmp_path / "o.npz"), "shorter than one frame"
+    )
     assert not (tmp_path / "o.npz").exists()
 
 
@@ -136,7 +142,9 @@ def test_partial_last_frame_warns_and_is_processed_flagged(tmp_path, capture):
 
 def test_unwritable_output_fails_before_processing_and_keeps_old_file(tmp_path, capture):
     cfg_path, bin_path = capture
-    _assert_one_line_error(mmhri("radar", "process", cfg_path, bin_path, "-o", tmp_path / "no" / "dir" / "o.npz"), "does not exist")
+    _assert_one_line_error(
+        mmhri("radar", "process", cfg_path, bin_path, "-o", tmp_path / "no" / "dir" / "o.npz"), "does not exist"
+    )
     _assert_one_line_error(mmhri("radar", "process", cfg_path, bin_path, "-o", tmp_path), "is a directory")
     # a failing run (bad frame count) leaves an existing output untouched
     out = tmp_path / "keep.npz"
@@ -150,16 +158,32 @@ def test_unwritable_output_fails_before_processing_and_keeps_old_file(tmp_path, 
 
 def test_bad_options(tmp_path, capture):
     cfg_path, bin_path = capture
-    _assert_one_line_error(mmhri("radar", "process", cfg_path, bin_path, "-o", tmp_path / "o.npz", "--range-window", "5"), "--range-window")
-    _assert_one_line_error(mmhri("radar", "process", cfg_path, bin_path, "-o", tmp_path / "o.npz", "--range-window", "20:30"), "holds no range bin")
-    _assert_one_line_error(mmhri("radar", "process", cfg_path, bin_path, "-o", tmp_path / "o.npz", "--lanes", "3"), "lanes must be 2 or 4")
-    _assert_one_line_error(mmhri("radar", "process", cfg_path, bin_path, "-o", tmp_path / "o.npz", "--topk", "0"), "top_k")
+    _assert_one_line_error(
+        mmhri("radar", "process", cfg_path, bin_path, "-o", tmp_path / "o.npz", "--range-window", "5"), "--range-window"
+    )
+    _assert_one_line_error(
+        mmhri("radar", "process", cfg_path, bin_path, "-o", tmp_path / "o.npz", "--range-window", "20:30"),
+        "holds no range bin",
+    )
+    _assert_one_line_error(
+        mmhri("radar", "process", cfg_path, bin_path, "-o", tmp_path / "o.npz", "--lanes", "3"), "lanes must be 2 or 4"
+    )
+    _assert_one_line_error(
+        mmhri("radar", "process", cfg_path, bin_path, "-o", tmp_path / "o.npz", "--topk", "0"), "top_k"
+    )
 
 
 def test_sim_perceive_runs_end_to_end(tmp_path):
     res = mmhri("sim", "perceive", "-o", tmp_path / "demo", "--script", "static:0.5,azimuth_wave:0.5")
     assert res.returncode == 0, res.stderr
-    for name in ("adc_data.cfg", "adc_data.bin", "labels.npz", "processed.npz", "rd_frame00004.png", "points_frame00009.png"):
+    for name in (
+        "adc_data.cfg",
+        "adc_data.bin",
+        "labels.npz",
+        "processed.npz",
+        "rd_frame00004.png",
+        "points_frame00009.png",
+    ):
         assert (tmp_path / "demo" / name).exists(), name
     with np.load(tmp_path / "demo" / "processed.npz") as z, np.load(tmp_path / "demo" / "labels.npz") as lab:
         assert z["rd"].shape[0] == 10 and lab["action"].tolist() == [0] * 5 + [1] * 5
@@ -185,7 +209,10 @@ def _bad_checkpoint(tmp_path, what):
     return ck
 
 
-@pytest.mark.parametrize("what,pattern", [("truncated", "corrupt or truncated"), ("empty", "corrupt or truncated"), ("wrong-type", "does not match")])
+@pytest.mark.parametrize(
+    "what,pattern",
+    [("truncated", "corrupt or truncated"), ("empty", "corrupt or truncated"), ("wrong-type", "does not match")],
+)
 def test_broken_checkpoints_are_one_line(tmp_path, what, pattern):
     _assert_one_line_error(mmhri("trials", "--episodes", "1", "--checkpoint", _bad_checkpoint(tmp_path, what)), pattern)
 
@@ -195,13 +222,30 @@ def test_bad_scene_files_are_one_line(tmp_path):
     latin.write_bytes(b'description = "caf\xe9"\n')
     empty = tmp_path / "empty.toml"
     empty.write_text("")
-    _assert_one_line_error(mmhri("sim", "capture", "--scene", latin, "--seconds", "1", "-o", tmp_path / "c1"), "not a UTF-8 text file")
-    _assert_one_line_error(mmhri("sim", "capture", "--scene", empty, "--seconds", "1", "-o", tmp_path / "c2"), "empty scene file")
+    _assert_one_line_error(
+        mmhri("sim", "capture", "--scene", latin, "--seconds", "1", "-o", tmp_path / "c1"), "not a UTF-8 text file"
+    )
+    _assert_one_line_error(
+        mmhri("sim", "capture", "--scene", empty, "--seconds", "1", "-o", tmp_path / "c2"), "empty scene file"
+    )
 
 
 def test_broken_datasets_are_one_line(tmp_path):
     out = tmp_path / "ds"
-    res = mmhri("data", "generate", "--preset", "randomised", "--frames", "20", "--episode-seconds", "2", "-o", out, "--workers", "1")
+    res = mmhri(
+        "data",
+        "generate",
+        "--preset",
+        "randomised",
+        "--frames",
+        "20",
+        "--episode-seconds",
+        "2",
+        "-o",
+        out,
+        "--workers",
+        "1",
+    )
     assert res.returncode == 0, res.stderr
     m = json.loads((out / "manifest.json").read_text())
     first = out / m["episodes"][0]["file"]
@@ -209,8 +253,14 @@ def test_broken_datasets_are_one_line(tmp_path):
     from mmhri.perception.checkpoint import shipped_checkpoint
 
     ck = shipped_checkpoint()
-    _assert_one_line_error(mmhri("evaluate", "--checkpoint", ck, "--data", out, "--split", "random_train"), "truncated or corrupt episode")
+    _assert_one_line_error(
+        mmhri("evaluate", "--checkpoint", ck, "--data", out, "--split", "random_train"), "truncated or corrupt episode"
+    )
     first.unlink()
-    _assert_one_line_error(mmhri("evaluate", "--checkpoint", ck, "--data", out, "--split", "random_train"), "is missing")
+    _assert_one_line_error(
+        mmhri("evaluate", "--checkpoint", ck, "--data", out, "--split", "random_train"), "is missing"
+    )
     (tmp_path / "file").write_text("x")
-    _assert_one_line_error(mmhri("train", "--data", out, "--split", "random_train", "-o", tmp_path / "file"), "not a directory")
+    _assert_one_line_error(
+        mmhri("train", "--data", out, "--split", "random_train", "-o", tmp_path / "file"), "not a directory"
+    )

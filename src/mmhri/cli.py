@@ -10,7 +10,12 @@ import typer
 from mmhri.commands import bench, data, demo, live, perception, radar, serve, sim, trials
 from mmhri.errors import MmhriError
 
-app = typer.Typer(help="mmHRI: radar-based human-robot interaction.", no_args_is_help=True, pretty_exceptions_enable=False, rich_markup_mode=None)
+app = typer.Typer(
+    help="mmHRI: radar-based human-robot interaction.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+)
 app.add_typer(radar.app, name="radar")
 app.add_typer(sim.app, name="sim")
 app.add_typer(data.app, name="data")

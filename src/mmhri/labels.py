@@ -7,7 +7,14 @@ STATIC, AZIMUTH_WAVE, RADIAL_WAVE, BODY_MOVE = range(4)
 
 # The 8 upper-body joints, the person's own left and right. Root (pelvis centre) is separate.
 JOINTS: tuple[str, ...] = (
-    "head", "neck", "left_shoulder", "left_elbow", "left_wrist", "right_shoulder", "right_elbow", "right_wrist",
+    "head",
+    "neck",
+    "left_shoulder",
+    "left_elbow",
+    "left_wrist",
+    "right_shoulder",
+    "right_elbow",
+    "right_wrist",
 )
 N_JOINTS = len(JOINTS)
 # Bones between those joints, for drawing: head-neck, then neck-shoulder-elbow-wrist each side.

@@ -7,10 +7,10 @@ import pytest
 
 from mmhri.data.format import Dataset, DatasetWriter
 from mmhri.data.generate import GenerationOptions, generate, paper_preset
-from mmhri.sim.episodes import EpisodeSpec
 from mmhri.data.loader import WindowDataset, cut_window
 from mmhri.errors import MmhriError
 from mmhri.radar.profiles import profile_text
+from mmhri.sim.episodes import EpisodeSpec
 
 
 def _episode(rng, n=30, k=8, r=6, d=4, with_rd=True, with_pose=True):
@@ -28,7 +28,13 @@ def _episode(rng, n=30, k=8, r=6, d=4, with_rd=True, with_pose=True):
 
 
 def test_writer_reader_round_trip_with_any_class_list(tmp_path, rng):
-    w = DatasetWriter(tmp_path / "ds", classes=["sit", "stand", "wave"], joints=[f"j{i}" for i in range(8)], range_m=np.arange(6) * 0.1, velocity_mps=np.arange(4) - 2.0)
+    w = DatasetWriter(
+        tmp_path / "ds",
+        classes=["sit", "stand", "wave"],
+        joints=[f"j{i}" for i in range(8)],
+        range_m=np.arange(6) * 0.1,
+        velocity_mps=np.arange(4) - 2.0,
+    )
     a = _episode(rng)
     b = _episode(rng, with_rd=False, with_pose=False)  # point-cloud-only, no pose labels
     w.add_episode("rec01", a, split="train", subject="P1", scene="lab", seed=5)
@@ -87,7 +93,10 @@ def test_paper_preset_shape():
 
 
 def test_generation_is_deterministic_and_independent_of_workers(tmp_path):
-    specs = [EpisodeSpec(f"e{i}", "train", "office-curtain", f"S0{i + 1}", 11 + i, seed=100 + i, duration_s=0.8) for i in range(2)]
+    specs = [
+        EpisodeSpec(f"e{i}", "train", "office-curtain", f"S0{i + 1}", 11 + i, seed=100 + i, duration_s=0.8)
+        for i in range(2)
+    ]
     opts = GenerationOptions(cfg_text=profile_text())
     generate(specs, tmp_path / "one", opts, workers=1)
     generate(specs, tmp_path / "two", opts, workers=2)
@@ -104,9 +113,30 @@ def test_generation_is_deterministic_and_independent_of_workers(tmp_path):
 
 def test_cli_generate_from_a_scene_file_and_refuse_to_overwrite(tmp_path):
     scene = tmp_path / "lab.toml"
-    scene.write_text('description = "my lab"\n[room]\nx_m = [-2.0, 2.0]\ny_m = [-0.5, 4.0]\n[person]\nx_m = [-0.5, 0.5]\ny_m = [1.5, 2.5]\n')
+    scene.write_text(
+        'description = "my lab"\n[room]\nx_m = [-2.0, 2.0]\ny_m = [-0.5, 4.0]\n[person]\nx_m = [-0.5, 0.5]\ny_m = '
+        "[1.5, 2.5]\n"
+    )
     out = tmp_path / "ds"
-    cmd = [sys.executable, "-m", "mmhri.cli", "data", "generate", "--scene", str(scene), "--frames", "30", "--subjects", "1", "--episode-seconds", "3", "-o", str(out), "--workers", "1"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "mmhri.cli",
+        "data",
+        "generate",
+        "--scene",
+        str(scene),
+        "--frames",
+        "30",
+        "--subjects",
+        "1",
+        "--episode-seconds",
+        "3",
+        "-o",
+        str(out),
+        "--workers",
+        "1",
+    ]
     res = subprocess.run(cmd, capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     ds = Dataset(out)
@@ -118,7 +148,9 @@ def test_cli_generate_from_a_scene_file_and_refuse_to_overwrite(tmp_path):
 def test_report_measures_realism(tmp_path):
     from mmhri.data.report import write_report
 
-    specs = [EpisodeSpec("e0", "clear_test", "office", "S01", 11, seed=3, duration_s=2.5, action_mix=(0.0, 1.0, 0.0, 0.0))]
+    specs = [
+        EpisodeSpec("e0", "clear_test", "office", "S01", 11, seed=3, duration_s=2.5, action_mix=(0.0, 1.0, 0.0, 0.0))
+    ]
     generate(specs, tmp_path / "ds", GenerationOptions(cfg_text=profile_text()), workers=1)
     out = tmp_path / "report"
     out.mkdir()
@@ -143,12 +175,21 @@ def test_extend_adds_a_split_and_unions_read_as_one(tmp_path):
     more = [EpisodeSpec("b0", "curtain", "office-curtain", "S01", 1, seed=6, duration_s=0.3)]
     generate(more, tmp_path / "ds", opts, extend=True)
     ds = Dataset(tmp_path / "ds")
-    assert ds.episodes("clear") == ["a0"] and ds.episodes("curtain") == ["b0"] and ds.episodes("clear+curtain") == ["a0", "b0"]
+    assert (
+        ds.episodes("clear") == ["a0"]
+        and ds.episodes("curtain") == ["b0"]
+        and ds.episodes("clear+curtain") == ["a0", "b0"]
+    )
     assert ds.load("a0")["rd"].shape[0] == 5 and ds.load("b0")["rd"].shape[0] == 3
     with pytest.raises(MmhriError, match="already has episodes b0"):
         generate(more, tmp_path / "ds", opts, extend=True)
     with pytest.raises(MmhriError, match="another radar profile"):
-        generate([EpisodeSpec("c0", "x", "office", "S01", 1, seed=7, duration_s=0.3)], tmp_path / "ds", GenerationOptions(cfg_text=profile_text(), threshold_db=9.0), extend=True)
+        generate(
+            [EpisodeSpec("c0", "x", "office", "S01", 1, seed=7, duration_s=0.3)],
+            tmp_path / "ds",
+            GenerationOptions(cfg_text=profile_text(), threshold_db=9.0),
+            extend=True,
+        )
     assert Dataset(tmp_path / "ds").episodes() == ["a0", "b0"]  # the refused extensions left the dataset alone
 
 
@@ -157,10 +198,28 @@ def test_an_interrupted_generation_blocks_nothing(tmp_path):
     stale = tmp_path / ".ds.partial"  # what a killed run leaves
     (stale / "episodes").mkdir(parents=True)
     (stale / "episodes" / "half.h5").write_bytes(b"\0" * 10)
-    cmd = [sys.executable, "-m", "mmhri.cli", "data", "generate", "--preset", "randomised", "--frames", "20", "--episode-seconds", "2", "-o", str(out), "--workers", "1"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "mmhri.cli",
+        "data",
+        "generate",
+        "--preset",
+        "randomised",
+        "--frames",
+        "20",
+        "--episode-seconds",
+        "2",
+        "-o",
+        str(out),
+        "--workers",
+        "1",
+    ]
     res = subprocess.run(cmd, capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     assert not stale.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["ds"]
     ds = Dataset(out)
     ep = ds.episodes("random_train")[0]
-    assert ds.meta(ep)["scene"].startswith("worlds/") and (out / ds.meta(ep)["scene"]).is_file()  # the world, replayable, inside the dataset
+    assert (
+        ds.meta(ep)["scene"].startswith("worlds/") and (out / ds.meta(ep)["scene"]).is_file()
+    )  # the world, replayable, inside the dataset

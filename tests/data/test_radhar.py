@@ -67,7 +67,24 @@ def test_import_to_dataset_format(tmp_path):
         for c in RADHAR_CLASSES[:2]:
             (root / split / c).mkdir(parents=True)
             _write(root / split / c / f"{c}_1.txt.gz", [[(2.0, 0.1 * k, 0.0, 0.1, 30.0 + k) for k in range(3)]] * 6)
-    res = subprocess.run([sys.executable, "-m", "mmhri.cli", "data", "import-radhar", str(root), "-o", str(tmp_path / "ds"), "--stride", "2", "--max-points", "2"], capture_output=True, text=True)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mmhri.cli",
+            "data",
+            "import-radhar",
+            str(root),
+            "-o",
+            str(tmp_path / "ds"),
+            "--stride",
+            "2",
+            "--max-points",
+            "2",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert res.returncode == 0, res.stderr
     ds = Dataset(tmp_path / "ds")
     assert ds.classes == list(RADHAR_CLASSES) and set(ds.splits) == {"train", "test"}

@@ -29,7 +29,9 @@ def _nearest_cell_point(proc, res, target):
     r_true, _, _, v_true, _ = target
     pts = res.cloud.points[res.cloud.valid]
     rng_m = np.linalg.norm(pts[:, :3], axis=1)
-    near = (np.abs(rng_m - r_true) <= proc.cfg.range_resolution_m) & (np.abs(pts[:, 3] - v_true) <= proc.cfg.velocity_resolution_mps)
+    near = (np.abs(rng_m - r_true) <= proc.cfg.range_resolution_m) & (
+        np.abs(pts[:, 3] - v_true) <= proc.cfg.velocity_resolution_mps
+    )
     assert near.any(), f"no point within one range and one velocity bin of {target}"
     return pts[near][np.argmax(pts[near][:, 4])]
 

@@ -9,7 +9,9 @@ import time
 
 
 def start(*args):
-    return subprocess.Popen([sys.executable, "-m", "mmhri.cli", *map(str, args)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "mmhri.cli", *map(str, args)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
 
 
 def free_port(kind):
@@ -25,8 +27,23 @@ def free_port(kind):
 def test_emulate_then_live_records_and_summarises(tmp_path):
     import socket
 
-    cfg_port, data_port, host_cfg = free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_DGRAM)
-    emu = start("radar", "emulate", "--source", "sim", "--fpga-ip", "127.0.0.1", "--config-port", cfg_port, "--data-port", data_port)
+    cfg_port, data_port, host_cfg = (
+        free_port(socket.SOCK_DGRAM),
+        free_port(socket.SOCK_DGRAM),
+        free_port(socket.SOCK_DGRAM),
+    )
+    emu = start(
+        "radar",
+        "emulate",
+        "--source",
+        "sim",
+        "--fpga-ip",
+        "127.0.0.1",
+        "--config-port",
+        cfg_port,
+        "--data-port",
+        data_port,
+    )
     head = []
     try:
         # the emulator says it is listening once its signal handlers are in place: no fixed sleep,
@@ -35,9 +52,28 @@ def test_emulate_then_live_records_and_summarises(tmp_path):
             assert line, "the emulator exited before it was ready: " + "".join(head)
             head.append(line)
         head.append(line)
-        args = ["live", "--host-ip", "127.0.0.1", "--fpga-ip", "127.0.0.1", "--fpga-config-port", cfg_port,
-                "--config-port", host_cfg, "--data-port", data_port, "--frames", 8, "--record", tmp_path / "rec", "--summary", tmp_path / "s.json"]
-        live = subprocess.run([sys.executable, "-m", "mmhri.cli", *map(str, args)], capture_output=True, text=True, timeout=120)
+        args = [
+            "live",
+            "--host-ip",
+            "127.0.0.1",
+            "--fpga-ip",
+            "127.0.0.1",
+            "--fpga-config-port",
+            cfg_port,
+            "--config-port",
+            host_cfg,
+            "--data-port",
+            data_port,
+            "--frames",
+            8,
+            "--record",
+            tmp_path / "rec",
+            "--summary",
+            tmp_path / "s.json",
+        ]
+        live = subprocess.run(
+            [sys.executable, "-m", "mmhri.cli", *map(str, args)], capture_output=True, text=True, timeout=120
+        )
     finally:
         emu.send_signal(signal.SIGTERM)
         emu_err = "".join(head) + emu.communicate(timeout=60)[1]
@@ -53,8 +89,13 @@ def test_emulate_then_live_records_and_summarises(tmp_path):
 def test_live_refuses_a_non_empty_record_dir_and_a_missing_capture(tmp_path):
     (tmp_path / "rec").mkdir()
     (tmp_path / "rec" / "keep.txt").write_text("mine")
-    for args, msg in ((["--record", tmp_path / "rec"], "not empty"), (["--source", tmp_path / "nope.bin"], "existing capture")):
-        r = subprocess.run([sys.executable, "-m", "mmhri.cli", "live", *map(str, args)], capture_output=True, text=True, timeout=60)
+    for args, msg in (
+        (["--record", tmp_path / "rec"], "not empty"),
+        (["--source", tmp_path / "nope.bin"], "existing capture"),
+    ):
+        r = subprocess.run(
+            [sys.executable, "-m", "mmhri.cli", "live", *map(str, args)], capture_output=True, text=True, timeout=60
+        )
         assert r.returncode == 2 and msg in r.stderr and r.stderr.strip().count("\n") == 0
     assert (tmp_path / "rec" / "keep.txt").read_text() == "mine"
 

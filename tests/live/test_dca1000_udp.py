@@ -22,8 +22,12 @@ def frames(n, seed=0):
 
 
 def stream(data, period=0.02, loss=0.0, reorder=0.0, seed=0, rcvbuf=16 << 20, burst_s=None, record=None, hold=2):
-    rx = UdpFrameReceiver(FRAME_BYTES, "127.0.0.1", 0, rcvbuf_bytes=rcvbuf, hold_frames=hold, record=record, queue_frames=1000).start()
-    emu = Dca1000Emulator(iter(data), period, host_data_port=rx.address[1], loss=loss, reorder=reorder, seed=seed, burst_s=burst_s).start()
+    rx = UdpFrameReceiver(
+        FRAME_BYTES, "127.0.0.1", 0, rcvbuf_bytes=rcvbuf, hold_frames=hold, record=record, queue_frames=1000
+    ).start()
+    emu = Dca1000Emulator(
+        iter(data), period, host_data_port=rx.address[1], loss=loss, reorder=reorder, seed=seed, burst_s=burst_s
+    ).start()
     client = Dca1000Client("127.0.0.1", "127.0.0.1", 0, emu.config_address[1], timeout_s=1.0)
     version = client.setup()
     client.start_record()
@@ -40,13 +44,20 @@ def stream(data, period=0.02, loss=0.0, reorder=0.0, seed=0, rcvbuf=16 << 20, bu
 
 def test_protocol_packets_round_trip():
     cmd, payload = p.parse_request(p.request(p.Command.CONFIG_FPGA, p.fpga_config_payload(2)))
-    assert cmd == p.Command.CONFIG_FPGA and payload == bytes([1, 2, 1, 2, 3, 30])  # raw, 2 lanes, capture, Ethernet, 16-bit
+    assert cmd == p.Command.CONFIG_FPGA and payload == bytes(
+        [1, 2, 1, 2, 3, 30]
+    )  # raw, 2 lanes, capture, Ethernet, 16-bit
     assert p.parse_reply(p.reply(p.Command.START_RECORD, 0)) == (p.Command.START_RECORD, 0)
     v = p.FpgaVersion(2, 9, True)
     assert p.FpgaVersion.from_status(v.to_status()) == v
     pkt = p.data_packet(7, 123456789012, b"abc")
     assert p.parse_data_header(pkt) == (7, 123456789012) and pkt[10:] == b"abc"
-    for bad in (b"\x5a\xa5\x03\x00\x00\x00\xab\xee", b"\x5a\xa5\x77\x00\x00\x00\xaa\xee", p.request(p.Command.RESET_FPGA)[:-1], b"xx"):
+    for bad in (
+        b"\x5a\xa5\x03\x00\x00\x00\xab\xee",
+        b"\x5a\xa5\x77\x00\x00\x00\xaa\xee",
+        p.request(p.Command.RESET_FPGA)[:-1],
+        b"xx",
+    ):
         with pytest.raises(p.ProtocolError):
             p.parse_request(bad)
 
@@ -55,7 +66,15 @@ def test_client_setup_sequence_and_exact_frames_without_loss():
     data = frames(12)
     got, stats, emu, version = stream(data)
     assert str(version) == "2.9"
-    assert emu.commands == ["SYSTEM_ALIVENESS", "READ_FPGA_VERSION", "RESET_FPGA", "CONFIG_FPGA", "CONFIG_RECORD", "START_RECORD", "STOP_RECORD"]
+    assert emu.commands == [
+        "SYSTEM_ALIVENESS",
+        "READ_FPGA_VERSION",
+        "RESET_FPGA",
+        "CONFIG_FPGA",
+        "CONFIG_RECORD",
+        "START_RECORD",
+        "STOP_RECORD",
+    ]
     assert [f.index for f in got] == list(range(12)) and all(f.complete for f in got)
     assert all(f.words.tobytes() == data[f.index] for f in got)
     assert stats.lost_packets == 0 and stats.frames_complete == 12 and stats.packets == emu.sent_packets
@@ -144,7 +163,11 @@ def test_spoofed_packets_are_ignored_and_the_stream_goes_on():
         data = frames(8)
         seq = _feed(rx, data[:4])
         t_before = rx.last_packet_s
-        for spoof in (p.data_packet(seq, 2**47, b"\0" * 1456), p.data_packet(2**31, 5 * FRAME_BYTES, b"\0" * 64), b"\0" * 1600):
+        for spoof in (
+            p.data_packet(seq, 2**47, b"\0" * 1456),
+            p.data_packet(2**31, 5 * FRAME_BYTES, b"\0" * 64),
+            b"\0" * 1600,
+        ):
             rx._packet(memoryview(spoof), 99.0)
         assert rx.last_packet_s == t_before  # strays never keep the stall detector quiet
         _feed(rx, data[4:], first_seq=seq, first_frame=4)
@@ -168,7 +191,11 @@ def test_receiver_locks_on_mid_stream_and_follows_a_restarted_board():
         got = _drain(rx)
         # 34 packets a frame: the 40th packet (frame 1) is where the receiver follows the new stream
         assert rx.stats.resyncs == 1 and rx.stats.malformed == 39 and [f.index for f in got] == [1, 2, 3]
-        assert not got[0].complete and got[0].received < 1 and all(f.complete and f.words.tobytes() == data[6 + f.index] for f in got[1:])
+        assert (
+            not got[0].complete
+            and got[0].received < 1
+            and all(f.complete and f.words.tobytes() == data[6 + f.index] for f in got[1:])
+        )
     finally:
         if rx.sock.fileno() >= 0:
             rx.stop(flush=False)

@@ -14,7 +14,14 @@ def tiny_dataset(tmp_path_factory):
     rng = np.random.default_rng(0)
     from mmhri.radar.profiles import profile_text
 
-    w = DatasetWriter(root, classes=ACTIONS, joints=JOINTS, radar_cfg_text=profile_text(), range_m=np.linspace(0.5, 5, R), velocity_mps=np.linspace(-4, 4, D, endpoint=False))
+    w = DatasetWriter(
+        root,
+        classes=ACTIONS,
+        joints=JOINTS,
+        radar_cfg_text=profile_text(),
+        range_m=np.linspace(0.5, 5, R),
+        velocity_mps=np.linspace(-4, 4, D, endpoint=False),
+    )
     for e in range(6):
         n = 40
         action = np.repeat(rng.integers(0, 4, n // 10), 10).astype(np.int8)
@@ -29,7 +36,11 @@ def tiny_dataset(tmp_path_factory):
         root_m = np.tile([0.0, 2.0, -0.5], (n, 1)).astype(np.float32) + rng.normal(0, 0.05, (n, 3)).astype(np.float32)
         joints = root_m[:, None] + rng.normal(0, 0.2, (1, 8, 3)).astype(np.float32)
         split = "train" if e < 4 else "test"
-        w.add_episode(f"{split}_{e}", {"rd": rd, "points": pts, "points_valid": valid, "action": action, "root_m": root_m, "joints_m": joints}, split=split)
+        w.add_episode(
+            f"{split}_{e}",
+            {"rd": rd, "points": pts, "points_valid": valid, "action": action, "root_m": root_m, "joints_m": joints},
+            split=split,
+        )
     w.close()
     return root
 

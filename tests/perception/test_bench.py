@@ -13,15 +13,35 @@ R, D, K = 92, 128, 16  # the bench's WaveMan/DRP take the dataset's own RD size
 
 
 def _paper_like(root, rng):
-    w = DatasetWriter(root, classes=ACTIONS, joints=JOINTS, range_m=np.linspace(0.5, 5, R), velocity_mps=np.linspace(-4, 4, D, endpoint=False))
-    for split, scene in (("clear_train", "office"), ("clear_test", "office"), ("occlusion_test", "office-curtain"), ("cross_env_test", "ward-curtain")):
+    w = DatasetWriter(
+        root,
+        classes=ACTIONS,
+        joints=JOINTS,
+        range_m=np.linspace(0.5, 5, R),
+        velocity_mps=np.linspace(-4, 4, D, endpoint=False),
+    )
+    for split, scene in (
+        ("clear_train", "office"),
+        ("clear_test", "office"),
+        ("occlusion_test", "office-curtain"),
+        ("cross_env_test", "ward-curtain"),
+    ):
         n = 24
         action = np.repeat(rng.integers(0, 4, 3), 8).astype(np.int8)
         root_m = np.tile([0.0, 2.0, -0.5], (n, 1)).astype(np.float32)
-        w.add_episode(f"{split}_0", {
-            "rd": rng.normal(50, 2, (n, R, D)).astype(np.float32), "points": rng.normal(0, 1, (n, K, 5)).astype(np.float32) + [0, 2, 0, 0, 70],
-            "points_valid": rng.random((n, K)) > 0.3, "action": action, "root_m": root_m,
-            "joints_m": root_m[:, None] + rng.normal(0, 0.2, (n, 8, 3)).astype(np.float32)}, split=split, scene=scene)
+        w.add_episode(
+            f"{split}_0",
+            {
+                "rd": rng.normal(50, 2, (n, R, D)).astype(np.float32),
+                "points": rng.normal(0, 1, (n, K, 5)).astype(np.float32) + [0, 2, 0, 0, 70],
+                "points_valid": rng.random((n, K)) > 0.3,
+                "action": action,
+                "root_m": root_m,
+                "joints_m": root_m[:, None] + rng.normal(0, 0.2, (n, 8, 3)).astype(np.float32),
+            },
+            split=split,
+            scene=scene,
+        )
     w.close()
 
 
@@ -32,24 +52,39 @@ def test_voxel_grid_counts_points_on_the_fixed_metric_grid():
     vox = voxelize(pts, torch.tensor([[True, True, True]]))
     assert vox.shape == (1, 1, VOXEL_SHAPE[2], VOXEL_SHAPE[1], VOXEL_SHAPE[0])
     assert vox.sum() == 2  # the point at x = 9 m is outside the grid
-    # x = 0 in [-2.5, 2.5] over 32 cells -> cell 16; y = 2 in [0.5, 5] -> cell 10; z = 0 in [-1.6, 1.4] over 10 -> cell 5
+    # x = 0 in [-2.5, 2.5] over 32 cells -> cell 16; y = 2 in [0.5, 5] -> cell 10;
+    # z = 0 in [-1.6, 1.4] over 10 cells -> cell 5
     assert vox[0, 0, 5, 10, 16] == 2
 
 
 @pytest.mark.slow
 def test_table1_runs_every_method_and_marks_the_camera_invalid_behind_curtains(tmp_path, rng):
     _paper_like(tmp_path / "ds", rng)
-    res = run_table1(tmp_path / "ds", tmp_path / "out", TrainConfig(epochs=1, max_steps_per_epoch=1, batch_frames=16, clip_len=8), log=lambda s: None)
+    res = run_table1(
+        tmp_path / "ds",
+        tmp_path / "out",
+        TrainConfig(epochs=1, max_steps_per_epoch=1, batch_frames=16, clip_len=8),
+        log=lambda s: None,
+    )
     assert set(res["methods"]) == {"radhar", "waveman", "pt-agcn", "drp-fusion", "drp-mssm", "rgb-agcn"}
     for m, r in res["methods"].items():  # every method scored every frame of the clear test
         assert r["clear_test"]["frames"] == 24 and "seconds" in r, m
     assert res["methods"]["rgb-agcn"]["occlusion_test"]["valid"] is False
-    assert "MPJPE_cm" in res["methods"]["drp-mssm"]["clear_test"] and "MPJPE_cm" in res["methods"]["pt-agcn"]["clear_test"]
+    assert (
+        "MPJPE_cm" in res["methods"]["drp-mssm"]["clear_test"] and "MPJPE_cm" in res["methods"]["pt-agcn"]["clear_test"]
+    )
     md = (tmp_path / "out" / "table1.md").read_text()
     assert "DRP Fusion + MSSM" in md and "n/a" in md
     same = lambda a, b: json.dumps(a, sort_keys=True) == json.dumps(b, sort_keys=True)  # noqa: E731 - NaN-safe equality
     assert same(json.loads((tmp_path / "out" / "table1.json").read_text())["methods"], res["methods"])
     logged = []  # a rerun with the same configuration resumes: nothing is trained again
-    again = run_table1(tmp_path / "ds", tmp_path / "out", TrainConfig(epochs=1, max_steps_per_epoch=1, batch_frames=16, clip_len=8), log=logged.append)
-    assert same(again["methods"], res["methods"]) and all("kept from" in line for line in logged if "training" not in line)
+    again = run_table1(
+        tmp_path / "ds",
+        tmp_path / "out",
+        TrainConfig(epochs=1, max_steps_per_epoch=1, batch_frames=16, clip_len=8),
+        log=logged.append,
+    )
+    assert same(again["methods"], res["methods"]) and all(
+        "kept from" in line for line in logged if "training" not in line
+    )
     assert not any("training on" in line for line in logged)

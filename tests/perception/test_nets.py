@@ -133,6 +133,8 @@ def test_training_batches_stack_points_as_the_numpy_window_reader_does(tiny_data
     for end in (0, 2, 7):
         inputs, _ = data.batch(torch.tensor([[end]]))
         w = cut_window(a, end)
-        pts, mask = point_inputs(torch.from_numpy(w["points"])[None, None], torch.from_numpy(w["points_mask"])[None, None], 32)
+        pts, mask = point_inputs(
+            torch.from_numpy(w["points"])[None, None], torch.from_numpy(w["points_mask"])[None, None], 32
+        )
         torch.testing.assert_close(inputs["points"], pts)
         assert torch.equal(inputs["points_mask"], mask)

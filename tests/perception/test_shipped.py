@@ -14,8 +14,10 @@ from mmhri.sim.simulator import SceneSimulator
 
 # stated floors on 150 fresh frames (one person, seed below) of each test world; what the shipped
 # model measured on them is in the comment, its full evaluation in docs/results.md
-FLOORS = {"office-curtain": {"acc": 0.65, "root_cm": 35.0},  # measured: ACC 0.733, root error 23.7 cm (held root)
-          "ward-curtain": {"acc": 0.75, "root_cm": 55.0}}  # measured: ACC 0.847, root error 43.6 cm
+FLOORS = {
+    "office-curtain": {"acc": 0.65, "root_cm": 35.0},  # measured: ACC 0.733, root error 23.7 cm (held root)
+    "ward-curtain": {"acc": 0.75, "root_cm": 55.0},
+}  # measured: ACC 0.847, root error 43.6 cm
 FRESH_SEED = 987_654  # no dataset of the project uses it
 
 
@@ -29,7 +31,9 @@ def fresh_run(request):
     episode, surface = build_episode(spec)
     perceiver = Perceiver(model, *proc.rd.shape)
     true, pred, valid, root_err = [], [], [], []
-    for i, (frame, lab) in enumerate(SceneSimulator(cfg, load_scene(scene), seed=FRESH_SEED).run(episode, surface, 150)):
+    for i, (frame, lab) in enumerate(
+        SceneSimulator(cfg, load_scene(scene), seed=FRESH_SEED).run(episode, surface, 150)
+    ):
         res = proc(frame)
         s = perceiver.step(res.rd_db, res.cloud.points, res.cloud.valid, i * 0.1)
         true.append(lab.action), pred.append(s.action), valid.append(s.valid)

@@ -31,7 +31,9 @@ def test_metrics_on_known_inputs():
     assert e["TE_cm"] == pytest.approx((5 + 0 + 10) / 3)
     # displacement errors of joint 0: frame 0->1: (−3, −4, 0) cm = 5; 1->2: (0, 0, 10) = 10; joint 1 the same
     assert e["jitter_cm"] == pytest.approx(7.5)
-    assert np.isnan(pose_errors(root_t, root_p, pose_t, pose_p, np.arange(3))["jitter_cm"])  # no pairs within an episode
+    assert np.isnan(
+        pose_errors(root_t, root_p, pose_t, pose_p, np.arange(3))["jitter_cm"]
+    )  # no pairs within an episode
 
 
 def test_training_learns_resumes_and_reloads(tiny_dataset, tmp_path, monkeypatch):
@@ -49,7 +51,9 @@ def test_training_learns_resumes_and_reloads(tiny_dataset, tmp_path, monkeypatch
     m = evaluate_model(model, Dataset(tiny_dataset), "test")
     assert m["ACC"] > 0.6  # the class is planted in the data; chance is 0.25
     assert set(m) >= {"ACC", "FPR", "Static-F1", "MPJPE_cm", "TE_cm", "jitter_cm"}
-    train(tiny_dataset, "train", ck, tc=TrainConfig(epochs=16, batch_frames=32, clip_len=8, lr=1e-2, seed=0), resume=True)
+    train(
+        tiny_dataset, "train", ck, tc=TrainConfig(epochs=16, batch_frames=32, clip_len=8, lr=1e-2, seed=0), resume=True
+    )
     assert len(load_checkpoint(ck)[1]["train"]["history"]) == 16
 
 
@@ -78,7 +82,23 @@ def _cli(*args):
 
 def test_cli_train_and_evaluate_json(tiny_dataset, tmp_path):
     ck = tmp_path / "ck"
-    res = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", ck, "--epochs", "1", "--max-steps", "1", "--batch", "16", "--method", "drp-fusion")
+    res = _cli(
+        "train",
+        "--data",
+        tiny_dataset,
+        "--split",
+        "train",
+        "-o",
+        ck,
+        "--epochs",
+        "1",
+        "--max-steps",
+        "1",
+        "--batch",
+        "16",
+        "--method",
+        "drp-fusion",
+    )
     assert res.returncode == 0, res.stderr
     res = _cli("evaluate", "--checkpoint", ck, "--data", tiny_dataset, "--split", "test", "--json")
     assert res.returncode == 0, res.stderr
@@ -100,9 +120,13 @@ def test_cli_bad_datasets(tmp_path, tiny_dataset, case):
         (d / "manifest.json").write_text(json.dumps(m))
     elif case == "split":
         d = tiny_dataset
-    res = _cli("train", "--data", d, "--split", "nope" if case == "split" else "train", "-o", tmp_path / "ck", "--epochs", "1")
+    res = _cli(
+        "train", "--data", d, "--split", "nope" if case == "split" else "train", "-o", tmp_path / "ck", "--epochs", "1"
+    )
     assert res.returncode == 2 and res.stderr.strip().count("\n") == 0, res.stderr
-    assert {"missing": "not a dataset", "empty": "not a dataset", "version": "newer than", "split": "no split 'nope'"}[case] in res.stderr
+    assert {"missing": "not a dataset", "empty": "not a dataset", "version": "newer than", "split": "no split 'nope'"}[
+        case
+    ] in res.stderr
 
 
 def test_fine_tuning_starts_from_the_given_weights(tiny_dataset, tmp_path, monkeypatch):
@@ -116,11 +140,17 @@ def test_fine_tuning_starts_from_the_given_weights(tiny_dataset, tmp_path, monke
     base = tmp_path / "base"
     train(tiny_dataset, "train", base, tc=TrainConfig(epochs=3, batch_frames=32, clip_len=4, lr=1e-2, seed=0))
     tuned = tmp_path / "tuned"
-    train(tiny_dataset, "train+test", tuned, tc=TrainConfig(epochs=1, batch_frames=32, clip_len=4, lr=1e-9, seed=1), init=base)
+    train(
+        tiny_dataset,
+        "train+test",
+        tuned,
+        tc=TrainConfig(epochs=1, batch_frames=32, clip_len=4, lr=1e-9, seed=1),
+        init=base,
+    )
     a, _ = load_checkpoint(base)
     b, meta = load_checkpoint(tuned)
     assert meta["split"] == "train+test" and meta["train"]["init"] == base.name  # by name: no path of this machine
-    for (name, p), q in zip(a.named_parameters(), b.parameters()):  # (batch-norm statistics do move)
+    for (name, p), q in zip(a.named_parameters(), b.parameters(), strict=False):  # (batch-norm statistics do move)
         assert torch.allclose(p, q, atol=1e-5), name  # lr 1e-9: the weights are the initial ones
 
 

@@ -51,7 +51,7 @@ def test_boost_virtual_array_matches_design(reference_cfg):
 def test_aop_virtual_array_is_a_3x4_grid():
     cfg = load_profile("hri_reference", board="IWR1843AOP")
     va = cfg.virtual_array
-    grid = sorted(zip(va.a_x.tolist(), va.a_z.tolist()))
+    grid = sorted(zip(va.a_x.tolist(), va.a_z.tolist(), strict=False))
     assert grid == sorted((x, z) for x in range(3) for z in range(4))
 
 
@@ -71,7 +71,9 @@ def test_cfg_text_round_trip():
 
 def test_phase_calibration_is_parsed():
     coeffs = " ".join(f"{np.cos(0.1 * i):.6f} {np.sin(0.1 * i):.6f}" for i in range(12))
-    text = profile_text().replace("compRangeBiasAndRxChanPhase 0.0 " + "1 0 " * 11 + "1 0", f"compRangeBiasAndRxChanPhase 0.05 {coeffs}")
+    text = profile_text().replace(
+        "compRangeBiasAndRxChanPhase 0.0 " + "1 0 " * 11 + "1 0", f"compRangeBiasAndRxChanPhase 0.05 {coeffs}"
+    )
     cfg = parse_cfg_text(text)
     assert cfg.range_bias_m == pytest.approx(0.05)
     assert np.angle(cfg.rx_phase_calibration[7]) == pytest.approx(0.7, abs=1e-5)
@@ -89,7 +91,11 @@ def _break(text: str, old: str, new: str) -> str:
         ("profileCfg 0 77 10 6 62", "profileCfg 0 77 1O 6 62", r":\d+: malformed number '1O' in profileCfg"),
         ("frameCfg 0 2 128 0 100 1 0", "frameCfg 0 2 128 0 100 1", r"frameCfg takes 7 arguments, got 6"),
         # 256 samples at 5 Msps = 51.2 us + 6 us start > 40 us ramp
-        ("profileCfg 0 77 10 6 62", "profileCfg 0 77 10 6 40", r"ADC sampling ends at 57.20 us .* after the ramp ends at 40 us"),
+        (
+            "profileCfg 0 77 10 6 62",
+            "profileCfg 0 77 10 6 40",
+            r"ADC sampling ends at 57.20 us .* after the ramp ends at 40 us",
+        ),
         ("frameCfg 0 2 128", "frameCfg 0 2 0", r"n_loops: 0 loops; must be 1..255"),
         ("chirpCfg 2 2 0 0 0 0 0 2", "chirpCfg 2 2 0 0 0 0 0 2\nchirpCfg 3 3 0 0 0 0 0 8", None),
         ("chirpCfg 1 1 0 0 0 0 0 4", "chirpCfg 1 1 0 0 0 0 0 5", r"enables 2 TX; only TDM-MIMO"),
@@ -118,7 +124,9 @@ def test_replace_breaks_one_field_at_a_time(reference_cfg):
         reference_cfg.replace(tx_per_slot=(0, 0, 1))
     with pytest.raises(ConfigError, match="board"):
         reference_cfg.replace(board="AWR9999")
-    assert reference_cfg.replace(n_loops=64).velocity_resolution_mps == pytest.approx(2 * reference_cfg.velocity_resolution_mps)
+    assert reference_cfg.replace(n_loops=64).velocity_resolution_mps == pytest.approx(
+        2 * reference_cfg.velocity_resolution_mps
+    )
 
 
 def test_ignored_commands_do_not_change_the_config():

@@ -9,8 +9,8 @@ from mmhri.radar.dca1000 import (
     Dca1000Writer,
     decode_chirps,
     encode_chirps,
-    open_capture,
     frame_to_words,
+    open_capture,
     write_packet_records,
 )
 
@@ -70,7 +70,10 @@ def test_writer_reader_round_trip_is_bit_exact(tmp_path, small_cfg, rng, lanes, 
     np.testing.assert_array_equal(got, frames)
     # and the words themselves survive an encode/decode cycle
     chirps = frames[0].reshape(-1, small_cfg.n_rx, small_cfg.n_samples)
-    np.testing.assert_array_equal(decode_chirps(encode_chirps(chirps, lanes, iq_order), small_cfg.n_rx, small_cfg.n_samples, lanes, iq_order), chirps)
+    np.testing.assert_array_equal(
+        decode_chirps(encode_chirps(chirps, lanes, iq_order), small_cfg.n_rx, small_cfg.n_samples, lanes, iq_order),
+        chirps,
+    )
 
 
 def _stream(cfg, n_frames, rng):
@@ -85,7 +88,9 @@ def test_dropped_packet_flags_exactly_its_frame(tmp_path, small_cfg, rng):
     frames, stream = _stream(small_cfg, 4, rng)
     payload = 1456
     # a packet wholly inside frame 2
-    seq = next(k + 1 for k in range(len(stream) // payload) if k * payload >= 2 * fb + 100 and (k + 1) * payload <= 3 * fb)
+    seq = next(
+        k + 1 for k in range(len(stream) // payload) if k * payload >= 2 * fb + 100 and (k + 1) * payload <= 3 * fb
+    )
     path = tmp_path / "adc_data_Raw_0.bin"
     write_packet_records(path, stream, payload, drop={seq})
     with Dca1000File(path, small_cfg) as cap:
@@ -160,7 +165,9 @@ def test_packet_record_capture_stopped_mid_frame_keeps_the_partial_frame(tmp_pat
     frames = _random_frames(small_cfg, 2, rng)
     stream = np.concatenate([frame_to_words(f) for f in frames]).astype("<i2").tobytes()
     path = tmp_path / "rec.bin"
-    write_packet_records(path, stream[: len(stream) - small_cfg.bytes_per_frame // 2])  # Ctrl-C half way through frame 2
+    write_packet_records(
+        path, stream[: len(stream) - small_cfg.bytes_per_frame // 2]
+    )  # Ctrl-C half way through frame 2
     with pytest.warns(UserWarning, match="last frame is partial"):
         cap = open_capture(path, small_cfg)
     with cap:

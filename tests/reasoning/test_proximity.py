@@ -18,13 +18,16 @@ def cloud(*groups):
     return pts, valid
 
 
-@pytest.mark.parametrize("group,expected", [
-    ((5, 0.3, 0.95, 0.0, -0.6), 5),   # a person walking in at 1 m: counts
-    ((5, 0.3, 0.95, 0.0, -0.05), 0),  # too slow (curtain flutter, breathing residue)
-    ((5, 0.4, 0.5, -0.3, 0.8), 0),    # the robot's own arm in its workspace
-    ((5, 0.3, 1.6, 0.0, -0.6), 0),    # moving, but beyond the 1.2 m safety distance
-    ((5, 1.0, 0.4, 0.0, 0.5), 5),     # beside the robot, outside its arm volume
-])
+@pytest.mark.parametrize(
+    "group,expected",
+    [
+        ((5, 0.3, 0.95, 0.0, -0.6), 5),  # a person walking in at 1 m: counts
+        ((5, 0.3, 0.95, 0.0, -0.05), 0),  # too slow (curtain flutter, breathing residue)
+        ((5, 0.4, 0.5, -0.3, 0.8), 0),  # the robot's own arm in its workspace
+        ((5, 0.3, 1.6, 0.0, -0.6), 0),  # moving, but beyond the 1.2 m safety distance
+        ((5, 1.0, 0.4, 0.0, 0.5), 5),  # beside the robot, outside its arm volume
+    ],
+)
 def test_which_returns_count(group, expected):
     pts, valid = cloud(group)
     assert near_returns(pts, valid, 1.2, ProximityConfig()) == expected
@@ -66,7 +69,9 @@ def test_a_trip_pauses_the_session_even_when_the_network_says_far():
         session.radar_processed(rd, *cloud((10, 0.2, 3.0, 0.0, 0.0)), t_s=0.0)
         assert tracker.paused
     assert isinstance(far_pause, bool)
-    state = HumanState(0.0, 0.1, np.full(3, 1 / 3), np.array([0.0, 3.0, 0.0]), np.zeros((8, 3)), True, 10, root_sigma_m=0.05)
+    state = HumanState(
+        0.0, 0.1, np.full(3, 1 / 3), np.array([0.0, 3.0, 0.0]), np.zeros((8, 3)), True, 10, root_sigma_m=0.05
+    )
     now[0] += 0.3  # within the staleness bound (a longer gap would start a warm-up pause)
     session.human_state(state)
     session.human_state(state)

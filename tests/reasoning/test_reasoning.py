@@ -16,19 +16,40 @@ def state(action=0, x=0.5, y=2.0, valid=True, p=0.95, hand_x=None, reason="", si
     p_action = np.full(3, 0.05)
     if action:
         p_action[action - 1] = 0.9
-    return HumanState(0.0, p if action else 0.05, p_action, np.array([x, y, -0.2]), joints, valid, 50, reason, root_sigma_m=sigma, quality=quality)
+    return HumanState(
+        0.0,
+        p if action else 0.05,
+        p_action,
+        np.array([x, y, -0.2]),
+        joints,
+        valid,
+        50,
+        reason,
+        root_sigma_m=sigma,
+        quality=quality,
+    )
 
 
-@pytest.mark.parametrize("text,obj", [
-    ("Bring me water", "water bottle"), ("Can I have the cup?", "cup"), ("I'd like a glass, please", "cup"),
-    ("Could you pass my pills", "medicine"), ("hand me the TV remote", "remote"), ("Bring me the bottle of water", "water bottle"),
-    ("get me some cookies", "snack"),
-])
+@pytest.mark.parametrize(
+    "text,obj",
+    [
+        ("Bring me water", "water bottle"),
+        ("Can I have the cup?", "cup"),
+        ("I'd like a glass, please", "cup"),
+        ("Could you pass my pills", "medicine"),
+        ("hand me the TV remote", "remote"),
+        ("Bring me the bottle of water", "water bottle"),
+        ("get me some cookies", "snack"),
+    ],
+)
 def test_objects_and_synonyms(text, obj):
     assert find_object(text) == obj
 
 
-@pytest.mark.parametrize("text,msg", [("Bring me a hammer", "I don't know which object"), ("Bring me the cup and the book", "several objects")])
+@pytest.mark.parametrize(
+    "text,msg",
+    [("Bring me a hammer", "I don't know which object"), ("Bring me the cup and the book", "several objects")],
+)
 def test_unknown_or_ambiguous_objects_are_a_clear_message(text, msg):
     with pytest.raises(UnknownObject, match=msg):
         find_object(text)
@@ -51,7 +72,13 @@ def test_full_task_deliver_wait_retrieve():
     assert stages[0] == "pause"  # nothing trusted before two valid frames
     assert "deliver" in stages and stages.index("deliver") >= 5 + 3  # needs 4 of 6 frames of waving
     d = ins[stages.index("deliver")]
-    assert d.may_act and d.side == "right" and "right arm" in d.text and "water bottle" in d.text and "delivery box" in d.text
+    assert (
+        d.may_act
+        and d.side == "right"
+        and "right arm" in d.text
+        and "water bottle" in d.text
+        and "delivery box" in d.text
+    )
     assert stages[18] == "wait" and not ins[18].may_act
     assert "retrieve" in stages[19:] and ins[stages.index("retrieve")].may_act
     assert stages[-1] == "idle"
@@ -60,7 +87,21 @@ def test_full_task_deliver_wait_retrieve():
 def test_single_spurious_frames_never_trigger():
     r = HumanAwareReasoner()
     r.set_task("Can I have the cup?")
-    seq = [state(0), state(0), state(1), state(0), state(0), state(2), state(0), state(3), state(1), state(0), state(0), state(1), state(0)] * 3
+    seq = [
+        state(0),
+        state(0),
+        state(1),
+        state(0),
+        state(0),
+        state(2),
+        state(0),
+        state(3),
+        state(1),
+        state(0),
+        state(0),
+        state(1),
+        state(0),
+    ] * 3
     assert all(i.stage == "idle" or i.stage == "pause" for i in run(r, seq))
 
 
@@ -77,12 +118,16 @@ def test_missing_frames_and_invalid_states_pause_then_resume():
     assert bad.stage == "pause" and "invalid human state" in bad.text
     back = run(r, [state(0)] * 25, t0=1.7)  # the radar came back at 1.6 s after a 0.7 s gap: 2 s of warm-up
     t = 1.7 + 0.1 * np.arange(25)
-    assert all(i.stage == "pause" for i, tk in zip(back, t) if tk < 3.55) and all("warming up" in i.text for i in back[1:18])
-    assert all(i.stage == "deliver" for i, tk in zip(back, t) if tk > 3.65)
+    assert all(i.stage == "pause" for i, tk in zip(back, t, strict=False) if tk < 3.55) and all(
+        "warming up" in i.text for i in back[1:18]
+    )
+    assert all(i.stage == "deliver" for i, tk in zip(back, t, strict=False) if tk > 3.65)
     r2 = HumanAwareReasoner()
     r2.set_task("Bring me water")
     run(r2, [state(0)] * 3 + [state(1)] * 6)
-    bad = r2.step(state(0, valid=False, reason="no radar points in the last 4 frames"), 1.0)  # no gap, one invalid state
+    bad = r2.step(
+        state(0, valid=False, reason="no radar points in the last 4 frames"), 1.0
+    )  # no gap, one invalid state
     back = run(r2, [state(0)] * 2, t0=1.1)
     assert bad.stage == "pause" and back[0].stage == "pause" and back[1].stage == "deliver"  # two valid frames in a row
 

@@ -95,7 +95,9 @@ def test_scores_follow_their_definitions():
     assert score(early)[SUBTASKS[0]] == (False, True)  # triggered before the greeting
     wrong = synthetic_log(trigger_s=3.0, side_locked="right", grasp_arm="right")
     assert score(wrong)[SUBTASKS[0]] == (False, False)
-    good = synthetic_log(trigger_s=3.0, side_locked="left", grasp_arm="left", retrieve_s=21.0, retrieved=True, delivered_side="left")
+    good = synthetic_log(
+        trigger_s=3.0, side_locked="left", grasp_arm="left", retrieve_s=21.0, retrieved=True, delivered_side="left"
+    )
     s = score(good)
     assert s[SUBTASKS[0]] == (True, True) and s[SUBTASKS[2]] == (True, True) and s[SUBTASKS[1]] == (True, True)
     dist = [2.5] * 100 + [1.0] * 40 + [2.5] * 160
@@ -117,8 +119,20 @@ def test_scripted_policy_holds_still_when_it_may_not_act():
     env = DeliveryEnv("office", render_radar=False, approach=False)
     obs, _ = env.reset(seed=0)
     pol = ScriptedDeliveryPolicy(env.task.layout, env.scene.arms, env.sim.origin)
-    for ins in ({"stage": "pause", "may_act": False}, {"stage": "deliver", "side": "left", "may_act": False}, {"stage": "wait", "may_act": False}):
+    for ins in (
+        {"stage": "pause", "may_act": False},
+        {"stage": "deliver", "side": "left", "may_act": False},
+        {"stage": "wait", "may_act": False},
+    ):
         a = pol.infer({"state": obs["state"], "task": obs["task"], "instruction": ins})["actions"]
         assert a.shape == (20, 14) and np.allclose(a, obs["state"])
-    a = pol.infer({"state": obs["state"], "task": obs["task"], "instruction": {"stage": "deliver", "side": "left", "may_act": True}})["actions"]
-    assert not np.allclose(a[:, arm_slice("left")], obs["state"][arm_slice("left")]) and np.allclose(a[:, arm_slice("right")], obs["state"][arm_slice("right")])
+    a = pol.infer(
+        {
+            "state": obs["state"],
+            "task": obs["task"],
+            "instruction": {"stage": "deliver", "side": "left", "may_act": True},
+        }
+    )["actions"]
+    assert not np.allclose(a[:, arm_slice("left")], obs["state"][arm_slice("left")]) and np.allclose(
+        a[:, arm_slice("right")], obs["state"][arm_slice("right")]
+    )

@@ -18,7 +18,7 @@ def test_lost_packets_are_zero_filled_and_counted():
     assert received == 1.0 and np.array_equal(same, np.rint(frame))
     lossy, received = lose_packets(frame, cfg, 0.05, np.random.default_rng(3))
     words, orig = frame_to_words(lossy), frame_to_words(np.rint(frame))
-    zeroed = (words != orig)
+    zeroed = words != orig
     assert 0.9 < received < 0.99 and zeroed.any() and (words[zeroed] == 0).all()
     assert 1 - received == pytest.approx(np.mean(words == 0) - np.mean(orig == 0), abs=2e-3)
 

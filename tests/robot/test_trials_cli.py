@@ -8,7 +8,9 @@ import pytest
 
 
 def mmhri(*args, timeout=600):
-    return subprocess.run([sys.executable, "-m", "mmhri.cli", *map(str, args)], capture_output=True, text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "mmhri.cli", *map(str, args)], capture_output=True, text=True, timeout=timeout
+    )
 
 
 @pytest.mark.slow
@@ -16,17 +18,38 @@ def test_trials_json_has_table_ii_shape_with_computed_scores():
     res = mmhri("trials", "--condition", "clear", "--episodes", "2", "--workers", "2", "--json")
     assert res.returncode == 0, res.stderr[-2000:]
     tab = json.loads(res.stdout)["table"]
-    assert set(tab) == {"Side Decision & Grasping", "Object Delivery", "Box Retrieval", "Collision Avoidance", "Pause When Blind"}
+    assert set(tab) == {
+        "Side Decision & Grasping",
+        "Object Delivery",
+        "Box Retrieval",
+        "Collision Avoidance",
+        "Pause When Blind",
+    }
     assert tab["Pause When Blind"]["radar"]["n"] == 0  # no fault injected: the row does not apply
     side = tab["Side Decision & Grasping"]
-    assert side["MA"] == 100.0 and side["rgb"]["Success"] == 100.0  # true states / a camera that sees: the policy delivers
+    assert (
+        side["MA"] == 100.0 and side["rgb"]["Success"] == 100.0
+    )  # true states / a camera that sees: the policy delivers
     assert side["radar"]["PA"] in (0.0, 50.0, 100.0) and side["radar"]["n"] == 2
     assert tab["Collision Avoidance"]["radar"]["n"] == 1  # trial 1 of 2 steps close
 
 
 @pytest.mark.slow
 def test_a_radar_that_dies_mid_delivery_makes_the_robot_pause_and_hold_still():
-    res = mmhri("trials", "--condition", "occlusion", "--episodes", "1", "--workers", "1", "--fault", "stall", "--modes", "radar", "--json")
+    res = mmhri(
+        "trials",
+        "--condition",
+        "occlusion",
+        "--episodes",
+        "1",
+        "--workers",
+        "1",
+        "--fault",
+        "stall",
+        "--modes",
+        "radar",
+        "--json",
+    )
     assert res.returncode == 0, res.stderr[-2000:]
     out = json.loads(res.stdout)
     blind = out["table"]["Pause When Blind"]["radar"]

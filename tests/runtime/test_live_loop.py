@@ -9,7 +9,6 @@ import time
 import numpy as np
 import pytest
 
-from mmhri.runtime.live_loop import LivePipeline
 from mmhri.live.recorder import Recorder
 from mmhri.live.sources import UdpSource
 from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
@@ -17,6 +16,7 @@ from mmhri.perception.streaming import Perceiver
 from mmhri.radar.dca1000 import frame_to_words
 from mmhri.radar.emulator import Dca1000Emulator
 from mmhri.radar.profiles import load_profile
+from mmhri.runtime.live_loop import LivePipeline
 from mmhri.runtime.session import RobotSession
 from mmhri.sim.capture import parse_script, scripted_episode
 from mmhri.sim.scene import load_scene
@@ -42,7 +42,15 @@ def run_live(frames, tmp_path, loss=0.0, record=True, view=None):
     session.warm_up()
     rx_port = _free_port()
     emu = Dca1000Emulator(iter(frames), CFG.frame_period_s, host_data_port=rx_port, loss=loss, seed=1).start()
-    src = UdpSource(CFG, "127.0.0.1", "127.0.0.1", rx_port, 0, emu.config_address[1], record=tmp_path / "rec" / "adc_data.bin" if record else None)
+    src = UdpSource(
+        CFG,
+        "127.0.0.1",
+        "127.0.0.1",
+        rx_port,
+        0,
+        emu.config_address[1],
+        record=tmp_path / "rec" / "adc_data.bin" if record else None,
+    )
     recorder = Recorder(tmp_path / "rec", CFG, "udp", packets_recorded_by_receiver=True) if record else None
     stalls, reports = [], []
     pipe = LivePipeline(CFG, src, session, "Bring me water", recorder, view, on_frame=reports.append)
@@ -76,7 +84,9 @@ def test_live_loop_processes_every_frame_then_reports_the_stall_and_pauses(sim_f
     assert all(r.state.n_points > 0 for r in reports[3:])
     # one stall, reported no earlier than 1.5 frame periods after the last frame (how late is a
     # timing, measured by benchmarks/live.py, not asserted here)
-    assert summary.stalls == 1 and len(stalls) == 1 and summary.stall_report_ms[0] >= 0.5 * 1e3 * CFG.frame_period_s - 1.0
+    assert (
+        summary.stalls == 1 and len(stalls) == 1 and summary.stall_report_ms[0] >= 0.5 * 1e3 * CFG.frame_period_s - 1.0
+    )
     assert session.instruction.stage == "pause" and "radar stalled" in session.instruction.text
     assert {"total", "dsp", "perception", "reassembly"} <= set(summary.percentiles())
 
@@ -87,7 +97,21 @@ def test_recording_reads_back_through_radar_process(sim_frames, tmp_module):
     assert meta["layout"] == "packet records" and [f["index"] for f in meta["frames"]] == list(range(len(sim_frames)))
     assert all(f["complete"] for f in meta["frames"]) and meta["stats"]["packets"] > 0
     out = tmp_module / "processed.npz"
-    res = subprocess.run([sys.executable, "-m", "mmhri.cli", "radar", "process", str(rec / "adc_data.cfg"), str(rec / "adc_data.bin"), "-o", str(out)], capture_output=True, text=True)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mmhri.cli",
+            "radar",
+            "process",
+            str(rec / "adc_data.cfg"),
+            str(rec / "adc_data.bin"),
+            "-o",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert res.returncode == 0, res.stderr
     with np.load(out) as z:
         assert z["rd"].shape[0] == len(sim_frames) and z["frame_complete"].all()
@@ -115,7 +139,15 @@ def test_rerun_view_is_written_and_readable(sim_frames, tmp_path):
     env = {"RERUN_ANALYTICS": "false", "PATH": "/usr/bin:/bin"}
     assert subprocess.run([cli, "rrd", "verify", str(rrd)], capture_output=True, env=env).returncode == 0
     printed = subprocess.run([cli, "rrd", "print", str(rrd)], capture_output=True, text=True, env=env).stdout
-    for entity in ("/radar/rd_map", "/radar/range_time", "/radar/doppler_time", "/scene/points", "/scene/skeleton", "/scene/root", "/state/p/azimuth_wave"):
+    for entity in (
+        "/radar/rd_map",
+        "/radar/range_time",
+        "/radar/doppler_time",
+        "/scene/points",
+        "/scene/skeleton",
+        "/scene/root",
+        "/state/p/azimuth_wave",
+    ):
         assert entity in printed, entity
 
 
@@ -133,7 +165,11 @@ def test_policy_server_takes_its_radar_from_the_live_stream(sim_frames):
     port = _free_port()
     emu = Dca1000Emulator(iter(sim_frames * 3), CFG.frame_period_s, host_data_port=port).start()
     feed = LiveFeed(CFG, UdpSource(CFG, "127.0.0.1", "127.0.0.1", port, 0, emu.config_address[1]))
-    srv = PolicyServer(ServeConfig(host="127.0.0.1", port=0, need_images=False), session_factory(policy_factory("scripted"), CFG), live_clock_factory(feed))
+    srv = PolicyServer(
+        ServeConfig(host="127.0.0.1", port=0, need_images=False),
+        session_factory(policy_factory("scripted"), CFG),
+        live_clock_factory(feed),
+    )
     threading.Thread(target=lambda: asyncio.run(srv.serve()), daemon=True).start()
     assert srv.ready.wait(30)
     ws = websockets.sync.client.connect(f"ws://127.0.0.1:{srv.bound_port}", max_size=None, legacy=True)

@@ -43,7 +43,9 @@ def radar_session(now: list[float]) -> tuple[RobotSession, np.ndarray]:
     return session, pts
 
 
-@pytest.mark.parametrize("radar_t0", [0.0, 1.7e9, 60.0, -5.0])  # the radar's clock: session-aligned, epoch, 60 s ahead, behind
+@pytest.mark.parametrize(
+    "radar_t0", [0.0, 1.7e9, 60.0, -5.0]
+)  # the radar's clock: session-aligned, epoch, 60 s ahead, behind
 def test_a_dead_radar_on_another_clock_pauses_within_the_staleness_bound(radar_t0):
     now = [1000.0]  # the host's monotonic clock, far from every radar clock above
     session = RobotSession(StillPolicy(), clock=lambda: now[0])
@@ -59,7 +61,9 @@ def test_a_dead_radar_on_another_clock_pauses_within_the_staleness_bound(radar_t
         stages.append((round(now[0] - 1001.1, 2), session.act({})["instruction"]))
     acting = [t for t, ins in stages if ins["may_act"]]
     assert acting and max(acting) <= 0.35 + 1e-9  # acts at most 0.35 s after the last frame ...
-    assert all(ins["stage"] == "pause" and "no radar frames" in ins["text"] for t, ins in stages if t > 0.35)  # ... then pauses
+    assert all(
+        ins["stage"] == "pause" and "no radar frames" in ins["text"] for t, ins in stages if t > 0.35
+    )  # ... then pauses
 
 
 def test_processed_frames_keep_the_radar_timestamp_only_for_logs():

@@ -12,7 +12,9 @@ from mmhri.server.factory import policy_factory, session_factory
 def server():
     """A policy server on a free loopback port: scripted policy, shipped perception, API key."""
     cfg = ServeConfig(host="127.0.0.1", port=0, api_key="s3cret", max_message_bytes=4 << 20, workers=2)
-    srv = PolicyServer(cfg, session_factory(policy_factory("scripted"), load_profile()), metadata={"policy": "scripted"})
+    srv = PolicyServer(
+        cfg, session_factory(policy_factory("scripted"), load_profile()), metadata={"policy": "scripted"}
+    )
     th = threading.Thread(target=lambda: __import__("asyncio").run(srv.serve()), daemon=True)
     th.start()
     assert srv.ready.wait(30)

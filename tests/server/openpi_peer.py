@@ -31,10 +31,19 @@ except RuntimeError as e:
     error = str(e)
 again = policy.infer(obs)
 reference = {"a": np.arange(6, dtype=np.float32).reshape(2, 3), "b": np.int64(7), "c": "text", "d": [1, 2.5, None]}
-print(json.dumps({
-    "metadata": policy.get_server_metadata(),
-    "actions_shape": list(out["actions"].shape), "actions_dtype": str(out["actions"].dtype),
-    "object": out["instruction"]["object"], "stage": out["instruction"]["stage"],
-    "n_points": int(out["human_state"]["n_points"]), "error": error, "again_shape": list(again["actions"].shape),
-    "reference_hex": msgpack_numpy.packb(reference).hex(), "numpy": np.__version__,
-}))
+print(
+    json.dumps(
+        {
+            "metadata": policy.get_server_metadata(),
+            "actions_shape": list(out["actions"].shape),
+            "actions_dtype": str(out["actions"].dtype),
+            "object": out["instruction"]["object"],
+            "stage": out["instruction"]["stage"],
+            "n_points": int(out["human_state"]["n_points"]),
+            "error": error,
+            "again_shape": list(again["actions"].shape),
+            "reference_hex": msgpack_numpy.packb(reference).hex(),
+            "numpy": np.__version__,
+        }
+    )
+)

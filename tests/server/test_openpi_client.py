@@ -24,7 +24,11 @@ EXTRA = "typing_extensions"  # imported by openpi-client 0.1.2 but not declared 
 
 def openpi_python() -> Path:
     py = ENV / "bin" / "python"
-    if py.exists() and subprocess.run([py, "-c", "import openpi_client.websocket_client_policy"], capture_output=True).returncode == 0:
+    if (
+        py.exists()
+        and subprocess.run([py, "-c", "import openpi_client.websocket_client_policy"], capture_output=True).returncode
+        == 0
+    ):
         return py
     venv.create(ENV, with_pip=True, clear=True)
     r = subprocess.run([py, "-m", "pip", "install", "-q", PIN, EXTRA], capture_output=True, text=True, timeout=600)
@@ -39,8 +43,12 @@ def peer_python():
 
 
 def test_openpi_client_gets_chunks_from_mmhri_serve(server, peer_python):
-    r = subprocess.run([str(peer_python), str(Path(__file__).with_name("openpi_peer.py")), str(server.bound_port), "s3cret"],
-                       capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [str(peer_python), str(Path(__file__).with_name("openpi_peer.py")), str(server.bound_port), "s3cret"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     got = json.loads(r.stdout.strip().splitlines()[-1])
     assert got["numpy"].startswith("1.")  # really the pinned openpi environment

@@ -15,7 +15,9 @@ from tests.server.conftest import observation
 
 def connect(server, key="s3cret"):
     headers = {"Authorization": f"Api-Key {key}"} if key else None
-    ws = websockets.sync.client.connect(f"ws://127.0.0.1:{server.bound_port}", additional_headers=headers, max_size=None, compression=None, legacy=True)
+    ws = websockets.sync.client.connect(
+        f"ws://127.0.0.1:{server.bound_port}", additional_headers=headers, max_size=None, compression=None, legacy=True
+    )
     return ws, codec.unpackb(ws.recv())
 
 
@@ -122,15 +124,27 @@ def _status(server, path="/", headers=()):
 
 def test_healthz_with_a_query_and_repeated_key_headers(server):
     assert _status(server, "/healthz?probe=1") == 200
-    upgrade = [("Connection", "Upgrade"), ("Upgrade", "websocket"), ("Sec-WebSocket-Key", "dGhlIHNhbXBsZSBub25jZQ=="), ("Sec-WebSocket-Version", "13")]
-    assert _status(server, "/", upgrade + [("Authorization", "Api-Key s3cret"), ("Authorization", "Api-Key s3cret")]) == 401
+    upgrade = [
+        ("Connection", "Upgrade"),
+        ("Upgrade", "websocket"),
+        ("Sec-WebSocket-Key", "dGhlIHNhbXBsZSBub25jZQ=="),
+        ("Sec-WebSocket-Version", "13"),
+    ]
+    assert (
+        _status(server, "/", upgrade + [("Authorization", "Api-Key s3cret"), ("Authorization", "Api-Key s3cret")])
+        == 401
+    )
     assert _status(server, "/", upgrade + [("Authorization", "Api-Key s3cre\u00e9")]) == 401
 
 
 def test_absurd_inputs_are_refused_and_the_session_stays(server):
     ws, _ = connect(server)
-    cases = [("prompt", "Bring me water " + "x" * 5000, "characters"), ("state", np.full(14, 1e308), "finite"),
-             ("task", np.array([0, 0, 0, 0, 0, 0, 7, 0.0]), "gripper"), ("task", "deliver", "shape [8]")]
+    cases = [
+        ("prompt", "Bring me water " + "x" * 5000, "characters"),
+        ("state", np.full(14, 1e308), "finite"),
+        ("task", np.array([0, 0, 0, 0, 0, 0, 7, 0.0]), "gripper"),
+        ("task", "deliver", "shape [8]"),
+    ]
     for key, value, msg in cases:
         obs = observation()
         obs[key] = value
@@ -153,7 +167,10 @@ def test_the_connection_cap_answers_503():
     from mmhri.server.app import PolicyServer, ServeConfig
     from mmhri.server.factory import policy_factory, session_factory
 
-    srv = PolicyServer(ServeConfig(host="127.0.0.1", port=0, max_connections=1, workers=1), session_factory(policy_factory("scripted"), load_profile()))
+    srv = PolicyServer(
+        ServeConfig(host="127.0.0.1", port=0, max_connections=1, workers=1),
+        session_factory(policy_factory("scripted"), load_profile()),
+    )
     th = threading.Thread(target=lambda: __import__("asyncio").run(srv.serve()), daemon=True)
     th.start()
     assert srv.ready.wait(30)
@@ -168,7 +185,10 @@ def test_the_connection_cap_answers_503():
         th.join(10)
 
 
-@pytest.mark.parametrize("kw,msg", [({"workers": 0}, "--workers"), ({"max_message_bytes": -1}, "--max-message-mb"), ({"port": 70000}, "--port")])
+@pytest.mark.parametrize(
+    "kw,msg",
+    [({"workers": 0}, "--workers"), ({"max_message_bytes": -1}, "--max-message-mb"), ({"port": 70000}, "--port")],
+)
 def test_serve_options_are_validated(kw, msg):
     from mmhri.errors import MmhriError
     from mmhri.server.app import ServeConfig

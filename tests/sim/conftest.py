@@ -8,8 +8,17 @@ from mmhri.sim.scene import scene_from_dict
 def anechoic():
     """A scene without multipath, arms, curtains or furniture: only what a test puts in it."""
     return scene_from_dict(
-        {"name": "anechoic", "arms": {"enabled": False}, "room": {"x_m": [-6.0, 6.0], "y_m": [-1.0, 9.0], "height_m": 4.0, "wall_rcs_m2": 0.0,
-                                                                    "reflection": {"side": 0.0, "back": 0.0, "front": 0.0, "floor": 0.0, "ceiling": 0.0}}},
+        {
+            "name": "anechoic",
+            "arms": {"enabled": False},
+            "room": {
+                "x_m": [-6.0, 6.0],
+                "y_m": [-1.0, 9.0],
+                "height_m": 4.0,
+                "wall_rcs_m2": 0.0,
+                "reflection": {"side": 0.0, "back": 0.0, "front": 0.0, "floor": 0.0, "ceiling": 0.0},
+            },
+        },
         "anechoic.toml",
     )
 

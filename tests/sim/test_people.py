@@ -9,7 +9,9 @@ from mmhri.sim.capture import parse_script
 from mmhri.sim.motion import Episode, Subject
 from mmhri.sim.simulator import SceneSimulator
 
-SUBJECT = Subject("T01", BodyShape(height_m=1.75), hand="right", wave_hz=1.5, wave_amplitude_m=0.2, radial_amplitude_m=0.15)
+SUBJECT = Subject(
+    "T01", BodyShape(height_m=1.75), hand="right", wave_hz=1.5, wave_amplitude_m=0.2, radial_amplitude_m=0.15
+)
 
 
 def _run(cfg, scene, script, subject=SUBJECT, start=(0.0, 2.2), seed=0):

@@ -28,11 +28,16 @@ def test_fast_engine_matches_the_reference_synthesis(reference_cfg, rng):
     v = rng.uniform(-2, 2, (12, 3))
     q = np.stack([p0, v, rng.uniform(-5, 5, (12, 3))], axis=1)
     amp = rng.standard_normal(12) + 1j * rng.standard_normal(12)
-    t = np.arange(reference_cfg.n_loops)[:, None] * reference_cfg.loop_period_s + np.arange(3)[None] * reference_cfg.chirp_period_s
+    t = (
+        np.arange(reference_cfg.n_loops)[:, None] * reference_cfg.loop_period_s
+        + np.arange(3)[None] * reference_cfg.chirp_period_s
+    )
     pos = q[:, None, None, 0] + q[:, None, None, 1] * t[None, ..., None] + q[:, None, None, 2] * t[None, ..., None] ** 2
     ref = synthesize_frame(reference_cfg, pos, amp)
     err8 = np.linalg.norm(eng.synthesize(q, amp) - ref) / np.linalg.norm(ref)
-    err_fine = np.linalg.norm(SynthesisEngine(reference_cfg, fast_time_blocks=128).synthesize(q, amp) - ref) / np.linalg.norm(ref)
+    err_fine = np.linalg.norm(
+        SynthesisEngine(reference_cfg, fast_time_blocks=128).synthesize(q, amp) - ref
+    ) / np.linalg.norm(ref)
     assert err8 < 0.05
     assert err_fine < 0.005
 
@@ -58,7 +63,9 @@ def test_single_scatterer_lands_at_its_range_velocity_and_angle(reference_cfg, a
 def test_received_power_follows_r_to_the_minus_4(reference_cfg, anechoic):
     fe = FrontEnd(hpf1_corner_hz=0, hpf2_corner_hz=0)
     eng = SynthesisEngine(reference_cfg)
-    proc = FrameProcessor(reference_cfg, )
+    proc = FrameProcessor(
+        reference_cfg,
+    )
     res_m = reference_cfg.range_resolution_m
     v = 4 * reference_cfg.velocity_resolution_mps  # on a Doppler bin centre
     peaks = {}
@@ -75,15 +82,38 @@ def test_received_power_follows_r_to_the_minus_4(reference_cfg, anechoic):
 
 def test_if_high_pass_attenuates_near_range(reference_cfg):
     fe = FrontEnd()
-    gain_db = lambda r: 20 * np.log10(fe.amplitude_counts(reference_cfg, np.ones(1), np.full(1, r), np.full(1, r), np.array([[0, 1.0, 0]]))[0])
+    gain_db = lambda r: (
+        20
+        * np.log10(
+            fe.amplitude_counts(reference_cfg, np.ones(1), np.full(1, r), np.full(1, r), np.array([[0, 1.0, 0]]))[0]
+        )
+    )
     free = FrontEnd(hpf1_corner_hz=0, hpf2_corner_hz=0)
-    free_db = lambda r: 20 * np.log10(free.amplitude_counts(reference_cfg, np.ones(1), np.full(1, r), np.full(1, r), np.array([[0, 1.0, 0]]))[0])
+    free_db = lambda r: (
+        20
+        * np.log10(
+            free.amplitude_counts(reference_cfg, np.ones(1), np.full(1, r), np.full(1, r), np.array([[0, 1.0, 0]]))[0]
+        )
+    )
     assert free_db(0.3) - gain_db(0.3) > 6.0
     assert free_db(4.0) - gain_db(4.0) < 0.5
 
 
 def _scene_with_curtain(anechoic, loss_db):
-    return dataclasses.replace(anechoic, curtains=(Curtain(y_m=1.2, x_m=(-3.0, 3.0), bottom_m=0.0, top_m=3.5, one_pass_loss_db=loss_db, reflectivity_rcs_m2_per_m2=0.0, flutter_amplitude_m=0.0),))
+    return dataclasses.replace(
+        anechoic,
+        curtains=(
+            Curtain(
+                y_m=1.2,
+                x_m=(-3.0, 3.0),
+                bottom_m=0.0,
+                top_m=3.5,
+                one_pass_loss_db=loss_db,
+                reflectivity_rcs_m2_per_m2=0.0,
+                flutter_amplitude_m=0.0,
+            ),
+        ),
+    )
 
 
 @pytest.mark.parametrize("loss_db", [3.0, 6.0])
@@ -101,8 +131,18 @@ def test_curtain_lowers_the_echo_by_twice_its_one_pass_loss(reference_cfg, anech
 
 
 def test_wall_makes_mirror_ghosts(reference_cfg):
-    scene = scene_from_dict({"name": "wall", "arms": {"enabled": False}, "room": {"x_m": [-1.5, 6.0], "y_m": [-1.0, 9.0], "height_m": 6.0,
-                             "reflection": {"side": 0.5, "back": 0.0, "front": 0.0, "floor": 0.0, "ceiling": 0.0}}})
+    scene = scene_from_dict(
+        {
+            "name": "wall",
+            "arms": {"enabled": False},
+            "room": {
+                "x_m": [-1.5, 6.0],
+                "y_m": [-1.0, 9.0],
+                "height_m": 6.0,
+                "reflection": {"side": 0.5, "back": 0.0, "front": 0.0, "floor": 0.0, "ceiling": 0.0},
+            },
+        }
+    )
     origin = np.array([0.0, 0.0, 1.1])
     p = np.array([[-0.5, 2.5, 1.1]])
     paths = trace_paths(scene, origin, np.repeat(p[:, None], 3, axis=1))

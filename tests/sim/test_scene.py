@@ -13,7 +13,10 @@ def test_presets_load_with_their_elements():
     assert not load_scene("office").curtains
     assert load_scene("office-curtain").curtains[0].one_pass_loss_db > 0
     ward = load_scene("ward-curtain")
-    assert any(b.kind == "bed" for b in ward.boxes) and ward.room.reflection.side != load_scene("office").room.reflection.side
+    assert (
+        any(b.kind == "bed" for b in ward.boxes)
+        and ward.room.reflection.side != load_scene("office").room.reflection.side
+    )
     assert any(b.kind == "metal_box" and b.reflection > 0 for b in load_scene("office-curtain-metal-box").boxes)
     assert any(b.kind == "paper_box" and b.one_pass_loss_db > 0 for b in load_scene("office-curtain-paper-box").boxes)
 
@@ -42,7 +45,11 @@ def test_bad_scene_files_name_the_bad_key(tmp_path, text, message):
 def test_cli_capture_with_a_bad_scene_is_one_line(tmp_path):
     path = tmp_path / "bad.toml"
     path.write_text("[room]\nwidht = 3\n")
-    res = subprocess.run([sys.executable, "-m", "mmhri.cli", "sim", "capture", "--scene", str(path), "-o", str(tmp_path / "cap")], capture_output=True, text=True)
+    res = subprocess.run(
+        [sys.executable, "-m", "mmhri.cli", "sim", "capture", "--scene", str(path), "-o", str(tmp_path / "cap")],
+        capture_output=True,
+        text=True,
+    )
     assert res.returncode == 2
     assert res.stderr.strip().count("\n") == 0 and "unknown key 'widht'" in res.stderr
     assert not (tmp_path / "cap").exists()
@@ -55,7 +62,25 @@ def test_cli_capture_writes_a_recording_session(tmp_path):
     from mmhri.radar.dca1000 import Dca1000File
 
     out = tmp_path / "cap"
-    res = subprocess.run([sys.executable, "-m", "mmhri.cli", "sim", "capture", "--scene", "office-curtain", "--script", "static:0.3,radial_wave:0.3", "-o", str(out), "--seed", "3"], capture_output=True, text=True)
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "mmhri.cli",
+            "sim",
+            "capture",
+            "--scene",
+            "office-curtain",
+            "--script",
+            "static:0.3,radial_wave:0.3",
+            "-o",
+            str(out),
+            "--seed",
+            "3",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert res.returncode == 0, res.stderr
     cfg = load_cfg(out / "adc_data.cfg")
     with Dca1000File(out / "adc_data.bin", cfg) as cap:

@@ -26,7 +26,12 @@ def test_reproducible_and_varied(worlds):
     heights = np.array([w.radar.height_m for w in worlds])
     tilts = np.array([w.radar.tilt_deg for w in worlds])
     assert heights.min() < 0.8 and heights.max() > 1.5 and tilts.min() < -8 and tilts.max() > 8
-    n_occ = np.array([len(w.curtains) + sum(b.one_pass_loss_db > 0 and b.kind in ("partition", "screen") for b in w.boxes) for w in worlds])
+    n_occ = np.array(
+        [
+            len(w.curtains) + sum(b.one_pass_loss_db > 0 and b.kind in ("partition", "screen") for b in w.boxes)
+            for w in worlds
+        ]
+    )
     assert {0, 1, 2} <= set(n_occ.tolist())
     losses = [c.one_pass_loss_db for w in worlds for c in w.curtains]
     assert min(losses) < 1.5 and max(losses) > 10.5
@@ -40,8 +45,11 @@ def test_never_a_test_world(worlds):
     for name in TEST_WORLDS:
         scene = load_scene(name)
         assert near_test_world(scene) == name
-        nudged = dataclasses.replace(scene, radar=dataclasses.replace(scene.radar, height_m=scene.radar.height_m + 0.08),
-                                     room=dataclasses.replace(scene.room, y_m=(scene.room.y_m[0], scene.room.y_m[1] - 0.2)))
+        nudged = dataclasses.replace(
+            scene,
+            radar=dataclasses.replace(scene.radar, height_m=scene.radar.height_m + 0.08),
+            room=dataclasses.replace(scene.room, y_m=(scene.room.y_m[0], scene.room.y_m[1] - 0.2)),
+        )
         assert near_test_world(nudged) == name
     assert near_test_world(load_scene("office")) is None  # the paper's clear training scene
 
@@ -90,8 +98,12 @@ def test_randomised_specs_apart_from_the_paper(tmp_path):
     assert not {s.seed for s in specs} & {s.seed for s in paper}
     for s in specs:
         assert near_test_world(load_scene(s.scene)) is None
-    assert randomised_specs(tmp_path / "again", seed=0, frames=400, episode_s=2.0)[3].subject_seed == specs[3].subject_seed
-    assert (tmp_path / "worlds" / "world_0000003.toml").read_text() == (tmp_path / "again" / "world_0000003.toml").read_text()
+    assert (
+        randomised_specs(tmp_path / "again", seed=0, frames=400, episode_s=2.0)[3].subject_seed == specs[3].subject_seed
+    )
+    assert (tmp_path / "worlds" / "world_0000003.toml").read_text() == (
+        tmp_path / "again" / "world_0000003.toml"
+    ).read_text()
 
 
 def test_a_world_renders_through_the_dsp():

@@ -46,4 +46,11 @@ def parse_range_window(text: str) -> tuple[float, float]:
 
 def progress() -> Progress:
     """A progress bar on stderr (frames or episodes done, elapsed, remaining)."""
-    return Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn(), console=err)
+    return Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+        console=err,
+    )

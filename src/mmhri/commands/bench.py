@@ -16,13 +16,22 @@ app = typer.Typer(help="Benchmarks: Table I.", no_args_is_help=True, rich_markup
 @app.command("table1")
 def table1(
     data: Annotated[Path, typer.Option(help="a dataset made by `mmhri data generate --preset mmhri-paper`")],
-    out_dir: Annotated[Path, typer.Option("-o", "--out-dir", help="where table1.md, table1.json and the checkpoints go")] = Path("table1"),
+    out_dir: Annotated[
+        Path, typer.Option("-o", "--out-dir", help="where table1.md, table1.json and the checkpoints go")
+    ] = Path("table1"),
     epochs: Annotated[int, typer.Option(help="epochs per method (the paper's recipe: 10)")] = 10,
     lr: Annotated[float, typer.Option(help="AdamW learning rate (the paper's recipe: 1e-4)")] = 1e-4,
     seed: Annotated[int, typer.Option(help="seed")] = 0,
     max_steps: Annotated[int | None, typer.Option(help="cap on steps per epoch (quick runs)")] = None,
-    methods: Annotated[str, typer.Option(help="comma-separated subset of: radhar,waveman,pt-agcn,drp-fusion,drp-mssm,rgb-agcn")] = "radhar,waveman,pt-agcn,drp-fusion,drp-mssm,rgb-agcn",
-    protocol: Annotated[str, typer.Option(help="'paper': train on the clear office only; 'randomised': clear office + randomised training worlds")] = "paper",
+    methods: Annotated[
+        str, typer.Option(help="comma-separated subset of: radhar,waveman,pt-agcn,drp-fusion,drp-mssm,rgb-agcn")
+    ] = "radhar,waveman,pt-agcn,drp-fusion,drp-mssm,rgb-agcn",
+    protocol: Annotated[
+        str,
+        typer.Option(
+            help="'paper': train on the clear office only; 'randomised': clear office + randomised training worlds"
+        ),
+    ] = "paper",
 ) -> None:
     """Train and evaluate every method; write Table I and the generalisation tables (Markdown + JSON)."""
     from mmhri.data.format import Dataset
@@ -38,9 +47,18 @@ def table1(
     ds = Dataset(data)
     missing = [s for s in PROTOCOLS[protocol].split("+") if s not in ds.splits]
     if missing:
-        raise MmhriError(f"{data}: no {missing[0]} split; make the dataset with `mmhri data generate --preset mmhri-paper`"
-                         + (" and add worlds with `--preset randomised --extend`" if protocol == "randomised" else ""))
-    run_table1(data, out_dir, TrainConfig(epochs=epochs, lr=lr, seed=seed, max_steps_per_epoch=max_steps), chosen, log=lambda s: err.print(s, highlight=False), protocol=protocol)
+        raise MmhriError(
+            f"{data}: no {missing[0]} split; make the dataset with `mmhri data generate --preset mmhri-paper`"
+            + (" and add worlds with `--preset randomised --extend`" if protocol == "randomised" else "")
+        )
+    run_table1(
+        data,
+        out_dir,
+        TrainConfig(epochs=epochs, lr=lr, seed=seed, max_steps_per_epoch=max_steps),
+        chosen,
+        log=lambda s: err.print(s, highlight=False),
+        protocol=protocol,
+    )
     err.print(f"wrote {out_dir / 'table1.md'} and {out_dir / 'table1.json'}")
 
 
@@ -61,6 +79,11 @@ def radhar(
     ds = Dataset(data)
     if set(ds.splits) != {"train", "test"}:
         raise MmhriError(f"{data}: expected splits train and test (make it with `mmhri data import-radhar`)")
-    res = run_radhar(data, out_dir, TrainConfig(epochs=epochs, lr=lr, seed=seed, max_steps_per_epoch=max_steps), log=lambda s: err.print(s, highlight=False))
+    res = run_radhar(
+        data,
+        out_dir,
+        TrainConfig(epochs=epochs, lr=lr, seed=seed, max_steps_per_epoch=max_steps),
+        log=lambda s: err.print(s, highlight=False),
+    )
     for name, r in res["methods"].items():
         err.print(f"{name}: test ACC {r['ACC']:.1%} (published RadHAR: {RADHAR_PUBLISHED_ACC:.2%})")

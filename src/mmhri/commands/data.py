@@ -16,13 +16,25 @@ app = typer.Typer(help="Datasets: generate (simulator), report.", no_args_is_hel
 @app.command("generate")
 def generate_cmd(
     out_dir: Annotated[Path, typer.Option("-o", "--out-dir", help="dataset directory (must be new or empty)")],
-    preset: Annotated[str | None, typer.Option(help="'mmhri-paper': the paper-shaped dataset (clear office training, test worlds); 'randomised': --frames frames in randomised training worlds (alone, or added to a dataset with --extend)")] = None,
+    preset: Annotated[
+        str | None,
+        typer.Option(
+            help="'mmhri-paper': the paper-shaped dataset (clear office training, test worlds); 'randomised': --frames "
+            "frames in randomised training worlds (alone, or added to a dataset with --extend)"
+        ),
+    ] = None,
     scene: Annotated[str | None, typer.Option(help="a scene file or preset (instead of --preset)")] = None,
-    frames: Annotated[int, typer.Option(help="frames to make with --scene or --preset randomised (default 2000 / 20000)")] = 0,
+    frames: Annotated[
+        int, typer.Option(help="frames to make with --scene or --preset randomised (default 2000 / 20000)")
+    ] = 0,
     subjects: Annotated[int, typer.Option(help="random subjects with --scene")] = 4,
-    mix: Annotated[str, typer.Option(help="time share of static,azimuth_wave,radial_wave,body_move")] = "0.32,0.24,0.24,0.2",
+    mix: Annotated[
+        str, typer.Option(help="time share of static,azimuth_wave,radial_wave,body_move")
+    ] = "0.32,0.24,0.24,0.2",
     scale: Annotated[float, typer.Option(help="scale the preset's frame counts (e.g. 0.1 for a quick look)")] = 1.0,
-    episode_seconds: Annotated[float, typer.Option(help="length of one episode (default 20 s; 10 s in randomised worlds)")] = 0.0,
+    episode_seconds: Annotated[
+        float, typer.Option(help="length of one episode (default 20 s; 10 s in randomised worlds)")
+    ] = 0.0,
     seed: Annotated[int, typer.Option(help="dataset seed")] = 0,
     workers: Annotated[int, typer.Option(help="processes (default: all cores)")] = 0,
     extend: Annotated[bool, typer.Option(help="add the episodes to the existing dataset in --out-dir")] = False,
@@ -86,7 +98,15 @@ def generate_cmd(
     t0 = time.perf_counter()
     with progress() as bar:
         task = bar.add_task(f"episodes ({n_workers} workers)", total=len(specs))
-        generate(specs, work_dir, default_options(), workers=n_workers, on_episode=lambda s: bar.advance(task), info=info, extend=extend)
+        generate(
+            specs,
+            work_dir,
+            default_options(),
+            workers=n_workers,
+            on_episode=lambda s: bar.advance(task),
+            info=info,
+            extend=extend,
+        )
     if work_dir != out_dir:  # complete: the dataset appears under its name in one rename
         if out_dir.exists():
             out_dir.rmdir()
@@ -98,8 +118,13 @@ def generate_cmd(
 @app.command("report")
 def report_cmd(
     dataset: Annotated[Path, typer.Argument(help="dataset directory")],
-    out_dir: Annotated[Path | None, typer.Option("-o", "--out-dir", help="where report.md, report.json and figures go (default DIR/report)")] = None,
-    radhar: Annotated[Path | None, typer.Option(help="RadHAR data directory, to compare with real point clouds")] = None,
+    out_dir: Annotated[
+        Path | None,
+        typer.Option("-o", "--out-dir", help="where report.md, report.json and figures go (default DIR/report)"),
+    ] = None,
+    radhar: Annotated[
+        Path | None, typer.Option(help="RadHAR data directory, to compare with real point clouds")
+    ] = None,
 ) -> None:
     """Realism statistics and figures of a dataset (points per frame, SNR, Doppler, curtain, ghosts)."""
     from mmhri.data.format import Dataset

@@ -23,22 +23,27 @@ from mmhri.labels import ACTIONS
 
 
 def demo(
-    out_dir: Annotated[Path, typer.Option("-o", "--out-dir", help="where the capture, timeline and report go")] = Path("demo-out"),
+    out_dir: Annotated[Path, typer.Option("-o", "--out-dir", help="where the capture, timeline and report go")] = Path(
+        "demo-out"
+    ),
     scene: Annotated[str, typer.Option(help="scene preset or file")] = "office-curtain",
     seed: Annotated[int, typer.Option(help="seed of the person, the table and the radar noise")] = 0,
     approach: Annotated[bool, typer.Option(help="the person steps into the safety distance mid-delivery")] = True,
-    config: Annotated[Path | None, typer.Option("--config", help="runtime configuration TOML (the one `serve`, `live` and `trials` take)")] = None,
+    config: Annotated[
+        Path | None,
+        typer.Option("--config", help="runtime configuration TOML (the one `serve`, `live` and `trials` take)"),
+    ] = None,
 ) -> None:
     """Run one closed-loop episode: radar -> perception -> instruction -> scripted policy -> robot."""
     import torch
 
-    from mmhri.io_utils import check_writable_dir
     from mmhri.dsp.pointcloud import POINT_STACK_FRAMES
     from mmhri.dsp.rdt import RDT_FRAMES
-    from mmhri.radar.profiles import load_profile
+    from mmhri.io_utils import check_writable_dir
     from mmhri.perception.streaming import Perceiver
     from mmhri.radar.cfg import to_cfg_text
     from mmhri.radar.dca1000 import Dca1000Writer
+    from mmhri.radar.profiles import load_profile
     from mmhri.robot.trials import run_trial, score
     from mmhri.runtime.config import runtime_config
     from mmhri.viz.episode_report import episode_report
@@ -69,13 +74,18 @@ def demo(
         keep.setdefault("truth", []).append(info["truth"].joints_m.copy())
         if stage != last["stage"] or t - last["t"] >= 2.0:
             perceived = ACTIONS[s.action] if s.valid else f"— ({s.reason})"
-            out.print(f"t={t:5.1f} s  person: {ACTIONS[log.true_action[-1]]:<12} {log.true_distance_m[-1]:.1f} m | radar: {perceived:<12} p_active {s.p_active:.2f} | "
-                      f"stage: {stage:<8} | {session.instruction.text}")
+            out.print(
+                f"t={t:5.1f} s  person: {ACTIONS[log.true_action[-1]]:<12} {log.true_distance_m[-1]:.1f} m | radar: "
+                f"{perceived:<12} p_active {s.p_active:.2f} | "
+                f"stage: {stage:<8} | {session.instruction.text}"
+            )
             last.update(stage=stage, t=t)
 
     with files, progress() as bar:
         task = bar.add_task(f"closed-loop episode in {scene}", total=None)
-        log = run_trial(scene, "radar", seed, perceiver=perceiver, approach=approach, on_frame=on_frame, runtime=runtime)
+        log = run_trial(
+            scene, "radar", seed, perceiver=perceiver, approach=approach, on_frame=on_frame, runtime=runtime
+        )
     s = score(log, runtime.tracker)
     t = np.asarray(log.t_s)
     key = int(np.argmin(np.abs(t - (log.greet_s[0] + log.greet_s[1]) / 2)))
@@ -84,15 +94,48 @@ def demo(
     clouds = keep["points"][max(0, key - POINT_STACK_FRAMES + 1) : key + 1]
     pts, val = np.concatenate([p for p, _ in clouds]), np.concatenate([v for _, v in clouds])
     range_m, velocity_mps = keep["axes"]
-    report = episode_report(out_dir / "report.png", t, np.asarray(log.true_action), np.asarray(log.perceived_action), log.stage, np.asarray(log.true_distance_m),
-                            runtime.tracker.safety_distance_m, rdt, range_m, velocity_mps, pts, val, keep["est"][key][0], keep["est"][key][1], keep["truth"][key],
-                            float(t[key]), f"mmHRI closed loop: '{scene}', seed {seed}, person on the robot's {log.side}")
-    timeline = {"scene": scene, "seed": seed, "side": log.side, "approach": log.approach, "greet_s": log.greet_s, "ask_s": log.ask_s,
-                "t_s": log.t_s, "true_action": log.true_action, "perceived_action": log.perceived_action, "stage": log.stage,
-                "instruction": log.instruction_text, "true_distance_m": log.true_distance_m,
-                "scores": {k: [None if x is None else bool(x) for x in v] for k, v in s.items()}}
+    report = episode_report(
+        out_dir / "report.png",
+        t,
+        np.asarray(log.true_action),
+        np.asarray(log.perceived_action),
+        log.stage,
+        np.asarray(log.true_distance_m),
+        runtime.tracker.safety_distance_m,
+        rdt,
+        range_m,
+        velocity_mps,
+        pts,
+        val,
+        keep["est"][key][0],
+        keep["est"][key][1],
+        keep["truth"][key],
+        float(t[key]),
+        f"mmHRI closed loop: '{scene}', seed {seed}, person on the robot's {log.side}",
+    )
+    timeline = {
+        "scene": scene,
+        "seed": seed,
+        "side": log.side,
+        "approach": log.approach,
+        "greet_s": log.greet_s,
+        "ask_s": log.ask_s,
+        "t_s": log.t_s,
+        "true_action": log.true_action,
+        "perceived_action": log.perceived_action,
+        "stage": log.stage,
+        "instruction": log.instruction_text,
+        "true_distance_m": log.true_distance_m,
+        "scores": {k: [None if x is None else bool(x) for x in v] for k, v in s.items()},
+    }
     (out_dir / "timeline.json").write_text(json.dumps(timeline))
     out.print("\n[bold]outcome[/bold] (perception correct / task done):")
     for k, (pa, ok) in s.items():
-        out.print(f"  {k:<26} {'n/a' if pa is None else ('yes' if pa else 'no'):>4} / {'n/a' if ok is None else ('yes' if ok else 'no')}")
-    out.print(f"capture: {out_dir / 'adc_data.cfg'}, {out_dir / 'adc_data.bin'} (mmhri radar process reads it)\ntimeline: {out_dir / 'timeline.json'}\nreport:  {report}")
+        out.print(
+            f"  {k:<26} {'n/a' if pa is None else ('yes' if pa else 'no'):>4} / "
+            f"{'n/a' if ok is None else ('yes' if ok else 'no')}"
+        )
+    out.print(
+        f"capture: {out_dir / 'adc_data.cfg'}, {out_dir / 'adc_data.bin'} (mmhri radar process reads it)\ntimeline: "
+        f"{out_dir / 'timeline.json'}\nreport:  {report}"
+    )

@@ -21,46 +21,71 @@ def _table(r, stats: dict) -> Table:
     s, ins = r.state, r.instruction
     t = Table(show_header=False, title=f"mmHRI live — frame {r.index}{'' if r.complete else ' (incomplete)'}")
     probs = np.concatenate([[1 - s.p_active], s.p_active * np.asarray(s.p_action)])
-    t.add_row("human state", f"{ACTIONS[s.action] if s.valid else 'unknown'} ({', '.join(f'{a} {p:.2f}' for a, p in zip(ACTIONS, probs))})" + ("" if s.valid else f" — {s.reason}"))
-    t.add_row("root (m)", f"x {s.root_m[0]:+.2f}, y {s.root_m[1]:.2f}, z {s.root_m[2]:+.2f}; {s.n_points} points in 4 frames")
+    t.add_row(
+        "human state",
+        f"{ACTIONS[s.action] if s.valid else 'unknown'} "
+        f"({', '.join(f'{a} {p:.2f}' for a, p in zip(ACTIONS, probs, strict=False))})"
+        + ("" if s.valid else f" — {s.reason}"),
+    )
+    t.add_row(
+        "root (m)", f"x {s.root_m[0]:+.2f}, y {s.root_m[1]:.2f}, z {s.root_m[2]:+.2f}; {s.n_points} points in 4 frames"
+    )
     t.add_row("stage", f"{ins.stage} ({'may act' if ins.may_act else 'hold'})")
     t.add_row("instruction", ins.text)
     t.add_row("latency (ms)", ", ".join(f"{k} {v:.1f}" for k, v in r.latency_ms.items()))
     if stats:
-        t.add_row("capture", f"{stats['packets']} packets, {stats['lost_packets']} lost, {stats['late_packets']} late, {stats['kernel_dropped']} dropped by the kernel buffer, "
-                  f"{stats['frames_incomplete']} incomplete frames")
+        t.add_row(
+            "capture",
+            f"{stats['packets']} packets, {stats['lost_packets']} lost, {stats['late_packets']} late, "
+            f"{stats['kernel_dropped']} dropped by the kernel buffer, "
+            f"{stats['frames_incomplete']} incomplete frames",
+        )
     return t
 
 
 def live(
-    source: Annotated[str, typer.Option(help="udp (a DCA1000 or `mmhri radar emulate`) | sim | a capture .bin")] = "udp",
-    cfg: Annotated[Path | None, typer.Option(help="radar .cfg (default: the reference profile, or the capture's .cfg)")] = None,
+    source: Annotated[
+        str, typer.Option(help="udp (a DCA1000 or `mmhri radar emulate`) | sim | a capture .bin")
+    ] = "udp",
+    cfg: Annotated[
+        Path | None, typer.Option(help="radar .cfg (default: the reference profile, or the capture's .cfg)")
+    ] = None,
     record: Annotated[Path | None, typer.Option(help="record raw frames + metadata into this new directory")] = None,
     rrd: Annotated[Path | None, typer.Option(help="write the live view to this rerun .rrd file")] = None,
     viewer: Annotated[bool, typer.Option(help="open the rerun viewer (needs a display)")] = False,
     task: Annotated[str, typer.Option(help="the task text for HTR")] = "Bring me water",
-    seconds: Annotated[float | None, typer.Option(help="stop after this long (default: until Ctrl-C / SIGTERM)")] = None,
+    seconds: Annotated[
+        float | None, typer.Option(help="stop after this long (default: until Ctrl-C / SIGTERM)")
+    ] = None,
     frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
     host_ip: Annotated[str, typer.Option(help="this host's address on the DCA1000 link")] = "192.168.33.30",
     fpga_ip: Annotated[str, typer.Option(help="the DCA1000's address")] = "192.168.33.180",
     data_port: Annotated[int, typer.Option(help="data port on this host")] = 4098,
     config_port: Annotated[int, typer.Option(help="config port on this host")] = 4096,
     fpga_config_port: Annotated[int, typer.Option(help="config port on the board")] = 4096,
-    no_setup: Annotated[bool, typer.Option("--no-setup", help="do not send config commands (the board is already streaming)")] = False,
-    checkpoint: Annotated[Path | None, typer.Option(help="perception checkpoint (default: the shipped DRP + MSSM)")] = None,
-    summary_json: Annotated[Path | None, typer.Option("--summary", help="write counters and latency percentiles as JSON here")] = None,
-    config: Annotated[Path | None, typer.Option("--config", help="runtime configuration TOML (the one `serve` and `trials` take)")] = None,
+    no_setup: Annotated[
+        bool, typer.Option("--no-setup", help="do not send config commands (the board is already streaming)")
+    ] = False,
+    checkpoint: Annotated[
+        Path | None, typer.Option(help="perception checkpoint (default: the shipped DRP + MSSM)")
+    ] = None,
+    summary_json: Annotated[
+        Path | None, typer.Option("--summary", help="write counters and latency percentiles as JSON here")
+    ] = None,
+    config: Annotated[
+        Path | None, typer.Option("--config", help="runtime configuration TOML (the one `serve` and `trials` take)")
+    ] = None,
 ) -> None:
     """Run the radar pipeline live: human state, instruction and per-stage latency each frame."""
     import torch
 
-    from mmhri.runtime.live_loop import LivePipeline
     from mmhri.live.recorder import Recorder
     from mmhri.live.sources import FileSource, SimSource, UdpSource
     from mmhri.perception.streaming import Perceiver
     from mmhri.radar.cfg import load_cfg
     from mmhri.radar.profiles import load_profile
     from mmhri.runtime.config import runtime_config
+    from mmhri.runtime.live_loop import LivePipeline
 
     if record is not None and record.exists() and not record.is_dir():
         raise MmhriError(f"--record {record}: exists and is not a directory")
@@ -89,7 +114,16 @@ def live(
             raise MmhriError(f"--record {record}: cannot create the directory ({e.strerror})") from None
     if source == "udp":
         try:
-            src = UdpSource(radar, host_ip, fpga_ip, data_port, config_port, fpga_config_port, record=record / "adc_data.bin" if record else None, setup=not no_setup)
+            src = UdpSource(
+                radar,
+                host_ip,
+                fpga_ip,
+                data_port,
+                config_port,
+                fpga_config_port,
+                record=record / "adc_data.bin" if record else None,
+                setup=not no_setup,
+            )
         except MmhriError:
             if record is not None:  # no board: leave nothing that blocks the next run
                 (record / "adc_data.bin").unlink(missing_ok=True)
@@ -102,7 +136,11 @@ def live(
         src = SimSource(radar)
     else:
         src = FileSource(radar, bin_path)
-    recorder = Recorder(record, radar, source, packets_recorded_by_receiver=src.records_packets, stats=lambda: src.stats) if record is not None else None
+    recorder = (
+        Recorder(record, radar, source, packets_recorded_by_receiver=src.records_packets, stats=lambda: src.stats)
+        if record is not None
+        else None
+    )
     view = None
     if rrd is not None or viewer:
         from mmhri.live.view import RerunView
@@ -124,9 +162,24 @@ def live(
     finally:
         if live_ui is not None:
             live_ui.stop()
-    res = {"frames": summary.frames, "incomplete": summary.incomplete, "stalls": summary.stalls, "stale_dropped": summary.stale_dropped, "latency_ms": summary.percentiles(), "capture": src.stats}
+    res = {
+        "frames": summary.frames,
+        "incomplete": summary.incomplete,
+        "stalls": summary.stalls,
+        "stale_dropped": summary.stale_dropped,
+        "latency_ms": summary.percentiles(),
+        "capture": src.stats,
+    }
     if summary_json is not None:
         summary_json.write_text(json.dumps(res, indent=1))
-    err.print(f"{summary.frames} frames ({summary.incomplete} incomplete, {summary.stalls} stalls, {summary.stale_dropped} stale frames dropped); latency last packet -> human state: "
-              + (f"p50 {res['latency_ms']['total']['p50']:.1f} ms, p99 {res['latency_ms']['total']['p99']:.1f} ms" if summary.frames else "n/a")
-              + (f"; recorded in {record}" if record else "") + (f"; view in {rrd}" if rrd else ""))
+    err.print(
+        f"{summary.frames} frames ({summary.incomplete} incomplete, {summary.stalls} stalls, {summary.stale_dropped} "
+        "stale frames dropped); latency last packet -> human state: "
+        + (
+            f"p50 {res['latency_ms']['total']['p50']:.1f} ms, p99 {res['latency_ms']['total']['p99']:.1f} ms"
+            if summary.frames
+            else "n/a"
+        )
+        + (f"; recorded in {record}" if record else "")
+        + (f"; view in {rrd}" if rrd else "")
+    )

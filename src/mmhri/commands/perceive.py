@@ -20,19 +20,31 @@ def perceive(result) -> list:
 
     model, _ = load_checkpoint(shipped_checkpoint())
     perceiver = Perceiver(model, *result.rd.shape[1:])
-    return [perceiver.step(result.rd[i], result.points[i], result.points_valid[i], float(result.timestamp_s[i]), bool(result.frame_complete[i])) for i in range(result.rd.shape[0])]
+    return [
+        perceiver.step(
+            result.rd[i],
+            result.points[i],
+            result.points_valid[i],
+            float(result.timestamp_s[i]),
+            bool(result.frame_complete[i]),
+        )
+        for i in range(result.rd.shape[0])
+    ]
 
 
 DEMO_SCRIPT = "static:1.5,azimuth_wave:2.5,static:1,radial_wave:2.5,body_move:2:approach"
 
 
 def perceive_capture(
-    out_dir: Annotated[Path, typer.Option("-o", "--out-dir", help="where the capture, arrays and figures go")] = Path("perceive-out"),
+    out_dir: Annotated[Path, typer.Option("-o", "--out-dir", help="where the capture, arrays and figures go")] = Path(
+        "perceive-out"
+    ),
     scene: Annotated[str, typer.Option(help="scene preset or file")] = "office-curtain",
     seed: Annotated[int, typer.Option(help="seed")] = 0,
     script: Annotated[str, typer.Option(help="the person's actions")] = DEMO_SCRIPT,
 ) -> None:
-    """Simulate a person behind a curtain, record it, process it as a real capture, perceive them with the shipped model."""
+    """Simulate a person behind a curtain, record it, process it as a real capture, perceive them
+    with the shipped model."""
     from mmhri.dsp.pipeline import FrameProcessor, process_frames
     from mmhri.io_utils import check_writable_dir
     from mmhri.radar.cfg import load_cfg
@@ -50,28 +62,60 @@ def perceive_capture(
     n = int(round(episode.duration_s / cfg.frame_period_s))
     with progress() as bar:
         task = bar.add_task(f"simulating {scene}", total=n)
-        cfg_path, bin_path, labels_path = simulate_capture(SceneSimulator(cfg, sc, seed=seed), episode, surface, n, out_dir, on_frame=lambda: bar.advance(task))
+        cfg_path, bin_path, labels_path = simulate_capture(
+            SceneSimulator(cfg, sc, seed=seed), episode, surface, n, out_dir, on_frame=lambda: bar.advance(task)
+        )
     radar = load_cfg(cfg_path)
     with open_capture(bin_path, radar) as cap, progress() as bar:
         task = bar.add_task("processing capture", total=cap.n_frames)
-        result = process_frames(FrameProcessor(radar), cap.iter_frames(), cap.n_frames, cap.frame_complete, on_frame=lambda i: bar.advance(task))
+        result = process_frames(
+            FrameProcessor(radar),
+            cap.iter_frames(),
+            cap.n_frames,
+            cap.frame_complete,
+            on_frame=lambda i: bar.advance(task),
+        )
     arrays = result.as_arrays()
     np.savez(out_dir / "processed.npz", **arrays, frame_period_s=np.float64(radar.frame_period_s))
     labels = np.load(labels_path)
     states = perceive(result)
     figures = []
-    for i in sorted({int(np.flatnonzero(labels["action"] == a)[-1]) for a in range(4) if (labels["action"] == a).any()}):
+    for i in sorted(
+        {int(np.flatnonzero(labels["action"] == a)[-1]) for a in range(4) if (labels["action"] == a).any()}
+    ):
         figures += save_frame_figures(arrays, i, out_dir, radar.frame_period_s)
 
     t = Table(title=f"mmHRI demo: a simulated person in '{scene}' ({sc.description}), seen through the DSP")
-    for col in ("t (s)", "true action", "perceived action", "p_active", "valid points", "true root x, y (m)", "perceived root x, y (m)"):
+    for col in (
+        "t (s)",
+        "true action",
+        "perceived action",
+        "p_active",
+        "valid points",
+        "true root x, y (m)",
+        "perceived root x, y (m)",
+    ):
         t.add_column(col)
     for i in range(0, n, 5):
         v = result.points_valid[i]
         root = labels["root_m"][i]
         s = states[i]
-        t.add_row(f"{i / 10:.1f}", ACTIONS[labels["action"][i]], ACTIONS[s.action] + ("" if s.valid else " (low confidence)"), f"{s.p_active:.2f}", str(int(v.sum())), f"{root[0]:+.2f}, {root[1]:.2f}", f"{s.root_m[0]:+.2f}, {s.root_m[1]:.2f}")
+        t.add_row(
+            f"{i / 10:.1f}",
+            ACTIONS[labels["action"][i]],
+            ACTIONS[s.action] + ("" if s.valid else " (low confidence)"),
+            f"{s.p_active:.2f}",
+            str(int(v.sum())),
+            f"{root[0]:+.2f}, {root[1]:.2f}",
+            f"{s.root_m[0]:+.2f}, {s.root_m[1]:.2f}",
+        )
     out.print(t)
-    acc = np.mean([s.action == a for s, a in zip(states, labels["action"])])
-    out.print(f"shipped DRP + MSSM model: {acc:.0%} of the {n} frames classified as labelled (this scene, this person, seed {seed})")
-    out.print(f"capture: {cfg_path}, {bin_path}, {labels_path}\narrays:  {out_dir / 'processed.npz'}\nfigures: {out_dir}/*.png ({len(figures)})")
+    acc = np.mean([s.action == a for s, a in zip(states, labels["action"], strict=False)])
+    out.print(
+        f"shipped DRP + MSSM model: {acc:.0%} of the {n} frames classified as labelled (this scene, this person, seed "
+        f"{seed})"
+    )
+    out.print(
+        f"capture: {cfg_path}, {bin_path}, {labels_path}\narrays:  {out_dir / 'processed.npz'}\nfigures: "
+        f"{out_dir}/*.png ({len(figures)})"
+    )

@@ -21,13 +21,20 @@ def train_cmd(
     epochs: Annotated[int, typer.Option(help="epochs (the paper's recipe: 10)")] = 10,
     lr: Annotated[float, typer.Option(help="AdamW learning rate (the paper's recipe: 1e-4)")] = 1e-4,
     batch: Annotated[int, typer.Option(help="frames per batch")] = 64,
-    clip: Annotated[int, typer.Option(help="consecutive frames per clip: the memory runs over them (truncated BPTT)")] = 4,
-    scored: Annotated[int, typer.Option(help="last frames of each clip that get losses and the U-Nets (--batch / --scored clips a batch)")] = 2,
+    clip: Annotated[
+        int, typer.Option(help="consecutive frames per clip: the memory runs over them (truncated BPTT)")
+    ] = 4,
+    scored: Annotated[
+        int,
+        typer.Option(help="last frames of each clip that get losses and the U-Nets (--batch / --scored clips a batch)"),
+    ] = 2,
     seed: Annotated[int, typer.Option(help="seed")] = 0,
     max_steps: Annotated[int | None, typer.Option(help="cap on steps per epoch (quick runs)")] = None,
     val_split: Annotated[str | None, typer.Option(help="split evaluated after each epoch")] = None,
     resume: Annotated[bool, typer.Option(help="continue the checkpoint in --out-dir")] = False,
-    init: Annotated[Path | None, typer.Option(help="start from this checkpoint's weights (fine-tune; 'shipped': the shipped model)")] = None,
+    init: Annotated[
+        Path | None, typer.Option(help="start from this checkpoint's weights (fine-tune; 'shipped': the shipped model)")
+    ] = None,
     threads: Annotated[int, typer.Option(help="torch threads (0: all cores)")] = 0,
 ) -> None:
     """Train a perception model; checkpoints (safetensors + config.json) after every epoch."""
@@ -39,7 +46,9 @@ def train_cmd(
     if threads:
         torch.set_num_threads(threads)
     if epochs < 1 or clip < 1 or not 1 <= scored <= clip or batch < scored or lr <= 0:
-        raise MmhriError("--epochs >= 1, --clip >= 1, 1 <= --scored <= --clip, --batch >= --scored and --lr > 0 are required")
+        raise MmhriError(
+            "--epochs >= 1, --clip >= 1, 1 <= --scored <= --clip, --batch >= --scored and --lr > 0 are required"
+        )
     ds = Dataset(data)
     ds.episodes(split)  # a missing split is one clear error
     if val_split:
@@ -59,13 +68,26 @@ def train_cmd(
         raise MmhriError(f"{out_dir}: nothing to resume (no config.json)")
     if not resume and (out_dir / "config.json").exists():
         raise MmhriError(f"{out_dir}: already holds a checkpoint; use --resume or another --out-dir")
-    tc = TrainConfig(epochs=epochs, batch_frames=batch, clip_len=clip, scored_frames=scored, lr=lr, seed=seed, max_steps_per_epoch=max_steps)
+    tc = TrainConfig(
+        epochs=epochs,
+        batch_frames=batch,
+        clip_len=clip,
+        scored_frames=scored,
+        lr=lr,
+        seed=seed,
+        max_steps_per_epoch=max_steps,
+    )
     with progress() as bar:
         task = bar.add_task("training", total=None)
 
         def on_step(epoch: int, step: int, run: dict) -> None:
-            bar.update(task, total=run["n_steps"], completed=step + 1,
-                       description=f"epoch {epoch + 1}/{epochs} " + " ".join(f"{k} {v:.3f}" for k, v in run.items() if k != "n_steps"))
+            bar.update(
+                task,
+                total=run["n_steps"],
+                completed=step + 1,
+                description=f"epoch {epoch + 1}/{epochs} "
+                + " ".join(f"{k} {v:.3f}" for k, v in run.items() if k != "n_steps"),
+            )
 
         train(data, split, out_dir, method, tc, resume=resume, on_step=on_step, val_split=val_split, init=init_path)
     err.print(f"wrote checkpoint {out_dir}")
@@ -91,7 +113,14 @@ def evaluate_cmd(
     m = metrics_from_predictions(p, model.cfg.static_class)
     cm = confusion(p["true"], p["pred"], len(ds.classes))  # rows: true class, columns: predicted
     if as_json:  # strict JSON: a metric that is undefined on this split (NaN) is null
-        print(json.dumps({**{k: (None if isinstance(v, float) and v != v else v) for k, v in m.items()}, "confusion": cm.tolist()}))
+        print(
+            json.dumps(
+                {
+                    **{k: (None if isinstance(v, float) and v != v else v) for k, v in m.items()},
+                    "confusion": cm.tolist(),
+                }
+            )
+        )
         return
     t = Table(title=f"{meta.get('method', '?')} on {data}:{split}")
     t.add_column("metric"), t.add_column("value")
@@ -102,6 +131,6 @@ def evaluate_cmd(
     c.add_column("true \\ predicted")
     for name in ds.classes:
         c.add_column(name, justify="right")
-    for name, row in zip(ds.classes, cm):
+    for name, row in zip(ds.classes, cm, strict=False):
         c.add_row(name, *map(str, row))
     out.print(c)

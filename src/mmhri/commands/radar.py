@@ -23,6 +23,7 @@ from mmhri.errors import MmhriError
 
 app = typer.Typer(help="Radar configs and captures: info, process, plot.", no_args_is_help=True, rich_markup_mode=None)
 
+
 @app.command("info")
 def radar_info(
     cfg: Annotated[Path, typer.Argument(help="TI mmWave SDK .cfg file")],
@@ -76,7 +77,9 @@ def radar_process(
     topk: Annotated[int, typer.Option(help="cells taken from each RD map")] = 128,
     threshold_db: Annotated[float, typer.Option(help="keep points this far above the noise floor (dB)")] = 12.0,
     range_window: Annotated[str, typer.Option(help="kept range bins MIN:MAX (m)")] = "0.5:5",
-    packet_records: Annotated[PacketRecords, typer.Option(help="file has DCA1000 CLI packet headers")] = PacketRecords.auto,
+    packet_records: Annotated[
+        PacketRecords, typer.Option(help="file has DCA1000 CLI packet headers")
+    ] = PacketRecords.auto,
     board: Annotated[Board, typer.Option(help="antenna layout")] = Board.IWR1843BOOST,
 ) -> None:
     """Process a capture into RD maps and point clouds (.npz; see docs/formats.md)."""
@@ -90,12 +93,16 @@ def radar_process(
     check_writable_file(output)
     c = load_cfg(cfg, board=board.value)
     lo, hi = parse_range_window(range_window)
-    processor = FrameProcessor(c, RangeDopplerParams(range_min_m=lo, range_max_m=hi), PointCloudParams(top_k=topk, threshold_db=threshold_db))
+    processor = FrameProcessor(
+        c, RangeDopplerParams(range_min_m=lo, range_max_m=hi), PointCloudParams(top_k=topk, threshold_db=threshold_db)
+    )
     pr = {"auto": "auto", "yes": True, "no": False}[packet_records.value]
     with open_capture(bin_file, c, lanes=lanes, iq_order=iq_order.value, packet_records=pr) as cap:
         with progress() as bar:
             task = bar.add_task(f"processing {bin_file.name}", total=cap.n_frames)
-            result = process_frames(processor, cap.iter_frames(), cap.n_frames, cap.frame_complete, on_frame=lambda i: bar.advance(task))
+            result = process_frames(
+                processor, cap.iter_frames(), cap.n_frames, cap.frame_complete, on_frame=lambda i: bar.advance(task)
+            )
         tail = cap.tail_bytes
     arrays = result.as_arrays()
     arrays["config_cfg"] = np.array(to_cfg_text(c))
@@ -106,7 +113,8 @@ def radar_process(
     err.print(
         f"wrote {output}: {result.rd.shape[0]} frames ({int((~result.frame_complete).sum())} incomplete), "
         f"RD {result.rd.shape[1]}x{result.rd.shape[2]}, valid points per frame median {np.median(n_pts):.0f} "
-        f"(min {n_pts.min()}, max {n_pts.max()})" + (f", the last frame partial ({tail} bytes, zero-filled)" if tail else "")
+        f"(min {n_pts.min()}, max {n_pts.max()})"
+        + (f", the last frame partial ({tail} bytes, zero-filled)" if tail else "")
     )
 
 
@@ -143,12 +151,12 @@ def load_processed(path: Path) -> dict:
     return arrays
 
 
-
-
 @app.command("emulate")
 def radar_emulate(
     cfg: Annotated[Path | None, typer.Option(help="radar .cfg (default: the reference profile)")] = None,
-    source: Annotated[str, typer.Option(help="'sim' (the simulator, a person behind the curtain) or a capture .bin to replay")] = "sim",
+    source: Annotated[
+        str, typer.Option(help="'sim' (the simulator, a person behind the curtain) or a capture .bin to replay")
+    ] = "sim",
     fps: Annotated[float | None, typer.Option(help="frame rate (default: the config's)")] = None,
     loss: Annotated[float, typer.Option(help="probability of dropping each packet")] = 0.0,
     reorder: Annotated[float, typer.Option(help="probability of swapping a packet with the next")] = 0.0,
@@ -184,9 +192,15 @@ def radar_emulate(
     done = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: done.set())
-    err.print(f"DCA1000 emulator on {fpga_ip}:{config_port}, data to {host_ip}:{data_port}, {1 / period:g} frames/s (Ctrl-C to stop)")
+    err.print(
+        f"DCA1000 emulator on {fpga_ip}:{config_port}, data to {host_ip}:{data_port}, {1 / period:g} frames/s (Ctrl-C "
+        "to stop)"
+    )
     while not done.wait(1.0):
         if emu.finished.is_set():
             break
     emu.close()
-    err.print(f"sent {emu.sent_frames} frames, {emu.sent_packets} packets ({emu.dropped_packets} dropped on purpose); commands: {', '.join(emu.commands) or 'none'}")
+    err.print(
+        f"sent {emu.sent_frames} frames, {emu.sent_packets} packets ({emu.dropped_packets} dropped on purpose); "
+        f"commands: {', '.join(emu.commands) or 'none'}"
+    )

@@ -14,38 +14,69 @@ from mmhri.commands._common import err
 
 def serve(
     port: Annotated[int, typer.Option(help="TCP port (openpi's default: 8000)")] = 8000,
-    host: Annotated[str, typer.Option(help="interface to listen on (default loopback; 0.0.0.0 serves every host on the network: set --api-key)")] = "127.0.0.1",
-    api_key: Annotated[str | None, typer.Option("--api-key", help="require 'Authorization: Api-Key <key>' (openpi-client's api_key)")] = None,
-    policy: Annotated[str, typer.Option(help="scripted | openpi://HOST:PORT (pi0.5 served by openpi's serve_policy)")] = "scripted",
-    radar: Annotated[str, typer.Option(help="obs (radar inside each observation) | sim | udp (live DCA1000) | a capture .bin (its .cfg beside it)")] = "obs",
-    cfg: Annotated[Path | None, typer.Option(help="radar .cfg (default: the reference profile, or the capture's own .cfg)")] = None,
-    checkpoint: Annotated[Path | None, typer.Option(help="perception checkpoint (default: the shipped DRP + MSSM)")] = None,
-    config: Annotated[Path | None, typer.Option("--config", help="runtime configuration TOML (tracker, checkpoint: the one `trials` measures)")] = None,
+    host: Annotated[
+        str,
+        typer.Option(
+            help="interface to listen on (default loopback; 0.0.0.0 serves every host on the network: set --api-key)"
+        ),
+    ] = "127.0.0.1",
+    api_key: Annotated[
+        str | None, typer.Option("--api-key", help="require 'Authorization: Api-Key <key>' (openpi-client's api_key)")
+    ] = None,
+    policy: Annotated[
+        str, typer.Option(help="scripted | openpi://HOST:PORT (pi0.5 served by openpi's serve_policy)")
+    ] = "scripted",
+    radar: Annotated[
+        str,
+        typer.Option(
+            help="obs (radar inside each observation) | sim | udp (live DCA1000) | a capture .bin (its .cfg beside it)"
+        ),
+    ] = "obs",
+    cfg: Annotated[
+        Path | None, typer.Option(help="radar .cfg (default: the reference profile, or the capture's own .cfg)")
+    ] = None,
+    checkpoint: Annotated[
+        Path | None, typer.Option(help="perception checkpoint (default: the shipped DRP + MSSM)")
+    ] = None,
+    config: Annotated[
+        Path | None,
+        typer.Option("--config", help="runtime configuration TOML (tracker, checkpoint: the one `trials` measures)"),
+    ] = None,
     max_message_mb: Annotated[float, typer.Option(help="largest accepted message")] = 8.0,
     workers: Annotated[int, typer.Option(help="inference threads")] = 2,
     max_connections: Annotated[int, typer.Option(help="robots served at once (503 beyond)")] = 8,
-    no_images: Annotated[bool, typer.Option("--no-images", help="accept observations without camera images (scripted policy only)")] = False,
-    host_ip: Annotated[str, typer.Option(help="with --radar udp: this host's address on the DCA1000 link")] = "192.168.33.30",
+    no_images: Annotated[
+        bool, typer.Option("--no-images", help="accept observations without camera images (scripted policy only)")
+    ] = False,
+    host_ip: Annotated[
+        str, typer.Option(help="with --radar udp: this host's address on the DCA1000 link")
+    ] = "192.168.33.30",
     fpga_ip: Annotated[str, typer.Option(help="with --radar udp: the DCA1000's address")] = "192.168.33.180",
     data_port: Annotated[int, typer.Option(help="with --radar udp: data port")] = 4098,
     config_port: Annotated[int, typer.Option(help="with --radar udp: config port (host and board)")] = 4096,
 ) -> None:
     """Serve action chunks to robots over openpi's websocket protocol."""
-    from mmhri.radar.cfg import load_cfg
-    from mmhri.radar.profiles import load_profile
-    from mmhri.server.app import PolicyServer, ServeConfig
-    from mmhri.server.factory import clock_factory, policy_factory, session_factory
-    from mmhri.server.radar_source import parse_radar_spec
-    from mmhri.runtime.config import runtime_config
-
     import ipaddress
     import socket
 
     from mmhri.errors import MmhriError
+    from mmhri.radar.cfg import load_cfg
+    from mmhri.radar.profiles import load_profile
+    from mmhri.runtime.config import runtime_config
+    from mmhri.server.app import PolicyServer, ServeConfig
+    from mmhri.server.factory import clock_factory, policy_factory, session_factory
+    from mmhri.server.radar_source import parse_radar_spec
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
-    serve_cfg = ServeConfig(host=host, port=port, api_key=api_key, max_message_bytes=int(max_message_mb * (1 << 20)), workers=workers,
-                            need_images=not no_images, max_connections=max_connections)
+    serve_cfg = ServeConfig(
+        host=host,
+        port=port,
+        api_key=api_key,
+        max_message_bytes=int(max_message_mb * (1 << 20)),
+        workers=workers,
+        need_images=not no_images,
+        max_connections=max_connections,
+    )
     try:
         socket.getaddrinfo(host, port)
     except (socket.gaierror, UnicodeError, OverflowError):
@@ -74,10 +105,13 @@ def serve(
         from mmhri.live.feed import LiveFeed, live_clock_factory
         from mmhri.live.sources import UdpSource
 
-        live = live_clock_factory(LiveFeed(radar_cfg, UdpSource(radar_cfg, host_ip, fpga_ip, data_port, config_port, config_port)))
+        live = live_clock_factory(
+            LiveFeed(radar_cfg, UdpSource(radar_cfg, host_ip, fpga_ip, data_port, config_port, config_port))
+        )
     server = PolicyServer(
         serve_cfg,
-        session_factory(policy_factory(policy), radar_cfg, runtime), clock_factory(radar, radar_cfg, live),
+        session_factory(policy_factory(policy), radar_cfg, runtime),
+        clock_factory(radar, radar_cfg, live),
         metadata={"policy": policy, "radar": radar},
     )
     err.print(runtime.describe())

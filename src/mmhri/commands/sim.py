@@ -30,7 +30,9 @@ def capture(
     out_dir: Annotated[Path, typer.Option("-o", "--out-dir", help="directory for adc_data.cfg/.bin and labels.npz")],
     scene: Annotated[str, typer.Option(help="scene preset name or TOML file")] = "office-curtain",
     seconds: Annotated[float, typer.Option(help="capture length (a --script sets its own)")] = 10.0,
-    script: Annotated[str | None, typer.Option(help="actions, e.g. 'static:3,azimuth_wave:3,radial_wave:3' (default: random)")] = None,
+    script: Annotated[
+        str | None, typer.Option(help="actions, e.g. 'static:3,azimuth_wave:3,radial_wave:3' (default: random)")
+    ] = None,
     seed: Annotated[int, typer.Option(help="seed of the episode, subject and noise")] = 0,
     cfg: Annotated[Path | None, typer.Option(help="chirp configuration (.cfg); default: the reference profile")] = None,
 ) -> None:

@@ -13,24 +13,40 @@ from mmhri.errors import MmhriError
 
 
 def trials(
-    condition: Annotated[str, typer.Option(help="clear | occlusion | cross-env | unseen-subjects | unseen-clutter")] = "occlusion",
+    condition: Annotated[
+        str, typer.Option(help="clear | occlusion | cross-env | unseen-subjects | unseen-clutter")
+    ] = "occlusion",
     scene: Annotated[str | None, typer.Option(help="any scene file or preset instead of the condition's scene")] = None,
-    fault: Annotated[str, typer.Option(help="none | loss-1 | loss-5 (packet loss %) | stall (radar silent 3 s mid-delivery) | overload (1 frame in 3 perceived)")] = "none",
+    fault: Annotated[
+        str,
+        typer.Option(
+            help="none | loss-1 | loss-5 (packet loss %) | stall (radar silent 3 s mid-delivery) | overload (1 frame "
+            "in 3 perceived)"
+        ),
+    ] = "none",
     modes: Annotated[str, typer.Option(help="comma-separated subset of radar,gt,rgb")] = "radar,gt,rgb",
-    episodes: Annotated[int, typer.Option(help="trials (each run with radar, ground-truth states and the RGB reference)")] = 30,
+    episodes: Annotated[
+        int, typer.Option(help="trials (each run with radar, ground-truth states and the RGB reference)")
+    ] = 30,
     seed: Annotated[int, typer.Option(help="seed of the trial people and scenes")] = 0,
     workers: Annotated[int, typer.Option(help="processes (0: all cores)")] = 0,
-    checkpoint: Annotated[Path | None, typer.Option(help="perception checkpoint (default: the shipped DRP + MSSM)")] = None,
-    config: Annotated[Path | None, typer.Option("--config", help="runtime configuration TOML (the one `serve` and `live` take)")] = None,
+    checkpoint: Annotated[
+        Path | None, typer.Option(help="perception checkpoint (default: the shipped DRP + MSSM)")
+    ] = None,
+    config: Annotated[
+        Path | None, typer.Option("--config", help="runtime configuration TOML (the one `serve` and `live` take)")
+    ] = None,
     json_out: Annotated[bool, typer.Option("--json", help="print the table as one JSON object")] = False,
-    save: Annotated[Path | None, typer.Option(help="also write the table (Markdown + JSON) to this path prefix")] = None,
+    save: Annotated[
+        Path | None, typer.Option(help="also write the table (Markdown + JSON) to this path prefix")
+    ] = None,
 ) -> None:
     """Run delivery trials (person greets, waits, steps close, asks for the box back) and score them."""
     from mmhri.robot.faults import FAULTS
     from mmhri.robot.table2 import markdown, run_table, trial_specs
     from mmhri.robot.trials import CONDITIONS, GENERALISATION, MODES
-    from mmhri.sim.scene import load_scene
     from mmhri.runtime.config import runtime_config
+    from mmhri.sim.scene import load_scene
 
     scenes = {**CONDITIONS, **GENERALISATION}
     if condition not in scenes:
@@ -50,9 +66,26 @@ def trials(
     specs = trial_specs(scenes[condition], episodes, seed, unseen_subjects=condition == "unseen-subjects")
     with progress() as bar:
         task = bar.add_task(f"trials ({condition}, fault {fault})", total=len(specs) * len(chosen))
-        tab, _ = run_table(specs, modes=chosen, workers=workers, runtime=runtime, on_done=lambda: bar.advance(task), fault=FAULTS[fault])
-    result = {"condition": condition, "scene": scenes[condition], "fault": fault, "episodes": episodes, "seed": seed, "runtime": runtime.describe(), "table": tab}
-    md = markdown(tab, f"Table II analogue — {condition} ({scenes[condition]}), fault {fault}, {episodes} trials, seed {seed}")
+        tab, _ = run_table(
+            specs,
+            modes=chosen,
+            workers=workers,
+            runtime=runtime,
+            on_done=lambda: bar.advance(task),
+            fault=FAULTS[fault],
+        )
+    result = {
+        "condition": condition,
+        "scene": scenes[condition],
+        "fault": fault,
+        "episodes": episodes,
+        "seed": seed,
+        "runtime": runtime.describe(),
+        "table": tab,
+    }
+    md = markdown(
+        tab, f"Table II analogue — {condition} ({scenes[condition]}), fault {fault}, {episodes} trials, seed {seed}"
+    )
     if save is not None:
         Path(f"{save}.json").write_text(json.dumps(result, indent=1))
         Path(f"{save}.md").write_text(md + "\n")

@@ -37,7 +37,16 @@ FORMAT_NAME = "mmhri-dataset"
 FORMAT_VERSION = 1
 REQUIRED = ("points", "points_valid", "action")
 OPTIONAL = ("rd", "root_m", "joints_m", "frame_complete", "timestamp_s")
-_DTYPES = {"rd": np.float16, "points": np.float32, "points_valid": bool, "action": np.int8, "root_m": np.float32, "joints_m": np.float32, "frame_complete": bool, "timestamp_s": np.float64}
+_DTYPES = {
+    "rd": np.float16,
+    "points": np.float32,
+    "points_valid": bool,
+    "action": np.int8,
+    "root_m": np.float32,
+    "joints_m": np.float32,
+    "frame_complete": bool,
+    "timestamp_s": np.float64,
+}
 
 
 @dataclass
@@ -55,7 +64,9 @@ class EpisodeMeta:
         return d
 
 
-def write_episode(path: str | Path, arrays: dict[str, np.ndarray], subject: str = "", scene: str = "", seed: int = 0) -> int:
+def write_episode(
+    path: str | Path, arrays: dict[str, np.ndarray], subject: str = "", scene: str = "", seed: int = 0
+) -> int:
     """Write one episode file; returns its frame count. Arrays: REQUIRED plus any of OPTIONAL."""
     missing = [k for k in REQUIRED if k not in arrays]
     if missing:
@@ -73,7 +84,13 @@ def write_episode(path: str | Path, arrays: dict[str, np.ndarray], subject: str 
         for k, v in arrays.items():
             v = np.asarray(v, dtype=_DTYPES[k])
             chunks = (1, *v.shape[1:]) if v.ndim > 1 and k in ("rd", "points", "points_valid") else True
-            f.create_dataset(k, data=v, chunks=chunks, compression="gzip" if k != "rd" else None, compression_opts=4 if k != "rd" else None)
+            f.create_dataset(
+                k,
+                data=v,
+                chunks=chunks,
+                compression="gzip" if k != "rd" else None,
+                compression_opts=4 if k != "rd" else None,
+            )
         f.attrs["subject"], f.attrs["scene"], f.attrs["seed"] = subject, scene, int(seed)
     os.replace(tmp, path)
     return n
@@ -90,20 +107,46 @@ class DatasetWriter:
         w.close()
     """
 
-    def __init__(self, root: str | Path, classes, joints=(), radar_cfg_text: str = "", range_m=None, velocity_mps=None, dsp: dict | None = None, info: dict | None = None):
+    def __init__(
+        self,
+        root: str | Path,
+        classes,
+        joints=(),
+        radar_cfg_text: str = "",
+        range_m=None,
+        velocity_mps=None,
+        dsp: dict | None = None,
+        info: dict | None = None,
+    ):
         self.root = Path(root)
         (self.root / "episodes").mkdir(parents=True, exist_ok=True)
         self.manifest = {
-            "format": FORMAT_NAME, "version": FORMAT_VERSION, "classes": list(classes), "joints": list(joints),
-            "radar_cfg": radar_cfg_text, "range_m": None if range_m is None else np.asarray(range_m, float).tolist(),
+            "format": FORMAT_NAME,
+            "version": FORMAT_VERSION,
+            "classes": list(classes),
+            "joints": list(joints),
+            "radar_cfg": radar_cfg_text,
+            "range_m": None if range_m is None else np.asarray(range_m, float).tolist(),
             "velocity_mps": None if velocity_mps is None else np.asarray(velocity_mps, float).tolist(),
-            "dsp": dsp or {}, "info": info or {}, "splits": {}, "episodes": [],
+            "dsp": dsp or {},
+            "info": info or {},
+            "splits": {},
+            "episodes": [],
         }
 
     def episode_path(self, episode_id: str) -> Path:
         return self.root / "episodes" / f"{episode_id}.h5"
 
-    def add_episode(self, episode_id: str, arrays: dict[str, np.ndarray], split: str, subject: str = "", scene: str = "", seed: int = 0, **extra) -> None:
+    def add_episode(
+        self,
+        episode_id: str,
+        arrays: dict[str, np.ndarray],
+        split: str,
+        subject: str = "",
+        scene: str = "",
+        seed: int = 0,
+        **extra,
+    ) -> None:
         n = write_episode(self.episode_path(episode_id), arrays, subject, scene, seed)
         self.register(EpisodeMeta(episode_id, n, subject, scene, seed, extra), split)
 
@@ -136,7 +179,9 @@ class Dataset:
         if self.manifest.get("format") != FORMAT_NAME:
             raise MmhriError(f"{path}: not an mmHRI dataset manifest")
         if self.manifest.get("version", 0) > FORMAT_VERSION:
-            raise MmhriError(f"{path}: format version {self.manifest['version']} is newer than this mmHRI ({FORMAT_VERSION})")
+            raise MmhriError(
+                f"{path}: format version {self.manifest['version']} is newer than this mmHRI ({FORMAT_VERSION})"
+            )
         self._meta = {e["id"]: e for e in self.manifest["episodes"]}
 
     @property

@@ -27,7 +27,6 @@ from mmhri.sim.scene import load_scene
 from mmhri.sim.simulator import SceneSimulator
 
 
-
 @dataclass(frozen=True)
 class GenerationOptions:
     cfg_text: str
@@ -38,10 +37,16 @@ class GenerationOptions:
 
     def processor(self):
         cfg = parse_cfg_text(self.cfg_text)
-        return cfg, FrameProcessor(cfg, RangeDopplerParams(range_min_m=self.range_min_m, range_max_m=self.range_max_m), PointCloudParams(top_k=self.top_k, threshold_db=self.threshold_db))
+        return cfg, FrameProcessor(
+            cfg,
+            RangeDopplerParams(range_min_m=self.range_min_m, range_max_m=self.range_max_m),
+            PointCloudParams(top_k=self.top_k, threshold_db=self.threshold_db),
+        )
 
 
-def simulate_episode(spec: EpisodeSpec, options: GenerationOptions, progress: Callable[[], None] | None = None) -> dict[str, np.ndarray]:
+def simulate_episode(
+    spec: EpisodeSpec, options: GenerationOptions, progress: Callable[[], None] | None = None
+) -> dict[str, np.ndarray]:
     """Simulate and process one episode -> the arrays of an episode file."""
     cfg, proc = options.processor()
     scene = load_scene(spec.scene)
@@ -50,10 +55,14 @@ def simulate_episode(spec: EpisodeSpec, options: GenerationOptions, progress: Ca
     sim = SceneSimulator(cfg, scene, seed=spec.seed)
     r, d = proc.rd.shape
     out = {
-        "rd": np.empty((n, r, d), np.float16), "points": np.empty((n, options.top_k, len(POINT_COLUMNS)), np.float32),
-        "points_valid": np.empty((n, options.top_k), bool), "action": np.empty(n, np.int8),
-        "root_m": np.empty((n, 3), np.float32), "joints_m": np.empty((n, len(JOINTS), 3), np.float32),
-        "frame_complete": np.ones(n, bool), "timestamp_s": np.arange(n) * cfg.frame_period_s,
+        "rd": np.empty((n, r, d), np.float16),
+        "points": np.empty((n, options.top_k, len(POINT_COLUMNS)), np.float32),
+        "points_valid": np.empty((n, options.top_k), bool),
+        "action": np.empty(n, np.int8),
+        "root_m": np.empty((n, 3), np.float32),
+        "joints_m": np.empty((n, len(JOINTS), 3), np.float32),
+        "frame_complete": np.ones(n, bool),
+        "timestamp_s": np.arange(n) * cfg.frame_period_s,
     }
     for i, (frame, labels) in enumerate(sim.run(episode, surface, n)):
         res = proc(frame)
@@ -76,8 +85,15 @@ def _worker(spec: EpisodeSpec, options: GenerationOptions, episodes_dir: str) ->
     return EpisodeMeta(spec.id, n, spec.subject, label, spec.seed, {"duration_s": spec.duration_s})
 
 
-def generate(specs: list[EpisodeSpec], out_dir: Path, options: GenerationOptions, workers: int = 1, on_episode: Callable[[EpisodeSpec], None] | None = None, info: dict | None = None,
-             extend: bool = False) -> Path:
+def generate(
+    specs: list[EpisodeSpec],
+    out_dir: Path,
+    options: GenerationOptions,
+    workers: int = 1,
+    on_episode: Callable[[EpisodeSpec], None] | None = None,
+    info: dict | None = None,
+    extend: bool = False,
+) -> Path:
     """Generate a dataset directory from episode specs with `workers` processes.
 
     `extend`: add the episodes to the existing dataset in `out_dir` (same radar profile and DSP
@@ -85,8 +101,14 @@ def generate(specs: list[EpisodeSpec], out_dir: Path, options: GenerationOptions
     """
     cfg, proc = options.processor()
     writer = DatasetWriter(
-        out_dir, classes=ACTIONS, joints=JOINTS, radar_cfg_text=options.cfg_text, range_m=proc.range_m, velocity_mps=proc.velocity_mps,
-        dsp={k: v for k, v in asdict(options).items() if k != "cfg_text"}, info=info,
+        out_dir,
+        classes=ACTIONS,
+        joints=JOINTS,
+        radar_cfg_text=options.cfg_text,
+        range_m=proc.range_m,
+        velocity_mps=proc.velocity_mps,
+        dsp={k: v for k, v in asdict(options).items() if k != "cfg_text"},
+        info=info,
     )
     if extend:
         from mmhri.data.format import Dataset
@@ -94,10 +116,14 @@ def generate(specs: list[EpisodeSpec], out_dir: Path, options: GenerationOptions
 
         old = Dataset(out_dir).manifest
         if old["radar_cfg"] != options.cfg_text or old["dsp"] != writer.manifest["dsp"]:
-            raise MmhriError(f"{out_dir}: the dataset was made with another radar profile or DSP options; cannot extend it")
+            raise MmhriError(
+                f"{out_dir}: the dataset was made with another radar profile or DSP options; cannot extend it"
+            )
         clash = sorted({s.id for s in specs} & {e["id"] for e in old["episodes"]})
         if clash:
-            raise MmhriError(f"{out_dir}: already has episodes {', '.join(clash[:3])}{' ...' if len(clash) > 3 else ''}")
+            raise MmhriError(
+                f"{out_dir}: already has episodes {', '.join(clash[:3])}{' ...' if len(clash) > 3 else ''}"
+            )
         old.setdefault("info", {}).setdefault("extended_with", []).append(sorted({s.split for s in specs}))
         writer.manifest = old
     by_id = {s.id: s for s in specs}
@@ -142,10 +168,17 @@ def paper_preset(seed: int = 0, scale: float = 1.0, episode_s: float = 20.0) -> 
         for k in range(n_ep):
             subj = subjects[k % len(subjects)]
             idx = len(specs)
-            specs.append(EpisodeSpec(
-                id=f"{split}_{k:03d}", split=split, scene=scenes[k % len(scenes)], subject=subj,
-                subject_seed=_subject_seed(subj, seed), seed=seed * 100_000 + idx, duration_s=episode_s,
-            ))
+            specs.append(
+                EpisodeSpec(
+                    id=f"{split}_{k:03d}",
+                    split=split,
+                    scene=scenes[k % len(scenes)],
+                    subject=subj,
+                    subject_seed=_subject_seed(subj, seed),
+                    seed=seed * 100_000 + idx,
+                    duration_s=episode_s,
+                )
+            )
 
     train_subj = [f"S{i:02d}" for i in range(1, 9)]
     test_subj = ["S09", "S10"]
@@ -159,7 +192,9 @@ def paper_preset(seed: int = 0, scale: float = 1.0, episode_s: float = 20.0) -> 
     return specs
 
 
-def randomised_specs(worlds_dir: Path, seed: int = 0, frames: int = 20_000, episode_s: float = 10.0, val_every: int = 10) -> list[EpisodeSpec]:
+def randomised_specs(
+    worlds_dir: Path, seed: int = 0, frames: int = 20_000, episode_s: float = 10.0, val_every: int = 10
+) -> list[EpisodeSpec]:
     """Episodes in randomised training worlds (`mmhri.sim.worlds`), one new world and one new
     person per episode; every world is written to `worlds_dir` as a scene TOML (replayable).
 
@@ -177,8 +212,17 @@ def randomised_specs(worlds_dir: Path, seed: int = 0, frames: int = 20_000, epis
         path = worlds_dir / f"world_{world_seed:07d}.toml"
         path.write_text(world_to_toml(sample_world(world_seed, name=path.stem)))
         split = "random_val" if val_every and k % val_every == val_every - 1 else "random_train"
-        specs.append(EpisodeSpec(id=f"{split}_{k:05d}", split=split, scene=str(path), subject=f"R{k:05d}", subject_seed=RANDOM_SUBJECT_SEED0 + seed * 100_000 + k,
-                                 seed=RANDOM_EPISODE_SEED0 + seed * 1_000_000 + k, duration_s=episode_s))
+        specs.append(
+            EpisodeSpec(
+                id=f"{split}_{k:05d}",
+                split=split,
+                scene=str(path),
+                subject=f"R{k:05d}",
+                subject_seed=RANDOM_SUBJECT_SEED0 + seed * 100_000 + k,
+                seed=RANDOM_EPISODE_SEED0 + seed * 1_000_000 + k,
+                duration_s=episode_s,
+            )
+        )
     return specs
 
 
@@ -186,7 +230,15 @@ RANDOM_SUBJECT_SEED0 = 1_000_000  # paper subjects use seed·1000 + n (n ≤ 14)
 RANDOM_EPISODE_SEED0 = 1_000_000_000
 
 
-def scene_specs(scene: str, frames: int, subjects: int = 4, seed: int = 0, episode_s: float = 20.0, mix: tuple = DEFAULT_MIX, split: str = "all") -> list[EpisodeSpec]:
+def scene_specs(
+    scene: str,
+    frames: int,
+    subjects: int = 4,
+    seed: int = 0,
+    episode_s: float = 20.0,
+    mix: tuple = DEFAULT_MIX,
+    split: str = "all",
+) -> list[EpisodeSpec]:
     """Episodes of one scene file: `frames` frames over `subjects` random subjects."""
     frames_per_ep = int(round(episode_s * 10))
     n_ep = max(1, int(np.ceil(frames / frames_per_ep)))
@@ -195,7 +247,18 @@ def scene_specs(scene: str, frames: int, subjects: int = 4, seed: int = 0, episo
     for k in range(n_ep):
         dur = min(episode_s, (frames - k * frames_per_ep) / 10)
         subj = names[k % len(names)]
-        out.append(EpisodeSpec(id=f"{split}_{k:03d}", split=split, scene=scene, subject=subj, subject_seed=seed * 1000 + 500 + k % len(names), seed=seed * 100_000 + 50_000 + k, duration_s=dur, action_mix=mix))
+        out.append(
+            EpisodeSpec(
+                id=f"{split}_{k:03d}",
+                split=split,
+                scene=scene,
+                subject=subj,
+                subject_seed=seed * 1000 + 500 + k % len(names),
+                seed=seed * 100_000 + 50_000 + k,
+                duration_s=dur,
+                action_mix=mix,
+            )
+        )
     return out
 
 
@@ -205,4 +268,3 @@ def default_options() -> GenerationOptions:
 
 def cpu_count() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-

@@ -16,7 +16,9 @@ from mmhri.dsp.pointcloud import POINT_STACK_FRAMES, stack_frames
 from mmhri.dsp.rdt import RDT_FRAMES
 
 
-def cut_window(arrays: dict[str, np.ndarray], end: int, rdt_frames: int = RDT_FRAMES, stack: int = POINT_STACK_FRAMES) -> dict[str, np.ndarray]:
+def cut_window(
+    arrays: dict[str, np.ndarray], end: int, rdt_frames: int = RDT_FRAMES, stack: int = POINT_STACK_FRAMES
+) -> dict[str, np.ndarray]:
     """The inputs and labels of the window ending at frame `end` of one episode's arrays."""
     out: dict[str, np.ndarray] = {}
     if "rd" in arrays:
@@ -39,11 +41,21 @@ def cut_window(arrays: dict[str, np.ndarray], end: int, rdt_frames: int = RDT_FR
 class WindowDataset:
     """All windows of a split: `ds[i]` -> dict of arrays (see `cut_window`)."""
 
-    def __init__(self, dataset: Dataset | str, split: str, rdt_frames: int = RDT_FRAMES, stack: int = POINT_STACK_FRAMES, min_history: int | None = None, cache_episodes: int = 8):
+    def __init__(
+        self,
+        dataset: Dataset | str,
+        split: str,
+        rdt_frames: int = RDT_FRAMES,
+        stack: int = POINT_STACK_FRAMES,
+        min_history: int | None = None,
+        cache_episodes: int = 8,
+    ):
         self.dataset = dataset if isinstance(dataset, Dataset) else Dataset(dataset)
         self.rdt_frames, self.stack = rdt_frames, stack
         first = rdt_frames - 1 if min_history is None else max(0, min_history - 1)
-        self.index = [(ep, end) for ep in self.dataset.episodes(split) for end in range(first, self.dataset.meta(ep)["n_frames"])]
+        self.index = [
+            (ep, end) for ep in self.dataset.episodes(split) for end in range(first, self.dataset.meta(ep)["n_frames"])
+        ]
         self._load = lru_cache(maxsize=cache_episodes)(self.dataset.load)
 
     def __len__(self) -> int:

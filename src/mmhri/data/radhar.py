@@ -20,8 +20,16 @@ from mmhri.errors import MmhriError
 RADHAR_CLASSES = ("boxing", "jack", "jump", "squats", "walk")
 _NUM = r"(-?[0-9.eE+-]+)"
 _POINT = re.compile(
-    r"point_id:\s*(\d+)\s*\n\s*x:\s*" + _NUM + r"\s*\n\s*y:\s*" + _NUM + r"\s*\n\s*z:\s*" + _NUM
-    + r"[\s\S]*?velocity:\s*" + _NUM + r"[\s\S]*?intensity:\s*" + _NUM
+    r"point_id:\s*(\d+)\s*\n\s*x:\s*"
+    + _NUM
+    + r"\s*\n\s*y:\s*"
+    + _NUM
+    + r"\s*\n\s*z:\s*"
+    + _NUM
+    + r"[\s\S]*?velocity:\s*"
+    + _NUM
+    + r"[\s\S]*?intensity:\s*"
+    + _NUM
 )
 
 
@@ -66,7 +74,11 @@ def import_radhar(root: str | Path, out_dir: str | Path, max_points: int = 64, s
     """
     from mmhri.data.format import DatasetWriter
 
-    w = DatasetWriter(out_dir, classes=RADHAR_CLASSES, info={"source": "RadHAR (nesl/RadHAR, Data/)", "stride": stride, "max_points": max_points})
+    w = DatasetWriter(
+        out_dir,
+        classes=RADHAR_CLASSES,
+        info={"source": "RadHAR (nesl/RadHAR, Data/)", "stride": stride, "max_points": max_points},
+    )
     for split in ("Train", "Test"):
         for k, (path, cls) in enumerate(list_files(root, split)):
             frames = read_frames(path)[::stride]
@@ -79,8 +91,13 @@ def import_radhar(root: str | Path, out_dir: str | Path, max_points: int = 64, s
                     f = f[np.argsort(f[:, 4])[::-1][:max_points]]
                 pts[i, : len(f)], valid[i, : len(f)] = f, True
             name = path.name.split(".")[0].strip("_")
-            w.add_episode(f"{split.lower()}_{RADHAR_CLASSES[cls]}_{k:03d}", {"points": pts, "points_valid": valid, "action": np.full(len(frames), cls, np.int8)},
-                          split=split.lower(), subject=name, scene="radhar")
+            w.add_episode(
+                f"{split.lower()}_{RADHAR_CLASSES[cls]}_{k:03d}",
+                {"points": pts, "points_valid": valid, "action": np.full(len(frames), cls, np.int8)},
+                split=split.lower(),
+                subject=name,
+                scene="radhar",
+            )
             if on_file:
                 on_file()
     w.close()

@@ -40,7 +40,13 @@ def _pct(x) -> dict:
     x = np.asarray(x, float)
     if x.size == 0:
         return {"n": 0}
-    return {"n": int(x.size), "median": float(np.median(x)), "p5": float(np.percentile(x, 5)), "p95": float(np.percentile(x, 95)), "mean": float(x.mean())}
+    return {
+        "n": int(x.size),
+        "median": float(np.median(x)),
+        "p5": float(np.percentile(x, 5)),
+        "p95": float(np.percentile(x, 95)),
+        "mean": float(x.mean()),
+    }
 
 
 def on_person(points: np.ndarray, valid: np.ndarray, root: np.ndarray) -> np.ndarray:
@@ -70,12 +76,18 @@ def dataset_stats(ds: Dataset, max_episodes_per_split: int = 8) -> dict:
             scene = ds.meta(ep).get("scene", "")
             ghost_pts.setdefault(scene, []).append(a["points"][a["points_valid"]])
         out["splits"][split] = {
-            "points_per_frame": _pct(counts_all), "person_points_per_frame": _pct(counts_person),
-            "frames_without_person_points": empty / max(len(counts_person), 1), "person_point_energy_db": _pct(energy_person),
+            "points_per_frame": _pct(counts_all),
+            "person_points_per_frame": _pct(counts_person),
+            "frames_without_person_points": empty / max(len(counts_person), 1),
+            "person_point_energy_db": _pct(energy_person),
         }
     for act in per_action_counts:
         v = np.asarray(per_action_v[act])
-        out["actions"][ds.classes[act]] = {"person_points_per_frame": _pct(per_action_counts[act]), "velocity_mps": _pct(v), "speed_mps": _pct(np.abs(v))}
+        out["actions"][ds.classes[act]] = {
+            "person_points_per_frame": _pct(per_action_counts[act]),
+            "velocity_mps": _pct(v),
+            "speed_mps": _pct(np.abs(v)),
+        }
     for scene, pts in ghost_pts.items():
         try:
             sc = load_scene(scene)
@@ -84,8 +96,14 @@ def dataset_stats(ds: Dataset, max_episodes_per_split: int = 8) -> dict:
         p = np.concatenate(pts)
         h = sc.radar.height_m
         outside = (p[:, 0] < sc.room.x_m[0]) | (p[:, 0] > sc.room.x_m[1]) | (p[:, 1] > sc.room.y_m[1]) | (p[:, 2] < -h)
-        out["ghosts"][scene] = {"points": int(len(p)), "outside_room_share": float(outside.mean()), "below_floor_share": float((p[:, 2] < -h).mean()),
-                                "beyond_walls_share": float(((p[:, 0] < sc.room.x_m[0]) | (p[:, 0] > sc.room.x_m[1]) | (p[:, 1] > sc.room.y_m[1])).mean())}
+        out["ghosts"][scene] = {
+            "points": int(len(p)),
+            "outside_room_share": float(outside.mean()),
+            "below_floor_share": float((p[:, 2] < -h).mean()),
+            "beyond_walls_share": float(
+                ((p[:, 0] < sc.room.x_m[0]) | (p[:, 0] > sc.room.x_m[1]) | (p[:, 1] > sc.room.y_m[1])).mean()
+            ),
+        }
     out["_ghost_points"] = {s: np.concatenate(p) for s, p in ghost_pts.items()}
     return out
 
@@ -113,13 +131,20 @@ def link_budget(cfg_text: str, losses_db=(0.0, 5.0), ranges_m=(1.0, 2.0, 3.0, 4.
             for r in ranges_m:
                 d = np.array([0.0, 1.0, 0.0])
                 p0 = d * r
-                q = quadratic_fit(p0[None], (p0 + d * speed * eng.active_s / 2)[None], (p0 + d * speed * eng.active_s)[None], eng.active_s)
-                amp = fe.amplitude_counts(cfg, np.array([rcs[part]]), np.array([r]), np.array([r]), d[None]) * 10 ** (-2 * loss / 20)
+                q = quadratic_fit(
+                    p0[None],
+                    (p0 + d * speed * eng.active_s / 2)[None],
+                    (p0 + d * speed * eng.active_s)[None],
+                    eng.active_s,
+                )
+                amp = fe.amplitude_counts(cfg, np.array([rcs[part]]), np.array([r]), np.array([r]), d[None]) * 10 ** (
+                    -2 * loss / 20
+                )
                 frame = quantize_adc(add_noise(eng.synthesize(q, amp), fe.noise_std_counts(cfg), rng))
                 _, rd = proc.rd.process(frame)
                 near = np.abs(proc.rd.range_m - r) < 0.1
                 row.append(float(rd[near].max() - proc.pc.noise_floor_db(rd)))
-            out["snr_db"][f"{part}, curtain {loss:g} dB"] = dict(zip([f"{r:g} m" for r in ranges_m], row))
+            out["snr_db"][f"{part}, curtain {loss:g} dB"] = dict(zip([f"{r:g} m" for r in ranges_m], row, strict=False))
     return out
 
 
@@ -151,7 +176,12 @@ def action_figure(ds: Dataset, path: Path) -> Path:
             run = np.convolve(same, np.ones(20), "valid") == 20
             if run.any():
                 end = int(np.flatnonzero(run)[len(np.flatnonzero(run)) // 2]) + 19
-                examples[act] = (a["rd"][end - 19 : end + 1], a["points"][end], a["points_valid"][end], a["root_m"][end])
+                examples[act] = (
+                    a["rd"][end - 19 : end + 1],
+                    a["points"][end],
+                    a["points_valid"][end],
+                    a["root_m"][end],
+                )
         if len(examples) == len(ds.classes):
             break
     n = len(ds.classes)
@@ -189,7 +219,14 @@ def counts_figure(stats: dict, radhar: dict | None, path: Path) -> Path:
     lo = [stats["splits"][s]["person_points_per_frame"].get("p5", 0) for s in names]
     hi = [stats["splits"][s]["person_points_per_frame"].get("p95", 0) for s in names]
     x = np.arange(len(names))
-    ax.errorbar(x, med, yerr=[np.subtract(med, lo), np.subtract(hi, med)], fmt="o", capsize=4, label="simulated, on the person (median, 5–95 %)")
+    ax.errorbar(
+        x,
+        med,
+        yerr=[np.subtract(med, lo), np.subtract(hi, med)],
+        fmt="o",
+        capsize=4,
+        label="simulated, on the person (median, 5–95 %)",
+    )
     ax.axhspan(ANCHOR["p5"], ANCHOR["p95"], color="g", alpha=0.1, label="real TI gesture data, 5–95 %")
     ax.axhline(ANCHOR["median"], color="g", ls="--", label="real TI gesture data, median")
     if radhar:
@@ -208,12 +245,14 @@ def ghost_figure(points_by_scene: dict, path: Path) -> Path | None:
     if not scenes:
         return None
     fig, axes = plt.subplots(1, len(scenes), figsize=(5 * len(scenes), 5), squeeze=False)
-    for ax, s in zip(axes[0], scenes):
+    for ax, s in zip(axes[0], scenes, strict=False):
         sc = load_scene(s)
         p = points_by_scene[s]
         ax.scatter(p[:, 0], p[:, 1], s=1, alpha=0.2)
         r = sc.room
-        ax.plot([r.x_m[0], r.x_m[1], r.x_m[1], r.x_m[0], r.x_m[0]], [r.y_m[0], r.y_m[0], r.y_m[1], r.y_m[1], r.y_m[0]], "k-")
+        ax.plot(
+            [r.x_m[0], r.x_m[1], r.x_m[1], r.x_m[0], r.x_m[0]], [r.y_m[0], r.y_m[0], r.y_m[1], r.y_m[1], r.y_m[0]], "k-"
+        )
         for c in sc.curtains:
             ax.plot(c.x_m, [c.y_m, c.y_m], "r-", lw=3, label="curtain")
         ax.set_title(f"{s}: all detections, top view")
@@ -238,35 +277,88 @@ def write_report(ds: Dataset, out_dir: Path, radhar_root: Path | None = None) ->
     ghost_points = stats.pop("_ghost_points")
     budget = link_budget(ds.manifest["radar_cfg"]) if ds.manifest.get("radar_cfg") else None
     radhar = radhar_stats(radhar_root) if radhar_root else None
-    figures = [action_figure(ds, out_dir / "actions.png"), counts_figure(stats, radhar, out_dir / "points_per_frame.png")]
+    figures = [
+        action_figure(ds, out_dir / "actions.png"),
+        counts_figure(stats, radhar, out_dir / "points_per_frame.png"),
+    ]
     g = ghost_figure(ghost_points, out_dir / "ghosts.png")
     if g:
         figures.append(g)
-    report = {"dataset": str(ds.root), "anchor_real_points_per_frame": ANCHOR, "stats": stats, "link_budget": budget, "radhar": radhar, "figures": [p.name for p in figures]}
+    report = {
+        "dataset": str(ds.root),
+        "anchor_real_points_per_frame": ANCHOR,
+        "stats": stats,
+        "link_budget": budget,
+        "radhar": radhar,
+        "figures": [p.name for p in figures],
+    }
     (out_dir / "report.json").write_text(json.dumps(report, indent=1))
-    lines = [f"# Realism report: {ds.root}", "", "## Points per frame (valid points; on the person = within 0.7 m of the true root)", "",
-             "| split | all: median (5–95 %) | on person: median (5–95 %) | frames with no person point | person point energy median (dB) |", "|---|---|---|---|---|"]
+    lines = [
+        f"# Realism report: {ds.root}",
+        "",
+        "## Points per frame (valid points; on the person = within 0.7 m of the true root)",
+        "",
+        "| split | all: median (5–95 %) | on person: median (5–95 %) | frames with no person point | person point "
+        "energy median (dB) |",
+        "|---|---|---|---|---|",
+    ]
     for s, v in stats["splits"].items():
         a, p = v["points_per_frame"], v["person_points_per_frame"]
-        lines.append(f"| {s} | {a.get('median', 0):.0f} ({a.get('p5', 0):.0f}–{a.get('p95', 0):.0f}) | {p.get('median', 0):.0f} ({p.get('p5', 0):.0f}–{p.get('p95', 0):.0f}) | {v['frames_without_person_points']:.1%} | {v['person_point_energy_db'].get('median', float('nan')):.1f} |")
-    lines += ["", f"Real anchor (TI 3TX/4RX gestures, 1.2–4.8 m): median {ANCHOR['median']}, 5–95 % {ANCHOR['p5']}–{ANCHOR['p95']}."]
+        lines.append(
+            f"| {s} | {a.get('median', 0):.0f} ({a.get('p5', 0):.0f}–{a.get('p95', 0):.0f}) | {p.get('median', 0):.0f} "
+            f"({p.get('p5', 0):.0f}–{p.get('p95', 0):.0f}) | {v['frames_without_person_points']:.1%} | "
+            f"{v['person_point_energy_db'].get('median', float('nan')):.1f} |"
+        )
+    lines += [
+        "",
+        f"Real anchor (TI 3TX/4RX gestures, 1.2–4.8 m): median {ANCHOR['median']}, 5–95 % "
+        f"{ANCHOR['p5']}–{ANCHOR['p95']}.",
+    ]
     if radhar:
         r = radhar["points_per_frame"]
-        lines.append(f"RadHAR real clouds ({radhar['files']} test files): median {r['median']:.0f}, 5–95 % {r['p5']:.0f}–{r['p95']:.0f}.")
-    lines += ["", "## Doppler of each action (on-person points)", "", "| action | points/frame median | velocity 5–95 % (m/s) | speed median (m/s) | speed 95 % (m/s) |", "|---|---|---|---|---|"]
+        lines.append(
+            f"RadHAR real clouds ({radhar['files']} test files): median {r['median']:.0f}, 5–95 % "
+            f"{r['p5']:.0f}–{r['p95']:.0f}."
+        )
+    lines += [
+        "",
+        "## Doppler of each action (on-person points)",
+        "",
+        "| action | points/frame median | velocity 5–95 % (m/s) | speed median (m/s) | speed 95 % (m/s) |",
+        "|---|---|---|---|---|",
+    ]
     for act, v in stats["actions"].items():
         vel, spd = v["velocity_mps"], v["speed_mps"]
         if vel.get("n"):
-            lines.append(f"| {act} | {v['person_points_per_frame']['median']:.0f} | {vel['p5']:+.2f} … {vel['p95']:+.2f} | {spd['median']:.2f} | {spd['p95']:.2f} |")
+            lines.append(
+                f"| {act} | {v['person_points_per_frame']['median']:.0f} | {vel['p5']:+.2f} … {vel['p95']:+.2f} | "
+                f"{spd['median']:.2f} | {spd['p95']:.2f} |"
+            )
     if budget:
-        lines += ["", "## Link budget through the DSP (SNR of the peak RD cell over the noise floor, dB)", "",
-                  f"RCS from the body model: torso {budget['rcs_m2']['torso']:.3f} m², hand {budget['rcs_m2']['hand']:.4f} m².", "",
-                  "| target | " + " | ".join(next(iter(budget["snr_db"].values())).keys()) + " |", "|---|" + "---|" * len(next(iter(budget["snr_db"].values())))]
+        lines += [
+            "",
+            "## Link budget through the DSP (SNR of the peak RD cell over the noise floor, dB)",
+            "",
+            f"RCS from the body model: torso {budget['rcs_m2']['torso']:.3f} m², hand {budget['rcs_m2']['hand']:.4f} "
+            "m².",
+            "",
+            "| target | " + " | ".join(next(iter(budget["snr_db"].values())).keys()) + " |",
+            "|---|" + "---|" * len(next(iter(budget["snr_db"].values()))),
+        ]
         for k, row in budget["snr_db"].items():
             lines.append(f"| {k} | " + " | ".join(f"{x:.1f}" for x in row.values()) + " |")
-    lines += ["", "## Ghosts (detections outside the room)", "", "| scene | points | outside the room | beyond walls | below the floor |", "|---|---|---|---|---|"]
+    lines += [
+        "",
+        "## Ghosts (detections outside the room)",
+        "",
+        "| scene | points | outside the room | beyond walls | below the floor |",
+        "|---|---|---|---|---|",
+    ]
     for s, v in stats["ghosts"].items():
-        lines.append(f"| {s} | {v['points']} | {v['outside_room_share']:.1%} | {v['beyond_walls_share']:.1%} | {v['below_floor_share']:.1%} |")
+        lines.append(
+            f"| {s} | {v['points']} | {v['outside_room_share']:.1%} | {v['beyond_walls_share']:.1%} | "
+            f"{v['below_floor_share']:.1%} |"
+        )
     lines += ["", "## Figures", ""] + [f"![{p.stem}]({p.name})" for p in figures]
     path = out_dir / "report.md"
     path.write_text("\n".join(lines) + "\n")

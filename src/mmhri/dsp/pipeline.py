@@ -39,7 +39,9 @@ def fill_lost_samples(frame: np.ndarray) -> np.ndarray:
 class FrameProcessor:
     """The per-frame DSP chain for one configuration: ADC frame -> `FrameResult`."""
 
-    def __init__(self, cfg: RadarConfig, rd_params: RangeDopplerParams | None = None, pc_params: PointCloudParams | None = None):
+    def __init__(
+        self, cfg: RadarConfig, rd_params: RangeDopplerParams | None = None, pc_params: PointCloudParams | None = None
+    ):
         self.cfg = cfg
         self.rd = RangeDopplerProcessor(cfg, rd_params)
         self.pc = PointCloudExtractor(cfg, self.rd.range_m, self.rd.velocity_mps, pc_params)

@@ -56,7 +56,9 @@ class PointCloud:
 class PointCloudExtractor:
     """Top-K detection and angle estimation for one radar configuration."""
 
-    def __init__(self, cfg: RadarConfig, range_m: np.ndarray, velocity_mps: np.ndarray, params: PointCloudParams | None = None):
+    def __init__(
+        self, cfg: RadarConfig, range_m: np.ndarray, velocity_mps: np.ndarray, params: PointCloudParams | None = None
+    ):
         self.cfg, self.params = cfg, params or PointCloudParams()
         self.range_m = (np.asarray(range_m) - cfg.range_bias_m).astype(np.float32)
         self.velocity_mps = np.asarray(velocity_mps, dtype=np.float32)
@@ -154,7 +156,9 @@ def stack_ages(n_frames: int = POINT_STACK_FRAMES) -> np.ndarray:
     return (n_frames - 1 - np.arange(n_frames)).astype(np.float32)
 
 
-def stack_frames(points: np.ndarray, valid: np.ndarray, n_frames: int = POINT_STACK_FRAMES) -> tuple[np.ndarray, np.ndarray]:
+def stack_frames(
+    points: np.ndarray, valid: np.ndarray, n_frames: int = POINT_STACK_FRAMES
+) -> tuple[np.ndarray, np.ndarray]:
     """Stack the last `n_frames` clouds into one with an age column.
 
     Args:

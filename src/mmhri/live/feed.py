@@ -29,7 +29,9 @@ class LiveFeed:
             f = self.source.get(0.2)
             if f is not None:
                 with self._lock:
-                    self._frames.append((f.index, words_to_frame(f.words, self.cfg), f.index * self.cfg.frame_period_s, f.received))
+                    self._frames.append(
+                        (f.index, words_to_frame(f.words, self.cfg), f.index * self.cfg.frame_period_s, f.received)
+                    )
 
     def since(self, cursor: int) -> list[tuple[int, np.ndarray, float, bool]]:
         with self._lock:

@@ -29,8 +29,14 @@ class Recorder:
         (self.dir / "adc_data.cfg").write_text(to_cfg_text(cfg))
         self.bin_path = self.dir / "adc_data.bin"
         self._writer = None if packets_recorded_by_receiver else Dca1000Writer(self.bin_path)
-        self.meta = {"source": source, "started_unix_s": time.time(), "layout": "packet records" if packets_recorded_by_receiver else "plain",
-                     "frame_period_s": cfg.frame_period_s, "frames": [], "stats": {}}
+        self.meta = {
+            "source": source,
+            "started_unix_s": time.time(),
+            "layout": "packet records" if packets_recorded_by_receiver else "plain",
+            "frame_period_s": cfg.frame_period_s,
+            "frames": [],
+            "stats": {},
+        }
         self._mono0 = time.monotonic()
         self._last_flush = 0.0
         self._stats = stats  # callable -> the source's counters, written with every capture.json
@@ -39,7 +45,12 @@ class Recorder:
     def frame(self, f: ReceivedFrame) -> None:
         if self._writer is not None:
             self._writer.write_words(f.words)
-        rec = {"index": f.index, "t_s": round(f.t_last_packet_s - self._mono0, 6), "complete": f.complete, "missing_bytes": f.missing_bytes}
+        rec = {
+            "index": f.index,
+            "t_s": round(f.t_last_packet_s - self._mono0, 6),
+            "complete": f.complete,
+            "missing_bytes": f.missing_bytes,
+        }
         self.meta["frames"].append(rec)
         if self._writer is not None:
             self._writer.flush()  # the frame's bytes are on disk before its line

@@ -19,8 +19,18 @@ from mmhri.radar.udp_capture import Dca1000Client, ReceivedFrame, UdpFrameReceiv
 
 
 class UdpSource:
-    def __init__(self, cfg: RadarConfig, host_ip: str, fpga_ip: str, data_port: int, config_port: int, fpga_config_port: int,
-                 record: Path | None = None, setup: bool = True, lanes: int = 2):
+    def __init__(
+        self,
+        cfg: RadarConfig,
+        host_ip: str,
+        fpga_ip: str,
+        data_port: int,
+        config_port: int,
+        fpga_config_port: int,
+        record: Path | None = None,
+        setup: bool = True,
+        lanes: int = 2,
+    ):
         self.cfg = cfg
         self.receiver = UdpFrameReceiver(cfg.bytes_per_frame, host_ip, data_port, record=record).start()
         self.client = Dca1000Client(fpga_ip, host_ip, config_port, fpga_config_port) if setup else None

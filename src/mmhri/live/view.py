@@ -39,7 +39,16 @@ class RerunView:
             self.rec.spawn()
         self._last_text = ""
 
-    def frame(self, index: int, rdt: np.ndarray, points: np.ndarray, valid: np.ndarray, state: HumanState, instruction: RobotInstruction, latency_ms: float) -> None:
+    def frame(
+        self,
+        index: int,
+        rdt: np.ndarray,
+        points: np.ndarray,
+        valid: np.ndarray,
+        state: HumanState,
+        instruction: RobotInstruction,
+        latency_ms: float,
+    ) -> None:
         rr, rec = self.rr, self.rec
         rec.set_time("frame", sequence=index)
         rec.log("radar/rd_map", rr.Image(_to_u8(rdt[-1])[::-1]))  # range up
@@ -54,15 +63,23 @@ class RerunView:
         else:
             rec.log("scene/points", rr.Points3D(np.zeros((0, 3))))
         strips = [state.joints_m[[a, b]] for a, b in BONES]
-        rec.log("scene/skeleton", rr.LineStrips3D(strips, colors=(255, 60, 60) if state.valid else (120, 120, 120), radii=0.015))
+        rec.log(
+            "scene/skeleton",
+            rr.LineStrips3D(strips, colors=(255, 60, 60) if state.valid else (120, 120, 120), radii=0.015),
+        )
         rec.log("scene/root", rr.Points3D(state.root_m[None], colors=(255, 200, 0), radii=0.06))
         probs = np.concatenate([[1 - state.p_active], state.p_active * np.asarray(state.p_action)])
-        for name, v in zip(ACTIONS, probs):
+        for name, v in zip(ACTIONS, probs, strict=False):
             rec.log(f"state/p/{name}", rr.Scalars(float(v)))
         rec.log("state/distance_m", rr.Scalars(float(np.hypot(*state.root_m[:2]))))
         rec.log("timing/latency_ms", rr.Scalars(float(latency_ms)))
         if instruction.text != self._last_text:
-            rec.log("instruction", rr.TextLog(f"[{instruction.stage}] {instruction.text}", level="INFO" if instruction.may_act else "WARN"))
+            rec.log(
+                "instruction",
+                rr.TextLog(
+                    f"[{instruction.stage}] {instruction.text}", level="INFO" if instruction.may_act else "WARN"
+                ),
+            )
             self._last_text = instruction.text
 
     def close(self) -> None:

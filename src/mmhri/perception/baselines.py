@@ -28,7 +28,9 @@ VOXEL_SHAPE = (32, 32, 10)  # x, y, z cells
 CAMERA_NOISE_M = 0.03
 
 
-def window_frames(data: SplitTensors, frames: torch.Tensor, length: int = RDT_FRAMES) -> tuple[torch.Tensor, torch.Tensor]:
+def window_frames(
+    data: SplitTensors, frames: torch.Tensor, length: int = RDT_FRAMES
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Indices [B, length] of the window ending at each frame (clamped to its episode) and a mask of real frames."""
     idx = frames[:, None] - length + 1 + torch.arange(length)
     first = data.first[frames][:, None]
@@ -56,9 +58,13 @@ class RadHARNet(nn.Module):
     def __init__(self, n_classes: int):
         super().__init__()
         self.cnn = nn.Sequential(
-            nn.Conv3d(1, 8, 3, stride=(1, 2, 2), padding=1), nn.ReLU(inplace=True),
-            nn.Conv3d(8, 16, 3, stride=2, padding=1), nn.ReLU(inplace=True),
-            nn.Conv3d(16, 16, 3, stride=2, padding=1), nn.ReLU(inplace=True), nn.AdaptiveMaxPool3d((1, 4, 4)),
+            nn.Conv3d(1, 8, 3, stride=(1, 2, 2), padding=1),
+            nn.ReLU(inplace=True),
+            nn.Conv3d(8, 16, 3, stride=2, padding=1),
+            nn.ReLU(inplace=True),
+            nn.Conv3d(16, 16, 3, stride=2, padding=1),
+            nn.ReLU(inplace=True),
+            nn.AdaptiveMaxPool3d((1, 4, 4)),
         )
         self.proj = nn.Linear(16 * 16, 64)
         self.lstm = nn.LSTM(64, 32, batch_first=True, bidirectional=True)
@@ -75,7 +81,12 @@ class SEBlock(nn.Module):
     def __init__(self, c_in: int, c_out: int):
         super().__init__()
         self.conv = nn.Sequential(nn.Conv2d(c_in, c_out, 3, padding=1), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True))
-        self.se = nn.Sequential(nn.Linear(c_out, max(c_out // 4, 4)), nn.ReLU(inplace=True), nn.Linear(max(c_out // 4, 4), c_out), nn.Sigmoid())
+        self.se = nn.Sequential(
+            nn.Linear(c_out, max(c_out // 4, 4)),
+            nn.ReLU(inplace=True),
+            nn.Linear(max(c_out // 4, 4), c_out),
+            nn.Sigmoid(),
+        )
 
     def forward(self, x):
         x = self.conv(x)
@@ -87,7 +98,13 @@ class WaveManNet(nn.Module):
 
     def __init__(self, doppler_channels: int, n_classes: int):
         super().__init__()
-        self.net = nn.Sequential(SEBlock(doppler_channels, 32), nn.MaxPool2d(2, ceil_mode=True), SEBlock(32, 64), nn.MaxPool2d(2, ceil_mode=True), SEBlock(64, 64))
+        self.net = nn.Sequential(
+            SEBlock(doppler_channels, 32),
+            nn.MaxPool2d(2, ceil_mode=True),
+            SEBlock(32, 64),
+            nn.MaxPool2d(2, ceil_mode=True),
+            SEBlock(64, 64),
+        )
         self.out = nn.Sequential(nn.Dropout(0.3), nn.Linear(128, n_classes))
 
     def forward(self, rt):
@@ -127,12 +144,20 @@ class AGCN(nn.Module):
         inward = torch.zeros(n_joints, n_joints)
         for i, j in edges:
             inward[j, i] = 1.0
-        norm = lambda m: m / m.sum(0, keepdim=True).clamp(min=1)
+
+        def norm(m):
+            return m / m.sum(0, keepdim=True).clamp(min=1)
+
         adjacency = torch.stack([eye, norm(inward), norm(inward.T)])
         self.bn_in = nn.BatchNorm1d(3 * n_joints)
         layers, c = [], 3
         for c_out in (32, 32, 64):
-            layers += [AdaptiveGraphConv(c, c_out, adjacency), nn.Conv2d(c_out, c_out, (9, 1), padding=(4, 0)), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True)]
+            layers += [
+                AdaptiveGraphConv(c, c_out, adjacency),
+                nn.Conv2d(c_out, c_out, (9, 1), padding=(4, 0)),
+                nn.BatchNorm2d(c_out),
+                nn.ReLU(inplace=True),
+            ]
             c = c_out
         self.layers = nn.Sequential(*layers)
         self.out = nn.Linear(c, n_classes)
@@ -143,7 +168,13 @@ class AGCN(nn.Module):
         return self.out(self.layers(x).mean((2, 3)))
 
 
-def window_inputs(kind: str, data: SplitTensors, frames: torch.Tensor, joints_source: torch.Tensor | None = None, rng: torch.Generator | None = None) -> torch.Tensor:
+def window_inputs(
+    kind: str,
+    data: SplitTensors,
+    frames: torch.Tensor,
+    joints_source: torch.Tensor | None = None,
+    rng: torch.Generator | None = None,
+) -> torch.Tensor:
     """The input tensor of baseline `kind` for the windows ending at `frames` [B]."""
     idx, real = window_frames(data, frames)
     if kind == "radhar":

@@ -44,7 +44,14 @@ PROTOCOLS = {"paper": "clear_train", "randomised": "clear_train+random_train"}
 CONDITIONS = {"Clear": "clear_test", "Occlusion": "occlusion_test", "Cross-Env": "cross_env_test"}
 GENERALISATION = {"Unseen subjects": "unseen_subject_test", "Unseen clutter": "unseen_clutter_test"}
 METHODS = ("radhar", "waveman", "pt-agcn", "drp-fusion", "drp-mssm", "rgb-agcn")
-LABELS = {"radhar": "RadHAR (RPC)", "waveman": "WaveMan-style (RT)", "pt-agcn": "PointTransformer + AGCN (RPC)", "drp-fusion": "DRP Fusion", "drp-mssm": "DRP Fusion + MSSM", "rgb-agcn": "RGB + AGCN (reference)"}
+LABELS = {
+    "radhar": "RadHAR (RPC)",
+    "waveman": "WaveMan-style (RT)",
+    "pt-agcn": "PointTransformer + AGCN (RPC)",
+    "drp-fusion": "DRP Fusion",
+    "drp-mssm": "DRP Fusion + MSSM",
+    "rgb-agcn": "RGB + AGCN (reference)",
+}
 
 
 def _visible_frames(ds: Dataset, data: SplitTensors) -> np.ndarray:
@@ -63,7 +70,15 @@ def _visible_frames(ds: Dataset, data: SplitTensors) -> np.ndarray:
     return np.concatenate(out)
 
 
-def train_window_classifier(kind: str, net: torch.nn.Module, data: SplitTensors, tc: TrainConfig, joints: torch.Tensor | None = None, usable: np.ndarray | None = None, log: Callable[[str], None] = print) -> torch.nn.Module:
+def train_window_classifier(
+    kind: str,
+    net: torch.nn.Module,
+    data: SplitTensors,
+    tc: TrainConfig,
+    joints: torch.Tensor | None = None,
+    usable: np.ndarray | None = None,
+    log: Callable[[str], None] = print,
+) -> torch.nn.Module:
     torch.manual_seed(tc.seed)
     rng = np.random.default_rng(tc.seed)
     opt = torch.optim.AdamW(net.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
@@ -87,7 +102,9 @@ def train_window_classifier(kind: str, net: torch.nn.Module, data: SplitTensors,
 
 
 @torch.no_grad()
-def predict_windows(kind: str, net: torch.nn.Module, data: SplitTensors, joints: torch.Tensor | None = None, batch: int = 256) -> np.ndarray:
+def predict_windows(
+    kind: str, net: torch.nn.Module, data: SplitTensors, joints: torch.Tensor | None = None, batch: int = 256
+) -> np.ndarray:
     preds = []
     for lo in range(0, data.n_frames, batch):
         f = torch.arange(lo, min(lo + batch, data.n_frames))
@@ -95,14 +112,24 @@ def predict_windows(kind: str, net: torch.nn.Module, data: SplitTensors, joints:
     return np.concatenate(preds)
 
 
-def run_table1(data_dir: str | Path, out_dir: str | Path, tc: TrainConfig, methods=METHODS, log: Callable[[str], None] = print, protocol: str = "paper") -> dict:
+def run_table1(
+    data_dir: str | Path,
+    out_dir: str | Path,
+    tc: TrainConfig,
+    methods=METHODS,
+    log: Callable[[str], None] = print,
+    protocol: str = "paper",
+) -> dict:
     ds = Dataset(data_dir)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     train_split = PROTOCOLS[protocol]
     ds.episodes(train_split)  # a missing split is one clear error
     splits = [s for s in list(CONDITIONS.values()) + list(GENERALISATION.values()) if s in ds.splits]
-    results: dict = {"config": {"data": ds.root.name, "protocol": protocol, "train_split": train_split, **tc.__dict__}, "methods": {}}
+    results: dict = {
+        "config": {"data": ds.root.name, "protocol": protocol, "train_split": train_split, **tc.__dict__},
+        "methods": {},
+    }
     previous = out_dir / "table1.json"
     if previous.exists():  # resume: keep the methods finished under the same configuration
         try:
@@ -137,21 +164,31 @@ def run_table1(data_dir: str | Path, out_dir: str | Path, tc: TrainConfig, metho
             _train_resumable(ds, train_split, ck, "rpc-pose", tc)
             pose_model, _ = load_checkpoint(ck)
 
-            def predicted_joints(split):
+            def predicted_joints(split, pose_model=pose_model):
                 p = predict_split(pose_model, ds, split)
                 return torch.from_numpy(p["root_pred"][:, None] + p["pose_pred"]).float(), p
 
             j_train, _ = predicted_joints(train_split)
-            net = train_window_classifier("agcn", AGCN(len(ds.classes)), tensors(train_split), tc, joints=j_train, log=log)
+            net = train_window_classifier(
+                "agcn", AGCN(len(ds.classes)), tensors(train_split), tc, joints=j_train, log=log
+            )
             for split in splits:
                 j, p = predicted_joints(split)
                 m = classification(tensors(split).action.numpy(), predict_windows("agcn", net, tensors(split), j))
-                m.update({k: v for k, v in metrics_from_predictions(p, None).items() if k in ("MPJPE_cm", "TE_cm", "jitter_cm")})
+                m.update(
+                    {
+                        k: v
+                        for k, v in metrics_from_predictions(p, None).items()
+                        if k in ("MPJPE_cm", "TE_cm", "jitter_cm")
+                    }
+                )
                 res[split] = {**m, "frames": tensors(split).n_frames}
         elif method == "rgb-agcn":
             tr = tensors(train_split)
             j_train, _ = camera_joints(tr, _visible_frames(ds, tr), tc.seed)
-            net = train_window_classifier("agcn", AGCN(len(ds.classes)), tr, tc, joints=j_train, usable=_visible_frames(ds, tr), log=log)
+            net = train_window_classifier(
+                "agcn", AGCN(len(ds.classes)), tr, tc, joints=j_train, usable=_visible_frames(ds, tr), log=log
+            )
             for split in splits:
                 data = tensors(split)
                 vis = _visible_frames(ds, data)
@@ -163,14 +200,26 @@ def run_table1(data_dir: str | Path, out_dir: str | Path, tc: TrainConfig, metho
                 res[split] = {**classification(data.action.numpy()[vis], pred[vis]), "frames": int(vis.sum())}
         else:
             tr = tensors(train_split)
-            net = RadHARNet(len(ds.classes)) if method == "radhar" else WaveManNet(tr.rd.shape[-1] // 2, len(ds.classes))
+            net = (
+                RadHARNet(len(ds.classes)) if method == "radhar" else WaveManNet(tr.rd.shape[-1] // 2, len(ds.classes))
+            )
             net = train_window_classifier(method, net, tr, tc, log=log)
             for split in splits:
                 data = tensors(split)
-                res[split] = {**classification(data.action.numpy(), predict_windows(method, net, data)), "frames": data.n_frames}
+                res[split] = {
+                    **classification(data.action.numpy(), predict_windows(method, net, data)),
+                    "frames": data.n_frames,
+                }
         res["seconds"] = round(time.perf_counter() - t0, 1)
         results["methods"][method] = res
-        log(f"  done in {res['seconds']:.0f} s: " + ", ".join(f"{s} ACC {r.get('ACC', float('nan')):.3f}" for s, r in res.items() if isinstance(r, dict) and "ACC" in r))
+        log(
+            f"  done in {res['seconds']:.0f} s: "
+            + ", ".join(
+                f"{s} ACC {r.get('ACC', float('nan')):.3f}"
+                for s, r in res.items()
+                if isinstance(r, dict) and "ACC" in r
+            )
+        )
         (out_dir / "table1.json").write_text(json.dumps(results, indent=1))
     results["seconds"] = round(time.perf_counter() - t_all, 1)
     (out_dir / "table1.json").write_text(json.dumps(results, indent=1))
@@ -199,8 +248,12 @@ def _fmt(r: dict, key: str, pct: bool = True) -> str:
 
 def markdown(results: dict) -> str:
     m = results["methods"]
-    lines = ["| method | HPE Clear MPJPE (cm) | TE (cm) | " + " | ".join(f"{c} ACC | {c} FPR | {c} Static-F1 | {c} jitter (cm)" for c in CONDITIONS) + " |",
-             "|---|---|---|" + "---|" * (4 * len(CONDITIONS))]
+    lines = [
+        "| method | HPE Clear MPJPE (cm) | TE (cm) | "
+        + " | ".join(f"{c} ACC | {c} FPR | {c} Static-F1 | {c} jitter (cm)" for c in CONDITIONS)
+        + " |",
+        "|---|---|---|" + "---|" * (4 * len(CONDITIONS)),
+    ]
     for name, res in m.items():
         clear = res.get(CONDITIONS["Clear"], {})
         row = [LABELS[name], _fmt(clear, "MPJPE_cm", False), _fmt(clear, "TE_cm", False)]
@@ -208,7 +261,11 @@ def markdown(results: dict) -> str:
             r = res.get(split, {})
             row += [_fmt(r, "ACC"), _fmt(r, "FPR"), _fmt(r, "Static-F1"), _fmt(r, "jitter_cm", False)]
         lines.append("| " + " | ".join(row) + " |")
-    lines += ["", "| method | " + " | ".join(f"{g} ACC | {g} FPR" for g in GENERALISATION) + " |", "|---|" + "---|" * (2 * len(GENERALISATION))]
+    lines += [
+        "",
+        "| method | " + " | ".join(f"{g} ACC | {g} FPR" for g in GENERALISATION) + " |",
+        "|---|" + "---|" * (2 * len(GENERALISATION)),
+    ]
     for name, res in m.items():
         row = [LABELS[name]]
         for split in GENERALISATION.values():
@@ -227,16 +284,26 @@ def run_radhar(data_dir: str | Path, out_dir: str | Path, tc: TrainConfig, log: 
     ds = Dataset(data_dir)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    results: dict = {"config": {"data": str(ds.root), **tc.__dict__}, "published_radhar_acc": RADHAR_PUBLISHED_ACC, "methods": {}}
+    results: dict = {
+        "config": {"data": str(ds.root), **tc.__dict__},
+        "published_radhar_acc": RADHAR_PUBLISHED_ACC,
+        "methods": {},
+    }
     tr, te = SplitTensors(ds, "train", need_rd=False), SplitTensors(ds, "test", need_rd=False)
     t0 = time.perf_counter()
     net = train_window_classifier("radhar", RadHARNet(len(ds.classes)), tr, tc, log=log)
-    results["methods"]["radhar"] = {**classification(te.action.numpy(), predict_windows("radhar", net, te), None), "seconds": round(time.perf_counter() - t0, 1)}
+    results["methods"]["radhar"] = {
+        **classification(te.action.numpy(), predict_windows("radhar", net, te), None),
+        "seconds": round(time.perf_counter() - t0, 1),
+    }
     log(f"RadHAR network: test ACC {results['methods']['radhar']['ACC']:.3f}")
     t0 = time.perf_counter()
     train(ds.root, "train", out_dir / "rpc-mssm", "rpc-mssm", tc)
     model, _ = load_checkpoint(out_dir / "rpc-mssm")
-    results["methods"]["rpc-mssm"] = {**metrics_from_predictions(predict_split(model, ds, "test"), None), "seconds": round(time.perf_counter() - t0, 1)}
+    results["methods"]["rpc-mssm"] = {
+        **metrics_from_predictions(predict_split(model, ds, "test"), None),
+        "seconds": round(time.perf_counter() - t0, 1),
+    }
     log(f"RPC stream + MSSM: test ACC {results['methods']['rpc-mssm']['ACC']:.3f}")
     (out_dir / "radhar.json").write_text(json.dumps(results, indent=1))
     return results

@@ -50,7 +50,9 @@ def load_checkpoint(path: str | Path, warm_start: bool = False) -> tuple[DRPMode
     except FileNotFoundError:
         raise MmhriError(f"{path}: no {WEIGHTS}") from None
     except Exception as e:  # noqa: BLE001 - safetensors raises its own error type for truncated or corrupt files
-        raise MmhriError(f"{path / WEIGHTS}: corrupt or truncated weights ({str(e).splitlines()[0] if str(e) else type(e).__name__})") from None
+        raise MmhriError(
+            f"{path / WEIGHTS}: corrupt or truncated weights ({str(e).splitlines()[0] if str(e) else type(e).__name__})"
+        ) from None
     missing, unexpected = set(model.state_dict()) - set(state), set(state) - set(model.state_dict())
     if warm_start:
         own = model.state_dict()
@@ -60,11 +62,17 @@ def load_checkpoint(path: str | Path, warm_start: bool = False) -> tuple[DRPMode
         model.eval()
         return model, meta
     if missing or unexpected:
-        raise MmhriError(f"{path}: weights do not match the model config ({len(missing)} missing, {len(unexpected)} unexpected tensors)")
+        raise MmhriError(
+            f"{path}: weights do not match the model config ({len(missing)} missing, {len(unexpected)} unexpected "
+            "tensors)"
+        )
     try:
         model.load_state_dict(state)
     except RuntimeError as e:
-        raise MmhriError(f"{path}: weights do not match the model config ({str(e).splitlines()[1].strip() if len(str(e).splitlines()) > 1 else e})") from None
+        raise MmhriError(
+            f"{path}: weights do not match the model config "
+            f"({str(e).splitlines()[1].strip() if len(str(e).splitlines()) > 1 else e})"
+        ) from None
     model.eval()
     return model, meta
 
@@ -79,10 +87,18 @@ def shipped_checkpoint() -> Path:
 # ------------------------------------------------------------------------- input spec
 def radar_profile_spec(cfg) -> dict:
     """The numbers of a radar profile that a model's inputs depend on (`RadarConfig`)."""
-    return {"n_tx": cfg.n_tx, "n_rx": cfg.n_rx, "n_samples": cfg.n_samples, "n_loops": cfg.n_loops,
-            "sample_rate_hz": round(cfg.profile.sample_rate_hz, 3), "slope_hz_per_s": round(cfg.profile.slope_hz_per_s, 3),
-            "chirp_period_s": round(cfg.chirp_period_s, 12), "frame_period_s": round(cfg.frame_period_s, 9),
-            "range_resolution_m": round(cfg.range_resolution_m, 9), "velocity_resolution_mps": round(cfg.velocity_resolution_mps, 9)}
+    return {
+        "n_tx": cfg.n_tx,
+        "n_rx": cfg.n_rx,
+        "n_samples": cfg.n_samples,
+        "n_loops": cfg.n_loops,
+        "sample_rate_hz": round(cfg.profile.sample_rate_hz, 3),
+        "slope_hz_per_s": round(cfg.profile.slope_hz_per_s, 3),
+        "chirp_period_s": round(cfg.chirp_period_s, 12),
+        "frame_period_s": round(cfg.frame_period_s, 9),
+        "range_resolution_m": round(cfg.range_resolution_m, 9),
+        "velocity_resolution_mps": round(cfg.velocity_resolution_mps, 9),
+    }
 
 
 def input_spec(ds_manifest: dict, model_cfg) -> dict:
@@ -92,8 +108,14 @@ def input_spec(ds_manifest: dict, model_cfg) -> dict:
     from mmhri.radar.cfg import parse_cfg_text
 
     cfg_text = ds_manifest.get("radar_cfg") or ""
-    return {"rdt_frames": model_cfg.rdt_frames, "point_stack": POINT_STACK_FRAMES, "doppler_pool": model_cfg.doppler_pool, "max_points": model_cfg.max_points,
-            "dsp": ds_manifest.get("dsp", {}), "radar_profile": radar_profile_spec(parse_cfg_text(cfg_text)) if cfg_text else None}
+    return {
+        "rdt_frames": model_cfg.rdt_frames,
+        "point_stack": POINT_STACK_FRAMES,
+        "doppler_pool": model_cfg.doppler_pool,
+        "max_points": model_cfg.max_points,
+        "dsp": ds_manifest.get("dsp", {}),
+        "radar_profile": radar_profile_spec(parse_cfg_text(cfg_text)) if cfg_text else None,
+    }
 
 
 def check_radar_profile(meta: dict, cfg, source: str = "checkpoint") -> None:
@@ -104,5 +126,7 @@ def check_radar_profile(meta: dict, cfg, source: str = "checkpoint") -> None:
     now = radar_profile_spec(cfg)
     for key, value in trained.items():
         if key in now and not math.isclose(float(now[key]), float(value), rel_tol=1e-6, abs_tol=1e-12):
-            raise MmhriError(f"{source} was trained for another radar profile: {key} {value} there, {now[key]} in this radar's .cfg "
-                             "(train or fine-tune a model on data of this profile)")
+            raise MmhriError(
+                f"{source} was trained for another radar profile: {key} {value} there, {now[key]} in this radar's .cfg "
+                "(train or fine-tune a model on data of this profile)"
+            )

@@ -25,8 +25,15 @@ if TYPE_CHECKING:
 class SplitTensors:
     """All frames of the episodes of a split, concatenated, with per-frame episode bookkeeping."""
 
-    def __init__(self, dataset: Dataset, split: str | list[str], max_points: int = 256, need_rd: bool = True, doppler_pool: int = 2,
-                 rdt_frames: int = RDT_FRAMES):
+    def __init__(
+        self,
+        dataset: Dataset,
+        split: str | list[str],
+        max_points: int = 256,
+        need_rd: bool = True,
+        doppler_pool: int = 2,
+        rdt_frames: int = RDT_FRAMES,
+    ):
         self.doppler_pool, self.rdt_frames = doppler_pool, rdt_frames
         splits = [split] if isinstance(split, str) else list(split)
         ids = [ep for s in splits for ep in dataset.episodes(s)]
@@ -58,8 +65,16 @@ class SplitTensors:
         self.points = torch.from_numpy(np.concatenate(parts["points"]).astype(np.float32))
         self.valid = torch.from_numpy(np.concatenate(parts["points_valid"]))
         self.action = torch.from_numpy(np.concatenate(parts["action"]).astype(np.int64))
-        self.root = torch.from_numpy(np.concatenate(parts["root_m"]).astype(np.float32)) if self.has_pose and parts["root_m"] else None
-        self.joints = torch.from_numpy(np.concatenate(parts["joints_m"]).astype(np.float32)) if self.has_pose and parts["joints_m"] else None
+        self.root = (
+            torch.from_numpy(np.concatenate(parts["root_m"]).astype(np.float32))
+            if self.has_pose and parts["root_m"]
+            else None
+        )
+        self.joints = (
+            torch.from_numpy(np.concatenate(parts["joints_m"]).astype(np.float32))
+            if self.has_pose and parts["joints_m"]
+            else None
+        )
         self.first = torch.from_numpy(np.concatenate(first))
         self.length = torch.from_numpy(np.concatenate(length))
         self.max_points = max_points
@@ -68,7 +83,14 @@ class SplitTensors:
     @classmethod
     def for_model(cls, dataset: Dataset, split: str | list[str], cfg: DRPConfig) -> SplitTensors:
         """The split as the model with `DRPConfig` `cfg` reads it (points kept, RD maps, window)."""
-        return cls(dataset, split, cfg.max_points, need_rd=cfg.use_rdt, doppler_pool=cfg.doppler_pool, rdt_frames=cfg.rdt_frames)
+        return cls(
+            dataset,
+            split,
+            cfg.max_points,
+            need_rd=cfg.use_rdt,
+            doppler_pool=cfg.doppler_pool,
+            rdt_frames=cfg.rdt_frames,
+        )
 
     def clip_starts(self, clip_len: int) -> np.ndarray:
         """Global frame indices where a clip of `clip_len` fits inside its episode."""
@@ -84,7 +106,9 @@ class SplitTensors:
             f += n
         return out
 
-    def batch(self, frames: torch.Tensor, scored: int | None = None) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
+    def batch(
+        self, frames: torch.Tensor, scored: int | None = None
+    ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
         """Inputs and targets for global frame indices `frames` [B, T].
 
         `scored`: only the last `scored` frames get RT/DT views and targets (burn-in training:

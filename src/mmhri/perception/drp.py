@@ -75,14 +75,20 @@ class DRPModel(nn.Module):
             self.dt = UNetEncoder(cfg.range_bins, cfg.unet_width, cfg.feature_dim)
             fused += 2 * cfg.feature_dim
         if cfg.use_points:
-            self.rpc = PointTransformerEncoder(POINT_FEATURES, cfg.point_dim, cfg.feature_dim, cfg.knn, n_down=min(64, cfg.max_points))
+            self.rpc = PointTransformerEncoder(
+                POINT_FEATURES, cfg.point_dim, cfg.feature_dim, cfg.knn, n_down=min(64, cfg.max_points)
+            )
             self.mssm = MSSM(cfg.feature_dim) if cfg.use_mssm else None
             fused += cfg.feature_dim
         self.locating = cfg.locate and cfg.use_points
         if self.locating:
-            self.where = nn.Sequential(nn.Linear(cfg.point_dim, cfg.point_dim), nn.ReLU(inplace=True), nn.Linear(cfg.point_dim, 1))
+            self.where = nn.Sequential(
+                nn.Linear(cfg.point_dim, cfg.point_dim), nn.ReLU(inplace=True), nn.Linear(cfg.point_dim, 1)
+            )
             self.mem_in = nn.Linear(cfg.feature_dim + 4, cfg.feature_dim) if cfg.use_mssm else None
-        self.fuse = nn.Sequential(nn.Linear(fused, 128), nn.ReLU(inplace=True), nn.Dropout(0.1), nn.Linear(128, 128), nn.ReLU(inplace=True))
+        self.fuse = nn.Sequential(
+            nn.Linear(fused, 128), nn.ReLU(inplace=True), nn.Dropout(0.1), nn.Linear(128, 128), nn.ReLU(inplace=True)
+        )
         self.active_head = nn.Linear(128, 1) if cfg.static_class is not None else None
         self.action_head = nn.Linear(128, cfg.n_action_logits)
         if self.locating:
@@ -90,8 +96,16 @@ class DRPModel(nn.Module):
             self.sigma_head = nn.Linear(128 + 4, 1)
         else:
             self.root_head = nn.Linear(128, 3)
-        pose_in = (cfg.feature_dim if cfg.use_points else 0) + 128 if self.locating else (cfg.feature_dim if cfg.use_points else 128)
-        self.pose_head = nn.Sequential(nn.Linear(pose_in, 128), nn.ReLU(inplace=True), nn.Linear(128, cfg.n_joints * 3)) if cfg.with_pose else None
+        pose_in = (
+            (cfg.feature_dim if cfg.use_points else 0) + 128
+            if self.locating
+            else (cfg.feature_dim if cfg.use_points else 128)
+        )
+        self.pose_head = (
+            nn.Sequential(nn.Linear(pose_in, 128), nn.ReLU(inplace=True), nn.Linear(128, cfg.n_joints * 3))
+            if cfg.with_pose
+            else None
+        )
 
     def for_streaming(self) -> DRPModel:
         """An inference copy for one frame at a time: batch norms folded into the U-Nets'
@@ -141,7 +155,9 @@ class DRPModel(nn.Module):
             out["pose_m"] = self.pose_head(pose_in).reshape(*pose_in.shape[:-1], self.cfg.n_joints, 3)
         return out
 
-    def forward(self, batch: dict[str, torch.Tensor], h0: torch.Tensor | None = None, head_frames: int | None = None) -> dict[str, torch.Tensor]:
+    def forward(
+        self, batch: dict[str, torch.Tensor], h0: torch.Tensor | None = None, head_frames: int | None = None
+    ) -> dict[str, torch.Tensor]:
         """Inputs [B, T, ...] (see `mmhri.perception.inputs`) -> outputs [B, T', ...] and the MSSM state `h`.
 
         The point stream and the memory run over all T frames; the RDT stream and the heads over

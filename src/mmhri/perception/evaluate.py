@@ -30,7 +30,9 @@ def predict_split(model: DRPModel, ds: Dataset, split: str) -> dict[str, np.ndar
             o = model(inputs, h0=h)
             h = o["h"]
             out["pred"].append(predicted_class(o, cfg)[0].numpy())
-            out["p_active"].append(torch.sigmoid(o["active_logit"])[0].numpy() if "active_logit" in o else np.ones(frames.shape[1]))
+            out["p_active"].append(
+                torch.sigmoid(o["active_logit"])[0].numpy() if "active_logit" in o else np.ones(frames.shape[1])
+            )
             out["root_pred"].append(o["root_m"][0].numpy())
             if "root_sigma_m" in o:
                 out["root_sigma"].append(o["root_sigma_m"][0].numpy())

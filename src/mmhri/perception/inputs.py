@@ -36,7 +36,9 @@ def rdt_views(rdt: torch.Tensor, floors: torch.Tensor, doppler_pool: int = 2) ->
     return rt, dt
 
 
-def point_inputs(stack: torch.Tensor, mask: torch.Tensor, max_points: int, stack_frames: int = 4) -> tuple[torch.Tensor, torch.Tensor]:
+def point_inputs(
+    stack: torch.Tensor, mask: torch.Tensor, max_points: int, stack_frames: int = 4
+) -> tuple[torch.Tensor, torch.Tensor]:
     """stack [..., N, 6], mask [..., N] -> (features [..., max_points, 6], mask [..., max_points])."""
     energy = stack[..., 4].masked_fill(~mask, float("-inf"))
     n = min(max_points, stack.shape[-2])
@@ -44,7 +46,14 @@ def point_inputs(stack: torch.Tensor, mask: torch.Tensor, max_points: int, stack
     pts = stack.gather(-2, top[..., None].expand(*top.shape, stack.shape[-1]))
     m = mask.gather(-1, top)
     strongest = energy.amax(-1, keepdim=True).clamp(min=-1e4)
-    feats = torch.cat([pts[..., :4], ((pts[..., 4:5] - strongest[..., None]) / RD_SCALE_DB), pts[..., 5:6] / max(stack_frames - 1, 1)], dim=-1)
+    feats = torch.cat(
+        [
+            pts[..., :4],
+            ((pts[..., 4:5] - strongest[..., None]) / RD_SCALE_DB),
+            pts[..., 5:6] / max(stack_frames - 1, 1),
+        ],
+        dim=-1,
+    )
     feats = torch.where(m[..., None], feats, torch.zeros_like(feats))
     if n < max_points:
         pad = max_points - n

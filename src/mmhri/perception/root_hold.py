@@ -47,7 +47,9 @@ class RootHold:
         return self._root.copy(), self._sigma_m
 
 
-def hold_roots(root_m: np.ndarray, sigma_m: np.ndarray, episode: np.ndarray, dt_s: float = 0.1, growth_mps: float = HOLD_GROWTH_MPS) -> tuple[np.ndarray, np.ndarray]:
+def hold_roots(
+    root_m: np.ndarray, sigma_m: np.ndarray, episode: np.ndarray, dt_s: float = 0.1, growth_mps: float = HOLD_GROWTH_MPS
+) -> tuple[np.ndarray, np.ndarray]:
     """Batched: roots [F, 3] and σ [F] of consecutive frames, episode id [F] (the hold restarts at
     each new episode) -> (held roots [F, 3], held σ [F]). Equals `RootHold` frame by frame."""
     hold = RootHold(growth_mps)

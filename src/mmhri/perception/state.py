@@ -34,7 +34,16 @@ class HumanState:
     @classmethod
     def invalid(cls, timestamp_s: float, reason: str) -> HumanState:
         """A state that must not be acted on (no radar, a camera that cannot see, ...)."""
-        return cls(timestamp_s, 0.0, np.full(3, 1 / 3, np.float32), np.zeros(3, np.float32), np.zeros((8, 3), np.float32), False, 0, reason)
+        return cls(
+            timestamp_s,
+            0.0,
+            np.full(3, 1 / 3, np.float32),
+            np.zeros(3, np.float32),
+            np.zeros((8, 3), np.float32),
+            False,
+            0,
+            reason,
+        )
 
     @property
     def action(self) -> int:

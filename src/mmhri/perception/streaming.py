@@ -24,11 +24,21 @@ MIN_RECEIVED = 0.5  # below this share of a frame's bytes the state is invalid (
 
 
 class Perceiver:
-    def __init__(self, model: DRPModel, range_bins: int | None = None, doppler_bins: int | None = None, frame_period_s: float = 0.1):
+    def __init__(
+        self,
+        model: DRPModel,
+        range_bins: int | None = None,
+        doppler_bins: int | None = None,
+        frame_period_s: float = 0.1,
+    ):
         self.model = model.for_streaming()
         cfg = model.cfg
         self.cfg = cfg
-        self._rd = RdtBuffer(range_bins or cfg.range_bins, doppler_bins or cfg.doppler_bins * cfg.doppler_pool, cfg.rdt_frames) if cfg.use_rdt else None
+        self._rd = (
+            RdtBuffer(range_bins or cfg.range_bins, doppler_bins or cfg.doppler_bins * cfg.doppler_pool, cfg.rdt_frames)
+            if cfg.use_rdt
+            else None
+        )
         self._floors: deque[float] = deque(maxlen=cfg.rdt_frames)
         self._points: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=POINT_STACK_FRAMES)
         self._h: torch.Tensor | None = None
@@ -56,13 +66,25 @@ class Perceiver:
             floors = [floors[0]] * (self.cfg.rdt_frames - len(floors)) + floors
             inputs["rt"], inputs["dt"] = rdt_views(rdt.half(), torch.tensor(floors)[None, None], self.cfg.doppler_pool)
         stack, valid = stack_frames(np.stack([p for p, _ in self._points]), np.stack([v for _, v in self._points]))
-        pts, mask = point_inputs(torch.from_numpy(stack)[None, None], torch.from_numpy(valid)[None, None], self.cfg.max_points, POINT_STACK_FRAMES)
+        pts, mask = point_inputs(
+            torch.from_numpy(stack)[None, None],
+            torch.from_numpy(valid)[None, None],
+            self.cfg.max_points,
+            POINT_STACK_FRAMES,
+        )
         n = max(int(mask.sum()), 1)  # valid points come first; masked ones never reach a neighbourhood or a pool
         inputs["points"], inputs["points_mask"] = pts[:, :, :n], mask[:, :, :n]
         return inputs
 
     @torch.no_grad()
-    def step(self, rd_db: np.ndarray | None, points: np.ndarray, valid: np.ndarray, timestamp_s: float = 0.0, received: float = 1.0) -> HumanState:
+    def step(
+        self,
+        rd_db: np.ndarray | None,
+        points: np.ndarray,
+        valid: np.ndarray,
+        timestamp_s: float = 0.0,
+        received: float = 1.0,
+    ) -> HumanState:
         """rd_db [range, doppler] (dB), points [K, 5], valid [K] -> HumanState.
 
         `received`: the share of the frame's bytes that arrived (True/False for complete or not);
@@ -95,7 +117,14 @@ class Perceiver:
             root, sigma = self._hold.step(root, sigma, self.frame_period_s)
         pose = out["pose_m"][0, 0].numpy() if "pose_m" in out else np.zeros((self.cfg.n_joints, 3), np.float32)
         return HumanState(
-            timestamp_s=timestamp_s, p_active=p_active, p_action=torch.softmax(out["action_logits"][0, 0], -1).numpy(),
-            root_m=root, joints_m=pose + root, valid=not reason, n_points=n_points, reason=reason,
-            root_sigma_m=sigma, quality=received,
+            timestamp_s=timestamp_s,
+            p_active=p_active,
+            p_action=torch.softmax(out["action_logits"][0, 0], -1).numpy(),
+            root_m=root,
+            joints_m=pose + root,
+            valid=not reason,
+            n_points=n_points,
+            reason=reason,
+            root_sigma_m=sigma,
+            quality=received,
         )

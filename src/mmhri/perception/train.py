@@ -34,7 +34,8 @@ METHODS = {
 class TrainConfig:
     epochs: int = 10
     batch_frames: int = 64
-    clip_len: int = 4  # frames the memory runs over per clip (truncated BPTT: 0.4 s + the 4-frame stack; 8 costs 1.8x, docs/results.md)
+    # frames the memory runs over per clip (truncated BPTT: 0.4 s + the 4-frame stack; 8 costs 1.8x, docs/results.md)
+    clip_len: int = 4
     scored_frames: int = 2  # the last frames of each clip get losses and the U-Nets: 32 diverse clips a batch
     lr: float = 1e-4
     weight_decay: float = 1e-2
@@ -59,8 +60,15 @@ def model_config_for(ds: Dataset, method: str, split: str) -> DRPConfig:
     if not episodes:
         raise MmhriError(f"{ds.root}: split {split} has no episodes")
     first = ds.load(episodes[0], ("joints_m", "points"))
-    return DRPConfig(range_bins=max(range_bins, 1), doppler_bins=max(doppler // 2, 1), n_classes=len(classes), static_class=static,
-                     with_pose="joints_m" in first, max_points=min(256, 4 * first["points"].shape[1]), **kw)
+    return DRPConfig(
+        range_bins=max(range_bins, 1),
+        doppler_bins=max(doppler // 2, 1),
+        n_classes=len(classes),
+        static_class=static,
+        with_pose="joints_m" in first,
+        max_points=min(256, 4 * first["points"].shape[1]),
+        **kw,
+    )
 
 
 def losses(out: dict, targets: dict, cfg: DRPConfig, position_weight: float) -> dict[str, torch.Tensor]:
@@ -102,8 +110,17 @@ def rotate_about_z(inputs: dict, targets: dict, angle_rad: torch.Tensor) -> None
             rot(targets[k])
 
 
-def train(data_dir: str | Path, split: str, out_dir: str | Path, method: str = "drp-mssm", tc: TrainConfig = TrainConfig(), resume: bool = False,
-          on_step: Callable[[int, int, dict], None] | None = None, val_split: str | None = None, init: str | Path | None = None) -> Path:
+def train(
+    data_dir: str | Path,
+    split: str,
+    out_dir: str | Path,
+    method: str = "drp-mssm",
+    tc: TrainConfig = TrainConfig(),
+    resume: bool = False,
+    on_step: Callable[[int, int, dict], None] | None = None,
+    val_split: str | None = None,
+    init: str | Path | None = None,
+) -> Path:
     """Train `method` on `split` of a dataset into the checkpoint directory `out_dir`.
 
     `init`: start from the weights of that checkpoint (fine-tuning; its model config is kept).
@@ -152,14 +169,24 @@ def train(data_dir: str | Path, split: str, out_dir: str | Path, method: str = "
         t0 = time.perf_counter()
         for step in range(n_steps):
             e = torch.as_tensor(ends[step * clips_per_batch : (step + 1) * clips_per_batch])
-            frames = torch.maximum(e[:, None] - tc.clip_len + 1 + torch.arange(tc.clip_len), data.first[e][:, None])  # burn-in stops at the episode start
+            frames = torch.maximum(
+                e[:, None] - tc.clip_len + 1 + torch.arange(tc.clip_len), data.first[e][:, None]
+            )  # burn-in stops at the episode start
             inputs, targets = data.batch(frames, scored=scored)
             if tc.rotate_deg > 0 and cfg.use_points:
-                rotate_about_z(inputs, targets, torch.as_tensor(np.radians(rng.uniform(-tc.rotate_deg, tc.rotate_deg, len(e))), dtype=torch.float32))
+                rotate_about_z(
+                    inputs,
+                    targets,
+                    torch.as_tensor(
+                        np.radians(rng.uniform(-tc.rotate_deg, tc.rotate_deg, len(e))), dtype=torch.float32
+                    ),
+                )
             if tc.cosine:
                 done = (epoch + step / max(n_steps, 1)) / tc.epochs
                 for g in opt.param_groups:
-                    g["lr"] = float(tc.lr * (0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * done))))  # a Python float: the train state loads weights-only
+                    g["lr"] = float(
+                        tc.lr * (0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * done)))
+                    )  # a Python float: the train state loads weights-only
             out = model(inputs, head_frames=scored)
             parts = losses(out, targets, cfg, tc.position_weight)
             loss = sum(parts.values())
@@ -171,7 +198,13 @@ def train(data_dir: str | Path, split: str, out_dir: str | Path, method: str = "
                 run[k] = 0.9 * run.get(k, float(v.detach())) + 0.1 * float(v.detach())
             if on_step:
                 on_step(epoch, step, {**run, "n_steps": n_steps})
-        record = {"epoch": epoch + 1, "steps": n_steps, "seconds": round(time.perf_counter() - t0, 1), "frames_per_s": round(n_steps * clips_per_batch * scored / max(time.perf_counter() - t0, 1e-9), 1), **{k: round(v, 4) for k, v in run.items()}}
+        record = {
+            "epoch": epoch + 1,
+            "steps": n_steps,
+            "seconds": round(time.perf_counter() - t0, 1),
+            "frames_per_s": round(n_steps * clips_per_batch * scored / max(time.perf_counter() - t0, 1e-9), 1),
+            **{k: round(v, 4) for k, v in run.items()},
+        }
         if val_split:
             from mmhri.perception.evaluate import evaluate_model
 
@@ -179,10 +212,23 @@ def train(data_dir: str | Path, split: str, out_dir: str | Path, method: str = "
             model.train()
         history.append(record)
         # no absolute path of this machine: the dataset and the init checkpoint by name only
-        meta = {"classes": ds.classes, "joints": ds.manifest.get("joints", []), "method": method if not resume else meta["method"], "dataset": ds.root.name, "split": split,
-                "input": input_spec(ds.manifest, cfg),
-                "train": {**asdict(tc), "epochs_done": epoch + 1, "history": history, **({"init": Path(init).name} if init is not None else {})}}
+        meta = {
+            "classes": ds.classes,
+            "joints": ds.manifest.get("joints", []),
+            "method": method if not resume else meta["method"],
+            "dataset": ds.root.name,
+            "split": split,
+            "input": input_spec(ds.manifest, cfg),
+            "train": {
+                **asdict(tc),
+                "epochs_done": epoch + 1,
+                "history": history,
+                **({"init": Path(init).name} if init is not None else {}),
+            },
+        }
         save_checkpoint(out_dir, model, meta)
-        torch.save({"optimizer": opt.state_dict(), "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state()}, out_dir / TRAIN_STATE)
+        torch.save(
+            {"optimizer": opt.state_dict(), "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state()},
+            out_dir / TRAIN_STATE,
+        )
     return out_dir
-

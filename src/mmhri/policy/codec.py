@@ -14,9 +14,16 @@ import numpy as np
 
 def _encode(obj):
     if isinstance(obj, (np.ndarray, np.generic)) and obj.dtype.kind in "VOc":
-        raise TypeError(f"cannot send arrays of dtype {obj.dtype} (object, void and complex are not part of the protocol)")
+        raise TypeError(
+            f"cannot send arrays of dtype {obj.dtype} (object, void and complex are not part of the protocol)"
+        )
     if isinstance(obj, np.ndarray):
-        return {b"__ndarray__": True, b"data": np.ascontiguousarray(obj).tobytes(), b"dtype": obj.dtype.str, b"shape": obj.shape}
+        return {
+            b"__ndarray__": True,
+            b"data": np.ascontiguousarray(obj).tobytes(),
+            b"dtype": obj.dtype.str,
+            b"shape": obj.shape,
+        }
     if isinstance(obj, np.generic):
         return {b"__npgeneric__": True, b"data": obj.item(), b"dtype": obj.dtype.str}
     raise TypeError(f"cannot send {type(obj).__name__}")

@@ -56,7 +56,14 @@ class RemoteOpenpiPolicy:
         self.uri = uri if uri.startswith("ws") else f"ws://{uri}"
         headers = {"Authorization": f"Api-Key {api_key}"} if api_key else None
         try:
-            self._ws = websockets.sync.client.connect(self.uri, compression=None, max_size=None, additional_headers=headers, open_timeout=open_timeout_s, legacy=True)
+            self._ws = websockets.sync.client.connect(
+                self.uri,
+                compression=None,
+                max_size=None,
+                additional_headers=headers,
+                open_timeout=open_timeout_s,
+                legacy=True,
+            )
         except (OSError, TimeoutError, websockets.exceptions.InvalidHandshake) as e:
             raise OpenpiPolicyError(f"cannot connect to the openpi policy server at {self.uri}: {e}") from None
         self.metadata = codec.unpackb(self._ws.recv())

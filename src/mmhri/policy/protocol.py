@@ -47,12 +47,22 @@ def check_observation(obs: object, need_images: bool = True) -> dict:
         got = f"{state.dtype}{list(state.shape)}" if isinstance(state, np.ndarray) else type(state).__name__
         raise ObservationError(f"observation['state'] must be a numeric array of shape [{ACTION_DIM}], got {got}")
     if not np.isfinite(state).all() or np.abs(state).max(initial=0) > MAX_STATE_ABS:
-        raise ObservationError(f"observation['state'] must be finite joint positions within ±{MAX_STATE_ABS:g} (no NaN or inf)")
+        raise ObservationError(
+            f"observation['state'] must be finite joint positions within ±{MAX_STATE_ABS:g} (no NaN or inf)"
+        )
     if "task" in obs:
         task = obs["task"]
-        if not isinstance(task, np.ndarray) or task.shape != (8,) or task.dtype.kind not in "fiu" or not np.isfinite(task).all():
+        if (
+            not isinstance(task, np.ndarray)
+            or task.shape != (8,)
+            or task.dtype.kind not in "fiu"
+            or not np.isfinite(task).all()
+        ):
             got = f"{task.dtype}{list(task.shape)}" if isinstance(task, np.ndarray) else type(task).__name__
-            raise ObservationError(f"observation['task'] must be a finite numeric array of shape [8] (the simulated table state), got {got}")
+            raise ObservationError(
+                "observation['task'] must be a finite numeric array of shape [8] (the simulated table state), got "
+                f"{got}"
+            )
         if task[6] not in (0, 1, 2) or task[7] not in (0, 1, 2):
             raise ObservationError("observation['task'][6:8] (what each gripper holds) must be 0, 1 or 2")
     if "prompt" in obs and not isinstance(obs["prompt"], str):
@@ -72,7 +82,10 @@ def check_observation(obs: object, need_images: bool = True) -> dict:
 def check_actions(result: dict, horizon: int | None = None) -> np.ndarray:
     actions = np.asarray(result.get("actions")) if isinstance(result, dict) else None
     if actions is None or actions.ndim != 2 or actions.shape[1] != ACTION_DIM:
-        raise MmhriError(f"policy returned no [horizon, {ACTION_DIM}] 'actions' (got {None if actions is None else list(actions.shape)})")
+        raise MmhriError(
+            f"policy returned no [horizon, {ACTION_DIM}] 'actions' (got "
+            f"{None if actions is None else list(actions.shape)})"
+        )
     if horizon is not None and actions.shape[0] < horizon:
         raise MmhriError(f"policy returned {actions.shape[0]} action steps, fewer than the horizon {horizon}")
     return actions

@@ -51,10 +51,14 @@ class Recording:
     def infer(self, obs: dict) -> dict:
         t0 = time.perf_counter()
         out = self.policy.infer(obs)
-        self.records.append({
-            "prompt": obs.get("prompt", ""), "state": np.asarray(obs.get("state")).copy(),
-            "actions": np.asarray(out["actions"]).copy(), "infer_ms": 1e3 * (time.perf_counter() - t0),
-        })
+        self.records.append(
+            {
+                "prompt": obs.get("prompt", ""),
+                "state": np.asarray(obs.get("state")).copy(),
+                "actions": np.asarray(out["actions"]).copy(),
+                "infer_ms": 1e3 * (time.perf_counter() - t0),
+            }
+        )
         return out
 
     def reset(self) -> None:

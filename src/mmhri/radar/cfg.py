@@ -11,7 +11,6 @@ TI units in the file: GHz, us, MHz/us, ksps, ms. `RadarConfig` holds SI units.
 from __future__ import annotations
 
 import math
-
 from pathlib import Path
 
 from mmhri.errors import ConfigError, MmhriError
@@ -20,14 +19,48 @@ from mmhri.radar.config import MAX_TX, Profile, RadarConfig
 # Commands of the SDK demo that do not affect the raw ADC stream.
 IGNORED_COMMANDS = frozenset(
     {
-        "sensorStop", "sensorStart", "flushCfg", "lowPower", "guiMonitor", "cfarCfg", "cfarFovCfg",
-        "aoaFovCfg", "multiObjBeamForming", "clutterRemoval", "calibDcRangeSig", "extendedMaxVelocity",
-        "lvdsStreamCfg", "nearFieldCfg", "measureRangeBiasAndRxChanPhase", "CQRxSatMonitor",
-        "CQSigImgMonitor", "analogMonitor", "calibData", "bpmCfg", "peakGrouping", "idlePeriod",
-        "configDataPort", "queryDemoStatus", "antGeometry0", "antGeometry1", "antPhaseRot",
-        "fovCfg", "compressionCfg", "dbScanCfg", "trackingCfg", "staticBoundaryBox", "boundaryBox",
-        "gatingParam", "stateParam", "allocationParam", "maxAcceleration", "presenceBoundaryBox",
-        "sensorPosition", "mpdBoundaryBox", "clusterCfg", "baudRate",
+        "sensorStop",
+        "sensorStart",
+        "flushCfg",
+        "lowPower",
+        "guiMonitor",
+        "cfarCfg",
+        "cfarFovCfg",
+        "aoaFovCfg",
+        "multiObjBeamForming",
+        "clutterRemoval",
+        "calibDcRangeSig",
+        "extendedMaxVelocity",
+        "lvdsStreamCfg",
+        "nearFieldCfg",
+        "measureRangeBiasAndRxChanPhase",
+        "CQRxSatMonitor",
+        "CQSigImgMonitor",
+        "analogMonitor",
+        "calibData",
+        "bpmCfg",
+        "peakGrouping",
+        "idlePeriod",
+        "configDataPort",
+        "queryDemoStatus",
+        "antGeometry0",
+        "antGeometry1",
+        "antPhaseRot",
+        "fovCfg",
+        "compressionCfg",
+        "dbScanCfg",
+        "trackingCfg",
+        "staticBoundaryBox",
+        "boundaryBox",
+        "gatingParam",
+        "stateParam",
+        "allocationParam",
+        "maxAcceleration",
+        "presenceBoundaryBox",
+        "sensorPosition",
+        "mpdBoundaryBox",
+        "clusterCfg",
+        "baudRate",
     }
 )
 
@@ -92,7 +125,9 @@ def parse_cfg_text(text: str, board: str = "IWR1843BOOST", source: str = "<cfg>"
 
     if "dfeDataOutputMode" in seen and int(seen["dfeDataOutputMode"][1][0]) != 1:
         line_no, v = seen["dfeDataOutputMode"]
-        raise ConfigError(f"{source}:{line_no}: dfeDataOutputMode {int(v[0])} (advanced frames) is not supported; use 1 (frame mode)")
+        raise ConfigError(
+            f"{source}:{line_no}: dfeDataOutputMode {int(v[0])} (advanced frames) is not supported; use 1 (frame mode)"
+        )
 
     _, ch = seen["channelCfg"]
     rx_enabled = _mask_bits(int(ch[0]))
@@ -141,7 +176,9 @@ def parse_cfg_text(text: str, board: str = "IWR1843BOOST", source: str = "<cfg>"
             f"the IWR1843 has {MAX_TX} TX (0..{MAX_TX - 1}), one chirp each per loop"
         )
     if len(profile_ids) != 1:
-        raise ConfigError(f"{source}:{line_no}: the frame's chirps use several profiles {sorted(profile_ids)}; one is supported")
+        raise ConfigError(
+            f"{source}:{line_no}: the frame's chirps use several profiles {sorted(profile_ids)}; one is supported"
+        )
     pid = profile_ids.pop()
     if pid not in profiles:
         raise ConfigError(f"{source}: chirps use profile {pid}, which no profileCfg defines")
@@ -228,10 +265,19 @@ def to_cfg_text(cfg: RadarConfig) -> str:
         "profileCfg "
         + " ".join(
             [
-                str(p.profile_id), _num(p.start_freq_hz / 1e9), _num(p.idle_time_s * 1e6),
-                _num(p.adc_start_time_s * 1e6), _num(p.ramp_end_time_s * 1e6), str(p.tx_out_power_backoff),
-                str(p.tx_phase_shifter), _num(p.slope_hz_per_s / 1e12), _num(p.tx_start_time_s * 1e6),
-                str(p.n_samples), _num(p.sample_rate_hz / 1e3), str(p.hpf1_corner), str(p.hpf2_corner),
+                str(p.profile_id),
+                _num(p.start_freq_hz / 1e9),
+                _num(p.idle_time_s * 1e6),
+                _num(p.adc_start_time_s * 1e6),
+                _num(p.ramp_end_time_s * 1e6),
+                str(p.tx_out_power_backoff),
+                str(p.tx_phase_shifter),
+                _num(p.slope_hz_per_s / 1e12),
+                _num(p.tx_start_time_s * 1e6),
+                str(p.n_samples),
+                _num(p.sample_rate_hz / 1e3),
+                str(p.hpf1_corner),
+                str(p.hpf2_corner),
                 str(p.rx_gain_db),
             ]
         ),

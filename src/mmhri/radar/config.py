@@ -117,7 +117,10 @@ class RadarConfig:
         if any(t < 0 or t >= MAX_TX for t in self.tx_per_slot):
             fail("tx_per_slot", f"TX index out of 0..{MAX_TX - 1}: {self.tx_per_slot}")
         if not set(self.tx_per_slot) <= set(self.tx_enabled):
-            fail("tx_per_slot", f"chirps use TX {sorted(set(self.tx_per_slot))} but channelCfg enables only {list(self.tx_enabled)}")
+            fail(
+                "tx_per_slot",
+                f"chirps use TX {sorted(set(self.tx_per_slot))} but channelCfg enables only {list(self.tx_enabled)}",
+            )
         if not self.rx_enabled or any(r < 0 or r >= MAX_RX for r in self.rx_enabled):
             fail("rx_enabled", f"receivers must be a non-empty subset of 0..{MAX_RX - 1}, got {self.rx_enabled}")
         if not 1 <= self.n_loops <= MAX_LOOPS:
@@ -157,9 +160,12 @@ class RadarConfig:
                 f"({self.active_frame_time_s * 1e3:.3f} ms)",
             )
         if len(self.rx_phase_calibration) != self.n_virtual:
-            fail("rx_phase_calibration", f"{len(self.rx_phase_calibration)} coefficients for {self.n_virtual} virtual channels")
+            fail(
+                "rx_phase_calibration",
+                f"{len(self.rx_phase_calibration)} coefficients for {self.n_virtual} virtual channels",
+            )
 
-    def replace(self, **changes) -> "RadarConfig":
+    def replace(self, **changes) -> RadarConfig:
         """A copy with some fields changed, validated again."""
         if "tx_per_slot" in changes and "tx_enabled" not in changes:
             changes["tx_enabled"] = None

@@ -50,7 +50,9 @@ def _check_layout(lanes: int, iq_order: str) -> None:
         raise MmhriError(f"iq_order must be 'iq' or 'qi', got {iq_order!r}")
 
 
-def decode_chirps(words: np.ndarray, n_rx: int, n_samples: int, lanes: Lanes = 2, iq_order: IqOrder = "iq") -> np.ndarray:
+def decode_chirps(
+    words: np.ndarray, n_rx: int, n_samples: int, lanes: Lanes = 2, iq_order: IqOrder = "iq"
+) -> np.ndarray:
     """int16 words [chirps, 2 * n_rx * n_samples] -> complex64 [chirps, rx, samples]."""
     _check_layout(lanes, iq_order)
     n_chirps = words.shape[0]
@@ -205,7 +207,14 @@ class Dca1000File:
             is read zero-filled and flagged, never dropped.
     """
 
-    def __init__(self, path: str | Path, cfg: RadarConfig, lanes: Lanes = 2, iq_order: IqOrder = "iq", packet_records: bool | str = "auto"):
+    def __init__(
+        self,
+        path: str | Path,
+        cfg: RadarConfig,
+        lanes: Lanes = 2,
+        iq_order: IqOrder = "iq",
+        packet_records: bool | str = "auto",
+    ):
         _check_layout(lanes, iq_order)
         if not cfg.adc_complex:
             raise MmhriError("real ADC sampling is not supported by the DCA1000 reader; use adcCfg 2 1 (complex)")
@@ -305,7 +314,7 @@ class Dca1000File:
             self._mm.close()
         self._file.close()
 
-    def __enter__(self) -> "Dca1000File":
+    def __enter__(self) -> Dca1000File:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -349,7 +358,7 @@ class Dca1000Writer:
     def close(self) -> None:
         self._f.close()
 
-    def __enter__(self) -> "Dca1000Writer":
+    def __enter__(self) -> Dca1000Writer:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -375,7 +384,9 @@ def pack_record(seq: int, byte_count: int, payload: bytes) -> bytes:
     return PACKET_HEADER.pack(seq, len(payload), byte_count & 0xFFFF, byte_count >> 16) + payload
 
 
-def write_packet_records(path: str | Path, stream: bytes, payload_bytes: int = MAX_PACKET_PAYLOAD_BYTES, drop: set[int] = frozenset()) -> None:
+def write_packet_records(
+    path: str | Path, stream: bytes, payload_bytes: int = MAX_PACKET_PAYLOAD_BYTES, drop: set[int] = frozenset()
+) -> None:
     """Write `stream` as packet records, leaving out the packets whose sequence numbers are in `drop`."""
     with open(path, "wb") as f:
         for seq, count, payload in packetize(stream, payload_bytes):

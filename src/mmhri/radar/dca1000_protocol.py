@@ -87,7 +87,16 @@ def parse_reply(data: bytes) -> tuple[Command, int]:
 
 def fpga_config_payload(lanes: int = 2, log_mode: int = LOG_RAW, timeout_s: int = 30) -> bytes:
     """CONFIG_FPGA: raw logging, 2 (xWR18xx) or 4 LVDS lanes, LVDS capture, over Ethernet, 16-bit."""
-    return bytes([log_mode, LVDS_2_LANE if lanes == 2 else LVDS_4_LANE, TRANSFER_CAPTURE, CAPTURE_ETHERNET, FORMAT_16_BIT, timeout_s])
+    return bytes(
+        [
+            log_mode,
+            LVDS_2_LANE if lanes == 2 else LVDS_4_LANE,
+            TRANSFER_CAPTURE,
+            CAPTURE_ETHERNET,
+            FORMAT_16_BIT,
+            timeout_s,
+        ]
+    )
 
 
 def record_config_payload(packet_bytes: int = MAX_PAYLOAD_BYTES + DATA_HEADER_BYTES + 6, delay_us: int = 25) -> bytes:

@@ -23,9 +23,20 @@ DEFAULT_VERSION = p.FpgaVersion(2, 9, False)
 
 
 class Dca1000Emulator:
-    def __init__(self, frames: Iterator[bytes], frame_period_s: float, fpga_ip: str = "127.0.0.1", config_port: int = 0,
-                 host_ip: str = "127.0.0.1", host_data_port: int = p.DATA_PORT, loss: float = 0.0, reorder: float = 0.0,
-                 seed: int = 0, burst_s: float | None = None, payload_bytes: int = p.MAX_PAYLOAD_BYTES):
+    def __init__(
+        self,
+        frames: Iterator[bytes],
+        frame_period_s: float,
+        fpga_ip: str = "127.0.0.1",
+        config_port: int = 0,
+        host_ip: str = "127.0.0.1",
+        host_data_port: int = p.DATA_PORT,
+        loss: float = 0.0,
+        reorder: float = 0.0,
+        seed: int = 0,
+        burst_s: float | None = None,
+        payload_bytes: int = p.MAX_PAYLOAD_BYTES,
+    ):
         self.frames, self.period_s = frames, frame_period_s
         self.host = (host_ip, host_data_port)
         self.loss, self.reorder = loss, reorder
@@ -150,7 +161,9 @@ def frames_from_capture(bin_path, cfg, loops: int = 1) -> Iterator[bytes]:
         k += 1
 
 
-def frames_from_simulator(cfg, scene: str = "office-curtain", seed: int = 0, n_frames: int | None = None) -> Iterator[bytes]:
+def frames_from_simulator(
+    cfg, scene: str = "office-curtain", seed: int = 0, n_frames: int | None = None
+) -> Iterator[bytes]:
     from mmhri.radar.dca1000 import frame_to_words
     from mmhri.sim.capture import scripted_frames
 

@@ -11,7 +11,11 @@ REFERENCE_PROFILE = "hri_reference"
 
 
 def profile_names() -> list[str]:
-    return sorted(p.name.removesuffix(".cfg") for p in resources.files("mmhri.radar").joinpath("profiles").iterdir() if p.name.endswith(".cfg"))
+    return sorted(
+        p.name.removesuffix(".cfg")
+        for p in resources.files("mmhri.radar").joinpath("profiles").iterdir()
+        if p.name.endswith(".cfg")
+    )
 
 
 def profile_text(name: str = REFERENCE_PROFILE) -> str:

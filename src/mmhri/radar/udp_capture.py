@@ -45,16 +45,24 @@ class Dca1000Error(MmhriError):
 
 
 class Dca1000Client:
-    def __init__(self, fpga_ip: str = p.FPGA_IP, host_ip: str = p.HOST_IP, host_config_port: int = p.CONFIG_PORT,
-                 fpga_config_port: int = p.CONFIG_PORT, timeout_s: float = 1.0):
+    def __init__(
+        self,
+        fpga_ip: str = p.FPGA_IP,
+        host_ip: str = p.HOST_IP,
+        host_config_port: int = p.CONFIG_PORT,
+        fpga_config_port: int = p.CONFIG_PORT,
+        timeout_s: float = 1.0,
+    ):
         self.fpga = (fpga_ip, fpga_config_port)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind((host_ip, host_config_port))
         except OSError as e:
             self.sock.close()
-            raise Dca1000Error(f"cannot bind the DCA1000 config port {host_ip}:{host_config_port} ({e.strerror}): is this host's "
-                               f"Ethernet set to {host_ip}, and no other capture tool (mmWave Studio, DCA1000EVM_CLI) running?") from None
+            raise Dca1000Error(
+                f"cannot bind the DCA1000 config port {host_ip}:{host_config_port} ({e.strerror}): is this host's "
+                f"Ethernet set to {host_ip}, and no other capture tool (mmWave Studio, DCA1000EVM_CLI) running?"
+            ) from None
         self.sock.settimeout(timeout_s)
         self.timeout_s = timeout_s
 
@@ -64,8 +72,11 @@ class Dca1000Client:
         try:
             data, _ = self.sock.recvfrom(64)
         except TimeoutError:
-            raise Dca1000Error(f"no reply from the DCA1000 at {self.fpga[0]}:{self.fpga[1]} to {cmd.name} within {self.timeout_s:g} s: "
-                               "check the Ethernet cable, the board's power and that its FPGA has booted (DONE LED)") from None
+            raise Dca1000Error(
+                f"no reply from the DCA1000 at {self.fpga[0]}:{self.fpga[1]} to {cmd.name} within {self.timeout_s:g} "
+                "s: "
+                "check the Ethernet cable, the board's power and that its FPGA has booted (DONE LED)"
+            ) from None
         try:
             got, status = p.parse_reply(data)
         except p.ProtocolError as e:
@@ -153,8 +164,18 @@ class _Partial:
 
 
 class UdpFrameReceiver:
-    def __init__(self, frame_bytes: int, host_ip: str = p.HOST_IP, data_port: int = p.DATA_PORT, rcvbuf_bytes: int = 16 << 20,
-                 hold_frames: int = 2, queue_frames: int = 32, record: Path | None = None, max_ahead_frames: int = 16, resync_packets: int = 64):
+    def __init__(
+        self,
+        frame_bytes: int,
+        host_ip: str = p.HOST_IP,
+        data_port: int = p.DATA_PORT,
+        rcvbuf_bytes: int = 16 << 20,
+        hold_frames: int = 2,
+        queue_frames: int = 32,
+        record: Path | None = None,
+        max_ahead_frames: int = 16,
+        resync_packets: int = 64,
+    ):
         self.frame_bytes, self.hold_frames = frame_bytes, hold_frames
         self.max_ahead_frames, self.resync_packets = max_ahead_frames, resync_packets
         self._window_packets = max_ahead_frames * (-(-frame_bytes // p.MAX_PAYLOAD_BYTES))
@@ -242,7 +263,10 @@ class UdpFrameReceiver:
         dropped = max(0, self.stats.kernel_dropped - self._kernel_seen)
         ahead_frames = self.max_ahead_frames + -(-dropped * p.MAX_PAYLOAD_BYTES // self.frame_bytes)
         f = count // self.frame_bytes
-        return -self._window_packets <= seq - self._max_seq <= self._window_packets + dropped and self._next - self.max_ahead_frames <= f <= self._next + ahead_frames
+        return (
+            -self._window_packets <= seq - self._max_seq <= self._window_packets + dropped
+            and self._next - self.max_ahead_frames <= f <= self._next + ahead_frames
+        )
 
     def _sync(self, seq: int, count: int) -> None:
         """Lock onto the stream at this packet (the first one, or a restarted board)."""
@@ -266,7 +290,9 @@ class UdpFrameReceiver:
         elif not self._in_window(seq, count):
             self.stats.malformed += 1
             prev = self._stray
-            self._stray_run = self._stray_run + 1 if prev is not None and seq == prev[0] + 1 and count == prev[1] + prev[2] else 1
+            self._stray_run = (
+                self._stray_run + 1 if prev is not None and seq == prev[0] + 1 and count == prev[1] + prev[2] else 1
+            )
             self._stray = (seq, count, n)
             if self._stray_run < self.resync_packets:
                 return
@@ -302,7 +328,9 @@ class UdpFrameReceiver:
             part.covered += hi - lo
             part.t_last = now
             self._newest = max(self._newest, f)
-        while self._next in self._partial and (self._partial[self._next].covered >= fb or self._newest >= self._next + self.hold_frames):
+        while self._next in self._partial and (
+            self._partial[self._next].covered >= fb or self._newest >= self._next + self.hold_frames
+        ):
             self._emit(self._next)
         while self._newest >= self._next + self.hold_frames and self._next not in self._partial:
             self._emit(self._next, force=True)  # a frame of which not one packet arrived
@@ -317,7 +345,14 @@ class UdpFrameReceiver:
         self._next = f + 1
         good = self.stats.packets - self.stats.duplicate_packets - self._good0
         self.stats.lost_packets = self._lost0 + max(0, self._max_seq - self._seq0 - good)
-        frame = ReceivedFrame(f, np.frombuffer(part.buf, np.int16), complete, self.frame_bytes - part.covered, part.t_last, time.monotonic())
+        frame = ReceivedFrame(
+            f,
+            np.frombuffer(part.buf, np.int16),
+            complete,
+            self.frame_bytes - part.covered,
+            part.t_last,
+            time.monotonic(),
+        )
         try:
             self.frames.put_nowait(frame)
         except queue.Full:

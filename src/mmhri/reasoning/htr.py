@@ -49,4 +49,12 @@ class HumanAwareReasoner:
         if self.object is None:  # no task: nothing to deliver, whatever the person does
             self.tracker.stage = "idle"
             stage = self.tracker.current
-        return build_instruction(self.object or "requested object", stage, self.side, state, self.tracker.cfg.safety_distance_m, self.tracker.pause_reason, self.templates)
+        return build_instruction(
+            self.object or "requested object",
+            stage,
+            self.side,
+            state,
+            self.tracker.cfg.safety_distance_m,
+            self.tracker.pause_reason,
+            self.templates,
+        )

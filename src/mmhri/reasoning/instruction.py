@@ -20,7 +20,8 @@ SITTING_ROOT_Z_M = -0.45  # pelvis this far below a chest-height radar: seated
 
 TEMPLATES = {
     "idle": "Keep both arms still in the home pose; the {object} stays on the table until the person greets.",
-    "deliver": "Pick up the {object} with the {arm} arm, put it in the delivery box and push the box to the {side} side of the table.",
+    "deliver": "Pick up the {object} with the {arm} arm, put it in the delivery box and push the box to the {side} "
+    "side of the table.",
     "wait": "Keep the delivery box with the {object} on the {side} side of the table and hold both arms still.",
     "retrieve": "Pull the delivery box back from the {side} side to the centre of the table with the {arm} arm.",
     "pause": "Stop all motion now and hold both arms still: {reason}.",
@@ -54,13 +55,32 @@ def pose_summary(state: HumanState) -> str:
     posture = "sitting" if state.root_m[2] < SITTING_ROOT_Z_M else "standing"
     d = float(np.hypot(state.root_m[0], state.root_m[1]))
     side = "right" if state.root_m[0] >= 0 else "left"
-    return f"{posture}, {d:.1f} m away, {abs(state.root_m[0]):.1f} m to the robot's {side}, {ACTIONS[state.action].replace('_', ' ')}"
+    action = ACTIONS[state.action].replace("_", " ")
+    return f"{posture}, {d:.1f} m away, {abs(state.root_m[0]):.1f} m to the robot's {side}, {action}"
 
 
-def build_instruction(obj: str, stage: str, side: str, state: HumanState | None, safety_distance_m: float, pause_reason: str = "", templates: dict = TEMPLATES) -> RobotInstruction:
+def build_instruction(
+    obj: str,
+    stage: str,
+    side: str,
+    state: HumanState | None,
+    safety_distance_m: float,
+    pause_reason: str = "",
+    templates: dict = TEMPLATES,
+) -> RobotInstruction:
     distance = float(np.hypot(state.root_m[0], state.root_m[1])) if state is not None and state.valid else float("nan")
     safe = bool(state is not None and state.valid and distance >= safety_distance_m)
     may_act = stage in ("deliver", "retrieve") and safe
-    text = templates[stage].format(object=obj, arm=side, side=side, reason=pause_reason or "the person's state is unknown")
-    return RobotInstruction(object=obj, stage=stage, side=side, pose=pose_summary(state) if state is not None else "unknown (no radar frames)",
-                            distance_m=distance, safe=safe, may_act=may_act, text=text)
+    text = templates[stage].format(
+        object=obj, arm=side, side=side, reason=pause_reason or "the person's state is unknown"
+    )
+    return RobotInstruction(
+        object=obj,
+        stage=stage,
+        side=side,
+        pose=pose_summary(state) if state is not None else "unknown (no radar frames)",
+        distance_m=distance,
+        safe=safe,
+        may_act=may_act,
+        text=text,
+    )

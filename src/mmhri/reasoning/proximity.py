@@ -38,10 +38,14 @@ class ProximityConfig:
 
     def __post_init__(self) -> None:
         if self.min_speed_mps < 0 or self.min_points < 1 or self.window_frames < 1 or self.hold_s < 0:
-            raise ValueError("ProximityConfig: min_speed_mps >= 0, min_points >= 1, window_frames >= 1, hold_s >= 0 are required")
+            raise ValueError(
+                "ProximityConfig: min_speed_mps >= 0, min_points >= 1, window_frames >= 1, hold_s >= 0 are required"
+            )
         for box in self.exclude_m:
             if len(box) != 6 or box[0] > box[1] or box[2] > box[3] or box[4] > box[5]:
-                raise ValueError(f"ProximityConfig: exclude_m box {box} must be (x0, x1, y0, y1, z0, z1) with each min <= max")
+                raise ValueError(
+                    f"ProximityConfig: exclude_m box {box} must be (x0, x1, y0, y1, z0, z1) with each min <= max"
+                )
 
 
 def near_returns(points: np.ndarray, valid: np.ndarray, safety_distance_m: float, cfg: ProximityConfig) -> int:
@@ -77,5 +81,7 @@ class ProximityCheck:
         self._counts.append(near_returns(points, valid, self.safety_distance_m, self.cfg))
         n = sum(self._counts)
         if n >= self.cfg.min_points:
-            return f"{n} moving radar returns inside the {self.safety_distance_m:.2f} m safety distance (proximity check)"
+            return (
+                f"{n} moving radar returns inside the {self.safety_distance_m:.2f} m safety distance (proximity check)"
+            )
         return None

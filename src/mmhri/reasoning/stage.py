@@ -39,11 +39,19 @@ class TrackerConfig:
     min_quality: float = 0.9  # a state from a frame with less of its bytes received counts as invalid
 
     def __post_init__(self) -> None:
-        checks = {"safety_distance_m": self.safety_distance_m > 0, "resume_margin_m": self.resume_margin_m >= 0, "pause_on": self.pause_on >= 1,
-                  "pause_off": self.pause_off >= 1, "confirm_n": self.confirm_n >= 1, "confirm_k": 1 <= self.confirm_k <= self.confirm_n,
-                  "min_p_active": 0 <= self.min_p_active <= 1, "stale_after_s": self.stale_after_s > 0,
-                  "warm_up_after_gap_s": self.warm_up_after_gap_s >= 0, "sigma_margin": self.sigma_margin >= 0,
-                  "min_quality": 0 <= self.min_quality <= 1}
+        checks = {
+            "safety_distance_m": self.safety_distance_m > 0,
+            "resume_margin_m": self.resume_margin_m >= 0,
+            "pause_on": self.pause_on >= 1,
+            "pause_off": self.pause_off >= 1,
+            "confirm_n": self.confirm_n >= 1,
+            "confirm_k": 1 <= self.confirm_k <= self.confirm_n,
+            "min_p_active": 0 <= self.min_p_active <= 1,
+            "stale_after_s": self.stale_after_s > 0,
+            "warm_up_after_gap_s": self.warm_up_after_gap_s >= 0,
+            "sigma_margin": self.sigma_margin >= 0,
+            "min_quality": 0 <= self.min_quality <= 1,
+        }
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
             raise ValueError(f"TrackerConfig: invalid {bad[0]} ({getattr(self, bad[0])!r})")
@@ -111,10 +119,14 @@ class StageTracker:
     def update(self, state: HumanState | None, now_s: float) -> str:
         """Feed one frame's state (None: no frame arrived by `now_s`); returns the stage to act on."""
         c = self.cfg
-        if state is not None:  # back after a gap: what was perceived before it is stale, and so is the person's position
+        if (
+            state is not None
+        ):  # back after a gap: what was perceived before it is stale, and so is the person's position
             gap = self.gap_s(now_s)
             if gap > c.stale_after_s:
-                self.hold_pause(f"radar back after {gap:.1f} s without frames: perception warming up", now_s + c.warm_up_after_gap_s)
+                self.hold_pause(
+                    f"radar back after {gap:.1f} s without frames: perception warming up", now_s + c.warm_up_after_gap_s
+                )
             self._last_arrival_s = now_s
         if state is None:
             if self._last_t is not None and now_s - self._last_t <= c.stale_after_s:
@@ -134,14 +146,20 @@ class StageTracker:
                 self._close, self._far = 0, self._far + 1
             if self._close >= c.pause_on:
                 self._near = True
-                self._near_reason = f"person {d:.2f} m away (σ-adjusted), inside the {c.safety_distance_m:.2f} m safety distance"
+                self._near_reason = (
+                    f"person {d:.2f} m away (σ-adjusted), inside the {c.safety_distance_m:.2f} m safety distance"
+                )
             elif self._far >= c.pause_off:
                 self._near = False
             self._recent.append(state.action if state.p_active >= c.min_p_active else 0)
         signal = self._valid_run < 2  # two valid frames in a row before acting again
         held = now_s < self._hold_until
         self.paused = signal or self._near or held
-        self.pause_reason = self._signal_reason if signal else (self._near_reason if self._near else (self._hold_reason if held else ""))
+        self.pause_reason = (
+            self._signal_reason
+            if signal
+            else (self._near_reason if self._near else (self._hold_reason if held else ""))
+        )
         if not self.paused:
             if self.stage == "idle" and self.confirmed(AZIMUTH_WAVE):
                 self.stage = "deliver"

@@ -13,7 +13,15 @@ import numpy as np
 from mmhri.robot.task import BOX_SIZE_M, ZONE_RADIUS_M, TaskState
 
 SIZE = 224
-COLOURS = {"floor": (40, 40, 40), "table": (150, 120, 90), "zone": (90, 160, 90), "box": (200, 170, 60), "object": (40, 110, 220), "left": (220, 60, 60), "right": (60, 200, 220)}
+COLOURS = {
+    "floor": (40, 40, 40),
+    "table": (150, 120, 90),
+    "zone": (90, 160, 90),
+    "box": (200, 170, 60),
+    "object": (40, 110, 220),
+    "left": (220, 60, 60),
+    "right": (60, 200, 220),
+}
 
 
 class _Canvas:
@@ -47,7 +55,9 @@ def _draw(cv: _Canvas, task: TaskState, tools: dict, table_xy: np.ndarray, table
         cv.disc(p[:2], 0.025, arm)
 
 
-def render_cameras(task: TaskState, tools: dict, table_xy: np.ndarray, table_size: tuple[float, float]) -> dict[str, np.ndarray]:
+def render_cameras(
+    task: TaskState, tools: dict, table_xy: np.ndarray, table_size: tuple[float, float]
+) -> dict[str, np.ndarray]:
     images = {}
     high = _Canvas(np.array([0.0, table_xy[1]]), (1.6, 0.9))
     _draw(high, task, tools, table_xy, table_size)

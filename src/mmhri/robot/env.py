@@ -46,23 +46,40 @@ def truth_state(person: TrialPerson, sim: SceneSimulator, t_s: float) -> HumanSt
     p_action = np.zeros(3, np.float32)
     if action:
         p_action[action - 1] = 1.0
-    return HumanState(timestamp_s=t_s, p_active=float(action > 0), p_action=p_action, root_m=j[0].astype(np.float32), joints_m=j[LABEL_INDEX].astype(np.float32), valid=True, n_points=0)
+    return HumanState(
+        timestamp_s=t_s,
+        p_active=float(action > 0),
+        p_action=p_action,
+        root_m=j[0].astype(np.float32),
+        joints_m=j[LABEL_INDEX].astype(np.float32),
+        valid=True,
+        n_points=0,
+    )
 
 
 class DeliveryEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
 
-    def __init__(self, scene: str | Scene = "office-curtain", radar: RadarConfig | None = None, render_radar: bool = True, approach: bool | None = None,
-                 subject: tuple[str, int] = ("S01", 1), render_mode: str | None = None):
+    def __init__(
+        self,
+        scene: str | Scene = "office-curtain",
+        radar: RadarConfig | None = None,
+        render_radar: bool = True,
+        approach: bool | None = None,
+        subject: tuple[str, int] = ("S01", 1),
+        render_mode: str | None = None,
+    ):
         self.scene = load_scene(scene) if isinstance(scene, str) else scene
         self.radar_cfg = radar or load_profile()
         self.render_radar, self.approach_opt, self.subject = render_radar, approach, subject
         self.render_mode = render_mode
         self.action_space = gym.spaces.Box(-np.pi, np.pi, (ACTION_DIM,), np.float32)
-        self.observation_space = gym.spaces.Dict({
-            "state": gym.spaces.Box(-np.pi, np.pi, (ACTION_DIM,), np.float32),
-            "task": gym.spaces.Box(-10.0, 10.0, (8,), np.float32),
-        })
+        self.observation_space = gym.spaces.Dict(
+            {
+                "state": gym.spaces.Box(-np.pi, np.pi, (ACTION_DIM,), np.float32),
+                "task": gym.spaces.Box(-10.0, 10.0, (8,), np.float32),
+            }
+        )
         tables = [b for b in self.scene.boxes if b.kind == "table"]
         self.table_xy = np.array(tables[0].centre_m[:2]) if tables else np.array([0.0, 0.75])
         self.table_size = tuple(tables[0].size_m[:2]) if tables else (1.4, 0.7)
@@ -78,8 +95,14 @@ class DeliveryEnv(gym.Env):
         self.q = HOME.astype(np.float64).copy()
         self.t_s, self.steps, self.frame_index = 0.0, 0, 0
         self._arm_t, self._arm_q = [0.0], [sim_arm_joints(self.q)]
-        self.sim = SceneSimulator(self.radar_cfg, self.scene, seed=int(rng.integers(1 << 30)), arm_joints=self._arm_joints)
-        return self._obs(), {"truth": truth_state(self.person, self.sim, 0.0), "side": self.person.side, "approach": approach}
+        self.sim = SceneSimulator(
+            self.radar_cfg, self.scene, seed=int(rng.integers(1 << 30)), arm_joints=self._arm_joints
+        )
+        return self._obs(), {
+            "truth": truth_state(self.person, self.sim, 0.0),
+            "side": self.person.side,
+            "approach": approach,
+        }
 
     def step(self, action):
         a = np.asarray(action, np.float64).reshape(ACTION_DIM)

@@ -33,8 +33,10 @@ class Fault:
         return (t0, t0 + self.stall_s) if self.stall_s > 0 else None
 
 
+NO_FAULT = Fault()
+
 FAULTS = {
-    "none": Fault(),
+    "none": NO_FAULT,
     "loss-1": Fault("loss-1", packet_loss=0.01),
     "loss-5": Fault("loss-5", packet_loss=0.05),
     "stall": Fault("stall", stall_s=3.0),

@@ -40,7 +40,9 @@ class TrialPerson:
         return self.episode.duration_s
 
 
-def trial_person(scene: Scene, rng: np.random.Generator, subject_name: str, subject_seed: int, approach: bool) -> TrialPerson:
+def trial_person(
+    scene: Scene, rng: np.random.Generator, subject_name: str, subject_seed: int, approach: bool
+) -> TrialPerson:
     subject = make_subject(subject_name, np.random.default_rng(subject_seed))
     surface = SurfaceModel.build(subject.shape, np.random.default_rng(subject_seed + 7919))
     side = str(rng.choice(["left", "right"]))
@@ -55,11 +57,18 @@ def trial_person(scene: Scene, rng: np.random.Generator, subject_name: str, subj
         d0 = float(np.hypot(*start))
         walk_s = max(1.0, (d0 - APPROACH_STOP_M) / subject.walk_speed_mps)
         before = float(rng.uniform(0.2, 0.8))  # right after the greeting: inside while the robot delivers
-        segs += [Segment(STATIC, before), Segment(MOVE, walk_s, move="approach"), Segment(STATIC, CLOSE_HOLD_S), Segment(MOVE, walk_s, move="leave")]
+        segs += [
+            Segment(STATIC, before),
+            Segment(MOVE, walk_s, move="approach"),
+            Segment(STATIC, CLOSE_HOLD_S),
+            Segment(MOVE, walk_s, move="leave"),
+        ]
         wait = max(DELIVERY_WAIT_S - before, 4.0)
     segs += [Segment(STATIC, wait), Segment(RADIAL, ASK_S), Segment(STATIC, RETRIEVAL_WAIT_S)]
     bounds = np.cumsum([0.0] + [s.duration_s for s in segs])
     greet = (float(bounds[1]), float(bounds[2]))
     ask_i = len(segs) - 2
-    episode = Episode(subject, segs, start, floor_z_m=0.0, seed=int(rng.integers(1 << 30)), heading_rad=float(rng.normal(0, 0.15)))
+    episode = Episode(
+        subject, segs, start, floor_z_m=0.0, seed=int(rng.integers(1 << 30)), heading_rad=float(rng.normal(0, 0.15))
+    )
     return TrialPerson(episode, surface, side, approach, greet, (float(bounds[ask_i]), float(bounds[ask_i + 1])))

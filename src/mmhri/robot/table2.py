@@ -6,17 +6,16 @@ import concurrent.futures
 import os
 from collections.abc import Callable
 
-from mmhri.robot.faults import Fault
+from mmhri.robot.faults import NO_FAULT, Fault
 from mmhri.robot.trials import MODES, SUBTASKS, run_trial, score, table
-
 from mmhri.runtime.config import RuntimeConfig
 
 _PERCEIVER = None
 _RUNTIME = RuntimeConfig()
-_FAULT = Fault()
+_FAULT = NO_FAULT
 
 
-def _init(runtime: RuntimeConfig, fault: Fault = Fault()) -> None:
+def _init(runtime: RuntimeConfig, fault: Fault = NO_FAULT) -> None:
     global _PERCEIVER, _RUNTIME, _FAULT
     import torch
 
@@ -40,12 +39,27 @@ def trial_specs(scene: str, episodes: int, seed: int, unseen_subjects: bool = Fa
 
 
 def _run(spec: dict, mode: str) -> tuple[str, dict]:
-    log = run_trial(spec["scene"], mode, spec["seed"], perceiver=_PERCEIVER, subject=spec["subject"], approach=spec["approach"], runtime=_RUNTIME, fault=_FAULT)
+    log = run_trial(
+        spec["scene"],
+        mode,
+        spec["seed"],
+        perceiver=_PERCEIVER,
+        subject=spec["subject"],
+        approach=spec["approach"],
+        runtime=_RUNTIME,
+        fault=_FAULT,
+    )
     return mode, score(log, _RUNTIME.tracker)
 
 
-def run_table(specs: list[dict], modes: tuple[str, ...] = MODES, workers: int = 0, runtime: RuntimeConfig | None = None,
-              on_done: Callable[[], None] | None = None, fault: Fault = Fault()) -> tuple[dict, dict]:
+def run_table(
+    specs: list[dict],
+    modes: tuple[str, ...] = MODES,
+    workers: int = 0,
+    runtime: RuntimeConfig | None = None,
+    on_done: Callable[[], None] | None = None,
+    fault: Fault = NO_FAULT,
+) -> tuple[dict, dict]:
     """(Table II as nested dict, the per-trial scores by mode), run with the served `runtime` and
     the radar `fault` injected (radar mode)."""
     runtime = runtime or RuntimeConfig()
@@ -74,9 +88,17 @@ def markdown(tab: dict, title: str) -> str:
     def f(x):
         return "n/a" if x is None else f"{x:.1f}"
 
-    lines = [f"**{title}**", "", "| Subtask | radar PA | MA | radar Success | RGB PA | RGB Success | trials |", "|---|---|---|---|---|---|---|"]
+    lines = [
+        f"**{title}**",
+        "",
+        "| Subtask | radar PA | MA | radar Success | RGB PA | RGB Success | trials |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for st in SUBTASKS:
         row = tab[st]
         r, g = row.get("radar", {}), row.get("rgb", {})
-        lines.append(f"| {st} | {f(r.get('PA'))} | {f(row.get('MA'))} | {f(r.get('Success'))} | {f(g.get('PA'))} | {f(g.get('Success'))} | {r.get('n', g.get('n', row.get('n_gt', 0)))} |")
+        lines.append(
+            f"| {st} | {f(r.get('PA'))} | {f(row.get('MA'))} | {f(r.get('Success'))} | {f(g.get('PA'))} | "
+            f"{f(g.get('Success'))} | {r.get('n', g.get('n', row.get('n_gt', 0)))} |"
+        )
     return "\n".join(lines)

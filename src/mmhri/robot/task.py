@@ -119,4 +119,13 @@ class TaskState:
     def as_vector(self) -> np.ndarray:
         """[object xyz, box xy, object in box, left holds (0 none, 1 object, 2 box), right holds]."""
         code = {None: 0.0, "object": 1.0, "box": 2.0}
-        return np.array([*self.object_m, *self.box_xy_m, float(self.in_box), code[self.holding["left"]], code[self.holding["right"]]], np.float32)
+        return np.array(
+            [
+                *self.object_m,
+                *self.box_xy_m,
+                float(self.in_box),
+                code[self.holding["left"]],
+                code[self.holding["right"]],
+            ],
+            np.float32,
+        )

@@ -33,7 +33,7 @@ from mmhri.perception.streaming import Perceiver
 from mmhri.policy.scripted import ScriptedDeliveryPolicy
 from mmhri.reasoning.stage import TrackerConfig, person_distance_m
 from mmhri.robot.env import STEPS_PER_RADAR_FRAME, DeliveryEnv
-from mmhri.robot.faults import Fault, lose_packets
+from mmhri.robot.faults import NO_FAULT, Fault, lose_packets
 from mmhri.runtime.config import RuntimeConfig
 
 CONDITIONS = {"clear": "office", "occlusion": "office-curtain", "cross-env": "ward-curtain"}
@@ -72,18 +72,38 @@ class TrialLog:
     retrieved: bool = False
 
     def arrays(self) -> dict:
-        return {k: np.asarray(getattr(self, k)) for k in ("t_s", "true_action", "perceived_action", "true_distance_m", "joint_speed_radps")}
+        return {
+            k: np.asarray(getattr(self, k))
+            for k in ("t_s", "true_action", "perceived_action", "true_distance_m", "joint_speed_radps")
+        }
 
 
 def camera_state(truth: HumanState, visible: bool, rng: np.random.Generator) -> HumanState:
     if not visible:
         return HumanState.invalid(truth.timestamp_s, "person not visible to the camera")
     noisy = truth.joints_m + rng.normal(0, CAMERA_NOISE_M, truth.joints_m.shape).astype(np.float32)
-    return HumanState(truth.timestamp_s, truth.p_active, truth.p_action, truth.root_m + rng.normal(0, CAMERA_NOISE_M, 3).astype(np.float32), noisy, True, 0)
+    return HumanState(
+        truth.timestamp_s,
+        truth.p_active,
+        truth.p_action,
+        truth.root_m + rng.normal(0, CAMERA_NOISE_M, 3).astype(np.float32),
+        noisy,
+        True,
+        0,
+    )
 
 
-def run_trial(scene: str, mode: str, seed: int, perceiver: Perceiver | None = None, subject: tuple[str, int] = ("S01", 1),
-              approach: bool | None = None, on_frame=None, runtime: RuntimeConfig | None = None, fault: Fault = Fault()) -> TrialLog:
+def run_trial(
+    scene: str,
+    mode: str,
+    seed: int,
+    perceiver: Perceiver | None = None,
+    subject: tuple[str, int] = ("S01", 1),
+    approach: bool | None = None,
+    on_frame=None,
+    runtime: RuntimeConfig | None = None,
+    fault: Fault = NO_FAULT,
+) -> TrialLog:
     """One closed-loop episode; `on_frame(log, session, info)` after every radar frame. `runtime`:
     the served configuration (tracker, proximity check; default: `RuntimeConfig()`); `fault`: what
     goes wrong between the radar and the session (radar mode only; `mmhri.robot.faults`)."""
@@ -93,7 +113,12 @@ def run_trial(scene: str, mode: str, seed: int, perceiver: Perceiver | None = No
     policy = ScriptedDeliveryPolicy(env.task.layout, env.scene.arms, env.sim.origin)
     if perceiver is not None:
         perceiver.reset()
-    session = runtime.session(policy, perceiver if mode == "radar" else None, env.radar_cfg if mode == "radar" else None, clock=lambda: env.t_s)
+    session = runtime.session(
+        policy,
+        perceiver if mode == "radar" else None,
+        env.radar_cfg if mode == "radar" else None,
+        clock=lambda: env.t_s,
+    )
     person = env.person
     log = TrialLog(mode, person.side, person.approach, person.greet_s, person.ask_s)
     log.blind_s = fault.stall_window(person.greet_s[1]) if mode == "radar" else None
@@ -103,7 +128,14 @@ def run_trial(scene: str, mode: str, seed: int, perceiver: Perceiver | None = No
     event, chunk, k, q_prev = None, None, 0, obs["state"].copy()
     while True:
         if env.steps % STEPS_PER_RADAR_FRAME == 0:
-            out = session.act({"state": obs["state"], "task": obs["task"], "prompt": TASK_TEXT, **({"robot_event": event} if event else {})})
+            out = session.act(
+                {
+                    "state": obs["state"],
+                    "task": obs["task"],
+                    "prompt": TASK_TEXT,
+                    **({"robot_event": event} if event else {}),
+                }
+            )
             event, chunk, k = None, out["actions"], 0
         obs, _, terminated, truncated, info = env.step(chunk[min(k, len(chunk) - 1)])
         k += 1
@@ -118,7 +150,9 @@ def run_trial(scene: str, mode: str, seed: int, perceiver: Perceiver | None = No
             if mode == "radar":
                 frame_no = len(log.t_s)
                 if fault.stalled(t, person.greet_s[1]) or frame_no % fault.perceive_every:
-                    state = session.state or HumanState.invalid(t, "no radar frames")  # nothing arrives (or is perceived) this frame
+                    state = session.state or HumanState.invalid(
+                        t, "no radar frames"
+                    )  # nothing arrives (or is perceived) this frame
                 else:
                     frame, received = info["radar_frame"], 1.0
                     if fault.packet_loss > 0:
@@ -201,6 +235,7 @@ def score(log: TrialLog, tracker: TrackerConfig | None = None) -> dict[str, tupl
 
 def table(scores: dict[str, list[dict]]) -> dict:
     """{mode: [score per trial]} -> {subtask: {"radar": {PA, Success}, "rgb": {...}, "MA": x}} in %."""
+
     def pct(values):
         vals = [v for v in values if v is not None]
         return None if not vals else 100.0 * float(np.mean(vals)), len(vals)

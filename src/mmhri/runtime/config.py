@@ -38,7 +38,9 @@ class RuntimeConfig:
 
         from mmhri.runtime.session import RobotSession
 
-        return RobotSession(policy, perceiver, radar_cfg, self.tracker, clock=clock or time.monotonic, proximity=self.proximity)
+        return RobotSession(
+            policy, perceiver, radar_cfg, self.tracker, clock=clock or time.monotonic, proximity=self.proximity
+        )
 
     def checkpoint_path(self) -> Path:
         from mmhri.perception.checkpoint import shipped_checkpoint
@@ -56,9 +58,14 @@ class RuntimeConfig:
 
     def describe(self) -> str:
         t = self.tracker
-        return (f"runtime: checkpoint {self.checkpoint}; safety distance {t.safety_distance_m:.2f} m (σ margin {t.sigma_margin:g}), "
-                f"stale after {1e3 * t.stale_after_s:.0f} ms, min frame quality {t.min_quality:.2f}, gestures {t.confirm_k} of {t.confirm_n} frames; "
-                f"proximity check {'on' if self.proximity.enabled else 'OFF'} (≥ {self.proximity.min_points} moving returns ≥ {self.proximity.min_speed_mps:g} m/s)")
+        return (
+            f"runtime: checkpoint {self.checkpoint}; safety distance {t.safety_distance_m:.2f} m (σ margin "
+            f"{t.sigma_margin:g}), "
+            f"stale after {1e3 * t.stale_after_s:.0f} ms, min frame quality {t.min_quality:.2f}, gestures "
+            f"{t.confirm_k} of {t.confirm_n} frames; "
+            f"proximity check {'on' if self.proximity.enabled else 'OFF'} (≥ {self.proximity.min_points} moving "
+            f"returns ≥ {self.proximity.min_speed_mps:g} m/s)"
+        )
 
 
 def _coerce(name: str, default, value):
@@ -87,7 +94,9 @@ def _table(path, data: dict, name: str, default):
         if key not in fields:
             raise MmhriError(f"--config {path}: unknown key {name}.{key} (known: {', '.join(sorted(fields))})")
         if key == "exclude_m":
-            if not isinstance(value, list) or not all(isinstance(b, list) and len(b) == 6 and all(isinstance(v, (int, float)) for v in b) for b in value):
+            if not isinstance(value, list) or not all(
+                isinstance(b, list) and len(b) == 6 and all(isinstance(v, (int, float)) for v in b) for b in value
+            ):
                 raise MmhriError(f"--config {path}: {name}.{key} must be a list of [x0, x1, y0, y1, z0, z1] boxes")
             values[key] = tuple(tuple(float(v) for v in b) for b in value)
         else:

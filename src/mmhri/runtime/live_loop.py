@@ -47,20 +47,35 @@ class LiveSummary:
     stale_dropped: int = 0  # frames older than a newer waiting one: recorded, not perceived
     latency_ms: list = field(default_factory=list)  # last packet -> HumanState, per frame
     stage_ms: dict = field(default_factory=lambda: {"reassembly": [], "dsp": [], "perception": [], "htr": []})
-    stall_report_ms: list = field(default_factory=list)  # how long after the missed frame's due time a stall was reported
+    stall_report_ms: list = field(
+        default_factory=list
+    )  # how long after the missed frame's due time a stall was reported
     indices: list = field(default_factory=list)
 
     def percentiles(self) -> dict:
         out = {}
         for name, v in [("total", self.latency_ms), *self.stage_ms.items()]:
             if v:
-                out[name] = {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)), "max": float(np.max(v))}
+                out[name] = {
+                    "p50": float(np.percentile(v, 50)),
+                    "p99": float(np.percentile(v, 99)),
+                    "max": float(np.max(v)),
+                }
         return out
 
 
 class LivePipeline:
-    def __init__(self, cfg: RadarConfig, source, session: RobotSession, task: str | None = "Bring me water", recorder=None, view=None,
-                 on_frame: Callable[[FrameReport], None] | None = None, on_stall: Callable[[float], None] | None = None):
+    def __init__(
+        self,
+        cfg: RadarConfig,
+        source,
+        session: RobotSession,
+        task: str | None = "Bring me water",
+        recorder=None,
+        view=None,
+        on_frame: Callable[[FrameReport], None] | None = None,
+        on_stall: Callable[[float], None] | None = None,
+    ):
         self.cfg, self.source, self.session = cfg, source, session
         self.recorder, self.view = recorder, view
         self.on_frame, self.on_stall = on_frame, on_stall
@@ -133,7 +148,11 @@ class LivePipeline:
         s = self.session
         state = s.radar_adc(frame, t_s, f.received)
         t1 = time.monotonic()
-        lat = {"reassembly": 1e3 * (f.t_emit_s - f.t_last_packet_s), "dsp": s.timing_ms.get("dsp_ms", 0.0), "perception": s.timing_ms.get("perception_ms", 0.0)}
+        lat = {
+            "reassembly": 1e3 * (f.t_emit_s - f.t_last_packet_s),
+            "dsp": s.timing_ms.get("dsp_ms", 0.0),
+            "perception": s.timing_ms.get("perception_ms", 0.0),
+        }
         lat["htr"] = max(0.0, 1e3 * (t1 - t0) - lat["dsp"] - lat["perception"])
         lat["total"] = 1e3 * (t1 - f.t_last_packet_s)
         sm = self.summary
@@ -148,7 +167,14 @@ class LivePipeline:
             res = s.last_frame
             self._rd = (self._rd + [res.rd_db])[-RDT_FRAMES:]
             self._points = (self._points + [(res.cloud.points, res.cloud.valid)])[-POINT_STACK_FRAMES:]
-            self.view.frame(f.index, np.stack(self._rd), np.concatenate([p for p, _ in self._points]), np.concatenate([v for _, v in self._points]),
-                            state, s.instruction, lat["total"])
+            self.view.frame(
+                f.index,
+                np.stack(self._rd),
+                np.concatenate([p for p, _ in self._points]),
+                np.concatenate([v for _, v in self._points]),
+                state,
+                s.instruction,
+                lat["total"],
+            )
         if self.on_frame:
             self.on_frame(report)

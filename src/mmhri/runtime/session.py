@@ -36,15 +36,32 @@ from mmhri.reasoning.stage import StageTracker, TrackerConfig
 def state_dict(s: HumanState | None) -> dict:
     if s is None:
         return {"valid": False, "reason": "no radar frames"}
-    return {"timestamp_s": s.timestamp_s, "valid": s.valid, "reason": s.reason, "p_active": s.p_active, "p_action": np.asarray(s.p_action, np.float32),
-            "action": s.action, "root_m": np.asarray(s.root_m, np.float32), "joints_m": np.asarray(s.joints_m, np.float32), "n_points": s.n_points,
-            "root_sigma_m": s.root_sigma_m, "quality": s.quality}
+    return {
+        "timestamp_s": s.timestamp_s,
+        "valid": s.valid,
+        "reason": s.reason,
+        "p_active": s.p_active,
+        "p_action": np.asarray(s.p_action, np.float32),
+        "action": s.action,
+        "root_m": np.asarray(s.root_m, np.float32),
+        "joints_m": np.asarray(s.joints_m, np.float32),
+        "n_points": s.n_points,
+        "root_sigma_m": s.root_sigma_m,
+        "quality": s.quality,
+    }
 
 
 class RobotSession:
-    def __init__(self, policy: Policy | None, perceiver: Perceiver | None = None, radar_cfg: RadarConfig | None = None,
-                 tracker: TrackerConfig | None = None, horizon: int = ACTION_HORIZON, clock: Callable[[], float] = time.monotonic,
-                 proximity: ProximityConfig | None = None):
+    def __init__(
+        self,
+        policy: Policy | None,
+        perceiver: Perceiver | None = None,
+        radar_cfg: RadarConfig | None = None,
+        tracker: TrackerConfig | None = None,
+        horizon: int = ACTION_HORIZON,
+        clock: Callable[[], float] = time.monotonic,
+        proximity: ProximityConfig | None = None,
+    ):
         self.reasoner = HumanAwareReasoner(tracker=StageTracker(tracker or TrackerConfig()))
         self.proximity = ProximityCheck(proximity or ProximityConfig(), self.reasoner.tracker.cfg.safety_distance_m)
         self.perceiver = perceiver
@@ -53,7 +70,9 @@ class RobotSession:
             from mmhri.dsp.pipeline import FrameProcessor
 
             self._dsp = FrameProcessor(radar_cfg)
-        self.policy = ChunkCut(InstructionInjection(policy, lambda: self.instruction), horizon) if policy is not None else None
+        self.policy = (
+            ChunkCut(InstructionInjection(policy, lambda: self.instruction), horizon) if policy is not None else None
+        )
         self.state: HumanState | None = None
         self.instruction: RobotInstruction = self.reasoner.step(None, 0.0)
         self.timing_ms: dict[str, float] = {}
@@ -102,14 +121,22 @@ class RobotSession:
         self.timing_ms["dsp_ms"] = 1e3 * (time.perf_counter() - t0)
         return self.radar_processed(res.rd_db, res.cloud.points, res.cloud.valid, t_s, received)
 
-    def radar_processed(self, rd_db: np.ndarray | None, points: np.ndarray, valid: np.ndarray, t_s: float, received: float = 1.0) -> HumanState:
+    def radar_processed(
+        self, rd_db: np.ndarray | None, points: np.ndarray, valid: np.ndarray, t_s: float, received: float = 1.0
+    ) -> HumanState:
         if self.perceiver is None:
             raise ValueError("this session has no perception model")
         shape = self.perceiver.rd_shape
         if rd_db is not None and shape is not None and np.shape(rd_db) != shape:
-            raise MmhriError(f"radar RD map must be [{shape[0]}, {shape[1]}] (range x Doppler bins of this model), got {list(np.shape(rd_db))}")
+            raise MmhriError(
+                f"radar RD map must be [{shape[0]}, {shape[1]}] (range x Doppler bins of this model), got "
+                f"{list(np.shape(rd_db))}"
+            )
         if np.shape(points)[-1:] != (len(POINT_COLUMNS),) or np.shape(valid) != np.shape(points)[:1]:
-            raise MmhriError(f"radar points must be [K, {len(POINT_COLUMNS)}] ({', '.join(POINT_COLUMNS)}) with valid [K], got {list(np.shape(points))} and {list(np.shape(valid))}")
+            raise MmhriError(
+                f"radar points must be [K, {len(POINT_COLUMNS)}] ({', '.join(POINT_COLUMNS)}) with valid [K], got "
+                f"{list(np.shape(points))} and {list(np.shape(valid))}"
+            )
         if self.reasoner.tracker.gap_s(self.now_s()) > self.reasoner.tracker.cfg.stale_after_s:
             self.perceiver.reset()  # its windows, memory and held root describe the time before the gap
         t0 = time.perf_counter()
@@ -152,4 +179,9 @@ class RobotSession:
         t0 = time.perf_counter()
         out = self.policy.infer({k: v for k, v in obs.items() if k != "prompt"})
         self.timing_ms["policy_ms"] = 1e3 * (time.perf_counter() - t0)
-        return {**out, "actions": check_actions(out), "instruction": dataclasses.asdict(self.instruction), "human_state": state_dict(self.state)}
+        return {
+            **out,
+            "actions": check_actions(out),
+            "instruction": dataclasses.asdict(self.instruction),
+            "human_state": state_dict(self.state),
+        }

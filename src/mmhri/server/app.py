@@ -68,7 +68,9 @@ class ServeConfig:
         if not 0 <= self.port <= 65535:
             raise MmhriError(f"--port must be in 0..65535, got {self.port}")
         if self.max_message_bytes < 1 << 16:
-            raise MmhriError(f"--max-message-mb must be at least 0.0625 (64 KiB), got {self.max_message_bytes / (1 << 20):g}")
+            raise MmhriError(
+                f"--max-message-mb must be at least 0.0625 (64 KiB), got {self.max_message_bytes / (1 << 20):g}"
+            )
         if self.workers < 1:
             raise MmhriError(f"--workers must be at least 1, got {self.workers}")
         if self.max_connections < 1:
@@ -94,10 +96,22 @@ def check_inputs(obs: dict) -> None:
 class PolicyServer:
     """`make_session()` builds one robot's session; `make_clock()` its attached radar (or None)."""
 
-    def __init__(self, cfg: ServeConfig, make_session: Callable[[], RobotSession], make_clock: Callable[[], FrameClock | None] = lambda: None, metadata: dict | None = None):
+    def __init__(
+        self,
+        cfg: ServeConfig,
+        make_session: Callable[[], RobotSession],
+        make_clock: Callable[[], FrameClock | None] = lambda: None,
+        metadata: dict | None = None,
+    ):
         self.cfg = cfg
         self.make_session, self.make_clock = make_session, make_clock
-        self.metadata = {"server": "mmhri", "version": __version__, "action_horizon": ACTION_HORIZON, "action_dim": ACTION_DIM, **(metadata or {})}
+        self.metadata = {
+            "server": "mmhri",
+            "version": __version__,
+            "action_horizon": ACTION_HORIZON,
+            "action_dim": ACTION_DIM,
+            **(metadata or {}),
+        }
         self.pool = concurrent.futures.ThreadPoolExecutor(max_workers=cfg.workers, thread_name_prefix="mmhri-infer")
         self.connections = 0
         self._stop: asyncio.Event | None = None
@@ -113,10 +127,16 @@ class PolicyServer:
             expected = f"Api-Key {self.cfg.api_key}".encode()
             if len(sent) != 1 or not hmac.compare_digest(sent[0].encode("utf-8", "surrogateescape"), expected):
                 log.warning("refused %s: missing, repeated or wrong API key", connection.remote_address)
-                return connection.respond(http.HTTPStatus.UNAUTHORIZED, "missing or wrong API key (send one 'Authorization: Api-Key <key>')\n")
+                return connection.respond(
+                    http.HTTPStatus.UNAUTHORIZED, "missing or wrong API key (send one 'Authorization: Api-Key <key>')\n"
+                )
         if self.connections >= self.cfg.max_connections:
-            log.warning("refused %s: %d robots connected (--max-connections)", connection.remote_address, self.connections)
-            return connection.respond(http.HTTPStatus.SERVICE_UNAVAILABLE, f"server full: {self.connections} robots connected\n")
+            log.warning(
+                "refused %s: %d robots connected (--max-connections)", connection.remote_address, self.connections
+            )
+            return connection.respond(
+                http.HTTPStatus.SERVICE_UNAVAILABLE, f"server full: {self.connections} robots connected\n"
+            )
         return None
 
     # ------------------------------------------------------------------ one robot
@@ -127,14 +147,27 @@ class PolicyServer:
         if isinstance(radar, dict):
             # the client's t_s is its own clock: kept for logs, never compared with ours
             t_s = radar.get("t_s", session.now_s())
-            t_s = float(t_s) if isinstance(t_s, (int, float)) and not isinstance(t_s, bool) and np.isfinite(t_s) else session.now_s()
+            t_s = (
+                float(t_s)
+                if isinstance(t_s, (int, float)) and not isinstance(t_s, bool) and np.isfinite(t_s)
+                else session.now_s()
+            )
             received = radar.get("received", 1.0 if radar.get("complete", True) else 0.0)  # share of the frame's bytes
             if isinstance(received, bool) or not isinstance(received, (int, float)) or not 0 <= received <= 1:
-                raise MmhriError("observation['radar']['received'] must be a number in [0, 1] (the share of the frame's bytes received)")
+                raise MmhriError(
+                    "observation['radar']['received'] must be a number in [0, 1] (the share of the frame's bytes "
+                    "received)"
+                )
             if "adc" in radar:
                 session.radar_adc(self._adc_frame(session, radar["adc"]), t_s, received)
             else:
-                session.radar_processed(radar.get("rd_db"), np.asarray(radar["points"], np.float32), np.asarray(radar["valid"], bool), t_s, received)
+                session.radar_processed(
+                    radar.get("rd_db"),
+                    np.asarray(radar["points"], np.float32),
+                    np.asarray(radar["valid"], bool),
+                    t_s,
+                    received,
+                )
         elif radar is not None:
             raise MmhriError("observation['radar'] must be a map with 'adc' or 'rd_db'/'points'/'valid'")
         elif clock is not None:
@@ -143,7 +176,11 @@ class PolicyServer:
         out = session.act(obs)
         if not np.isfinite(out["actions"]).all():
             raise RuntimeError("the policy returned non-finite actions")
-        out["server_timing"] = {"queue_ms": 1e3 * (t0 - t_recv), "infer_ms": 1e3 * (time.perf_counter() - t0), **session.timing_ms}
+        out["server_timing"] = {
+            "queue_ms": 1e3 * (t0 - t_recv),
+            "infer_ms": 1e3 * (time.perf_counter() - t0),
+            **session.timing_ms,
+        }
         return out
 
     @staticmethod
@@ -156,7 +193,10 @@ class PolicyServer:
         words = np.asarray(words)
         n = cfg.bytes_per_frame // 2
         if words.dtype != np.int16 or words.size != n:
-            raise MmhriError(f"observation['radar']['adc'] must be int16 [{n}] (one frame in the DCA1000 layout), got {words.dtype}{list(words.shape)}")
+            raise MmhriError(
+                f"observation['radar']['adc'] must be int16 [{n}] (one frame in the DCA1000 layout), got "
+                f"{words.dtype}{list(words.shape)}"
+            )
         return words_to_frame(words.reshape(-1), cfg)
 
     async def handler(self, ws) -> None:
@@ -192,7 +232,10 @@ class PolicyServer:
                 except Exception:  # noqa: BLE001 - ours, not the robot's: log it, answer one line, keep the session
                     err_id = uuid.uuid4().hex[:8]
                     log.exception("internal error %s serving %s", err_id, peer)
-                    await ws.send(f"mmhri: internal error {err_id} (logged on the server); the robot must hold still until a chunk arrives")
+                    await ws.send(
+                        f"mmhri: internal error {err_id} (logged on the server); the robot must hold still until a "
+                        "chunk arrives"
+                    )
                     continue
                 if prev_total_ms is not None:
                     out["server_timing"]["prev_total_ms"] = prev_total_ms
@@ -219,8 +262,14 @@ class PolicyServer:
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 loop.add_signal_handler(sig, self._stop.set)
-        async with ws_server.serve(self.handler, self.cfg.host, self.cfg.port, compression=None, max_size=self.cfg.max_message_bytes,
-                                   process_request=self.process_request) as server:
+        async with ws_server.serve(
+            self.handler,
+            self.cfg.host,
+            self.cfg.port,
+            compression=None,
+            max_size=self.cfg.max_message_bytes,
+            process_request=self.process_request,
+        ) as server:
             self.bound_port = server.sockets[0].getsockname()[1]
             self.ready.set()
             log.info("serving on ws://%s:%d (healthz: /healthz)", self.cfg.host, self.bound_port)

@@ -10,8 +10,8 @@ from mmhri.errors import MmhriError
 from mmhri.policy.protocol import Policy
 from mmhri.radar.config import RadarConfig
 from mmhri.radar.dca1000 import capture_frames
-from mmhri.runtime.session import RobotSession
 from mmhri.runtime.config import RuntimeConfig
+from mmhri.runtime.session import RobotSession
 from mmhri.server.radar_source import FrameClock, parse_radar_spec
 
 
@@ -34,7 +34,9 @@ def policy_factory(spec: str, scene: str = "office-curtain") -> Callable[[], Pol
     raise MmhriError(f"--policy must be 'scripted' or 'openpi://HOST:PORT', got {spec!r}")
 
 
-def session_factory(policy: Callable[[], Policy], radar_cfg: RadarConfig, runtime: RuntimeConfig | None = None) -> Callable[[], RobotSession]:
+def session_factory(
+    policy: Callable[[], Policy], radar_cfg: RadarConfig, runtime: RuntimeConfig | None = None
+) -> Callable[[], RobotSession]:
     """Sessions with the runtime's tracker, proximity check and perception checkpoint (default: `RuntimeConfig()`)."""
     runtime = runtime or RuntimeConfig()
     import torch

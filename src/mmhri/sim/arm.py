@@ -47,16 +47,22 @@ def link_points(arms: RobotArms, radar_world_m: np.ndarray, joints: np.ndarray) 
         d1 = np.array([np.sin(yaw) * np.cos(pitch1), np.cos(yaw) * np.cos(pitch1), np.sin(pitch1)])
         p2 = pitch1 + pitch2
         d2 = np.array([np.sin(yaw) * np.cos(p2), np.cos(yaw) * np.cos(p2), np.sin(p2)])
-        starts = [base, base + arms.link_lengths_m[0] * d1, base + arms.link_lengths_m[0] * d1 + arms.link_lengths_m[1] * d2]
+        starts = [
+            base,
+            base + arms.link_lengths_m[0] * d1,
+            base + arms.link_lengths_m[0] * d1 + arms.link_lengths_m[1] * d2,
+        ]
         dirs = [d1, d2, d2]
-        for li, (s, d, length) in enumerate(zip(starts, dirs, arms.link_lengths_m)):
+        for li, (s, d, length) in enumerate(zip(starts, dirs, arms.link_lengths_m, strict=False)):
             f = (np.arange(POINTS_PER_LINK) + 0.5) / POINTS_PER_LINK
             pts.append(s + f[:, None] * length * d)
             link_id.append(np.full(POINTS_PER_LINK, arm * 3 + li))
     return np.concatenate(pts), np.concatenate(link_id)
 
 
-def link_rcs_m2(arms: RobotArms, points_world: np.ndarray, radar_world_m: np.ndarray, link_axis: np.ndarray, wavelength_m: float) -> np.ndarray:
+def link_rcs_m2(
+    arms: RobotArms, points_world: np.ndarray, radar_world_m: np.ndarray, link_axis: np.ndarray, wavelength_m: float
+) -> np.ndarray:
     """RCS per sample point [N]: each link's aspect-dependent RCS shared by its points."""
     los = points_world - radar_world_m
     los /= np.linalg.norm(los, axis=-1, keepdims=True)

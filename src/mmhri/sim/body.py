@@ -21,13 +21,36 @@ import numpy as np
 
 # Skeleton joints of the simulator (upper and lower body). Labels use a subset (mmhri.labels).
 SKELETON = (
-    "pelvis", "chest", "neck", "head",
-    "left_shoulder", "left_elbow", "left_wrist", "left_hand",
-    "right_shoulder", "right_elbow", "right_wrist", "right_hand",
-    "left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle",
+    "pelvis",
+    "chest",
+    "neck",
+    "head",
+    "left_shoulder",
+    "left_elbow",
+    "left_wrist",
+    "left_hand",
+    "right_shoulder",
+    "right_elbow",
+    "right_wrist",
+    "right_hand",
+    "left_hip",
+    "left_knee",
+    "left_ankle",
+    "right_hip",
+    "right_knee",
+    "right_ankle",
 )
 J = {name: i for i, name in enumerate(SKELETON)}
-LABEL_JOINTS = ("head", "neck", "left_shoulder", "left_elbow", "left_wrist", "right_shoulder", "right_elbow", "right_wrist")
+LABEL_JOINTS = (
+    "head",
+    "neck",
+    "left_shoulder",
+    "left_elbow",
+    "left_wrist",
+    "right_shoulder",
+    "right_elbow",
+    "right_wrist",
+)
 LABEL_INDEX = np.array([J[n] for n in LABEL_JOINTS])
 
 # (name, joint a, joint b, radius across as a fraction of height, depth/width ratio)
@@ -73,7 +96,9 @@ class BodyShape:
         }
 
 
-def ellipsoid_rcs_m2(a: np.ndarray, b: np.ndarray, c: np.ndarray, cos_t: np.ndarray, sin_t_cos_p: np.ndarray, sin_t_sin_p: np.ndarray) -> np.ndarray:
+def ellipsoid_rcs_m2(
+    a: np.ndarray, b: np.ndarray, c: np.ndarray, cos_t: np.ndarray, sin_t_cos_p: np.ndarray, sin_t_sin_p: np.ndarray
+) -> np.ndarray:
     """RCS of ellipsoids with semi-axes a (x), b (y), c (z) seen from unit direction components."""
     denom = (a * sin_t_cos_p) ** 2 + (b * sin_t_sin_p) ** 2 + (c * cos_t) ** 2
     return np.pi * (a * b * c) ** 2 / np.maximum(denom, 1e-12) ** 2
@@ -93,7 +118,7 @@ class SurfaceModel:
     seg_joints: np.ndarray  # [segments, 2] joint indices
 
     @classmethod
-    def build(cls, shape: BodyShape, rng: np.random.Generator, scatterers_per_m2: float = 110.0) -> "SurfaceModel":
+    def build(cls, shape: BodyShape, rng: np.random.Generator, scatterers_per_m2: float = 110.0) -> SurfaceModel:
         sphere, radii, joints = [], [], []
         lengths = {"head": 0.12 * shape.height_m, "torso": 0.30 * shape.height_m}
         for name, ja, jb, r_frac, depth_ratio in SEGMENTS:
@@ -107,7 +132,9 @@ class SurfaceModel:
         return cls(sphere=sphere, radii_m=np.asarray(radii), seg_joints=np.asarray(joints))
 
 
-def segment_frames(joints_m: np.ndarray, seg_joints: np.ndarray, forward: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def segment_frames(
+    joints_m: np.ndarray, seg_joints: np.ndarray, forward: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Centres [S, 3], half lengths [S] and rotation matrices [S, 3, 3] (columns x, y, z=axis)."""
     a, b = joints_m[seg_joints[:, 0]], joints_m[seg_joints[:, 1]]
     centre = (a + b) / 2

@@ -41,17 +41,32 @@ def parse_script(text: str) -> list[Segment]:
     return segs
 
 
-def scripted_episode(scene: str, segments: list[Segment], seed: int = 0, subject: str = "C01") -> tuple[Episode, SurfaceModel]:
+def scripted_episode(
+    scene: str, segments: list[Segment], seed: int = 0, subject: str = "C01"
+) -> tuple[Episode, SurfaceModel]:
     """A person of the scene (random habits and place from `seed`) acting out `segments`."""
 
-    spec = EpisodeSpec(id="capture", split="capture", scene=scene, subject=subject, subject_seed=seed * 1000 + 1, seed=seed, duration_s=sum(s.duration_s for s in segments))
+    spec = EpisodeSpec(
+        id="capture",
+        split="capture",
+        scene=scene,
+        subject=subject,
+        subject_seed=seed * 1000 + 1,
+        seed=seed,
+        duration_s=sum(s.duration_s for s in segments),
+    )
     base, surface = build_episode(spec)
     return Episode(base.subject, segments, base.start_xy_m, 0.0, seed=seed), surface
 
 
-def scripted_frames(cfg: RadarConfig, scene: str = "office-curtain", seed: int = 0,
-                    script: str = "static:2,azimuth_wave:2.5,static:12,radial_wave:2.5,static:10") -> Iterator[tuple[np.ndarray, float]]:
-    """An endless stream of (ADC frame, share of bytes received: 1.0) of a scripted person in `scene` (a live stand-in)."""
+def scripted_frames(
+    cfg: RadarConfig,
+    scene: str = "office-curtain",
+    seed: int = 0,
+    script: str = "static:2,azimuth_wave:2.5,static:12,radial_wave:2.5,static:10",
+) -> Iterator[tuple[np.ndarray, float]]:
+    """An endless stream of (ADC frame, share of bytes received: 1.0) of a scripted person in
+    `scene` (a live stand-in)."""
     from mmhri.sim.scene import load_scene
 
     episode, surface = scripted_episode(scene, parse_script(script), seed, subject="S01")
@@ -63,7 +78,9 @@ def scripted_frames(cfg: RadarConfig, scene: str = "office-curtain", seed: int =
         f += 1
 
 
-def write_capture(cfg: RadarConfig, frames: Iterable[np.ndarray], out_dir: Path, name: str = "adc_data") -> tuple[Path, Path]:
+def write_capture(
+    cfg: RadarConfig, frames: Iterable[np.ndarray], out_dir: Path, name: str = "adc_data"
+) -> tuple[Path, Path]:
     """Write `name.cfg` and `name.bin` (plain 2-lane DCA1000 layout) into `out_dir`."""
     cfg_path, bin_path = out_dir / f"{name}.cfg", out_dir / f"{name}.bin"
     cfg_path.write_text(to_cfg_text(cfg))
@@ -73,7 +90,14 @@ def write_capture(cfg: RadarConfig, frames: Iterable[np.ndarray], out_dir: Path,
     return cfg_path, bin_path
 
 
-def simulate_capture(sim: SceneSimulator, episode: Episode, surface: SurfaceModel, n_frames: int, out_dir: Path, on_frame: Callable[[], None] | None = None) -> tuple[Path, Path, Path]:
+def simulate_capture(
+    sim: SceneSimulator,
+    episode: Episode,
+    surface: SurfaceModel,
+    n_frames: int,
+    out_dir: Path,
+    on_frame: Callable[[], None] | None = None,
+) -> tuple[Path, Path, Path]:
     """Simulate `n_frames` of an episode into a capture + `labels.npz` beside it."""
     labels: list[FrameLabels] = []
 

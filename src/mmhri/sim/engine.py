@@ -78,7 +78,9 @@ class SynthesisEngine:
             x, y, z = self.chirp_positions(qc)  # [P, C] each
             r = np.sqrt(x * x + y * y + z * z)
             u, w = x / r, z / r
-            slow_phase = np.float32(self.k + 2 * np.pi * self.beta * self.n_c) * r + np.float32(np.pi) * (self.tx_ax * u - self.tx_az * w)
+            slow_phase = np.float32(self.k + 2 * np.pi * self.beta * self.n_c) * r + np.float32(np.pi) * (
+                self.tx_ax * u - self.tx_az * w
+            )
             slow = ac[:, None] * _cis(slow_phase)  # [P, C]
             rb = r.reshape(-1, self.blocks, per_block).mean(axis=2)  # [P, B]
             ub = u.reshape(-1, self.blocks, per_block).mean(axis=2)

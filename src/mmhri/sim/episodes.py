@@ -40,5 +40,3 @@ def build_episode(spec: EpisodeSpec) -> tuple[Episode, SurfaceModel]:
     episode = Episode(subject, script, start, floor_z_m=0.0, seed=spec.seed, heading_rad=float(rng.normal(0, 0.25)))
     surface = SurfaceModel.build(subject.shape, np.random.default_rng(spec.subject_seed + 7919))
     return episode, surface
-
-

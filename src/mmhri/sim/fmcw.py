@@ -30,7 +30,9 @@ def chirp_times_s(cfg: RadarConfig, frame_start_s: float = 0.0) -> np.ndarray:
 
 def direction_to_xyz(range_m, azimuth_rad, elevation_rad) -> np.ndarray:
     """Spherical radar coordinates -> x, y, z [..., 3] (DESIGN.md convention)."""
-    r, th, ph = np.broadcast_arrays(np.asarray(range_m, float), np.asarray(azimuth_rad, float), np.asarray(elevation_rad, float))
+    r, th, ph = np.broadcast_arrays(
+        np.asarray(range_m, float), np.asarray(azimuth_rad, float), np.asarray(elevation_rad, float)
+    )
     return np.stack([r * np.cos(ph) * np.sin(th), r * np.cos(ph) * np.cos(th), r * np.sin(ph)], axis=-1)
 
 
@@ -102,7 +104,9 @@ def quantize_adc(frame: np.ndarray) -> np.ndarray:
     return out
 
 
-def point_target_positions(cfg: RadarConfig, range_m, azimuth_rad, elevation_rad, velocity_mps, frame_start_s: float = 0.0) -> np.ndarray:
+def point_target_positions(
+    cfg: RadarConfig, range_m, azimuth_rad, elevation_rad, velocity_mps, frame_start_s: float = 0.0
+) -> np.ndarray:
     """Positions [P, loops, tx, 3] of targets moving radially at constant velocity."""
     t = chirp_times_s(cfg, frame_start_s)  # [loops, tx]
     r0 = np.atleast_1d(np.asarray(range_m, float))

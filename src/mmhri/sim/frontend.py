@@ -47,14 +47,22 @@ class FrontEnd:
         power_w = BOLTZMANN_J_PER_K * self.temperature_k * cfg.profile.sample_rate_hz * nf
         return float(self.adc_scale_counts_per_sqrt_w * self.rx_voltage_gain(cfg) * np.sqrt(power_w / 2))
 
-    def amplitude_counts(self, cfg: RadarConfig, rcs_m2: np.ndarray, r_out_m: np.ndarray, r_back_m: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    def amplitude_counts(
+        self, cfg: RadarConfig, rcs_m2: np.ndarray, r_out_m: np.ndarray, r_back_m: np.ndarray, direction: np.ndarray
+    ) -> np.ndarray:
         """Echo amplitude in ADC counts [P] (real, >= 0) for scatterers seen along unit `direction` [P, 3]."""
         pt_w = 10 ** (self.tx_power_dbm / 10) * 1e-3
         g = 10 ** ((self.tx_antenna_gain_dbi + self.rx_antenna_gain_dbi - self.system_loss_db) / 10)
         lam = cfg.wavelength_m
         pr_w = pt_w * g * lam**2 * np.maximum(rcs_m2, 0) / ((4 * np.pi) ** 3 * (r_out_m * r_back_m) ** 2)
         beat_hz = 2 * cfg.profile.slope_hz_per_s * (r_out_m + r_back_m) / 2 / SPEED_OF_LIGHT_MPS
-        return self.adc_scale_counts_per_sqrt_w * self.rx_voltage_gain(cfg) * np.sqrt(pr_w) * self.pattern(direction) * self.hpf_gain(beat_hz)
+        return (
+            self.adc_scale_counts_per_sqrt_w
+            * self.rx_voltage_gain(cfg)
+            * np.sqrt(pr_w)
+            * self.pattern(direction)
+            * self.hpf_gain(beat_hz)
+        )
 
     def pattern(self, direction: np.ndarray) -> np.ndarray:
         """Two-way amplitude antenna pattern for unit directions [P, 3] (radar frame)."""
@@ -75,6 +83,14 @@ class FrontEnd:
 
     def channel_mismatch(self, cfg: RadarConfig, rng: np.random.Generator) -> np.ndarray:
         """Per-virtual-channel complex gain [n_virtual] (ones when the std fields are 0)."""
-        gain_db = rng.normal(0, self.channel_gain_std_db, cfg.n_virtual) if self.channel_gain_std_db else np.zeros(cfg.n_virtual)
-        phase = np.radians(rng.normal(0, self.channel_phase_std_deg, cfg.n_virtual)) if self.channel_phase_std_deg else np.zeros(cfg.n_virtual)
+        gain_db = (
+            rng.normal(0, self.channel_gain_std_db, cfg.n_virtual)
+            if self.channel_gain_std_db
+            else np.zeros(cfg.n_virtual)
+        )
+        phase = (
+            np.radians(rng.normal(0, self.channel_phase_std_deg, cfg.n_virtual))
+            if self.channel_phase_std_deg
+            else np.zeros(cfg.n_virtual)
+        )
         return (10 ** (gain_db / 20) * np.exp(1j * phase)).astype(np.complex64)

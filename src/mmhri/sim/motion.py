@@ -39,7 +39,11 @@ def make_subject(name: str, rng: np.random.Generator) -> Subject:
     """A random subject with plausible habits (1–2.5 Hz waves of 15–35 cm, ...)."""
     return Subject(
         name=name,
-        shape=BodyShape(height_m=float(rng.uniform(1.55, 1.92)), shoulder_width_frac=float(rng.uniform(0.24, 0.27)), girth_scale=float(rng.uniform(0.85, 1.2))),
+        shape=BodyShape(
+            height_m=float(rng.uniform(1.55, 1.92)),
+            shoulder_width_frac=float(rng.uniform(0.24, 0.27)),
+            girth_scale=float(rng.uniform(0.85, 1.2)),
+        ),
         hand=str(rng.choice(["right", "right", "right", "left"])),
         wave_hz=float(rng.uniform(1.0, 2.5)),
         wave_amplitude_m=float(rng.uniform(0.15, 0.35)) / 2 + 0.05,
@@ -62,7 +66,9 @@ class Segment:
     direction: float = 1.0
 
 
-def two_link_ik(shoulder: np.ndarray, target: np.ndarray, l1: float, l2: float, pole: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def two_link_ik(
+    shoulder: np.ndarray, target: np.ndarray, l1: float, l2: float, pole: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Elbow and wrist reaching toward `target`, elbow bent toward `pole` (all [..., 3])."""
     d_vec = target - shoulder
     d = np.linalg.norm(d_vec, axis=-1, keepdims=True)
@@ -99,7 +105,9 @@ class Episode:
     def __post_init__(self) -> None:
         self._bounds = np.concatenate([[0.0], np.cumsum([s.duration_s for s in self.segments])])
         rng = np.random.default_rng(self.seed)
-        self._fidgets = np.sort(rng.uniform(0, self.duration_s, size=rng.poisson(self.subject.fidget_rate_hz * self.duration_s + 1e-9)))
+        self._fidgets = np.sort(
+            rng.uniform(0, self.duration_s, size=rng.poisson(self.subject.fidget_rate_hz * self.duration_s + 1e-9))
+        )
         self._fidget_dirs = rng.standard_normal((len(self._fidgets), 3)) * [0.05, 0.05, 0.04]
         self._sway_phase = rng.uniform(0, 2 * np.pi, 3)
         self._integrate_root()
@@ -147,7 +155,13 @@ class Episode:
                 elif seg.move == "sidestep":
                     vel += w[k] * 0.6 * v * np.array([-to_radar[1], to_radar[0]]) * seg.direction
                 elif seg.move == "turn":
-                    rate += w[k] * seg.direction * np.pi / max(seg.duration_s, 0.5) * np.cos(np.pi * (ti - self._bounds[k]) / max(seg.duration_s, 0.5))
+                    rate += (
+                        w[k]
+                        * seg.direction
+                        * np.pi
+                        / max(seg.duration_s, 0.5)
+                        * np.cos(np.pi * (ti - self._bounds[k]) / max(seg.duration_s, 0.5))
+                    )
             # stay between 0.8 m and 5 m from the radar
             r = np.linalg.norm(pos)
             if (r < 0.8 and vel @ to_radar > 0) or (r > 4.8 and vel @ to_radar < 0):
@@ -193,7 +207,7 @@ class Episode:
             p[J[f"{side}_hip"]] = [sx * L["hip_half_width"], 0, 0]
         gait = seg.action == BODY_MOVE
         step_hz = 1.6 * (0.7 + sub.walk_speed_mps / 2)
-        for side, sx, ph in (("left", -1.0, 0.0), ("right", 1.0, np.pi)):
+        for side, _sx, ph in (("left", -1.0, 0.0), ("right", 1.0, np.pi)):
             hip = p[J[f"{side}_hip"]]
             if sub.sits and seg.action != BODY_MOVE:
                 knee = hip + [0, L["thigh"], 0]
@@ -251,7 +265,9 @@ def _smoothstep(x: float) -> float:
     return x * x * (3 - 2 * x)
 
 
-def random_script(rng: np.random.Generator, duration_s: float, action_mix: tuple[float, float, float, float] = (0.3, 0.25, 0.25, 0.2)) -> list[Segment]:
+def random_script(
+    rng: np.random.Generator, duration_s: float, action_mix: tuple[float, float, float, float] = (0.3, 0.25, 0.25, 0.2)
+) -> list[Segment]:
     """A random action sequence of about `duration_s`, static between gestures."""
     segs: list[Segment] = []
     total = 0.0
@@ -262,7 +278,14 @@ def random_script(rng: np.random.Generator, duration_s: float, action_mix: tuple
             a = STATIC if a != STATIC else int(rng.choice([1, 2, 3]))
         dur = float(rng.uniform(2.0, 5.0)) if a == STATIC else float(rng.uniform(2.0, 4.0))
         if a == BODY_MOVE:
-            segs.append(Segment(a, dur, move=str(rng.choice(["step", "approach", "leave", "turn", "sidestep"])), direction=float(rng.choice([-1.0, 1.0]))))
+            segs.append(
+                Segment(
+                    a,
+                    dur,
+                    move=str(rng.choice(["step", "approach", "leave", "turn", "sidestep"])),
+                    direction=float(rng.choice([-1.0, 1.0])),
+                )
+            )
         else:
             segs.append(Segment(a, dur))
         total += dur

@@ -41,20 +41,31 @@ def reflectors(scene: Scene) -> list[Reflector]:
     antenna pattern has no gain toward it."""
     r, g = scene.room, scene.room.reflection
     out = [
-        Reflector(0, r.x_m[0], g.side), Reflector(0, r.x_m[1], g.side), Reflector(1, r.y_m[1], g.back),
-        Reflector(2, 0.0, g.floor), Reflector(2, r.height_m, g.ceiling),
+        Reflector(0, r.x_m[0], g.side),
+        Reflector(0, r.x_m[1], g.side),
+        Reflector(1, r.y_m[1], g.back),
+        Reflector(2, 0.0, g.floor),
+        Reflector(2, r.height_m, g.ceiling),
     ]
     for b in scene.boxes:
         if b.reflection > 0:
             (cx, cy, cz), (sx, sy, sz) = b.centre_m, b.size_m
-            out.append(Reflector(2, cz + sz / 2, b.reflection, ((cx - sx / 2, cx + sx / 2), (cy - sy / 2, cy + sy / 2))))
+            out.append(
+                Reflector(2, cz + sz / 2, b.reflection, ((cx - sx / 2, cx + sx / 2), (cy - sy / 2, cy + sy / 2)))
+            )
     return [k for k in out if k.gamma > 0]
 
 
 def occluders(scene: Scene) -> list[Occluder]:
     out = []
     for c in scene.curtains:
-        out.append(Occluder(np.array([c.x_m[0], c.y_m - 0.005, c.bottom_m]), np.array([c.x_m[1], c.y_m + 0.005, c.top_m]), c.one_pass_loss_db))
+        out.append(
+            Occluder(
+                np.array([c.x_m[0], c.y_m - 0.005, c.bottom_m]),
+                np.array([c.x_m[1], c.y_m + 0.005, c.top_m]),
+                c.one_pass_loss_db,
+            )
+        )
     for b in scene.boxes:
         if b.one_pass_loss_db > 0:
             c, s = np.asarray(b.centre_m), np.asarray(b.size_m)
@@ -77,7 +88,7 @@ def specular_ok(origin: np.ndarray, image: np.ndarray, k: Reflector) -> np.ndarr
     if k.bounds is not None:
         s = origin + t[..., None] * d
         others = [a for a in range(3) if a != k.axis]
-        for (lo, hi), a in zip(k.bounds, others):
+        for (lo, hi), a in zip(k.bounds, others, strict=False):
             ok &= (s[..., a] >= lo) & (s[..., a] <= hi)
     return ok
 
@@ -150,6 +161,10 @@ def trace_paths(scene: Scene, origin: np.ndarray, points: np.ndarray, with_ghost
             coef.append(2 * k.gamma * 10 ** (-(crossings_loss_db(origin, p_ok[:, 1], occ) + loss_img) / 20))
             r_out.append(r1), r_back.append(r2), source.append(src), order.append(np.full(len(src), 1, np.int8))
     return PathSet(
-        positions_m=np.concatenate(pos), coefficient=np.concatenate(coef), r_out_m=np.concatenate(r_out),
-        r_back_m=np.concatenate(r_back), source=np.concatenate(source), order=np.concatenate(order),
+        positions_m=np.concatenate(pos),
+        coefficient=np.concatenate(coef),
+        r_out_m=np.concatenate(r_out),
+        r_back_m=np.concatenate(r_back),
+        source=np.concatenate(source),
+        order=np.concatenate(order),
     )

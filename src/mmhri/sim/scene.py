@@ -136,20 +136,32 @@ def _check(s: Scene) -> None:
     need(0 < s.radar.height_m < r.height_m, "radar.height_m", "must be between the floor and the ceiling")
     need(-45 <= s.radar.tilt_deg <= 45, "radar.tilt_deg", "must be within ±45°")
     need(0 <= s.receiver.noise_figure_db <= 40, "receiver.noise_figure_db", "must be in [0, 40] dB")
-    need(s.receiver.channel_gain_std_db >= 0 and s.receiver.channel_phase_std_deg >= 0, "receiver", "mismatch std must be >= 0")
+    need(
+        s.receiver.channel_gain_std_db >= 0 and s.receiver.channel_phase_std_deg >= 0,
+        "receiver",
+        "mismatch std must be >= 0",
+    )
     for name in ("side", "back", "front", "floor", "ceiling"):
         need(0 <= getattr(r.reflection, name) <= 1, f"room.reflection.{name}", "must be in [0, 1]")
     for i, b in enumerate(s.boxes):
         need(all(v > 0 for v in b.size_m), f"boxes[{i}].size_m", "must be positive")
         need(0 <= b.reflection <= 1, f"boxes[{i}].reflection", "must be in [0, 1]")
     for i, c in enumerate(s.curtains):
-        need(r.y_m[0] < c.y_m < r.y_m[1] and c.y_m > 0, f"curtains[{i}].y_m", "must be in front of the radar, inside the room")
+        need(
+            r.y_m[0] < c.y_m < r.y_m[1] and c.y_m > 0,
+            f"curtains[{i}].y_m",
+            "must be in front of the radar, inside the room",
+        )
         need(c.bottom_m < c.top_m, f"curtains[{i}].top_m", "must be above bottom_m")
         need(c.one_pass_loss_db >= 0, f"curtains[{i}].one_pass_loss_db", "must be >= 0")
     need(s.arms.motion in ("reach", "still", "external"), "arms.motion", "must be reach, still or external")
     p = s.person
     need(p.x_m[0] <= p.x_m[1] and p.y_m[0] <= p.y_m[1], "person", "ranges must be [min, max]")
-    need(r.x_m[0] < p.x_m[0] and p.x_m[1] < r.x_m[1] and 0.5 < p.y_m[0] and p.y_m[1] < r.y_m[1], "person", "the person area must be inside the room, beyond 0.5 m")
+    need(
+        r.x_m[0] < p.x_m[0] and p.x_m[1] < r.x_m[1] and 0.5 < p.y_m[0] and p.y_m[1] < r.y_m[1],
+        "person",
+        "the person area must be inside the room, beyond 0.5 m",
+    )
 
 
 # ------------------------------------------------------------------------------------- loading
@@ -182,7 +194,7 @@ def _convert(tp, value, where: str):
             return tuple(_convert(args[0], v, f"{where}[{i}]") for i, v in enumerate(value))
         if len(value) != len(args):
             raise SceneError(f"{where}: expected {len(args)} numbers, got {len(value)}")
-        return tuple(_convert(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+        return tuple(_convert(a, v, f"{where}[{i}]") for i, (a, v) in enumerate(zip(args, value, strict=False)))
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise SceneError(f"{where}: expected a number, got {value!r}")
@@ -221,7 +233,9 @@ def load_scene(path_or_preset: str | Path) -> Scene:
         try:
             text = text_path.read_text(encoding="utf-8")
         except FileNotFoundError:
-            raise SceneError(f"{text_path}: no such scene file or preset (presets: {', '.join(preset_names())})") from None
+            raise SceneError(
+                f"{text_path}: no such scene file or preset (presets: {', '.join(preset_names())})"
+            ) from None
         except UnicodeDecodeError as e:
             raise SceneError(f"{text_path}: not a UTF-8 text file ({e.reason} at byte {e.start})") from None
         except (IsADirectoryError, PermissionError) as e:
@@ -237,9 +251,12 @@ def load_scene(path_or_preset: str | Path) -> Scene:
 
 
 def preset_names() -> list[str]:
-    return sorted(p.name.removesuffix(".toml") for p in resources.files("mmhri.sim").joinpath("scenes").iterdir() if p.name.endswith(".toml"))
+    return sorted(
+        p.name.removesuffix(".toml")
+        for p in resources.files("mmhri.sim").joinpath("scenes").iterdir()
+        if p.name.endswith(".toml")
+    )
 
 
 def scene_to_dict(scene: Scene) -> dict:
     return dataclasses.asdict(scene)
-

@@ -53,9 +53,21 @@ def tilt_matrix(tilt_deg: float) -> np.ndarray:
 class SceneSimulator:
     """Raw ADC frames of a scene, reproducible from `seed`."""
 
-    def __init__(self, cfg: RadarConfig, scene: Scene, frontend: FrontEnd | None = None, seed: int = 0, fast_time_blocks: int = 8, arm_joints: ArmJoints | None = None):
+    def __init__(
+        self,
+        cfg: RadarConfig,
+        scene: Scene,
+        frontend: FrontEnd | None = None,
+        seed: int = 0,
+        fast_time_blocks: int = 8,
+        arm_joints: ArmJoints | None = None,
+    ):
         rx = scene.receiver  # the scene's receiver unless a front end is given explicitly
-        self.frontend = frontend or FrontEnd(noise_figure_db=rx.noise_figure_db, channel_gain_std_db=rx.channel_gain_std_db, channel_phase_std_deg=rx.channel_phase_std_deg)
+        self.frontend = frontend or FrontEnd(
+            noise_figure_db=rx.noise_figure_db,
+            channel_gain_std_db=rx.channel_gain_std_db,
+            channel_phase_std_deg=rx.channel_phase_std_deg,
+        )
         self.cfg, self.scene = cfg, scene
         self.engine = SynthesisEngine(cfg, fast_time_blocks)
         self.rng = np.random.default_rng(seed)
@@ -82,13 +94,17 @@ class SceneSimulator:
         t0 = frame_index * self.cfg.frame_period_s
         return t0 + np.array([0.0, 0.5, 1.0]) * self.engine.active_s
 
-    def run(self, episode: Episode | None, surface: SurfaceModel | None, n_frames: int) -> Iterator[tuple[np.ndarray, FrameLabels | None]]:
+    def run(
+        self, episode: Episode | None, surface: SurfaceModel | None, n_frames: int
+    ) -> Iterator[tuple[np.ndarray, FrameLabels | None]]:
         """Yield (ADC frame complex64 [loops, tx, rx, samples], labels or None) for each frame."""
         self._body_gain = None
         for f in range(n_frames):
             yield self.frame(episode, surface, f)
 
-    def frame(self, episode: Episode | None, surface: SurfaceModel | None, frame_index: int) -> tuple[np.ndarray, FrameLabels | None]:
+    def frame(
+        self, episode: Episode | None, surface: SurfaceModel | None, frame_index: int
+    ) -> tuple[np.ndarray, FrameLabels | None]:
         times = self.frame_times(frame_index)
         pts, rcs, ghost, fluct, labels = [], [], [], [], None
         if episode is not None and surface is not None:
@@ -101,28 +117,55 @@ class SceneSimulator:
             else:
                 self._body_gain = self._ar1(self._body_gain, BODY_FLUCTUATION_CORR)
             vis = body_rcs > 0
-            pts.append(body_pts[vis]), rcs.append(body_rcs[vis]), ghost.append(np.ones(vis.sum(), bool)), fluct.append(self._body_gain[vis])
+            (
+                pts.append(body_pts[vis]),
+                rcs.append(body_rcs[vis]),
+                ghost.append(np.ones(vis.sum(), bool)),
+                fluct.append(self._body_gain[vis]),
+            )
             joints_mid = self.to_radar(poses[1][0])
-            labels = FrameLabels(t_s=float(times[1]), action=int(episode.label_at(times[1])[0]), root_m=joints_mid[0], joints_m=joints_mid[LABEL_INDEX])
+            labels = FrameLabels(
+                t_s=float(times[1]),
+                action=int(episode.label_at(times[1])[0]),
+                root_m=joints_mid[0],
+                joints_m=joints_mid[LABEL_INDEX],
+            )
         if self.scene.arms.enabled:
             arm = np.stack([link_points(self.scene.arms, self.origin, self.arm_joints(t))[0] for t in times], axis=1)
             arm_rcs = link_rcs_m2(self.scene.arms, arm[:, 1], self.origin, link_axes(arm[:, 1]), self.cfg.wavelength_m)
-            pts.append(arm), rcs.append(arm_rcs), ghost.append(np.ones(len(arm), bool)), fluct.append(np.ones(len(arm), np.complex64))
+            (
+                pts.append(arm),
+                rcs.append(arm_rcs),
+                ghost.append(np.ones(len(arm), bool)),
+                fluct.append(np.ones(len(arm), np.complex64)),
+            )
         if len(self._curtain[0]):
             self._curtain_gain = self._ar1(self._curtain_gain, CURTAIN_FLUCTUATION_CORR)
             cur = np.stack([self._curtain_at(t) for t in times], axis=1)
-            pts.append(cur), rcs.append(self._curtain[1]), ghost.append(np.zeros(len(cur), bool)), fluct.append(self._curtain_gain)
+            (
+                pts.append(cur),
+                rcs.append(self._curtain[1]),
+                ghost.append(np.zeros(len(cur), bool)),
+                fluct.append(self._curtain_gain),
+            )
         frame = self.static_cube.copy()
         if pts:
-            frame += self._synthesize(np.concatenate(pts), np.concatenate(rcs), np.concatenate(ghost), np.concatenate(fluct))
+            frame += self._synthesize(
+                np.concatenate(pts), np.concatenate(rcs), np.concatenate(ghost), np.concatenate(fluct)
+            )
         frame *= self.mismatch
         return quantize_adc(add_noise(frame, self.noise_std, self.rng)), labels
 
-    def _synthesize(self, pts_world: np.ndarray, rcs: np.ndarray, ghost_src: np.ndarray, fluct: np.ndarray) -> np.ndarray:
+    def _synthesize(
+        self, pts_world: np.ndarray, rcs: np.ndarray, ghost_src: np.ndarray, fluct: np.ndarray
+    ) -> np.ndarray:
         paths = trace_paths(self.scene, self.origin, pts_world, with_ghosts=ghost_src)
         pos_r = self.to_radar(paths.positions_m)  # [M, 3, 3]
         direction = pos_r[:, 1] / np.linalg.norm(pos_r[:, 1], axis=-1, keepdims=True)
-        amp = self.frontend.amplitude_counts(self.cfg, rcs[paths.source], paths.r_out_m, paths.r_back_m, direction) * paths.coefficient
+        amp = (
+            self.frontend.amplitude_counts(self.cfg, rcs[paths.source], paths.r_out_m, paths.r_back_m, direction)
+            * paths.coefficient
+        )
         keep = paths.order == 0
         ghosts = np.flatnonzero(~keep)
         if ghosts.size:
@@ -158,7 +201,16 @@ class SceneSimulator:
             pts.append(p)
             rcs.append(np.full(n, c.reflectivity_rcs_m2_per_m2 * w * h / n))
             # flutter: a slow travelling wave across the sheet plus per-point irregularity
-            phase.append(np.stack([2 * np.pi * p[:, 0] / 1.2 + self.rng.uniform(0, 0.8, n), np.full(n, c.flutter_amplitude_m), np.full(n, c.flutter_hz)], axis=1))
+            phase.append(
+                np.stack(
+                    [
+                        2 * np.pi * p[:, 0] / 1.2 + self.rng.uniform(0, 0.8, n),
+                        np.full(n, c.flutter_amplitude_m),
+                        np.full(n, c.flutter_hz),
+                    ],
+                    axis=1,
+                )
+            )
         if not pts:
             return np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3))
         return np.concatenate(pts), np.concatenate(rcs), np.concatenate(phase)
@@ -166,7 +218,10 @@ class SceneSimulator:
     def _curtain_at(self, t: float) -> np.ndarray:
         base, _, ph = self._curtain
         out = base.copy()
-        out[:, 1] += ph[:, 1] * (0.7 * np.sin(2 * np.pi * ph[:, 2] * t + ph[:, 0]) + 0.3 * np.sin(2 * np.pi * 2.7 * ph[:, 2] * t + 1.3 * ph[:, 0]))
+        out[:, 1] += ph[:, 1] * (
+            0.7 * np.sin(2 * np.pi * ph[:, 2] * t + ph[:, 0])
+            + 0.3 * np.sin(2 * np.pi * 2.7 * ph[:, 2] * t + 1.3 * ph[:, 0])
+        )
         return out
 
     def _static_cube(self) -> np.ndarray:

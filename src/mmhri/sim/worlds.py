@@ -22,7 +22,19 @@ from functools import lru_cache
 import numpy as np
 import tomli_w
 
-from mmhri.sim.scene import Box, Curtain, PersonArea, RadarMount, Receiver, Reflection, RobotArms, Room, Scene, load_scene, scene_to_dict
+from mmhri.sim.scene import (
+    Box,
+    Curtain,
+    PersonArea,
+    RadarMount,
+    Receiver,
+    Reflection,
+    RobotArms,
+    Room,
+    Scene,
+    load_scene,
+    scene_to_dict,
+)
 
 TEST_WORLDS = ("office-curtain", "ward-curtain", "office-curtain-metal-box", "office-curtain-paper-box")
 Range = tuple[float, float]
@@ -63,9 +75,24 @@ class WorldRanges:
 
 # Furniture sets: static RCS (m²), mirror-top reflection, one-pass loss (dB), and typical sizes (m).
 FURNITURE = {
-    "wooden": {"kinds": ("cabinet", "shelf", "desk", "chair"), "rcs_m2": (0.2, 2.0), "reflection": (0.0, 0.3), "loss_db": (0.0, 0.0)},
-    "metal": {"kinds": ("locker", "filing_cabinet", "metal_box", "trolley"), "rcs_m2": (1.5, 10.0), "reflection": (0.3, 0.85), "loss_db": (0.0, 0.0)},
-    "soft": {"kinds": ("sofa", "bed", "armchair", "paper_box"), "rcs_m2": (0.1, 1.5), "reflection": (0.0, 0.15), "loss_db": (0.0, 4.0)},
+    "wooden": {
+        "kinds": ("cabinet", "shelf", "desk", "chair"),
+        "rcs_m2": (0.2, 2.0),
+        "reflection": (0.0, 0.3),
+        "loss_db": (0.0, 0.0),
+    },
+    "metal": {
+        "kinds": ("locker", "filing_cabinet", "metal_box", "trolley"),
+        "rcs_m2": (1.5, 10.0),
+        "reflection": (0.3, 0.85),
+        "loss_db": (0.0, 0.0),
+    },
+    "soft": {
+        "kinds": ("sofa", "bed", "armchair", "paper_box"),
+        "rcs_m2": (0.1, 1.5),
+        "reflection": (0.0, 0.15),
+        "loss_db": (0.0, 4.0),
+    },
 }
 OCCLUDERS = ("curtain", "partition", "screen")
 
@@ -79,7 +106,9 @@ def _r(x: float, nd: int = 3) -> float:
     return float(round(x, nd))
 
 
-def sample_world(seed: int, ranges: WorldRanges = WorldRanges(), name: str | None = None, max_tries: int = 100) -> Scene:
+def sample_world(
+    seed: int, ranges: WorldRanges = WorldRanges(), name: str | None = None, max_tries: int = 100
+) -> Scene:
     """The training world of `seed` (deterministic); never near a test world (redrawn if so)."""
     for attempt in range(max_tries):
         rng = np.random.default_rng([seed, attempt, 0x6D6D4852])  # "mmHR"
@@ -96,10 +125,21 @@ def _draw(rng: np.random.Generator, wr: WorldRanges, name: str) -> Scene:
     depth = max(_u(rng, wr.room_depth_m), far + 0.6)
     room_h = _u(rng, wr.room_height_m)
     ref = Reflection(*(_r(_u(rng, wr.reflection)) for _ in range(4)), ceiling=_r(_u(rng, wr.reflection) / 2))
-    room = Room(x_m=(_r(x_lo), _r(x_hi)), y_m=(_r(-_u(rng, wr.room_behind_m)), _r(depth)), height_m=_r(room_h), reflection=ref, wall_rcs_m2=_r(_u(rng, wr.wall_rcs_m2)))
-    radar = RadarMount(height_m=_r(min(_u(rng, wr.radar_height_m), room_h - 0.3)), tilt_deg=_r(_u(rng, wr.radar_tilt_deg), 2))
-    receiver = Receiver(noise_figure_db=_r(_u(rng, wr.noise_figure_db), 2), channel_gain_std_db=_r(_u(rng, wr.channel_gain_std_db)),
-                        channel_phase_std_deg=_r(_u(rng, wr.channel_phase_std_deg), 2))
+    room = Room(
+        x_m=(_r(x_lo), _r(x_hi)),
+        y_m=(_r(-_u(rng, wr.room_behind_m)), _r(depth)),
+        height_m=_r(room_h),
+        reflection=ref,
+        wall_rcs_m2=_r(_u(rng, wr.wall_rcs_m2)),
+    )
+    radar = RadarMount(
+        height_m=_r(min(_u(rng, wr.radar_height_m), room_h - 0.3)), tilt_deg=_r(_u(rng, wr.radar_tilt_deg), 2)
+    )
+    receiver = Receiver(
+        noise_figure_db=_r(_u(rng, wr.noise_figure_db), 2),
+        channel_gain_std_db=_r(_u(rng, wr.channel_gain_std_db)),
+        channel_phase_std_deg=_r(_u(rng, wr.channel_phase_std_deg), 2),
+    )
     width = min(_u(rng, wr.person_width_m), (x_hi - x_lo) - 0.8)
     cx = _u(rng, (x_lo + 0.4 + width / 2, x_hi - 0.4 - width / 2))
     person = PersonArea(x_m=(_r(cx - width / 2), _r(cx + width / 2)), y_m=(_r(near), _r(far)))
@@ -107,8 +147,15 @@ def _draw(rng: np.random.Generator, wr: WorldRanges, name: str) -> Scene:
     boxes: list[Box] = []
     if rng.random() < wr.p_table:
         w, d, h = _u(rng, (0.8, 1.6)), _u(rng, (0.5, 0.8)), _u(rng, (0.65, 0.85))
-        boxes.append(Box("table", (_r(_u(rng, (-0.2, 0.2))), _r(_u(rng, (0.45, 0.7)) + d / 2 - 0.3), _r(h / 2)), (_r(w), _r(d), _r(h)),
-                         rcs_m2=_r(_u(rng, (0.4, 2.5))), reflection=_r(_u(rng, (0.0, 0.7)))))
+        boxes.append(
+            Box(
+                "table",
+                (_r(_u(rng, (-0.2, 0.2))), _r(_u(rng, (0.45, 0.7)) + d / 2 - 0.3), _r(h / 2)),
+                (_r(w), _r(d), _r(h)),
+                rcs_m2=_r(_u(rng, (0.4, 2.5))),
+                reflection=_r(_u(rng, (0.0, 0.7))),
+            )
+        )
     for _ in range(int(rng.integers(wr.n_furniture[0], wr.n_furniture[1] + 1))):
         box = _furniture(rng, room, person)
         if box is not None:
@@ -126,23 +173,60 @@ def _draw(rng: np.random.Generator, wr: WorldRanges, name: str) -> Scene:
         loss = _r(_u(rng, wr.occluder_loss_db), 2)
         if kind == "curtain":
             bottom = _u(rng, (0.0, 0.4))
-            curtains.append(Curtain(y_m=_r(y), x_m=(_r(max(x_lo, person.x_m[0] - _u(rng, (0.3, 1.5)))), _r(min(x_hi, person.x_m[1] + _u(rng, (0.3, 1.5))))),
-                                    bottom_m=_r(bottom), top_m=_r(min(room_h - 0.05, _u(rng, (1.8, 2.4)))), one_pass_loss_db=loss,
-                                    reflectivity_rcs_m2_per_m2=_r(_u(rng, wr.occluder_reflectivity_rcs_m2_per_m2), 4),
-                                    flutter_amplitude_m=_r(_u(rng, wr.flutter_amplitude_m), 4), flutter_hz=_r(_u(rng, wr.flutter_hz))))
+            curtains.append(
+                Curtain(
+                    y_m=_r(y),
+                    x_m=(
+                        _r(max(x_lo, person.x_m[0] - _u(rng, (0.3, 1.5)))),
+                        _r(min(x_hi, person.x_m[1] + _u(rng, (0.3, 1.5)))),
+                    ),
+                    bottom_m=_r(bottom),
+                    top_m=_r(min(room_h - 0.05, _u(rng, (1.8, 2.4)))),
+                    one_pass_loss_db=loss,
+                    reflectivity_rcs_m2_per_m2=_r(_u(rng, wr.occluder_reflectivity_rcs_m2_per_m2), 4),
+                    flutter_amplitude_m=_r(_u(rng, wr.flutter_amplitude_m), 4),
+                    flutter_hz=_r(_u(rng, wr.flutter_hz)),
+                )
+            )
         else:  # a rigid panel: a thin box (partitions reach the floor, screens stand on feet)
             w = _u(rng, (person.x_m[1] - person.x_m[0] + 0.4, person.x_m[1] - person.x_m[0] + 2.0))
             h = _u(rng, (1.5, 2.0)) if kind == "partition" else _u(rng, (1.4, 1.8))
             lift = 0.0 if kind == "partition" else _u(rng, (0.1, 0.3))
-            panel_cx = float(np.clip(cx + _u(rng, (-0.3, 0.3)), x_lo + w / 2, x_hi - w / 2)) if w < x_hi - x_lo else (x_lo + x_hi) / 2
+            panel_cx = (
+                float(np.clip(cx + _u(rng, (-0.3, 0.3)), x_lo + w / 2, x_hi - w / 2))
+                if w < x_hi - x_lo
+                else (x_lo + x_hi) / 2
+            )
             w = min(w, x_hi - x_lo - 0.02)
-            boxes.append(Box(kind, (_r(panel_cx), _r(y), _r(lift + h / 2)), (_r(w), _r(_u(rng, (0.02, 0.06))), _r(h)),
-                             rcs_m2=_r(_u(rng, (0.1, 3.0))), reflection=0.0, one_pass_loss_db=max(loss, 0.01)))
+            boxes.append(
+                Box(
+                    kind,
+                    (_r(panel_cx), _r(y), _r(lift + h / 2)),
+                    (_r(w), _r(_u(rng, (0.02, 0.06))), _r(h)),
+                    rcs_m2=_r(_u(rng, (0.1, 3.0))),
+                    reflection=0.0,
+                    one_pass_loss_db=max(loss, 0.01),
+                )
+            )
 
-    arms = RobotArms(enabled=True, motion="still" if rng.random() < wr.p_arms_still else "reach", reach_period_s=_r(_u(rng, wr.reach_period_s)))
-    return Scene(name=name, radar=radar, receiver=receiver, room=room, boxes=tuple(boxes), curtains=tuple(curtains), arms=arms, person=person,
-                 ghost_dynamic_range_db=_r(_u(rng, wr.ghost_dynamic_range_db), 1), max_ghosts=int(rng.integers(wr.max_ghosts[0], wr.max_ghosts[1] + 1)),
-                 description="randomised training world (mmhri.sim.worlds)")
+    arms = RobotArms(
+        enabled=True,
+        motion="still" if rng.random() < wr.p_arms_still else "reach",
+        reach_period_s=_r(_u(rng, wr.reach_period_s)),
+    )
+    return Scene(
+        name=name,
+        radar=radar,
+        receiver=receiver,
+        room=room,
+        boxes=tuple(boxes),
+        curtains=tuple(curtains),
+        arms=arms,
+        person=person,
+        ghost_dynamic_range_db=_r(_u(rng, wr.ghost_dynamic_range_db), 1),
+        max_ghosts=int(rng.integers(wr.max_ghosts[0], wr.max_ghosts[1] + 1)),
+        description="randomised training world (mmhri.sim.worlds)",
+    )
 
 
 def _furniture(rng: np.random.Generator, room: Room, person: PersonArea) -> Box | None:
@@ -151,14 +235,26 @@ def _furniture(rng: np.random.Generator, room: Room, person: PersonArea) -> Box 
     kind = kit["kinds"][int(rng.integers(len(kit["kinds"])))]
     size = np.array([_u(rng, (0.3, 1.2)), _u(rng, (0.3, 2.0)), _u(rng, (0.3, 2.0))])
     for _ in range(10):
-        c = np.array([_u(rng, (room.x_m[0] + size[0] / 2, room.x_m[1] - size[0] / 2)), _u(rng, (0.6 + size[1] / 2, room.y_m[1] - size[1] / 2)), size[2] / 2])
+        c = np.array(
+            [
+                _u(rng, (room.x_m[0] + size[0] / 2, room.x_m[1] - size[0] / 2)),
+                _u(rng, (0.6 + size[1] / 2, room.y_m[1] - size[1] / 2)),
+                size[2] / 2,
+            ]
+        )
         if c[0] + size[0] / 2 <= room.x_m[0] or c[0] - size[0] / 2 >= room.x_m[1]:
             continue
         clear_x = c[0] + size[0] / 2 < person.x_m[0] - 0.2 or c[0] - size[0] / 2 > person.x_m[1] + 0.2
         clear_y = c[1] + size[1] / 2 < person.y_m[0] - 0.2 or c[1] - size[1] / 2 > person.y_m[1] + 0.2
         if clear_x or clear_y:
-            return Box(kind, tuple(_r(v) for v in c), tuple(_r(v) for v in size), rcs_m2=_r(_u(rng, kit["rcs_m2"])),
-                       reflection=_r(_u(rng, kit["reflection"])), one_pass_loss_db=_r(_u(rng, kit["loss_db"]), 2))
+            return Box(
+                kind,
+                tuple(_r(v) for v in c),
+                tuple(_r(v) for v in size),
+                rcs_m2=_r(_u(rng, kit["rcs_m2"])),
+                reflection=_r(_u(rng, kit["reflection"])),
+                one_pass_loss_db=_r(_u(rng, kit["loss_db"]), 2),
+            )
     return None
 
 
@@ -166,9 +262,25 @@ def _furniture(rng: np.random.Generator, room: Room, person: PersonArea) -> Box 
 def _signature(scene: Scene) -> np.ndarray:
     """The numbers that define a world, for `near_test_world`."""
     r = scene.room
-    occ = sorted([(c.y_m, c.one_pass_loss_db) for c in scene.curtains] + [(b.centre_m[1], b.one_pass_loss_db) for b in scene.boxes if b.one_pass_loss_db > 0])
+    occ = sorted(
+        [(c.y_m, c.one_pass_loss_db) for c in scene.curtains]
+        + [(b.centre_m[1], b.one_pass_loss_db) for b in scene.boxes if b.one_pass_loss_db > 0]
+    )
     first = occ[0] if occ else (0.0, 0.0)
-    return np.array([r.x_m[0], r.x_m[1], r.y_m[1], r.height_m, scene.radar.height_m, scene.radar.tilt_deg / 10, first[0], first[1] / 4, len(occ), len(scene.boxes)])
+    return np.array(
+        [
+            r.x_m[0],
+            r.x_m[1],
+            r.y_m[1],
+            r.height_m,
+            scene.radar.height_m,
+            scene.radar.tilt_deg / 10,
+            first[0],
+            first[1] / 4,
+            len(occ),
+            len(scene.boxes),
+        ]
+    )
 
 
 # how close (per signature entry) counts as "the same world": walls within 0.35 m, radar height
@@ -208,7 +320,13 @@ def _lists(x):
 
 def describe(scene: Scene) -> dict:
     """A few numbers of a world for manifests and reports."""
-    occ = [("curtain", c.one_pass_loss_db) for c in scene.curtains] + [(b.kind, b.one_pass_loss_db) for b in scene.boxes if b.kind in ("partition", "screen")]
-    return {"room_m": [scene.room.x_m[1] - scene.room.x_m[0], scene.room.y_m[1] - scene.room.y_m[0]], "radar_height_m": scene.radar.height_m,
-            "tilt_deg": scene.radar.tilt_deg, "occluders": [f"{k} {loss:.1f} dB" for k, loss in occ], "boxes": len(scene.boxes)}
-
+    occ = [("curtain", c.one_pass_loss_db) for c in scene.curtains] + [
+        (b.kind, b.one_pass_loss_db) for b in scene.boxes if b.kind in ("partition", "screen")
+    ]
+    return {
+        "room_m": [scene.room.x_m[1] - scene.room.x_m[0], scene.room.y_m[1] - scene.room.y_m[0]],
+        "radar_height_m": scene.radar.height_m,
+        "tilt_deg": scene.radar.tilt_deg,
+        "occluders": [f"{k} {loss:.1f} dB" for k, loss in occ],
+        "boxes": len(scene.boxes),
+    }

@@ -16,10 +16,25 @@ from mmhri.labels import ACTIONS, BONES  # noqa: E402
 from mmhri.reasoning.stage import STAGES  # noqa: E402
 
 
-
-def episode_report(path: Path, t_s: np.ndarray, true_action: np.ndarray, perceived: np.ndarray, stage: list[str], distance_m: np.ndarray,
-                   safety_m: float, rdt: np.ndarray, range_m: np.ndarray, velocity_mps: np.ndarray, points: np.ndarray, valid: np.ndarray,
-                   joints_est: np.ndarray | None, root_est: np.ndarray | None, joints_true: np.ndarray | None, key_t_s: float, title: str) -> Path:
+def episode_report(
+    path: Path,
+    t_s: np.ndarray,
+    true_action: np.ndarray,
+    perceived: np.ndarray,
+    stage: list[str],
+    distance_m: np.ndarray,
+    safety_m: float,
+    rdt: np.ndarray,
+    range_m: np.ndarray,
+    velocity_mps: np.ndarray,
+    points: np.ndarray,
+    valid: np.ndarray,
+    joints_est: np.ndarray | None,
+    root_est: np.ndarray | None,
+    joints_true: np.ndarray | None,
+    key_t_s: float,
+    title: str,
+) -> Path:
     fig = plt.figure(figsize=(14, 9))
     gs = fig.add_gridspec(2, 3, height_ratios=[1, 1])
     ax = fig.add_subplot(gs[0, 0])
@@ -44,14 +59,29 @@ def episode_report(path: Path, t_s: np.ndarray, true_action: np.ndarray, perceiv
     if joints_est is not None:
         for a, b in BONES:
             ax.plot(joints_est[[a, b], 0], joints_est[[a, b], 1], color="tab:red", lw=2)
-        ax.plot([], [], color="tab:red", label="estimated skeleton"), ax.plot([], [], color="0.6", label="true skeleton")
+        (
+            ax.plot([], [], color="tab:red", label="estimated skeleton"),
+            ax.plot([], [], color="0.6", label="true skeleton"),
+        )
     if root_est is not None:
         ax.plot(root_est[0], root_est[1], "r*", ms=14, label="estimated root")
-    ax.set(title="point cloud (top view, radar frame)", xlabel="x (m, robot's right +)", ylabel="y (m, ahead)", xlim=(-1.5, 1.5), ylim=(0, 4))
+    ax.set(
+        title="point cloud (top view, radar frame)",
+        xlabel="x (m, robot's right +)",
+        ylabel="y (m, ahead)",
+        xlim=(-1.5, 1.5),
+        ylim=(0, 4),
+    )
     ax.legend(loc="upper left", fontsize=7)
     ax = fig.add_subplot(gs[1, 1:])
     ax.step(t_s, true_action, where="post", color="0.4", lw=2, label="person's action (truth)")
-    ax.step(t_s, np.where(perceived < 0, np.nan, perceived) + 0.08, where="post", color="tab:blue", label="perceived action (radar)")
+    ax.step(
+        t_s,
+        np.where(perceived < 0, np.nan, perceived) + 0.08,
+        where="post",
+        color="tab:blue",
+        label="perceived action (radar)",
+    )
     ax.set_yticks(range(len(ACTIONS)), [a.replace("_", " ") for a in ACTIONS])
     ax.set_xlabel("t (s)")
     ax2 = ax.twinx()

@@ -43,7 +43,9 @@ class PointTransformerLayer(nn.Module):
         self.theta = nn.Sequential(nn.Linear(3, dim), nn.ReLU(inplace=True), nn.Linear(dim, dim))
         self.gamma = nn.Sequential(nn.Linear(dim, dim), nn.ReLU(inplace=True), nn.Linear(dim, dim))
 
-    def forward(self, x: torch.Tensor, pos: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, pos: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """`idx`: the k-nearest-neighbour indices of `pos` [B, N, k], if already computed."""
         idx = knn(pos, mask, self.k) if idx is None else idx
         nb_valid = gather(mask[..., None].float(), idx)[..., 0] > 0  # [B, N, k]
@@ -61,7 +63,9 @@ class PointTransformerBlock(nn.Module):
         self.attn = PointTransformerLayer(dim, k)
         self.norm1, self.norm2 = nn.LayerNorm(dim), nn.LayerNorm(dim)
 
-    def forward(self, x: torch.Tensor, pos: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, pos: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor | None = None
+    ) -> torch.Tensor:
         y = self.attn(self.norm1(self.lin_in(x)).relu(), pos, mask, idx)
         return (x + self.lin_out(self.norm2(y).relu())) * mask[..., None]
 
@@ -103,7 +107,9 @@ class PointTransformerEncoder(nn.Module):
         `idx`: `knn(points[..., :3], mask, k)`, if already computed."""
         return self.block1(self.embed(points) * mask[..., None], points[..., :3], mask, idx)
 
-    def centres(self, points: torch.Tensor, mask: torch.Tensor, x1: torch.Tensor | None = None, idx: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def centres(
+        self, points: torch.Tensor, mask: torch.Tensor, x1: torch.Tensor | None = None, idx: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Per-centre features after the last block: (x [B, M, 2·dim], pos [B, M, 3], mask [B, M]).
         `x1`, `idx`: the `per_point` features and the points' kNN, if already computed."""
         if idx is None:

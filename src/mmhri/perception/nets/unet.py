@@ -19,8 +19,12 @@ from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 def _block(c_in: int, c_out: int) -> nn.Sequential:
     return nn.Sequential(
-        nn.Conv2d(c_in, c_out, 3, padding=1, bias=False), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True),
-        nn.Conv2d(c_out, c_out, 3, padding=1, bias=False), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True),
+        nn.Conv2d(c_in, c_out, 3, padding=1, bias=False),
+        nn.BatchNorm2d(c_out),
+        nn.ReLU(inplace=True),
+        nn.Conv2d(c_out, c_out, 3, padding=1, bias=False),
+        nn.BatchNorm2d(c_out),
+        nn.ReLU(inplace=True),
     )
 
 
@@ -28,7 +32,9 @@ class UNetEncoder(nn.Module):
     def __init__(self, in_channels: int, width: int = 16, out_dim: int = 64):
         super().__init__()
         w1, w2, w3 = width, 2 * width, 4 * width
-        self.reduce = nn.Sequential(nn.Conv2d(in_channels, w1, 1, bias=False), nn.BatchNorm2d(w1), nn.ReLU(inplace=True))
+        self.reduce = nn.Sequential(
+            nn.Conv2d(in_channels, w1, 1, bias=False), nn.BatchNorm2d(w1), nn.ReLU(inplace=True)
+        )
         self.enc1, self.enc2, self.enc3 = _block(w1, w1), _block(w1, w2), _block(w2, w3)
         self.pool = nn.MaxPool2d(2, ceil_mode=True)
         self.up3 = nn.ConvTranspose2d(w3, w2, 2, stride=2)
