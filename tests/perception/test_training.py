@@ -8,6 +8,7 @@ import pytest
 from mmhri.data.format import Dataset
 from mmhri.errors import MmhriError
 from mmhri.perception.checkpoint import load_checkpoint
+from mmhri.perception.drp import DRPConfig
 from mmhri.perception.evaluate import evaluate_model
 from mmhri.perception.metrics import classification, pose_errors
 from mmhri.perception.train import TrainConfig, train
@@ -173,3 +174,19 @@ def test_checkpoint_records_its_input_spec_and_refuses_another_radar(tiny_datase
     check_radar_profile(meta, cfg)  # the profile it was trained on
     with pytest.raises(MmhriError, match="another radar profile: n_loops"):
         check_radar_profile(meta, cfg.replace(n_loops=64))
+
+
+@pytest.mark.parametrize(
+    "make,field",
+    [
+        (lambda: TrainConfig(lr=0.0), "lr"),
+        (lambda: TrainConfig(epochs=0), "epochs"),
+        (lambda: TrainConfig(max_steps_per_epoch=0), "max_steps_per_epoch"),
+        (lambda: DRPConfig(knn=0), "knn"),
+        (lambda: DRPConfig(static_class=7), "static_class"),
+        (lambda: DRPConfig(use_rdt=False, use_points=False), "stream"),
+    ],
+)
+def test_configs_are_validated_on_construction(make, field):
+    with pytest.raises(MmhriError, match=field):
+        make()

@@ -27,6 +27,7 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import nn
 
+from mmhri.errors import InvalidConfig, check_fields
 from mmhri.labels import N_JOINTS
 from mmhri.perception.nets.mssm import MSSM
 from mmhri.perception.nets.point_transformer import PointTransformerEncoder, knn
@@ -54,6 +55,26 @@ class DRPConfig:
     point_dim: int = 32
     knn: int = 16
     locate: bool = True  # root = attention-weighted point position + offset, with σ (needs points)
+
+    def __post_init__(self) -> None:
+        positive = (
+            "range_bins",
+            "doppler_bins",
+            "doppler_pool",
+            "rdt_frames",
+            "max_points",
+            "n_classes",
+            "n_joints",
+            "unet_width",
+            "feature_dim",
+            "point_dim",
+            "knn",
+        )
+        checks = {name: getattr(self, name) >= 1 for name in positive}
+        checks["static_class"] = self.static_class is None or 0 <= self.static_class < self.n_classes
+        check_fields(self, checks)
+        if not (self.use_rdt or self.use_points):
+            raise InvalidConfig("DRPConfig: needs at least one stream (use_rdt or use_points)")
 
     @property
     def n_action_logits(self) -> int:

@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 
 from mmhri.data.format import Dataset
-from mmhri.errors import MmhriError
+from mmhri.errors import MmhriError, check_fields
 from mmhri.perception.checkpoint import TRAIN_STATE, input_spec, load_checkpoint, save_checkpoint
 from mmhri.perception.data import SplitTensors
 from mmhri.perception.drp import DRPConfig, DRPModel
@@ -44,6 +44,21 @@ class TrainConfig:
     max_steps_per_epoch: int | None = None
     cosine: bool = True  # learning rate decays as a half cosine over all epochs, to 5 % of `lr`
     rotate_deg: float = 20.0  # augmentation: the point cloud and labels rotated about the radar's z axis, ±deg per clip
+
+    def __post_init__(self) -> None:
+        steps = self.max_steps_per_epoch
+        checks = {
+            "epochs": self.epochs >= 1,
+            "batch_frames": self.batch_frames >= 1,
+            "clip_len": self.clip_len >= 1,
+            "scored_frames": self.scored_frames >= 0,
+            "lr": self.lr > 0,
+            "weight_decay": self.weight_decay >= 0,
+            "position_weight": self.position_weight >= 0,
+            "max_steps_per_epoch": steps is None or steps >= 1,
+            "rotate_deg": 0 <= self.rotate_deg <= 180,
+        }
+        check_fields(self, checks)
 
 
 def model_config_for(ds: Dataset, method: str, split: str) -> DRPConfig:

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mmhri.errors import check_fields
 from mmhri.labels import AZIMUTH_WAVE, RADIAL_WAVE
 from mmhri.perception.state import HumanState
 
@@ -52,9 +53,7 @@ class TrackerConfig:
             "sigma_margin": self.sigma_margin >= 0,
             "min_quality": 0 <= self.min_quality <= 1,
         }
-        bad = [k for k, ok in checks.items() if not ok]
-        if bad:
-            raise ValueError(f"TrackerConfig: invalid {bad[0]} ({getattr(self, bad[0])!r})")
+        check_fields(self, checks)
 
 
 def person_distance_m(state: HumanState) -> float:

@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mmhri.labels import JOINTS
+
 # Skeleton joints of the simulator (upper and lower body). Labels use a subset (mmhri.labels).
 SKELETON = (
     "pelvis",
@@ -41,16 +43,7 @@ SKELETON = (
     "right_ankle",
 )
 J = {name: i for i, name in enumerate(SKELETON)}
-LABEL_JOINTS = (
-    "head",
-    "neck",
-    "left_shoulder",
-    "left_elbow",
-    "left_wrist",
-    "right_shoulder",
-    "right_elbow",
-    "right_wrist",
-)
+LABEL_JOINTS = JOINTS  # the labelled joints (mmhri.labels), a subset of the skeleton
 LABEL_INDEX = np.array([J[n] for n in LABEL_JOINTS])
 
 # (name, joint a, joint b, radius across as a fraction of height, depth/width ratio)
