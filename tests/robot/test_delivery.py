@@ -4,9 +4,9 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from mmhri.policy.scripted import ScriptedDeliveryPolicy
 from mmhri.robot.env import DeliveryEnv
 from mmhri.robot.kinematics import ARMS, HOME, arm_slice, solve_ik, tool_m
+from mmhri.robot.scripted_expert import ScriptedDeliveryPolicy
 from mmhri.robot.trials import SUBTASKS, TrialLog, run_trial, score, table
 from mmhri.sim.scene import RobotArms
 

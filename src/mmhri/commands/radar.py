@@ -172,14 +172,16 @@ def radar_emulate(
     import threading
 
     from mmhri.radar.cfg import load_cfg
-    from mmhri.radar.emulator import Dca1000Emulator, frames_from_capture, frames_from_simulator
+    from mmhri.radar.emulator import Dca1000Emulator, frames_from_capture
     from mmhri.radar.profiles import load_profile
 
     radar = load_cfg(cfg) if cfg else load_profile()
     if not 0 <= loss < 1 or not 0 <= reorder < 1:
         raise MmhriError("--loss and --reorder are probabilities in [0, 1)")
     if source == "sim":
-        frames = frames_from_simulator(radar, seed=seed)
+        from mmhri.sim.capture import scripted_words
+
+        frames = scripted_words(radar, seed=seed)
     elif Path(source).is_file():
         frames = frames_from_capture(Path(source), radar, loops)
     else:

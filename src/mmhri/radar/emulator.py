@@ -159,15 +159,3 @@ def frames_from_capture(bin_path, cfg, loops: int = 1) -> Iterator[bytes]:
         for frame, _ in capture_frames(bin_path, cfg):
             yield frame_to_words(frame).tobytes()
         k += 1
-
-
-def frames_from_simulator(
-    cfg, scene: str = "office-curtain", seed: int = 0, n_frames: int | None = None
-) -> Iterator[bytes]:
-    from mmhri.radar.dca1000 import frame_to_words
-    from mmhri.sim.capture import scripted_frames
-
-    for i, (frame, _) in enumerate(scripted_frames(cfg, scene, seed)):
-        if n_frames is not None and i >= n_frames:
-            return
-        yield frame_to_words(frame).tobytes()

@@ -1,8 +1,8 @@
 """Dual-arm kinematics in the ALOHA joint layout.
 
-The 14-number joint state (and every action step) is, as in ALOHA/openpi:
-`[left waist, left shoulder, left elbow, left forearm roll, left wrist pitch, left wrist roll,
-left gripper, right ... (same 7)]`, radians, gripper 0 (closed) .. 1 (open).
+The 14-number joint state (and every action step) is, as in ALOHA/openpi (the layout is defined
+in `mmhri.policy.protocol`): `[left waist, left shoulder, left elbow, left forearm roll, left wrist
+pitch, left wrist roll, left gripper, right ... (same 7)]`, radians, gripper 0 (closed) .. 1 (open).
 
 The waist / shoulder / elbow joints are the radar simulator's arm joints (yaw, shoulder pitch,
 elbow pitch; `mmhri.sim.arm`), so the arm the radar sees is the arm the policy moves. The wrist
@@ -14,20 +14,19 @@ from __future__ import annotations
 
 import numpy as np
 
+from mmhri.policy.protocol import (  # noqa: F401 - the action layout, defined by the policy seam, re-exported here
+    ACTION_DIM,
+    ARMS,
+    GRIPPER,
+    GRIPPER_CLOSED,
+    GRIPPER_OPEN,
+    JOINTS_PER_ARM,
+    arm_slice,
+)
 from mmhri.sim.scene import RobotArms
 
-ACTION_DIM = 14
-ARMS = ("left", "right")
-JOINTS_PER_ARM = 7
-GRIPPER = 6  # index inside an arm's 7
-GRIPPER_OPEN, GRIPPER_CLOSED = 1.0, 0.0
 HOME_ARM = np.array([0.0, 1.25, -2.18, 0.0, 0.0, 0.0, GRIPPER_OPEN])  # tool 0.31 m ahead of the shoulder, just below it
 HOME = np.concatenate([HOME_ARM, HOME_ARM])
-
-
-def arm_slice(arm: str) -> slice:
-    i = ARMS.index(arm)
-    return slice(i * JOINTS_PER_ARM, (i + 1) * JOINTS_PER_ARM)
 
 
 def base_m(arms: RobotArms, radar_world_m: np.ndarray, arm: str) -> np.ndarray:

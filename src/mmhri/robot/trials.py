@@ -30,10 +30,10 @@ import numpy as np
 
 from mmhri.perception.state import HumanState
 from mmhri.perception.streaming import Perceiver
-from mmhri.policy.scripted import ScriptedDeliveryPolicy
 from mmhri.reasoning.stage import TrackerConfig, person_distance_m
 from mmhri.robot.env import STEPS_PER_RADAR_FRAME, DeliveryEnv
 from mmhri.robot.faults import NO_FAULT, Fault, lose_packets
+from mmhri.robot.scripted_expert import ScriptedDeliveryPolicy
 from mmhri.runtime.config import RuntimeConfig
 
 CONDITIONS = {"clear": "office", "occlusion": "office-curtain", "cross-env": "ward-curtain"}

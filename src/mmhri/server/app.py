@@ -44,8 +44,7 @@ import websockets.asyncio.server as ws_server
 from mmhri import __version__
 from mmhri.errors import MmhriError
 from mmhri.policy import codec
-from mmhri.policy.protocol import ACTION_HORIZON, check_observation
-from mmhri.robot.kinematics import ACTION_DIM
+from mmhri.policy.protocol import ACTION_DIM, ACTION_HORIZON, check_observation
 from mmhri.runtime.session import RobotSession
 from mmhri.server.radar_source import FrameClock
 

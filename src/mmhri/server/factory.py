@@ -18,7 +18,7 @@ from mmhri.server.radar_source import FrameClock, parse_radar_spec
 def policy_factory(spec: str, scene: str = "office-curtain") -> Callable[[], Policy]:
     """'scripted' (the simulated delivery table of `scene`) or 'openpi://HOST:PORT' (pi0.5 serve_policy)."""
     if spec == "scripted":
-        from mmhri.policy.scripted import ScriptedDeliveryPolicy
+        from mmhri.robot.scripted_expert import ScriptedDeliveryPolicy
         from mmhri.robot.task import table_layout
         from mmhri.sim.scene import load_scene
 

@@ -120,3 +120,16 @@ def simulate_capture(
         joints=np.array(JOINTS),
     )
     return cfg_path, bin_path, labels_path
+
+
+def scripted_words(
+    cfg: RadarConfig, scene: str = "office-curtain", seed: int = 0, n_frames: int | None = None
+) -> Iterator[bytes]:
+    """`scripted_frames` as the DCA1000 sends them (int16 words of each frame, bytes), for the
+    board emulator (`mmhri radar emulate --source sim`)."""
+    from mmhri.radar.dca1000 import frame_to_words
+
+    for i, (frame, _) in enumerate(scripted_frames(cfg, scene, seed)):
+        if n_frames is not None and i >= n_frames:
+            return
+        yield frame_to_words(frame).tobytes()
