@@ -10,6 +10,7 @@ import websockets.asyncio.server
 from mmhri.errors import MmhriError
 from mmhri.policy import codec
 from mmhri.policy.openpi_remote import OpenpiPolicyError, RemoteOpenpiPolicy, fit_prompt
+from mmhri.policy.protocol import fake_observation
 from mmhri.policy.wrappers import ChunkCut, InstructionInjection, Recording
 from mmhri.reasoning.htr import HumanAwareReasoner
 
@@ -98,13 +99,7 @@ def test_remote_openpi_sends_only_aloha_keys_and_is_cut_to_20(fake_pi05):
     port, seen = fake_pi05
     remote = RemoteOpenpiPolicy(f"127.0.0.1:{port}")
     assert remote.metadata == {"policy": "pi05_aloha"}
-    obs = {
-        "state": np.zeros(14),
-        "images": {k: np.zeros((3, 224, 224), np.uint8) for k in ("cam_high", "cam_left_wrist", "cam_right_wrist")},
-        "prompt": "word " * 400,
-        "instruction": {"stage": "deliver"},
-        "task": np.zeros(8),
-    }
+    obs = {**fake_observation("word " * 400), "instruction": {"stage": "deliver"}, "task": np.zeros(8)}
     out = ChunkCut(remote, 20).infer(obs)
     assert out["actions"].shape == (20, 14)
     assert set(seen[0]) == {"state", "images", "prompt"} and seen[0]["state"].dtype == np.float32

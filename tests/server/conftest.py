@@ -3,6 +3,7 @@ import threading
 import numpy as np
 import pytest
 
+from mmhri.policy.protocol import fake_observation
 from mmhri.radar.profiles import load_profile
 from mmhri.server.app import PolicyServer, ServeConfig
 from mmhri.server.factory import policy_factory, session_factory
@@ -31,9 +32,5 @@ def observation(prompt="Bring me water", t_s=0.0, n_points=0, x=0.6, y=2.4):
         points[:n_points, :3] = [x, y, 0.0] + rng.normal(0, 0.1, (n_points, 3))
         points[:n_points, 4] = 20.0
         valid[:n_points] = True
-    return {
-        "state": np.zeros(14, np.float32),
-        "images": {k: np.zeros((3, 224, 224), np.uint8) for k in ("cam_high", "cam_left_wrist", "cam_right_wrist")},
-        "prompt": prompt,
-        "radar": {"rd_db": np.full((92, 128), 10.0, np.float32), "points": points, "valid": valid, "t_s": t_s},
-    }
+    radar = {"rd_db": np.full((92, 128), 10.0, np.float32), "points": points, "valid": valid, "t_s": t_s}
+    return fake_observation(prompt, radar)

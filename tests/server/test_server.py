@@ -8,6 +8,7 @@ import websockets.exceptions
 import websockets.sync.client
 
 from mmhri.policy import codec
+from mmhri.policy.protocol import WIRE_SCHEMA_VERSION
 from mmhri.radar.dca1000 import frame_to_words
 from mmhri.radar.profiles import load_profile
 from tests.server.conftest import observation
@@ -38,6 +39,7 @@ def test_missing_or_wrong_key_is_refused(server, key):
 def test_metadata_then_chunks_with_instruction_and_state(server):
     ws, meta = connect(server)
     assert meta["server"] == "mmhri" and meta["action_horizon"] == 20 and meta["action_dim"] == 14
+    assert meta["schema_version"] == WIRE_SCHEMA_VERSION  # a client can refuse a layout it does not know
     ws.send(codec.packb(observation(n_points=30)))
     out = codec.unpackb(ws.recv())
     assert out["actions"].shape == (20, 14) and out["actions"].dtype == np.float32

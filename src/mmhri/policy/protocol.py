@@ -40,6 +40,20 @@ ACTION_HORIZON = 20
 IMAGE_KEYS = ("cam_high", "cam_left_wrist", "cam_right_wrist")
 IMAGE_SHAPE = (3, 224, 224)
 MAX_STATE_ABS = 100.0  # joint positions (rad) and gripper openings: anything larger is not a robot
+WIRE_SCHEMA_VERSION = 1  # the observation / reply layout above; sent in the server's connect metadata
+
+
+def fake_observation(prompt: str = "Bring me water", radar: dict | None = None) -> dict:
+    """A well-formed observation — zero joint state, black camera images, `prompt` — for tests,
+    benchmarks and examples; `radar` becomes obs["radar"] when given."""
+    obs = {
+        "state": np.zeros(ACTION_DIM, np.float32),
+        "images": {k: np.zeros(IMAGE_SHAPE, np.uint8) for k in IMAGE_KEYS},
+        "prompt": prompt,
+    }
+    if radar is not None:
+        obs["radar"] = radar
+    return obs
 
 
 @runtime_checkable

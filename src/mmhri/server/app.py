@@ -44,7 +44,7 @@ import websockets.asyncio.server as ws_server
 from mmhri import __version__
 from mmhri.errors import MmhriError
 from mmhri.policy import codec
-from mmhri.policy.protocol import ACTION_DIM, ACTION_HORIZON, check_observation
+from mmhri.policy.protocol import ACTION_DIM, ACTION_HORIZON, WIRE_SCHEMA_VERSION, check_observation
 from mmhri.runtime.session import RobotSession
 from mmhri.server.radar_source import FrameClock
 
@@ -109,6 +109,7 @@ class PolicyServer:
             "version": __version__,
             "action_horizon": ACTION_HORIZON,
             "action_dim": ACTION_DIM,
+            "schema_version": WIRE_SCHEMA_VERSION,
             **(metadata or {}),
         }
         self.pool = concurrent.futures.ThreadPoolExecutor(max_workers=cfg.workers, thread_name_prefix="mmhri-infer")
