@@ -137,6 +137,108 @@ def report_cmd(
     err.print(f"wrote {path}")
 
 
+@app.command("import")
+def import_cmd(
+    source: Annotated[Path, typer.Argument(help="a file or a directory of recordings (searched recursively)")],
+    out_dir: Annotated[Path, typer.Option("-o", "--out-dir", help="new dataset directory")],
+    layout: Annotated[
+        str, typer.Option(help="ti-visualiser (TI mmWave demo visualiser CSV) | csv | npz (with --columns) | radhar")
+    ] = "ti-visualiser",
+    frame_rate: Annotated[
+        float, typer.Option("--frame-rate", help="frames/s of the recordings (stored in the dataset)")
+    ] = 0.0,
+    columns: Annotated[
+        str, typer.Option(help="column map for csv/npz, e.g. 'frame=Frame#,x=X,y=Y,z=Z,velocity=Doppler,energy=SNR'")
+    ] = "",
+    energy_unit: Annotated[
+        str,
+        typer.Option(help="unit of the energy column: db | linear (power) | amplitude | tenth-db (TI's snr side info)"),
+    ] = "",
+    label_from: Annotated[
+        str, typer.Option(help="folder (the class folder) | 'name:REGEX' (first group) | file (--labels)")
+    ] = "folder",
+    labels: Annotated[
+        Path | None, typer.Option(help="label file: CSV rows file,label[,split] (paths relative to SOURCE)")
+    ] = None,
+    split_from: Annotated[
+        str, typer.Option(help="folder (SOURCE/SPLIT/CLASS/file) | file (--labels) | a split name for all")
+    ] = "folder",
+    classes: Annotated[
+        str, typer.Option(help="comma-separated class names in index order (default: the labels found, sorted)")
+    ] = "",
+    stride: Annotated[int, typer.Option(help="keep every n-th frame (e.g. 3: 30 frames/s -> 10)")] = 1,
+    max_points: Annotated[int, typer.Option(help="points kept per frame (strongest first); the rest are counted")] = 64,
+) -> None:
+    """Import point-cloud recordings of any radar (TI visualiser CSV, other CSV/NPZ layouts, RadHAR) as a dataset."""
+    from mmhri.data.pointcloud_import import LAYOUTS, ColumnMap, LabelRule, find_files, import_point_clouds, read_frames
+    from mmhri.data.radhar import RADHAR_FRAME_RATE_HZ
+
+    if out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())):
+        raise MmhriError(f"-o {out_dir}: exists and is not an empty directory (nothing was overwritten)")
+    if not source.exists():
+        raise MmhriError(f"{source}: no such file or directory")
+    if layout not in (*LAYOUTS, "csv", "npz", "radhar"):
+        raise MmhriError(f"--layout must be one of {', '.join((*LAYOUTS, 'csv', 'npz', 'radhar'))}, got {layout!r}")
+    if layout in LAYOUTS:
+        preset = LAYOUTS[layout]
+        cmap = (
+            ColumnMap.parse(columns, energy_unit or preset.energy_unit)
+            if columns
+            else ColumnMap(**{**preset.__dict__, **({"energy_unit": energy_unit} if energy_unit else {})})
+        )
+    elif layout in ("csv", "npz"):
+        if not columns:
+            raise MmhriError(f"--layout {layout} needs --columns (which column is frame, x, y, z, velocity, energy)")
+        cmap = ColumnMap.parse(columns, energy_unit or "db")
+    else:
+        cmap = None
+    rate = frame_rate or (RADHAR_FRAME_RATE_HZ if layout == "radhar" else 0.0)
+    if not rate > 0:
+        raise MmhriError("--frame-rate is required: the frames/s of the recordings (TI's demos often run at 10 or 30)")
+    kind = "radhar" if layout == "radhar" else ("npz" if layout == "npz" else "csv")
+    files = list(find_files(source, kind))
+    if not files:
+        raise MmhriError(f"{source}: no {kind} files found")
+    root = source if source.is_dir() else source.parent
+    rule = LabelRule(label_from, labels, split_from)
+    names = [c.strip() for c in classes.split(",") if c.strip()] or None
+    read_frames(files[0], kind, cmap)  # a wrong column map or unit is one line before anything starts
+    rule.labels(files, root)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        with progress() as bar:
+            task = bar.add_task(f"importing {len(files)} files", total=len(files))
+            summary = import_point_clouds(
+                files,
+                root,
+                out_dir,
+                kind,
+                rule,
+                rate,
+                cmap,
+                stride,
+                max_points,
+                names,
+                on_file=lambda: bar.advance(task),
+            )
+    except BaseException:
+        import shutil
+
+        shutil.rmtree(out_dir, ignore_errors=True)  # nothing half-written is left behind
+        raise
+    err.print(
+        f"wrote {out_dir}: {summary['episodes']} episodes, {summary['frames']} frames at {rate / stride:g} frames/s, "
+        f"classes {', '.join(summary['classes'])}, splits "
+        + ", ".join(f"{k} ({v})" for k, v in sorted(summary["splits"].items()))
+        + (
+            f"; {summary['points_dropped']} points over --max-points {max_points} dropped (the weakest)"
+            if summary["points_dropped"]
+            else ""
+        )
+        + (f"; {summary['empty_files']} files without points skipped" if summary["empty_files"] else "")
+    )
+
+
 @app.command("import-radhar")
 def import_radhar_cmd(
     root: Annotated[Path, typer.Argument(help="RadHAR data directory (with Train/ and Test/)")],

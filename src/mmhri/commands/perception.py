@@ -101,7 +101,7 @@ def evaluate_cmd(
 ) -> None:
     """Metrics of a checkpoint on a split (docs/metrics.md)."""
     from mmhri.data.format import Dataset
-    from mmhri.perception.checkpoint import load_checkpoint
+    from mmhri.perception.checkpoint import check_frame_rate, load_checkpoint
     from mmhri.perception.evaluate import metrics_from_predictions, predict_split
     from mmhri.perception.metrics import confusion
 
@@ -109,6 +109,7 @@ def evaluate_cmd(
     ds = Dataset(data)
     if ds.classes != meta["classes"]:
         raise MmhriError(f"{data}: classes {ds.classes} differ from the checkpoint's {meta['classes']}")
+    check_frame_rate(meta, ds)
     p = predict_split(model, ds, split)
     m = metrics_from_predictions(p, model.cfg.static_class)
     cm = confusion(p["true"], p["pred"], len(ds.classes))  # rows: true class, columns: predicted

@@ -17,8 +17,9 @@ Episode file (HDF5, chunked per frame, gzip for the labels):
 
 The manifest holds what is common: the format version, the radar configuration (.cfg text), the
 class and joint names, the range and velocity axes of the RD maps, the DSP options, the splits
-(name -> episode ids) and per-episode metadata. Windows (RDT, point stacks) are cut at load time,
-never stored. `float16` keeps RD maps to ±0.06 dB at 100 dB, half the size of float32.
+(name -> episode ids), the frame rate (`frame_rate_hz`) and per-episode metadata. Windows (RDT,
+point stacks) are cut at load time, never stored. `float16` keeps RD maps to ±0.06 dB at 100 dB,
+half the size of float32.
 """
 
 from __future__ import annotations
@@ -47,6 +48,18 @@ _DTYPES = {
     "frame_complete": bool,
     "timestamp_s": np.float64,
 }
+
+
+def manifest_frame_rate_hz(manifest: dict) -> float | None:
+    """Frames per second of a dataset's episodes: the manifest's, else its radar configuration's
+    (datasets written before the field existed); None when neither says."""
+    if manifest.get("frame_rate_hz"):
+        return float(manifest["frame_rate_hz"])
+    if manifest.get("radar_cfg"):
+        from mmhri.radar.cfg import parse_cfg_text
+
+        return 1.0 / parse_cfg_text(manifest["radar_cfg"]).frame_period_s
+    return None
 
 
 @dataclass
@@ -117,6 +130,7 @@ class DatasetWriter:
         velocity_mps=None,
         dsp: dict | None = None,
         info: dict | None = None,
+        frame_rate_hz: float | None = None,
     ):
         self.root = Path(root)
         (self.root / "episodes").mkdir(parents=True, exist_ok=True)
@@ -129,6 +143,7 @@ class DatasetWriter:
             "range_m": None if range_m is None else np.asarray(range_m, float).tolist(),
             "velocity_mps": None if velocity_mps is None else np.asarray(velocity_mps, float).tolist(),
             "dsp": dsp or {},
+            "frame_rate_hz": None if frame_rate_hz is None else float(frame_rate_hz),
             "info": info or {},
             "splits": {},
             "episodes": [],
@@ -187,6 +202,10 @@ class Dataset:
     @property
     def classes(self) -> list[str]:
         return self.manifest["classes"]
+
+    @property
+    def frame_rate_hz(self) -> float | None:
+        return manifest_frame_rate_hz(self.manifest)
 
     @property
     def splits(self) -> dict[str, list[str]]:

@@ -109,6 +109,7 @@ def generate(
         velocity_mps=proc.velocity_mps,
         dsp={k: v for k, v in asdict(options).items() if k != "cfg_text"},
         info=info,
+        frame_rate_hz=1.0 / cfg.frame_period_s,
     )
     if extend:
         from mmhri.data.format import Dataset

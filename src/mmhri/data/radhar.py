@@ -18,6 +18,7 @@ from mmhri.dsp.pointcloud import POINT_COLUMNS
 from mmhri.errors import MmhriError
 
 RADHAR_CLASSES = ("boxing", "jack", "jump", "squats", "walk")
+RADHAR_FRAME_RATE_HZ = 30.0  # the ti_mmwave_rospkg recordings (~30 frames/s)
 _NUM = r"(-?[0-9.eE+-]+)"
 _POINT = re.compile(
     r"point_id:\s*(\d+)\s*\n\s*x:\s*"
@@ -78,6 +79,7 @@ def import_radhar(root: str | Path, out_dir: str | Path, max_points: int = 64, s
         out_dir,
         classes=RADHAR_CLASSES,
         info={"source": "RadHAR (nesl/RadHAR, Data/)", "stride": stride, "max_points": max_points},
+        frame_rate_hz=RADHAR_FRAME_RATE_HZ / stride,
     )
     for split in ("Train", "Test"):
         for k, (path, cls) in enumerate(list_files(root, split)):

@@ -104,6 +104,7 @@ def radar_profile_spec(cfg) -> dict:
 def input_spec(ds_manifest: dict, model_cfg) -> dict:
     """What a model was trained on: windows, point stack, Doppler pooling, DSP options and the
     radar profile (None for point-cloud datasets without a .cfg)."""
+    from mmhri.data.format import manifest_frame_rate_hz
     from mmhri.dsp.pointcloud import POINT_STACK_FRAMES
     from mmhri.radar.cfg import parse_cfg_text
 
@@ -113,9 +114,24 @@ def input_spec(ds_manifest: dict, model_cfg) -> dict:
         "point_stack": POINT_STACK_FRAMES,
         "doppler_pool": model_cfg.doppler_pool,
         "max_points": model_cfg.max_points,
+        "frame_rate_hz": manifest_frame_rate_hz(ds_manifest),
         "dsp": ds_manifest.get("dsp", {}),
         "radar_profile": radar_profile_spec(parse_cfg_text(cfg_text)) if cfg_text else None,
     }
+
+
+def check_frame_rate(meta: dict, dataset) -> None:
+    """Refuse (one line) a dataset recorded at another frame rate than the checkpoint was trained
+    at: its windows (2 s of RD maps, 4 point clouds, the memory) would span other durations."""
+    trained = meta.get("input", {}).get("frame_rate_hz")
+    got = dataset.frame_rate_hz
+    if trained and got and abs(got - trained) > 0.01 * trained:
+        hint = (
+            f" (re-import with --stride {round(got / trained)})" if got > trained and round(got / trained) > 1 else ""
+        )
+        raise MmhriError(
+            f"{dataset.root}: {got:g} frames/s, but the checkpoint was trained at {trained:g} frames/s{hint}"
+        )
 
 
 def check_radar_profile(meta: dict, cfg, source: str = "checkpoint") -> None:

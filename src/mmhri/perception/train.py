@@ -18,7 +18,7 @@ import torch.nn.functional as F
 
 from mmhri.data.format import Dataset
 from mmhri.errors import MmhriError, check_fields
-from mmhri.perception.checkpoint import TRAIN_STATE, input_spec, load_checkpoint, save_checkpoint
+from mmhri.perception.checkpoint import TRAIN_STATE, check_frame_rate, input_spec, load_checkpoint, save_checkpoint
 from mmhri.perception.data import SplitTensors
 from mmhri.perception.drp import DRPConfig, DRPModel
 
@@ -155,6 +155,7 @@ def train(
         torch.set_rng_state(state["torch_rng"])
     elif init is not None:
         model, init_meta = load_checkpoint(init, warm_start=True)
+        check_frame_rate(init_meta, ds)  # fine-tuning on another frame rate would change what the windows mean
         model.train()
         cfg = model.cfg
         method = init_meta.get("method", method)
