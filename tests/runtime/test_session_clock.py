@@ -118,3 +118,18 @@ def test_a_stall_reported_by_the_source_pauses_at_once_and_still_counts_as_a_gap
         session.human_state(greeting(9.0 + 0.1 * k, action=0))
         now[0] += 0.1
     assert session.instruction.stage == "pause" and "warming up" in session.instruction.text
+
+
+@pytest.mark.parametrize("every", [1, 3])
+def test_perceiving_too_few_of_the_radars_frames_pauses(every):
+    """An overloaded host that perceives one frame in three feeds the model windows it never saw
+    (2 s of RD maps become 6 s): the session pauses instead of acting on them."""
+    now = [0.0]
+    session, pts = radar_session(now)
+    for _ in range(12):
+        session.radar_processed(np.zeros((8, 8), np.float32), pts, np.ones(8, bool), t_s=0.0)
+        now[0] += 0.1 * every
+    assert session.frame_share() == pytest.approx(1.0 / every)
+    tracker = session.reasoner.tracker
+    held = tracker._hold_until > session.now_s() and "falling behind" in tracker._hold_reason
+    assert held == (every == 3) and (tracker.paused or every == 1)

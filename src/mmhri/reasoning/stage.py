@@ -36,6 +36,7 @@ class TrackerConfig:
     min_p_active: float = 0.6
     stale_after_s: float = 0.35  # > 3 frame periods without a radar frame -> pause
     warm_up_after_gap_s: float = 2.0  # after such a gap the pause holds this long (the 20-frame RDT window refills)
+    min_frame_share: float = 0.75  # perceiving less of the radar's frames than this (last second): pause
     sigma_margin: float = 1.0  # the proximity check uses distance − this × root σ (the model's own error estimate)
     min_quality: float = 0.9  # a state from a frame with less of its bytes received counts as invalid
 
@@ -50,6 +51,7 @@ class TrackerConfig:
             "min_p_active": 0 <= self.min_p_active <= 1,
             "stale_after_s": self.stale_after_s > 0,
             "warm_up_after_gap_s": self.warm_up_after_gap_s >= 0,
+            "min_frame_share": 0 <= self.min_frame_share <= 1,
             "sigma_margin": self.sigma_margin >= 0,
             "min_quality": 0 <= self.min_quality <= 1,
         }

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections import deque
 from collections.abc import Callable
 
 import numpy as np
@@ -79,6 +80,7 @@ class RobotSession:
         self.clock = clock
         self.started_s = clock()
         self.last_frame = None  # the last DSP result (RD map + point cloud), for views and logs
+        self._arrivals: deque[float] = deque(maxlen=11)  # when the last radar frames were perceived (session clock)
 
     def now_s(self) -> float:
         """Seconds since the session started, on the session's own clock."""
@@ -89,6 +91,7 @@ class RobotSession:
             self.perceiver.reset()
         self.proximity.reset()
         self.reasoner.tracker.reset()
+        self._arrivals.clear()
         self.state = None
         if self.policy is not None:
             self.policy.reset()
@@ -137,8 +140,16 @@ class RobotSession:
                 f"radar points must be [K, {len(POINT_COLUMNS)}] ({', '.join(POINT_COLUMNS)}) with valid [K], got "
                 f"{list(np.shape(points))} and {list(np.shape(valid))}"
             )
-        if self.reasoner.tracker.gap_s(self.now_s()) > self.reasoner.tracker.cfg.stale_after_s:
+        tracker, now = self.reasoner.tracker, self.now_s()
+        if tracker.gap_s(now) > tracker.cfg.stale_after_s:
             self.perceiver.reset()  # its windows, memory and held root describe the time before the gap
+            self._arrivals.clear()
+        self._arrivals.append(now)
+        share = self.frame_share()
+        if share < tracker.cfg.min_frame_share:  # the model reads 10 frames/s windows: fewer is outside what it learnt
+            tracker.hold_pause(
+                f"perceiving {100 * share:.0f} % of the radar's frames: the host is falling behind", now + 0.5
+            )
         t0 = time.perf_counter()
         state = self.perceiver.step(rd_db, points, valid, t_s, received)
         self.timing_ms["perception_ms"] = 1e3 * (time.perf_counter() - t0)
@@ -146,6 +157,16 @@ class RobotSession:
         if reason is not None:  # the non-learned channel: pauses whatever the network says
             self.reasoner.tracker.hold_pause(reason, self.now_s() + self.proximity.cfg.hold_s)
         return self.human_state(state)
+
+    def frame_share(self) -> float:
+        """The share of the radar's frames perceived over the last 10 (1.0 until 5 have arrived)."""
+        if len(self._arrivals) < 5:
+            return 1.0
+        span = self._arrivals[-1] - self._arrivals[0]
+        period = self.perceiver.frame_period_s if self.perceiver is not None else 0.1
+        if self._dsp is not None:
+            period = self._dsp.cfg.frame_period_s
+        return min(1.0, (len(self._arrivals) - 1) * period / span) if span > 0 else 1.0
 
     def human_state(self, state: HumanState) -> HumanState:
         """A state arrived now (its own timestamp is not used for freshness)."""
