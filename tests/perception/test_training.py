@@ -104,7 +104,12 @@ def test_cli_train_and_evaluate_json(tiny_dataset, tmp_path):
     res = _cli("evaluate", "--checkpoint", ck, "--data", tiny_dataset, "--split", "test", "--json")
     assert res.returncode == 0, res.stderr
     m = json.loads(res.stdout)
-    assert 0 <= m["ACC"] <= 1 and m["frames"] == 80
+    assert m["frames"] == 80 and sum(map(sum, m["confusion"])) == 80  # every frame of the split, once
+    ds = Dataset(tiny_dataset)
+    quick = _cli("evaluate", "--checkpoint", ck, "--data", tiny_dataset, "--split", "test", "--json", "--every", "2")
+    assert quick.returncode == 0, quick.stderr
+    chosen = ds.episodes("test")[::2]
+    assert json.loads(quick.stdout)["frames"] == sum(ds.meta(e)["n_frames"] for e in chosen) < 80
     again = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", ck, "--epochs", "1")
     assert again.returncode == 2 and "already holds a checkpoint" in again.stderr
 

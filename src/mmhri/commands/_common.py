@@ -44,8 +44,8 @@ def parse_range_window(text: str) -> tuple[float, float]:
     return lo, hi
 
 
-def progress() -> Progress:
-    """A progress bar on stderr (frames or episodes done, elapsed, remaining)."""
+def progress(transient: bool = False) -> Progress:
+    """A progress bar on stderr (frames or episodes done, elapsed, remaining); `transient`: erased when done."""
     return Progress(
         TextColumn("{task.description}"),
         BarColumn(),
@@ -53,4 +53,5 @@ def progress() -> Progress:
         TimeElapsedColumn(),
         TimeRemainingColumn(),
         console=err,
+        transient=transient,
     )

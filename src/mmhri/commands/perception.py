@@ -98,8 +98,10 @@ def evaluate_cmd(
     data: Annotated[Path, typer.Option(help="dataset directory")],
     split: Annotated[str, typer.Option(help="split to evaluate")],
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
+    every: Annotated[int, typer.Option(help="evaluate every n-th episode of the split (a quick look)")] = 1,
+    max_frames: Annotated[int, typer.Option(help="stop adding episodes once this many frames are in (0: all)")] = 0,
 ) -> None:
-    """Metrics of a checkpoint on a split (docs/metrics.md)."""
+    """Metrics of a checkpoint on a split (docs/metrics.md); whole episodes, so the memory runs as on a robot."""
     from mmhri.data.format import Dataset
     from mmhri.perception.checkpoint import check_frame_rate, load_checkpoint
     from mmhri.perception.evaluate import metrics_from_predictions, predict_split
@@ -110,7 +112,17 @@ def evaluate_cmd(
     if ds.classes != meta["classes"]:
         raise MmhriError(f"{data}: classes {ds.classes} differ from the checkpoint's {meta['classes']}")
     check_frame_rate(meta, ds)
-    p = predict_split(model, ds, split)
+    if every < 1 or max_frames < 0:
+        raise MmhriError("--every must be >= 1 and --max-frames >= 0")
+    ids, n = [], 0
+    for ep in ds.episodes(split)[::every]:
+        if max_frames and n >= max_frames:
+            break
+        ids.append(ep)
+        n += int(ds.meta(ep).get("n_frames", 0))
+    with progress(transient=True) as bar:  # on stderr: --json output stays one object
+        task = bar.add_task(f"evaluating {len(ids)} episodes of {split}", total=len(ids))
+        p = predict_split(model, ds, split, ids, on_episode=lambda: bar.advance(task))
     m = metrics_from_predictions(p, model.cfg.static_class)
     cm = confusion(p["true"], p["pred"], len(ds.classes))  # rows: true class, columns: predicted
     if as_json:  # strict JSON: a metric that is undefined on this split (NaN) is null

@@ -33,10 +33,17 @@ class SplitTensors:
         need_rd: bool = True,
         doppler_pool: int = 2,
         rdt_frames: int = RDT_FRAMES,
+        episode_ids: list[str] | None = None,
     ):
+        """`episode_ids`: only these episodes of the split (a quick evaluation), in this order."""
         self.doppler_pool, self.rdt_frames = doppler_pool, rdt_frames
         splits = [split] if isinstance(split, str) else list(split)
         ids = [ep for s in splits for ep in dataset.episodes(s)]
+        if episode_ids is not None:
+            unknown = sorted(set(episode_ids) - set(ids))
+            if unknown:
+                raise MmhriError(f"{dataset.root}: episodes {', '.join(unknown[:3])} are not in split {split}")
+            ids = list(episode_ids)
         if not ids:
             raise MmhriError(f"{dataset.root}: split {split} has no episodes")
         parts = {k: [] for k in ("rd", "points", "points_valid", "action", "root_m", "joints_m")}
@@ -81,7 +88,9 @@ class SplitTensors:
         self.n_frames = int(self.action.numel())
 
     @classmethod
-    def for_model(cls, dataset: Dataset, split: str | list[str], cfg: DRPConfig) -> SplitTensors:
+    def for_model(
+        cls, dataset: Dataset, split: str | list[str], cfg: DRPConfig, episode_ids: list[str] | None = None
+    ) -> SplitTensors:
         """The split as the model with `DRPConfig` `cfg` reads it (points kept, RD maps, window)."""
         return cls(
             dataset,
@@ -90,6 +99,7 @@ class SplitTensors:
             need_rd=cfg.use_rdt,
             doppler_pool=cfg.doppler_pool,
             rdt_frames=cfg.rdt_frames,
+            episode_ids=episode_ids,
         )
 
     def clip_starts(self, clip_len: int) -> np.ndarray:

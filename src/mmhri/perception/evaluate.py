@@ -3,6 +3,8 @@ and the root hold run through each episode as they would on a robot)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import torch
 
@@ -16,11 +18,18 @@ CHUNK = 100  # frames per forward pass; the MSSM state is carried between chunks
 
 
 @torch.no_grad()
-def predict_split(model: DRPModel, ds: Dataset, split: str) -> dict[str, np.ndarray]:
+def predict_split(
+    model: DRPModel,
+    ds: Dataset,
+    split: str,
+    episode_ids: list[str] | None = None,
+    on_episode: Callable[[], None] | None = None,
+) -> dict[str, np.ndarray]:
+    """Per-frame predictions and truths over the split's episodes (or `episode_ids` of it)."""
     cfg = model.cfg
     was_training = model.training
     model.eval()
-    data = SplitTensors.for_model(ds, split, cfg)
+    data = SplitTensors.for_model(ds, split, cfg, episode_ids)
     out = {k: [] for k in ("true", "pred", "p_active", "root_pred", "root_sigma", "pose_pred", "episode")}
     for e, (_, sl) in enumerate(data.episode_slices()):
         h = None
@@ -40,6 +49,8 @@ def predict_split(model: DRPModel, ds: Dataset, split: str) -> dict[str, np.ndar
                 out["pose_pred"].append(o["pose_m"][0].numpy())
             out["episode"].append(np.full(frames.shape[1], e))
         out["true"].append(data.action[sl].numpy())
+        if on_episode:
+            on_episode()
     model.train(was_training)
     res = {k: np.concatenate(v) for k, v in out.items() if v}
     if "root_sigma" in res:  # what the robot gets: the network's root held through frames it cannot place (`root_hold`)
