@@ -184,3 +184,33 @@ def test_plain_file_is_not_mistaken_for_packet_records(tmp_path, small_cfg, rng)
         warnings.simplefilter("error")
         with Dca1000File(path, small_cfg) as cap:
             assert not cap.packet_records
+
+
+def test_a_capture_split_into_parts_reads_as_one(tmp_path, small_cfg, rng):
+    """mmWave Studio and the DCA1000 CLI split big captures into NAME_0.bin, NAME_1.bin, ...:
+    given the first part, the reader streams all of them (a frame may straddle two parts)."""
+    frames = _random_frames(small_cfg, 3, rng)
+    whole = tmp_path / "whole.bin"
+    with Dca1000Writer(whole) as w:
+        for f in frames:
+            w.write(f)
+    data = whole.read_bytes()
+    cut = small_cfg.bytes_per_frame + 1000  # inside frame 1
+    (tmp_path / "adc_data_Raw_0.bin").write_bytes(data[:cut])
+    (tmp_path / "adc_data_Raw_1.bin").write_bytes(data[cut:])
+    with Dca1000File(tmp_path / "adc_data_Raw_0.bin", small_cfg) as cap:
+        assert len(cap.parts) == 2 and cap.n_frames == 3 and cap.frame_complete.all()
+        np.testing.assert_array_equal(np.stack(list(cap.iter_frames())), frames)
+    # packet records, split at a packet boundary: the same frames
+    stream = b"".join(frame_to_words(f).astype("<i2").tobytes() for f in frames)
+    write_packet_records(tmp_path / "rec.bin", stream)
+    raw = (tmp_path / "rec.bin").read_bytes()
+    first = 14 + 1456  # one whole record (header + payload)
+    (tmp_path / "rec_0.bin").write_bytes(raw[: 3 * first])
+    (tmp_path / "rec_1.bin").write_bytes(raw[3 * first :])
+    with Dca1000File(tmp_path / "rec_0.bin", small_cfg) as cap:
+        assert cap.packet_records and len(cap.parts) == 2 and cap.frame_complete.all()
+        np.testing.assert_array_equal(np.stack(list(cap.iter_frames())), frames)
+    # a later part given alone is read alone
+    with Dca1000File(tmp_path / "adc_data_Raw_1.bin", small_cfg, packet_records=False) as cap:
+        assert len(cap.parts) == 1

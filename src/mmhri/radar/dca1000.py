@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import mmap
 import os
+import re
 import struct
 import warnings
 from collections.abc import Iterator
@@ -190,11 +191,65 @@ def index_packets(buf, source: str) -> PacketIndex:
 
 
 # --------------------------------------------------------------------------- reader
+def capture_parts(path: Path) -> list[Path]:
+    """The files of one capture: `path` alone, or — for `NAME_0.bin` with a `NAME_1.bin` beside it —
+    every consecutive part `NAME_0.bin`, `NAME_1.bin`, ... (mmWave Studio and TI's DCA1000 CLI split
+    big captures, e.g. `adc_data_Raw_0.bin`, at their maximum file size)."""
+    m = re.fullmatch(r"(.*_)0(\.bin)", path.name)
+    if not m or not (path.parent / f"{m.group(1)}1{m.group(2)}").is_file():
+        return [path]
+    parts, k = [], 0
+    while (part := path.parent / f"{m.group(1)}{k}{m.group(2)}").is_file():
+        parts.append(part)
+        k += 1
+    return parts
+
+
+class _Segments:
+    """Read-only memory maps of one or more files, addressed as one byte sequence."""
+
+    def __init__(self, files: list):
+        self.maps = [
+            mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) if os.fstat(f.fileno()).st_size else b"" for f in files
+        ]
+        sizes = [len(m) for m in self.maps]
+        self.starts = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+
+    def __len__(self) -> int:
+        return int(self.starts[-1])
+
+    def read(self, offset: int, n: int) -> np.ndarray:
+        """n bytes from `offset` (uint8, a copy), across file boundaries."""
+        out = np.empty(n, np.uint8)
+        done = 0
+        while done < n:
+            k = int(np.searchsorted(self.starts, offset + done, side="right")) - 1
+            local = offset + done - int(self.starts[k])
+            take = min(n - done, len(self.maps[k]) - local)
+            out[done : done + take] = np.frombuffer(self.maps[k], np.uint8, count=take, offset=local)
+            done += take
+        return out
+
+    def release_before(self, offset: int) -> None:
+        """Let the kernel drop the pages before `offset` (memory stays flat on huge captures)."""
+        if not hasattr(mmap, "MADV_DONTNEED"):
+            return
+        for k, m in enumerate(self.maps):
+            end = min(offset - int(self.starts[k]), len(m)) // mmap.PAGESIZE * mmap.PAGESIZE
+            if isinstance(m, mmap.mmap) and end > 0:
+                m.madvise(mmap.MADV_DONTNEED, 0, end)
+
+    def close(self) -> None:
+        for m in self.maps:
+            if isinstance(m, mmap.mmap):
+                m.close()
+
+
 class Dca1000File:
     """A raw capture read frame by frame through a read-only memory map.
 
     Args:
-        path: the `.bin` file.
+        path: the `.bin` file (`NAME_0.bin` of a capture split into parts reads all the parts as one).
         cfg: the radar configuration the capture was made with.
         lanes, iq_order: the sample layout (see module docstring).
         packet_records: "auto" (detect), True or False.
@@ -221,23 +276,34 @@ class Dca1000File:
         self.path = Path(path)
         self.cfg, self.lanes, self.iq_order = cfg, lanes, iq_order
         self.frame_bytes = cfg.bytes_per_frame
+        self.parts = capture_parts(self.path)
+        self._files = []
         try:
-            self._file = open(self.path, "rb")
+            for part in self.parts:
+                self._files.append(open(part, "rb"))
         except FileNotFoundError:
+            self.close()
             raise MmhriError(f"{self.path}: no such file") from None
         except (IsADirectoryError, PermissionError) as e:
+            self.close()
             raise MmhriError(f"{self.path}: cannot read ({e.strerror})") from None
-        size = os.fstat(self._file.fileno()).st_size
-        self._mm = mmap.mmap(self._file.fileno(), 0, access=mmap.ACCESS_READ) if size else b""
+        self._seg = _Segments(self._files)
+        size = len(self._seg)
         if packet_records == "auto":
-            packet_records = looks_like_packet_records(self._mm)
+            packet_records = looks_like_packet_records(self._seg.maps[0])
         self.packet_records = bool(packet_records)
         if self.packet_records:
-            try:
-                self._index = index_packets(self._mm, str(self.path))
+            try:  # records never span parts: each part is indexed, its offsets made global
+                idx = [index_packets(m, str(part)) for m, part in zip(self._seg.maps, self.parts, strict=True)]
             except CaptureError:
                 self.close()
                 raise
+            file_off = np.concatenate([i.file_offset + self._seg.starts[k] for k, i in enumerate(idx)])
+            stream_off = np.concatenate([i.stream_offset for i in idx])
+            order = np.argsort(stream_off, kind="stable")
+            self._index = PacketIndex(
+                file_off[order], stream_off[order], np.concatenate([i.length for i in idx])[order]
+            )
             self._max_packet_bytes = int(self._index.length.max()) if self._index.length.size else 0
             stream_bytes = self._index.stream_end
         else:
@@ -274,10 +340,10 @@ class Dca1000File:
         a, b = i * self.frame_bytes, (i + 1) * self.frame_bytes
         if not self.packet_records:
             if b <= self._stream_bytes:
-                return np.frombuffer(self._mm, dtype="<i2", count=self.frame_bytes // 2, offset=a).copy()
+                return self._seg.read(a, self.frame_bytes).view("<i2")
             out = np.zeros(self.frame_bytes // 2, dtype="<i2")  # the partial last frame, zero-filled
             n = (self._stream_bytes - a) // 2
-            out[:n] = np.frombuffer(self._mm, dtype="<i2", count=n, offset=a)
+            out[:n] = self._seg.read(a, 2 * n).view("<i2")
             return out
         out = np.zeros(self.frame_bytes, dtype=np.uint8)
         idx = self._index
@@ -287,7 +353,7 @@ class Dca1000File:
             s, n, f = int(idx.stream_offset[k]), int(idx.length[k]), int(idx.file_offset[k])
             s0, s1 = max(s, a), min(s + n, b)
             if s1 > s0:
-                out[s0 - a : s1 - a] = np.frombuffer(self._mm, dtype=np.uint8, count=s1 - s0, offset=f + s0 - s)
+                out[s0 - a : s1 - a] = self._seg.read(f + s0 - s, s1 - s0)
         return out.view("<i2")
 
     def frame(self, i: int) -> np.ndarray:
@@ -302,17 +368,15 @@ class Dca1000File:
             self._release_before(i * self.frame_bytes)
 
     def _release_before(self, byte: int) -> None:
-        if isinstance(self._mm, mmap.mmap) and hasattr(mmap, "MADV_DONTNEED"):
-            if self.packet_records:
-                byte = int(self._index.file_offset[max(np.searchsorted(self._index.stream_offset, byte) - 1, 0)])
-            end = byte // mmap.PAGESIZE * mmap.PAGESIZE
-            if end > 0:
-                self._mm.madvise(mmap.MADV_DONTNEED, 0, end)
+        if self.packet_records:
+            byte = int(self._index.file_offset[max(np.searchsorted(self._index.stream_offset, byte) - 1, 0)])
+        self._seg.release_before(byte)
 
     def close(self) -> None:
-        if isinstance(self._mm, mmap.mmap):
-            self._mm.close()
-        self._file.close()
+        if getattr(self, "_seg", None) is not None:
+            self._seg.close()
+        for f in self._files:
+            f.close()
 
     def __enter__(self) -> Dca1000File:
         return self
