@@ -159,6 +159,8 @@ def live(
     pipe.on_stall = lambda s: err.print(f"radar stalled: no frame for {1e3 * s:.0f} ms — HTR pauses the robot")
     try:
         summary = pipe.run(max_frames=frames, max_seconds=seconds)
+        for sig in (signal.SIGINT, signal.SIGTERM):  # stopped: a late signal must not kill the summary and the exit
+            signal.signal(sig, signal.SIG_IGN)
     finally:
         if live_ui is not None:
             live_ui.stop()

@@ -201,6 +201,8 @@ def radar_emulate(
     while not done.wait(1.0):
         if emu.finished.is_set():
             break
+    for sig in (signal.SIGINT, signal.SIGTERM):  # stopping already: a late signal must not kill the clean exit
+        signal.signal(sig, signal.SIG_IGN)
     emu.close()
     err.print(
         f"sent {emu.sent_frames} frames, {emu.sent_packets} packets ({emu.dropped_packets} dropped on purpose); "
