@@ -36,7 +36,13 @@ def generate_cmd(
         float, typer.Option(help="length of one episode (default 20 s; 10 s in randomised worlds)")
     ] = 0.0,
     seed: Annotated[int, typer.Option(help="dataset seed")] = 0,
-    workers: Annotated[int, typer.Option(help="processes (default: all cores)")] = 0,
+    workers: Annotated[int, typer.Option(help="processes, or local Ray CPUs (default: all cores)")] = 0,
+    backend: Annotated[
+        str, typer.Option(help="process (a pool on this machine) | ray (Ray tasks: local, or a cluster with --address)")
+    ] = "process",
+    address: Annotated[
+        str | None, typer.Option(help="Ray cluster to join with --backend ray ('auto': the one `ray start` made here)")
+    ] = None,
     extend: Annotated[bool, typer.Option(help="add the episodes to the existing dataset in --out-dir")] = False,
 ) -> None:
     """Generate a dataset (simulate, run the DSP, write episodes + manifest)."""
@@ -45,11 +51,14 @@ def generate_cmd(
     import time
 
     from mmhri.data.generate import (
+        BACKENDS,
         cpu_count,
         default_options,
+        fingerprint,
         generate,
         paper_preset,
         randomised_specs,
+        resumable,
         scene_specs,
     )
     from mmhri.io_utils import check_writable_dir
@@ -61,6 +70,12 @@ def generate_cmd(
         raise MmhriError(f"unknown preset {preset!r} (known: mmhri-paper, randomised)")
     if extend and preset != "randomised":
         raise MmhriError("--extend goes with --preset randomised (it adds randomised training worlds to a dataset)")
+    if backend not in BACKENDS:
+        raise MmhriError(f"--backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if address is not None and backend != "ray":
+        raise MmhriError("--address goes with --backend ray")
+    if workers < 0:
+        raise MmhriError(f"--workers must be >= 0 (0: all cores), got {workers}")
     frames = frames or (20_000 if preset == "randomised" else 2000)
     episode_seconds = episode_seconds or (10.0 if preset == "randomised" else 20.0)
     if scale <= 0 or episode_seconds < 2.0 or frames < 1 or subjects < 1:
@@ -79,33 +94,51 @@ def generate_cmd(
     elif out_dir.exists() and any(out_dir.iterdir()):
         raise MmhriError(f"{out_dir}: exists and is not empty (nothing was overwritten)")
     # a new dataset is made in a hidden directory beside it and renamed when complete, so an
-    # interrupted run leaves nothing that blocks the next one (which starts that directory afresh)
+    # interrupted run leaves nothing that blocks the next one: the same command resumes it (its
+    # finished episodes are reused), any other starts that directory afresh
     check_writable_dir(out_dir.parent if not extend else out_dir)
     work_dir = out_dir if extend else out_dir.parent / f".{out_dir.name}.partial"
-    if work_dir != out_dir and work_dir.exists():
-        shutil.rmtree(work_dir)
-    if scene is not None:
-        load_scene(scene)  # validate before any work
-        specs = scene_specs(scene, frames, subjects, seed, episode_seconds, mix_t)
-        info = {"scene": scene, "frames": frames, "subjects": subjects, "seed": seed, "mix": mix_t}
-    elif preset == "randomised":
-        specs = randomised_specs(work_dir / "worlds", seed, int(round(frames * scale)), episode_seconds)
-        info = {"preset": preset, "frames": frames, "scale": scale, "seed": seed, "episode_s": episode_seconds}
-    else:
+
+    def make_specs():
+        if scene is not None:
+            load_scene(scene)  # validate before any work
+            specs = scene_specs(scene, frames, subjects, seed, episode_seconds, mix_t)
+            return specs, {"scene": scene, "frames": frames, "subjects": subjects, "seed": seed, "mix": mix_t}
+        if preset == "randomised":
+            specs = randomised_specs(work_dir / "worlds", seed, int(round(frames * scale)), episode_seconds)
+            return specs, {
+                "preset": preset,
+                "frames": frames,
+                "scale": scale,
+                "seed": seed,
+                "episode_s": episode_seconds,
+            }
         specs = paper_preset(seed, scale, episode_seconds)
-        info = {"preset": preset, "scale": scale, "seed": seed, "episode_s": episode_seconds}
+        return specs, {"preset": preset, "scale": scale, "seed": seed, "episode_s": episode_seconds}
+
+    specs, info = make_specs()
+    options = default_options()
+    resume = resumable(work_dir, fingerprint(specs, options))
+    if work_dir != out_dir and work_dir.exists() and not resume:
+        shutil.rmtree(work_dir)
+        specs, info = make_specs()  # its worlds, written afresh
+    if resume:
+        err.print(f"resuming the interrupted run in {work_dir} (its finished episodes are kept)")
     n_workers = workers or cpu_count()
     t0 = time.perf_counter()
     with progress() as bar:
-        task = bar.add_task(f"episodes ({n_workers} workers)", total=len(specs))
+        where = f"Ray at {address}" if address else f"{n_workers} {'Ray CPUs' if backend == 'ray' else 'workers'}"
+        task = bar.add_task(f"episodes ({where})", total=len(specs))
         generate(
             specs,
             work_dir,
-            default_options(),
+            options,
             workers=n_workers,
             on_episode=lambda s: bar.advance(task),
             info=info,
             extend=extend,
+            backend=backend,
+            ray_address=address,
         )
     if work_dir != out_dir:  # complete: the dataset appears under its name in one rename
         if out_dir.exists():

@@ -35,16 +35,31 @@ def train_cmd(
     init: Annotated[
         Path | None, typer.Option(help="start from this checkpoint's weights (fine-tune; 'shipped': the shipped model)")
     ] = None,
-    threads: Annotated[int, typer.Option(help="torch threads (0: all cores)")] = 0,
+    threads: Annotated[
+        int, typer.Option(help="torch threads per process (0: the cores shared among torchrun's local processes)")
+    ] = 0,
+    device: Annotated[str, typer.Option(help="auto (CUDA when present) | cpu | cuda")] = "auto",
+    amp: Annotated[bool, typer.Option(help="bfloat16 mixed precision on CUDA")] = True,
 ) -> None:
-    """Train a perception model; checkpoints (safetensors + config.json) after every epoch."""
+    """Train a perception model; checkpoints (safetensors + config.json) after every epoch.
+
+    On several processes (DDP): torchrun --nproc-per-node N -m mmhri.cli train ... (docs/training.md)."""
+    import os
+
     import torch
 
     from mmhri.data.format import Dataset
+    from mmhri.data.generate import cpu_count
+    from mmhri.perception.distributed import DEVICES
     from mmhri.perception.train import TrainConfig, train
 
-    if threads:
-        torch.set_num_threads(threads)
+    if device not in DEVICES:
+        raise MmhriError(f"--device must be one of {', '.join(DEVICES)}, got {device!r}")
+    if threads < 0:
+        raise MmhriError(f"--threads must be >= 0, got {threads}")
+    local_procs = int(os.environ.get("LOCAL_WORLD_SIZE", "1"))
+    torch.set_num_threads(threads or max(1, cpu_count() // local_procs))
+    is_main = os.environ.get("RANK", "0") == "0"
     if epochs < 1 or clip < 1 or not 1 <= scored <= clip or batch < scored or lr <= 0:
         raise MmhriError(
             "--epochs >= 1, --clip >= 1, 1 <= --scored <= --clip, --batch >= --scored and --lr > 0 are required"
@@ -76,7 +91,11 @@ def train_cmd(
         lr=lr,
         seed=seed,
         max_steps_per_epoch=max_steps,
+        amp=amp,
     )
+    if not is_main:  # another process of a torchrun: the first shows progress and writes the checkpoint
+        train(data, split, out_dir, method, tc, resume=resume, val_split=val_split, init=init_path, device=device)
+        return
     with progress() as bar:
         task = bar.add_task("training", total=None)
 
@@ -89,7 +108,18 @@ def train_cmd(
                 + " ".join(f"{k} {v:.3f}" for k, v in run.items() if k != "n_steps"),
             )
 
-        train(data, split, out_dir, method, tc, resume=resume, on_step=on_step, val_split=val_split, init=init_path)
+        train(
+            data,
+            split,
+            out_dir,
+            method,
+            tc,
+            resume=resume,
+            on_step=on_step,
+            val_split=val_split,
+            init=init_path,
+            device=device,
+        )
     err.print(f"wrote checkpoint {out_dir}")
 
 

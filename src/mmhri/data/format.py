@@ -171,9 +171,8 @@ class DatasetWriter:
         self.manifest["splits"].setdefault(split, []).append(meta.id)
 
     def close(self) -> None:
-        self.manifest["episodes"].sort(key=lambda e: e["id"])
-        for ids in self.manifest["splits"].values():
-            ids.sort()
+        self.manifest["episodes"].sort(key=lambda e: e["id"])  # one order whatever finished first
+        self.manifest["splits"] = {name: sorted(ids) for name, ids in sorted(self.manifest["splits"].items())}
         tmp = self.root / "manifest.json.tmp"
         tmp.write_text(json.dumps(self.manifest, indent=1))
         os.replace(tmp, self.root / "manifest.json")

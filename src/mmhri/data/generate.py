@@ -19,11 +19,12 @@ from mmhri.data.format import DatasetWriter, EpisodeMeta, write_episode
 from mmhri.dsp.pipeline import FrameProcessor
 from mmhri.dsp.pointcloud import POINT_COLUMNS, PointCloudParams
 from mmhri.dsp.range_doppler import RangeDopplerParams
+from mmhri.errors import MmhriError
 from mmhri.labels import ACTIONS, JOINTS
 from mmhri.radar.cfg import parse_cfg_text
 from mmhri.radar.profiles import profile_text
 from mmhri.sim.episodes import DEFAULT_MIX, EpisodeSpec, build_episode
-from mmhri.sim.scene import load_scene
+from mmhri.sim.scene import Scene, load_scene
 from mmhri.sim.simulator import SceneSimulator
 
 
@@ -45,12 +46,15 @@ class GenerationOptions:
 
 
 def simulate_episode(
-    spec: EpisodeSpec, options: GenerationOptions, progress: Callable[[], None] | None = None
+    spec: EpisodeSpec,
+    options: GenerationOptions,
+    progress: Callable[[], None] | None = None,
+    scene: Scene | None = None,
 ) -> dict[str, np.ndarray]:
-    """Simulate and process one episode -> the arrays of an episode file."""
+    """Simulate and process one episode -> the arrays of an episode file (`scene`: the spec's, loaded)."""
     cfg, proc = options.processor()
-    scene = load_scene(spec.scene)
-    episode, surface = build_episode(spec)
+    scene = scene or load_scene(spec.scene)
+    episode, surface = build_episode(spec, scene)
     n = int(round(spec.duration_s / cfg.frame_period_s))
     sim = SceneSimulator(cfg, scene, seed=spec.seed)
     r, d = proc.rd.shape
@@ -73,16 +77,68 @@ def simulate_episode(
     return out
 
 
-def _worker(spec: EpisodeSpec, options: GenerationOptions, episodes_dir: str) -> EpisodeMeta:
+def simulate_one_core(spec: EpisodeSpec, options: GenerationOptions, scene: Scene) -> dict[str, np.ndarray]:
+    """One episode on one core (the unit of work of every backend)."""
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(1):
-        arrays = simulate_episode(spec, options)
-    root = Path(episodes_dir).parent
+        return simulate_episode(spec, options, scene=scene)
+
+
+def _episode_meta(spec: EpisodeSpec, dataset_dir: Path, n_frames: int) -> EpisodeMeta:
     scene = Path(spec.scene)  # a world written inside the dataset is recorded relative to it
-    label = scene.relative_to(root).as_posix() if scene.is_absolute() and scene.is_relative_to(root) else spec.scene
-    n = write_episode(Path(episodes_dir) / f"{spec.id}.h5", arrays, spec.subject, label, spec.seed)
-    return EpisodeMeta(spec.id, n, spec.subject, label, spec.seed, {"duration_s": spec.duration_s})
+    label = (
+        scene.relative_to(dataset_dir).as_posix()
+        if scene.is_absolute() and scene.is_relative_to(dataset_dir)
+        else spec.scene
+    )
+    return EpisodeMeta(spec.id, n_frames, spec.subject, label, spec.seed, {"duration_s": spec.duration_s})
+
+
+def _write(spec: EpisodeSpec, arrays: dict[str, np.ndarray], dataset_dir: Path) -> EpisodeMeta:
+    meta = _episode_meta(spec, dataset_dir, 0)
+    path = dataset_dir / "episodes" / f"{spec.id}.h5"
+    meta.n_frames = write_episode(path, arrays, meta.subject, meta.scene, spec.seed)
+    return meta
+
+
+def _process_worker(spec: EpisodeSpec, options: GenerationOptions, scene: Scene, dataset_dir: str) -> EpisodeMeta:
+    return _write(spec, simulate_one_core(spec, options, scene), Path(dataset_dir))
+
+
+BACKENDS = ("process", "ray")
+RESUME_FILE = ".generation.json"  # in a dataset being written: what is being made (see `fingerprint`)
+
+
+def fingerprint(specs: list[EpisodeSpec], options: GenerationOptions) -> str:
+    """A digest of everything that decides the episodes' contents: finished episode files of a run
+    with the same digest are reused when it restarts."""
+    import hashlib
+    import json
+
+    doc = {"specs": [asdict(s) for s in specs], "options": asdict(options), "format": 1}
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+
+
+def resumable(dataset_dir: Path, digest: str) -> bool:
+    """Whether `dataset_dir` holds an interrupted run that made the same episodes."""
+    import json
+
+    try:
+        return json.loads((dataset_dir / RESUME_FILE).read_text()).get("fingerprint") == digest
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def _finished_frames(path: Path) -> int | None:
+    """Frame count of a complete episode file (written atomically), None if absent or unreadable."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            return int(f["action"].shape[0])
+    except (OSError, KeyError):
+        return None
 
 
 def generate(
@@ -93,12 +149,24 @@ def generate(
     on_episode: Callable[[EpisodeSpec], None] | None = None,
     info: dict | None = None,
     extend: bool = False,
+    backend: str = "process",
+    ray_address: str | None = None,
 ) -> Path:
-    """Generate a dataset directory from episode specs with `workers` processes.
+    """Generate a dataset directory from episode specs.
 
-    `extend`: add the episodes to the existing dataset in `out_dir` (same radar profile and DSP
-    options, checked); its manifest is rewritten atomically once all new episodes are written.
+    `backend`: 'process' (a pool of `workers` processes on this machine; episodes are written by
+    the workers) or 'ray' (episodes as Ray tasks on a local instance of `workers` CPUs or on the
+    cluster at `ray_address`; results are streamed back and written here, so the workers need no
+    shared filesystem). Every episode is seeded from its spec, so the files are the same bytes
+    whatever the backend and worker count. A run that stopped part-way (same specs and options,
+    `RESUME_FILE`) reuses the episode files it finished. `extend`: add the episodes to the
+    existing dataset in `out_dir` (same radar profile and DSP options, checked); its manifest is
+    rewritten atomically once all new episodes are written.
     """
+    import json
+
+    if backend not in BACKENDS:
+        raise MmhriError(f"unknown backend {backend!r} (known: {', '.join(BACKENDS)})")
     cfg, proc = options.processor()
     writer = DatasetWriter(
         out_dir,
@@ -113,7 +181,6 @@ def generate(
     )
     if extend:
         from mmhri.data.format import Dataset
-        from mmhri.errors import MmhriError
 
         old = Dataset(out_dir).manifest
         if old["radar_cfg"] != options.cfg_text or old["dsp"] != writer.manifest["dsp"]:
@@ -127,23 +194,79 @@ def generate(
             )
         old.setdefault("info", {}).setdefault("extended_with", []).append(sorted({s.split for s in specs}))
         writer.manifest = old
-    by_id = {s.id: s for s in specs}
-    episodes_dir = str(writer.root / "episodes")
-    if workers <= 1:
-        for s in specs:
-            writer.register(_worker(s, options, episodes_dir), s.split)
-            if on_episode:
-                on_episode(s)
+    root = writer.root
+    digest = fingerprint(specs, options)
+    reuse = resumable(root, digest)
+    (root / RESUME_FILE).write_text(json.dumps({"fingerprint": digest}))
+
+    def done(spec: EpisodeSpec, meta: EpisodeMeta) -> None:
+        writer.register(meta, spec.split)
+        if on_episode:
+            on_episode(spec)
+
+    todo = []
+    for s in specs:
+        n = _finished_frames(writer.episode_path(s.id)) if reuse else None
+        if n is None:
+            todo.append(s)
+        else:
+            done(s, _episode_meta(s, root, n))
+    scenes = {name: load_scene(name) for name in sorted({s.scene for s in todo})}
+    if backend == "ray":
+        _run_ray(todo, options, scenes, workers, ray_address, lambda s, arrays: done(s, _write(s, arrays, root)))
+    elif workers <= 1:
+        for s in todo:
+            done(s, _process_worker(s, options, scenes[s.scene], str(root)))
     else:
+        by_id = {s.id: s for s in todo}
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = [pool.submit(_worker, s, options, episodes_dir) for s in specs]
+            futures = [pool.submit(_process_worker, s, options, scenes[s.scene], str(root)) for s in todo]
             for fut in as_completed(futures):
                 meta = fut.result()
-                writer.register(meta, by_id[meta.id].split)
-                if on_episode:
-                    on_episode(by_id[meta.id])
+                done(by_id[meta.id], meta)
     writer.close()
-    return writer.root
+    (root / RESUME_FILE).unlink()
+    return root
+
+
+def _run_ray(
+    todo: list[EpisodeSpec],
+    options: GenerationOptions,
+    scenes: dict,
+    workers: int,
+    address: str | None,
+    on_result: Callable[[EpisodeSpec, dict], None],
+) -> None:
+    """Episodes as Ray tasks (one CPU each), at most two per CPU in flight, results in completion order."""
+    try:
+        import ray
+    except ImportError:
+        raise MmhriError("--backend ray needs Ray: pip install 'mmhri[ray]'") from None
+    if not todo:
+        return
+    started = not ray.is_initialized()
+    if started:
+        where = {"address": address} if address else {"num_cpus": max(1, workers)}
+        try:
+            ray.init(**where, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+        except (ConnectionError, RuntimeError, ValueError) as e:
+            raise MmhriError(f"cannot start or join Ray ({address or 'local'}): {str(e).splitlines()[0]}") from None
+    try:
+        task = ray.remote(num_cpus=1, max_retries=2)(simulate_one_core)
+        options_ref = ray.put(options)
+        scene_refs = {name: ray.put(sc) for name, sc in scenes.items()}
+        in_flight = max(2, 2 * int(ray.available_resources().get("CPU", workers)))
+        queue, pending = list(todo), {}
+        while queue or pending:
+            while queue and len(pending) < in_flight:
+                spec = queue.pop(0)
+                pending[task.remote(spec, options_ref, scene_refs[spec.scene])] = spec
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                on_result(pending.pop(ref), ray.get(ref))
+    finally:
+        if started:
+            ray.shutdown()
 
 
 # ------------------------------------------------------------------------------ presets

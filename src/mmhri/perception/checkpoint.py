@@ -19,7 +19,7 @@ WEIGHTS, CONFIG, TRAIN_STATE = "model.safetensors", "config.json", "train_state.
 def save_checkpoint(out_dir: Path, model: DRPModel, meta: dict) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     tmp = out_dir / (WEIGHTS + ".tmp")
-    save_file({k: v.contiguous() for k, v in model.state_dict().items()}, str(tmp))
+    save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, str(tmp))
     os.replace(tmp, out_dir / WEIGHTS)
     tmp_cfg = out_dir / (CONFIG + ".tmp")  # a reader never sees a half-written config
     tmp_cfg.write_text(json.dumps({"model": model.cfg.as_dict(), **meta}, indent=1))

@@ -55,6 +55,7 @@ class DRPConfig:
     point_dim: int = 32
     knn: int = 16
     locate: bool = True  # root = attention-weighted point position + offset, with σ (needs points)
+    head_dropout: float = 0.1  # in the fused head, while training
 
     def __post_init__(self) -> None:
         positive = (
@@ -72,6 +73,7 @@ class DRPConfig:
         )
         checks = {name: getattr(self, name) >= 1 for name in positive}
         checks["static_class"] = self.static_class is None or 0 <= self.static_class < self.n_classes
+        checks["head_dropout"] = 0 <= self.head_dropout < 1
         check_fields(self, checks)
         if not (self.use_rdt or self.use_points):
             raise InvalidConfig("DRPConfig: needs at least one stream (use_rdt or use_points)")
@@ -108,7 +110,11 @@ class DRPModel(nn.Module):
             )
             self.mem_in = nn.Linear(cfg.feature_dim + 4, cfg.feature_dim) if cfg.use_mssm else None
         self.fuse = nn.Sequential(
-            nn.Linear(fused, 128), nn.ReLU(inplace=True), nn.Dropout(0.1), nn.Linear(128, 128), nn.ReLU(inplace=True)
+            nn.Linear(fused, 128),
+            nn.ReLU(inplace=True),
+            nn.Dropout(cfg.head_dropout),
+            nn.Linear(128, 128),
+            nn.ReLU(inplace=True),
         )
         self.active_head = nn.Linear(128, 1) if cfg.static_class is not None else None
         self.action_head = nn.Linear(128, cfg.n_action_logits)

@@ -20,6 +20,7 @@ from mmhri.data.format import Dataset
 from mmhri.errors import MmhriError, check_fields
 from mmhri.perception.checkpoint import TRAIN_STATE, check_frame_rate, input_spec, load_checkpoint, save_checkpoint
 from mmhri.perception.data import SplitTensors
+from mmhri.perception.distributed import Placement, leave, place, synchronise_batch_norms
 from mmhri.perception.drp import DRPConfig, DRPModel
 
 METHODS = {
@@ -44,6 +45,7 @@ class TrainConfig:
     max_steps_per_epoch: int | None = None
     cosine: bool = True  # learning rate decays as a half cosine over all epochs, to 5 % of `lr`
     rotate_deg: float = 20.0  # augmentation: the point cloud and labels rotated about the radar's z axis, ±deg per clip
+    amp: bool = True  # bfloat16 autocast on CUDA (no effect on the CPU)
 
     def __post_init__(self) -> None:
         steps = self.max_steps_per_epoch
@@ -86,7 +88,12 @@ def model_config_for(ds: Dataset, method: str, split: str) -> DRPConfig:
     )
 
 
-def losses(out: dict, targets: dict, cfg: DRPConfig, position_weight: float) -> dict[str, torch.Tensor]:
+def losses(
+    out: dict, targets: dict, cfg: DRPConfig, position_weight: float, active_frames: float | None = None
+) -> dict[str, torch.Tensor]:
+    """`active_frames`: what the action loss (a mean over the active frames) divides by; by default
+    this batch's count. Under DDP each process passes the whole batch's count over the process
+    count, so the averaged gradients are those of the whole batch."""
     action = targets["action"]
     parts = {}
     if cfg.static_class is not None:
@@ -95,7 +102,8 @@ def losses(out: dict, targets: dict, cfg: DRPConfig, position_weight: float) -> 
         if active.any():
             idx = action[active]
             idx = idx - (idx > cfg.static_class).long()  # class -> index among non-static classes
-            parts["action"] = F.cross_entropy(out["action_logits"][active], idx)
+            per_frame = F.cross_entropy(out["action_logits"][active], idx, reduction="sum")
+            parts["action"] = per_frame / (active_frames or int(active.sum()))
     else:
         parts["action"] = F.cross_entropy(out["action_logits"].flatten(0, 1), action.flatten())
     if "root_m" in targets and cfg.with_pose:
@@ -135,11 +143,36 @@ def train(
     on_step: Callable[[int, int, dict], None] | None = None,
     val_split: str | None = None,
     init: str | Path | None = None,
+    device: str = "auto",
 ) -> Path:
     """Train `method` on `split` of a dataset into the checkpoint directory `out_dir`.
 
     `init`: start from the weights of that checkpoint (fine-tuning; its model config is kept).
+    `device`: 'auto' (CUDA when present), 'cpu' or 'cuda'. Under `torchrun` every process trains
+    on its share of each batch (DDP, `mmhri.perception.distributed`); the first one writes the
+    checkpoint and calls `on_step`.
     """
+    where = place(device)
+    try:
+        return _train(data_dir, split, out_dir, method, tc, resume, on_step, val_split, init, where)
+    finally:
+        leave(where)
+
+
+def _train(
+    data_dir: str | Path,
+    split: str,
+    out_dir: str | Path,
+    method: str,
+    tc: TrainConfig,
+    resume: bool,
+    on_step: Callable[[int, int, dict], None] | None,
+    val_split: str | None,
+    init: str | Path | None,
+    where: Placement,
+) -> Path:
+    from torch.nn.parallel import DistributedDataParallel
+
     ds = Dataset(data_dir)
     out_dir = Path(out_dir)
     torch.manual_seed(tc.seed)
@@ -168,14 +201,44 @@ def train(
     if not resume and init is None and data.root is not None and not model.locating:
         with torch.no_grad():  # start the root head at the mean position of the training people
             model.root_head.bias.copy_(data.root.mean(0))
+    model.to(where.device)
+    net = model
+    if where.distributed:
+        model = synchronise_batch_norms(model, where.cuda)
+        net = DistributedDataParallel(
+            model, device_ids=[where.device.index] if where.cuda else None, find_unused_parameters=True
+        )
     opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     if state is not None:
         opt.load_state_dict(state["optimizer"])
     scored = min(tc.scored_frames, tc.clip_len) if tc.scored_frames else tc.clip_len
     clips_per_batch = max(1, tc.batch_frames // scored)
+    if clips_per_batch % where.world_size:
+        raise MmhriError(
+            f"{clips_per_batch} clips a batch (--batch / --scored) do not split evenly over "
+            f"{where.world_size} processes"
+        )
+    mine = where.share(clips_per_batch)  # every process draws the whole batch (one rng) and trains on its share
+
+    def active_frames(action: torch.Tensor) -> float | None:
+        if not where.distributed or cfg.static_class is None:
+            return None
+        n = (action != cfg.static_class).sum().to(torch.float64).reshape(1)
+        torch.distributed.all_reduce(n)
+        return float(n) / where.world_size
+
+    autocast = torch.autocast("cuda", dtype=torch.bfloat16, enabled=where.cuda and tc.amp)
+
+    def to_device(d: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        if not where.cuda:
+            return d
+        return {k: v.pin_memory().to(where.device, non_blocking=True) for k, v in d.items()}
+
     ends_all = data.clip_starts(scored) + scored - 1  # last scored frame of each clip
     for epoch in range(start_epoch, tc.epochs):
         model.train()
+        if where.distributed:  # each process its own dropout masks (its share of the batch), resumable
+            torch.manual_seed(int(np.random.SeedSequence([tc.seed, epoch, where.rank]).generate_state(1)[0]))
         phase = int(rng.integers(scored))  # every frame is scored once an epoch
         ends = rng.permutation(ends_all[(ends_all + phase) % scored == 0])
         n_steps = len(ends) // clips_per_batch
@@ -185,26 +248,26 @@ def train(
         t0 = time.perf_counter()
         for step in range(n_steps):
             e = torch.as_tensor(ends[step * clips_per_batch : (step + 1) * clips_per_batch])
+            rotate = tc.rotate_deg > 0 and cfg.use_points
+            angles = rng.uniform(-tc.rotate_deg, tc.rotate_deg, len(e)) if rotate else None
+            e = e[mine]
             frames = torch.maximum(
                 e[:, None] - tc.clip_len + 1 + torch.arange(tc.clip_len), data.first[e][:, None]
             )  # burn-in stops at the episode start
             inputs, targets = data.batch(frames, scored=scored)
-            if tc.rotate_deg > 0 and cfg.use_points:
-                rotate_about_z(
-                    inputs,
-                    targets,
-                    torch.as_tensor(
-                        np.radians(rng.uniform(-tc.rotate_deg, tc.rotate_deg, len(e))), dtype=torch.float32
-                    ),
-                )
+            if angles is not None:
+                rotate_about_z(inputs, targets, torch.as_tensor(np.radians(angles[mine]), dtype=torch.float32))
+            inputs, targets = to_device(inputs), to_device(targets)
             if tc.cosine:
                 done = (epoch + step / max(n_steps, 1)) / tc.epochs
                 for g in opt.param_groups:
                     g["lr"] = float(
                         tc.lr * (0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * done)))
                     )  # a Python float: the train state loads weights-only
-            out = model(inputs, head_frames=scored)
-            parts = losses(out, targets, cfg, tc.position_weight)
+            with autocast:
+                out = net(inputs, head_frames=scored)
+            out = {k: v.float() if torch.is_tensor(v) else v for k, v in out.items()}  # the losses in float32
+            parts = losses(out, targets, cfg, tc.position_weight, active_frames(targets["action"]))
             loss = sum(parts.values())
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -212,21 +275,27 @@ def train(
             opt.step()
             for k, v in parts.items():
                 run[k] = 0.9 * run.get(k, float(v.detach())) + 0.1 * float(v.detach())
-            if on_step:
+            if on_step and where.is_main:
                 on_step(epoch, step, {**run, "n_steps": n_steps})
         record = {
             "epoch": epoch + 1,
             "steps": n_steps,
             "seconds": round(time.perf_counter() - t0, 1),
             "frames_per_s": round(n_steps * clips_per_batch * scored / max(time.perf_counter() - t0, 1e-9), 1),
+            "processes": where.world_size,
+            "device": where.device.type,
             **{k: round(v, 4) for k, v in run.items()},
         }
-        if val_split:
+        if val_split and where.is_main:
+            import copy
+
             from mmhri.perception.evaluate import evaluate_model
 
-            record["val"] = evaluate_model(model, ds, val_split)
-            model.train()
+            record["val"] = evaluate_model(copy.deepcopy(model).cpu(), ds, val_split)
         history.append(record)
+        if not where.is_main:
+            where.barrier()  # the first process writes the checkpoint
+            continue
         # no absolute path of this machine: the dataset and the init checkpoint by name only
         meta = {
             "classes": ds.classes,
@@ -247,4 +316,5 @@ def train(
             {"optimizer": opt.state_dict(), "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state()},
             out_dir / TRAIN_STATE,
         )
+        where.barrier()
     return out_dir

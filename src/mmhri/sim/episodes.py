@@ -12,7 +12,7 @@ import numpy as np
 
 from mmhri.sim.body import SurfaceModel
 from mmhri.sim.motion import Episode, make_subject, random_script
-from mmhri.sim.scene import load_scene
+from mmhri.sim.scene import Scene, load_scene
 
 DEFAULT_MIX = (0.32, 0.24, 0.24, 0.2)  # static, azimuth wave, radial wave, body move (by time)
 
@@ -29,9 +29,9 @@ class EpisodeSpec:
     action_mix: tuple[float, float, float, float] = DEFAULT_MIX
 
 
-def build_episode(spec: EpisodeSpec) -> tuple[Episode, SurfaceModel]:
-    """The scripted person of an episode spec (deterministic)."""
-    scene = load_scene(spec.scene)
+def build_episode(spec: EpisodeSpec, scene: Scene | None = None) -> tuple[Episode, SurfaceModel]:
+    """The scripted person of an episode spec (deterministic); `scene`: the spec's scene, loaded."""
+    scene = scene or load_scene(spec.scene)
     subject = make_subject(spec.subject, np.random.default_rng(spec.subject_seed))
     rng = np.random.default_rng(spec.seed)
     area = scene.person
