@@ -3,9 +3,11 @@
 Measures, in one run, single thread:
 - the whole frame (person + curtain + arms + ghosts + static scene + noise + ADC) through
   `SceneSimulator.frame`;
-- the synthesis step alone (`SynthesisEngine.synthesize`) on that frame's scatterers, against a
-  naive loop that adds the exact radar-data-model term of one scatterer at a time (per chirp, per
-  sample, per channel), timed on a subset and scaled to the same scatterer count.
+- the whole frame again with the engine's direct product in place of its NUFFT (the baseline of
+  the NUFFT speed-up, same process);
+- the synthesis step alone (`SynthesisEngine.synthesize`) on that frame's scatterers, NUFFT and
+  direct, against a naive loop that adds the exact radar-data-model term of one scatterer at a
+  time (per chirp, per sample, per channel), timed on a subset and scaled to the same count.
 
     python benchmarks/sim.py [--frames 30] [--scene office-curtain] [--seed 0]
 """
@@ -24,6 +26,7 @@ import numpy as np  # noqa: E402
 
 from mmhri.constants import SPEED_OF_LIGHT_MPS  # noqa: E402
 from mmhri.radar.profiles import load_profile  # noqa: E402
+from mmhri.sim.engine import SynthesisEngine  # noqa: E402
 from mmhri.sim.episodes import EpisodeSpec, build_episode  # noqa: E402
 from mmhri.sim.scene import load_scene  # noqa: E402
 from mmhri.sim.simulator import SceneSimulator  # noqa: E402
@@ -63,12 +66,19 @@ def main() -> None:
     scene = load_scene(args.scene)
     spec = EpisodeSpec("bench", "bench", args.scene, "S01", 1, seed=args.seed, duration_s=args.frames / 10)
     episode, surface = build_episode(spec)
+
+    def whole_frames_per_s(method: str) -> float:
+        sim = SceneSimulator(cfg, scene, seed=args.seed)
+        sim.engine = SynthesisEngine(cfg, sim.engine.blocks, method=method)
+        sim.frame(episode, surface, 0)  # warm up
+        t0 = time.perf_counter()
+        for f in range(args.frames):
+            sim.frame(episode, surface, f)
+        return args.frames / (time.perf_counter() - t0)
+
+    direct_fps = whole_frames_per_s("direct")
+    full_fps = whole_frames_per_s("nufft")
     sim = SceneSimulator(cfg, scene, seed=args.seed)
-    sim.frame(episode, surface, 0)  # warm up
-    t0 = time.perf_counter()
-    for f in range(args.frames):
-        sim.frame(episode, surface, f)
-    full_fps = args.frames / (time.perf_counter() - t0)
 
     # the scatterers of one frame, as the simulator would synthesise them
     captured = {}
@@ -87,6 +97,12 @@ def main() -> None:
     for _ in range(reps):
         engine_synth(q, a)
     fast_s = (time.perf_counter() - t0) / reps
+    direct = SynthesisEngine(cfg, sim.engine.blocks, method="direct")
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        direct.synthesize(q, a)
+    direct_s = (time.perf_counter() - t0) / reps
+    nufft_err = np.linalg.norm(engine_synth(q, a) - direct.synthesize(q, a)) / np.linalg.norm(direct.synthesize(q, a))
     n_naive = min(10, len(q))
     t0 = time.perf_counter()
     naive = naive_synthesis(cfg, q[:n_naive], a[:n_naive])
@@ -96,8 +112,15 @@ def main() -> None:
         f"profile {cfg.n_loops} loops x {cfg.n_tx} TX x {cfg.n_rx} RX x {cfg.n_samples} samples; scene {args.scene}; "
         f"{len(q)} scatterers/paths in frame 5"
     )
+    print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores, one thread")
     print(f"whole simulated frame (person, curtain, arms, ghosts, noise, ADC): {full_fps:7.1f} frames/s")
-    print(f"synthesis engine                                               : {1 / fast_s:7.1f} frames/s")
+    print(f"  the same with the direct product                             : {direct_fps:7.1f} frames/s")
+    print(f"  ratio                                                        : {full_fps / direct_fps:7.2f}x")
+    print(f"synthesis engine (NUFFT)                                       : {1 / fast_s:7.1f} frames/s")
+    print(
+        f"synthesis engine (direct product)                              : {1 / direct_s:7.1f} frames/s   "
+        f"(NUFFT within {nufft_err:.1e} of it)"
+    )
     print(f"naive per-scatterer loop (timed on {n_naive}, scaled to {len(q)})          : {1 / naive_s:7.2f} frames/s")
     print(
         f"ratio engine / naive                                           : {naive_s / fast_s:7.1f}x   (relative "

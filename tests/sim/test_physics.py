@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from mmhri.dsp.pipeline import FrameProcessor
-from mmhri.sim.engine import SynthesisEngine, quadratic_fit
+from mmhri.sim.engine import NonUniformDFT, SynthesisEngine, quadratic_fit
 from mmhri.sim.fmcw import synthesize_frame
 from mmhri.sim.frontend import FrontEnd
 from mmhri.sim.propagation import trace_paths
@@ -40,6 +40,29 @@ def test_fast_engine_matches_the_reference_synthesis(reference_cfg, rng):
     ) / np.linalg.norm(ref)
     assert err8 < 0.05
     assert err_fine < 0.005
+
+
+def test_nufft_sums_tones_as_the_direct_sum_does(reference_cfg, rng):
+    n = reference_cfg.n_samples
+    theta = rng.uniform(-12, 12, (3, 40))  # radians per sample, beyond ±π too (aliased, as sampling does)
+    values = (rng.standard_normal((3, 40, 5)) + 1j * rng.standard_normal((3, 40, 5))).astype(np.complex64)
+    got = NonUniformDFT(n)(theta, values, (n - 1) / 2)
+    ref = np.einsum(
+        "bpk,bpi->bki", values.astype(complex), np.exp(1j * theta[..., None] * (np.arange(n) - (n - 1) / 2))
+    )
+    assert np.linalg.norm(got - ref) / np.linalg.norm(ref) < 5e-6
+    # a single tone on a bin centre: every sample exact to float32
+    one = NonUniformDFT(n)(np.array([[2 * np.pi * 17 / n]]), np.ones((1, 1, 1), np.complex64), 0.0)
+    np.testing.assert_allclose(one[0, 0], np.exp(2j * np.pi * 17 * np.arange(n) / n), atol=2e-5)
+
+
+def test_nufft_engine_equals_the_direct_product(reference_cfg, rng):
+    p0 = rng.uniform([-2, 0.5, -1], [2, 6, 1], (300, 3))
+    q = np.stack([p0, rng.uniform(-3, 3, (300, 3)), rng.uniform(-5, 5, (300, 3))], axis=1)
+    amp = rng.standard_normal(300) + 1j * rng.standard_normal(300)
+    direct = SynthesisEngine(reference_cfg, method="direct").synthesize(q, amp)
+    fast = SynthesisEngine(reference_cfg).synthesize(q, amp)
+    assert np.linalg.norm(fast - direct) / np.linalg.norm(direct) < 2e-5
 
 
 def test_single_scatterer_lands_at_its_range_velocity_and_angle(reference_cfg, anechoic):

@@ -12,13 +12,22 @@ with β = 2S/(c·f_s) beat cycles per metre per sample and n_c the centre sample
 range-centre and TX phases are exact for every chirp; only the across-sample slope and the
 receiver offsets use the block's mean position, an error of 2πβ·ΔR·(n − n_c) with ΔR the
 distance moved within a block (at 8 blocks and 2 m/s: ≤ 0.11 rad at the first and last samples,
-where the range window is ≈ 0). The sum over scatterers is then one complex matrix product per
-block, [chirps·rx, P] @ [P, samples], chunked over scatterers.
+where the range window is ≈ 0).
+
+The sum over scatterers of a block, Σ_p lhs[p, chirp·rx] · exp(j·θ_p·(n − n_c)), is a type-1
+non-uniform DFT (each scatterer a tone of θ_p = 2πβR_pb radians per sample). It is evaluated by
+gridding (`NonUniformDFT`, as NUFFT libraries do): every tone is spread onto a twice-oversampled
+frequency grid by an "exponential of semicircle" kernel of width 7, one inverse FFT, and the
+kernel's Fourier transform divided out — ~2·10⁻⁶ relative error (float32 level) at a tenth of the
+operations of the direct product [chirps·rx, P] @ [P, samples], which is kept as `method="direct"`
+(the reference the tests compare with).
 """
 
 from __future__ import annotations
 
 import numpy as np
+import scipy.fft
+import scipy.sparse
 
 from mmhri.constants import SPEED_OF_LIGHT_MPS
 from mmhri.radar.config import RadarConfig
@@ -37,10 +46,13 @@ def quadratic_fit(p_start: np.ndarray, p_mid: np.ndarray, p_end: np.ndarray, dur
 class SynthesisEngine:
     """Precomputed per-configuration tables for fast synthesis."""
 
-    def __init__(self, cfg: RadarConfig, fast_time_blocks: int = 8, chunk: int = 256):
+    def __init__(self, cfg: RadarConfig, fast_time_blocks: int = 8, chunk: int = 4096, method: str = "nufft"):
         if cfg.n_loops % fast_time_blocks:
             fast_time_blocks = 1
-        self.cfg, self.blocks, self.chunk = cfg, fast_time_blocks, chunk
+        if method not in ("nufft", "direct"):
+            raise ValueError(f"method must be 'nufft' or 'direct', got {method!r}")
+        self.cfg, self.blocks, self.chunk, self.method = cfg, fast_time_blocks, chunk, method
+        self.nudft = NonUniformDFT(cfg.n_samples)
         n_tx, n_rx, n = cfg.n_tx, cfg.n_rx, cfg.n_samples
         self.tau = chirp_times_s(cfg).ravel()  # [C], loop-major, from the frame start
         self.active_s = float(self.tau[-1] + cfg.chirp_period_s)
@@ -86,11 +98,23 @@ class SynthesisEngine:
             ub = u.reshape(-1, self.blocks, per_block).mean(axis=2)
             wb = w.reshape(-1, self.blocks, per_block).mean(axis=2)
             rx = _cis(np.float32(np.pi) * (ub[..., None] * self.rx_dx - wb[..., None] * self.rx_dz))  # [P, B, rx]
+            # lhs [B, P, C_b, rx]: everything but the fast-time factor, block-major for the NUDFT
+            n_p = qc.shape[0]
+            lhs = np.empty((self.blocks, n_p, per_block, n_rx), np.complex64)
+            np.multiply(
+                slow.reshape(n_p, self.blocks, per_block).transpose(1, 0, 2)[..., None],
+                rx.transpose(1, 0, 2)[:, :, None, :],
+                out=lhs,
+            )
+            lhs = lhs.reshape(self.blocks, n_p, per_block * n_rx)
+            if self.method == "nufft":
+                theta = (2 * np.pi * self.beta) * rb.T.astype(np.float64)  # [B, P] radians per sample
+                self.nudft.accumulate(theta, lhs, self.n_c, out.reshape(self.blocks, per_block * n_rx, n))
+                continue
             fast = self._fast_time(rb)  # [P, B, n]
             for b in range(self.blocks):
                 cs = slice(b * per_block, (b + 1) * per_block)
-                lhs = (slow[:, cs, None] * rx[:, b, None, :]).reshape(qc.shape[0], -1)  # [P, C_b * rx]
-                out[cs] += (lhs.T @ fast[:, b, :]).reshape(per_block, n_rx, n)
+                out[cs] += (lhs[b].T @ fast[:, b, :]).reshape(per_block, n_rx, n)
         return out.reshape(cfg.n_loops, cfg.n_tx, n_rx, n)
 
     def _fast_time(self, r_m: np.ndarray) -> np.ndarray:
@@ -109,3 +133,59 @@ def _cis(phase: np.ndarray) -> np.ndarray:
     out.real = np.cos(phase)
     out.imag = np.sin(phase)
     return out
+
+
+class NonUniformDFT:
+    """Sums of tones on `n` samples, for several blocks at once (a type-1 NUFFT by gridding):
+
+        out[b, k, i] = Σ_p values[p, b, k] · exp(j·θ[p, b]·(i − centre)),   i = 0 .. n−1
+
+    Each tone is spread over `width` cells of a `2n`-point frequency grid by the ES kernel
+    φ(z) = exp(β(√(1 − (2z/w)²) − 1)), β = 2.3·w; an inverse FFT of the grid and a division by φ's
+    Fourier transform at each sample give the sum (Poisson summation: the aliases of φ̂ beyond a
+    quarter of the grid are below the tolerance). Written here because no maintained NUFFT
+    package installs beside this project's pins without a compiler; ~30 lines against scipy.
+    """
+
+    def __init__(self, n: int, width: int = 7, oversampling: int = 2):
+        self.n, self.w, self.m = n, width, oversampling * n
+        self.beta = 2.3 * width
+        self.offsets = np.arange(width) - (width - 1) / 2  # kernel taps around the nearest cell
+        # φ̂ at the output samples i − n/2 (grid frequency (i − n/2)/m), by Gauss–Legendre quadrature
+        z, wq = np.polynomial.legendre.leggauss(64)
+        z, wq = z * width / 2, wq * width / 2
+        f = (np.arange(n) - n // 2) / self.m
+        phi_hat = (wq * self._kernel(z) * np.cos(2 * np.pi * np.outer(f, z))).sum(1)
+        self.deconvolve = (1.0 / phi_hat).astype(np.float32)
+        self.rows = (np.arange(n) - n // 2) % self.m  # grid rows of the inverse FFT that hold the samples
+
+    def _kernel(self, z: np.ndarray) -> np.ndarray:
+        u = np.clip(1.0 - (2.0 * z / self.w) ** 2, 0.0, None)
+        return np.where(np.abs(z) <= self.w / 2, np.exp(self.beta * (np.sqrt(u) - 1.0)), 0.0)
+
+    def accumulate(self, theta: np.ndarray, values: np.ndarray, centre: float, out: np.ndarray) -> None:
+        """theta [B, P] (rad/sample), values complex64 [B, P, K]; adds the sums to `out` [B, K, n]."""
+        b, p, k = values.shape
+        # exp(jθ(i − centre)) = exp(jθ(n/2 − centre)) · exp(jθ·(i − n/2)), the second 2π-periodic in θ
+        shift = np.exp(1j * theta * (self.n // 2 - centre))  # [B, P]
+        x = np.mod(theta, 2 * np.pi) * (self.m / (2 * np.pi))  # position on the grid, in cells
+        base = np.rint(x) if self.w % 2 else np.floor(x) + 0.5
+        taps = base[..., None] + self.offsets  # [B, P, w] grid cells
+        weights = (self._kernel(x[..., None] - taps) * shift[..., None]).astype(np.complex64)
+        rows = np.arange(b)[:, None, None] * self.m + np.mod(taps, self.m).astype(np.int32)
+        # one column per (block, scatterer) with its `w` taps: compressed-column form, no sorting
+        spread = scipy.sparse.csc_matrix(
+            (weights.ravel(), rows.ravel(), np.arange(0, b * p * self.w + 1, self.w, dtype=np.int32)),
+            shape=(b * self.m, b * p),
+        )
+        grid = (spread @ values.reshape(b * p, k)).reshape(b, self.m, k)
+        tones = scipy.fft.ifft(grid, axis=1, norm="forward", overwrite_x=True)  # unscaled sums over the grid
+        samples = tones[:, self.rows, :]  # [B, n, K]
+        samples *= self.deconvolve[None, :, None]
+        out += samples.transpose(0, 2, 1)
+
+    def __call__(self, theta: np.ndarray, values: np.ndarray, centre: float) -> np.ndarray:
+        """theta [B, P] (rad/sample), values complex64 [B, P, K] -> complex64 [B, K, n]."""
+        out = np.zeros((values.shape[0], values.shape[2], self.n), np.complex64)
+        self.accumulate(theta, values, centre, out)
+        return out
