@@ -194,3 +194,18 @@ def test_phase_calibration_from_the_config_corrects_channel_mismatch(reference_c
         errs[name] = abs(p[0] / np.linalg.norm(p[:3]) - 0.5)
     assert errs["calibrated"] < 0.03
     assert errs["raw"] > errs["calibrated"]
+
+
+def test_thermal_noise_is_circular_gaussian_of_its_std(reference_cfg):
+    from scipy import stats
+
+    from mmhri.sim.fmcw import add_noise
+
+    z = add_noise(np.zeros(reference_cfg.frame_shape, np.complex64), 5.0, np.random.default_rng(4))
+    x = np.concatenate([z.real.ravel(), z.imag.ravel()]) / 5.0
+    assert abs(x.std() - 1) < 0.01 and abs(x.mean()) < 0.01
+    assert abs(stats.kurtosis(x)) < 0.05 and abs(stats.skew(x)) < 0.02  # a normal's shape, not a uniform's
+    assert stats.kstest(x, "norm").statistic < 0.004
+    assert abs(np.corrcoef(z.real.ravel(), z.imag.ravel())[0, 1]) < 0.01
+    again = add_noise(np.zeros(reference_cfg.frame_shape, np.complex64), 5.0, np.random.default_rng(5))
+    assert abs(np.corrcoef(z.real.ravel(), again.real.ravel())[0, 1]) < 0.01  # seeds give independent draws

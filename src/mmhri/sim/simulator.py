@@ -148,11 +148,13 @@ class SceneSimulator:
                 ghost.append(np.zeros(len(cur), bool)),
                 fluct.append(self._curtain_gain),
             )
-        frame = self.static_cube.copy()
-        if pts:
-            frame += self._synthesize(
+        if pts:  # a new array (the engine's), the static scene added in place
+            frame = self._synthesize(
                 np.concatenate(pts), np.concatenate(rcs), np.concatenate(ghost), np.concatenate(fluct)
             )
+            frame += self.static_cube
+        else:
+            frame = self.static_cube.copy()
         frame *= self.mismatch
         return quantize_adc(add_noise(frame, self.noise_std, self.rng)), labels
 
