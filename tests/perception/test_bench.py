@@ -88,3 +88,27 @@ def test_table1_runs_every_method_and_marks_the_camera_invalid_behind_curtains(t
         "kept from" in line for line in logged if "training" not in line
     )
     assert not any("training on" in line for line in logged)
+
+
+def test_table1_methods_as_ray_tasks_equal_the_sequential_run(tmp_path, rng):
+    pytest.importorskip("ray")
+    import torch
+
+    _paper_like(tmp_path / "ds", rng)
+    tc = TrainConfig(epochs=1, max_steps_per_epoch=2, batch_frames=16, clip_len=8)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as each Ray task runs (2 CPUs, 2 methods: one thread each)
+    try:
+        seq = run_table1(tmp_path / "ds", tmp_path / "seq", tc, methods=("radhar", "waveman"), log=lambda s: None)
+    finally:
+        torch.set_num_threads(threads)
+    logged = []
+    par = run_table1(
+        tmp_path / "ds", tmp_path / "par", tc, methods=("radhar", "waveman"), log=logged.append, parallel=2
+    )
+    assert any("2 methods as Ray tasks" in line for line in logged)
+    for m in ("radhar", "waveman"):
+        for split in ("clear_test", "occlusion_test", "cross_env_test"):
+            assert par["methods"][m][split]["ACC"] == seq["methods"][m][split]["ACC"], (m, split)
+    saved = json.loads((tmp_path / "par" / "table1.json").read_text())
+    assert set(saved["methods"]) == {"radhar", "waveman"}

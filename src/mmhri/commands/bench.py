@@ -32,8 +32,16 @@ def table1(
             help="'paper': train on the clear office only; 'randomised': clear office + randomised training worlds"
         ),
     ] = "paper",
+    parallel: Annotated[
+        int, typer.Option(help="methods trained at once as Ray tasks on this machine (1: one after another)")
+    ] = 1,
+    address: Annotated[
+        str | None, typer.Option(help="a Ray cluster to run the methods on ('auto': the one `ray start` made here)")
+    ] = None,
 ) -> None:
-    """Train and evaluate every method; write Table I and the generalisation tables (Markdown + JSON)."""
+    """Train and evaluate every method; write Table I and the generalisation tables (Markdown + JSON).
+
+    Resumable: a rerun with the same options keeps the finished methods and continues the DRP models."""
     from mmhri.data.format import Dataset
     from mmhri.perception.bench import METHODS, PROTOCOLS, run_table1
     from mmhri.perception.train import TrainConfig
@@ -42,6 +50,8 @@ def table1(
     unknown = [m for m in chosen if m not in METHODS]
     if unknown:
         raise MmhriError(f"--methods: unknown {unknown} (known: {', '.join(METHODS)})")
+    if parallel < 1:
+        raise MmhriError(f"--parallel must be >= 1, got {parallel}")
     if protocol not in PROTOCOLS:
         raise MmhriError(f"--protocol: unknown {protocol!r} (known: {', '.join(PROTOCOLS)})")
     ds = Dataset(data)
@@ -58,6 +68,8 @@ def table1(
         chosen,
         log=lambda s: err.print(s, highlight=False),
         protocol=protocol,
+        parallel=parallel,
+        ray_address=address,
     )
     err.print(f"wrote {out_dir / 'table1.md'} and {out_dir / 'table1.json'}")
 

@@ -32,6 +32,7 @@ import torch
 import torch.nn.functional as F
 
 from mmhri.data.format import Dataset
+from mmhri.errors import MmhriError
 from mmhri.perception.baselines import AGCN, RadHARNet, WaveManNet, camera_joints, window_inputs
 from mmhri.perception.checkpoint import load_checkpoint
 from mmhri.perception.data import SplitTensors
@@ -119,13 +120,17 @@ def run_table1(
     methods=METHODS,
     log: Callable[[str], None] = print,
     protocol: str = "paper",
+    parallel: int = 1,
+    ray_address: str | None = None,
 ) -> dict:
+    """Train and evaluate `methods`; `parallel` > 1 (or a `ray_address`): the methods as Ray tasks
+    (each with an equal share of the CPUs, one GPU each where the cluster has them), results
+    saved as each finishes. Resumable either way: finished methods are kept from table1.json."""
     ds = Dataset(data_dir)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     train_split = PROTOCOLS[protocol]
     ds.episodes(train_split)  # a missing split is one clear error
-    splits = [s for s in list(CONDITIONS.values()) + list(GENERALISATION.values()) if s in ds.splits]
     results: dict = {
         "config": {"data": ds.root.name, "protocol": protocol, "train_split": train_split, **tc.__dict__},
         "methods": {},
@@ -139,92 +144,159 @@ def run_table1(
         if old.get("config") == results["config"]:
             results["methods"] = {m: r for m, r in old.get("methods", {}).items() if m in methods}
     t_all = time.perf_counter()
-    cache: dict[str, SplitTensors] = {}
-
-    def tensors(split: str) -> SplitTensors:
-        if split not in cache:
-            cache[split] = SplitTensors(ds, split)
-        return cache[split]
-
+    todo = []
     for method in methods:
         if method in results["methods"]:
             log(f"{LABELS[method]}: kept from {previous}")
-            continue
-        t0 = time.perf_counter()
-        log(f"{LABELS[method]}: training on {train_split}")
-        res: dict = {}
-        if method in ("drp-fusion", "drp-mssm"):
-            ck = out_dir / method
-            _train_resumable(ds, train_split, ck, method, tc)
-            model, _ = load_checkpoint(ck)
-            for split in splits:
-                res[split] = metrics_from_predictions(predict_split(model, ds, split), model.cfg.static_class)
-        elif method == "pt-agcn":
-            ck = out_dir / "rpc-pose"
-            _train_resumable(ds, train_split, ck, "rpc-pose", tc)
-            pose_model, _ = load_checkpoint(ck)
-
-            def predicted_joints(split, pose_model=pose_model):
-                p = predict_split(pose_model, ds, split)
-                return torch.from_numpy(p["root_pred"][:, None] + p["pose_pred"]).float(), p
-
-            j_train, _ = predicted_joints(train_split)
-            net = train_window_classifier(
-                "agcn", AGCN(len(ds.classes)), tensors(train_split), tc, joints=j_train, log=log
-            )
-            for split in splits:
-                j, p = predicted_joints(split)
-                m = classification(tensors(split).action.numpy(), predict_windows("agcn", net, tensors(split), j))
-                m.update(
-                    {
-                        k: v
-                        for k, v in metrics_from_predictions(p, None).items()
-                        if k in ("MPJPE_cm", "TE_cm", "jitter_cm")
-                    }
-                )
-                res[split] = {**m, "frames": tensors(split).n_frames}
-        elif method == "rgb-agcn":
-            tr = tensors(train_split)
-            j_train, _ = camera_joints(tr, _visible_frames(ds, tr), tc.seed)
-            net = train_window_classifier(
-                "agcn", AGCN(len(ds.classes)), tr, tc, joints=j_train, usable=_visible_frames(ds, tr), log=log
-            )
-            for split in splits:
-                data = tensors(split)
-                vis = _visible_frames(ds, data)
-                if not vis.any():
-                    res[split] = {"valid": False, "note": "person hidden by the curtain: no camera output"}
-                    continue
-                j, _ = camera_joints(data, vis, tc.seed + 1)
-                pred = predict_windows("agcn", net, data, j)
-                res[split] = {**classification(data.action.numpy()[vis], pred[vis]), "frames": int(vis.sum())}
         else:
-            tr = tensors(train_split)
-            net = (
-                RadHARNet(len(ds.classes)) if method == "radhar" else WaveManNet(tr.rd.shape[-1] // 2, len(ds.classes))
-            )
-            net = train_window_classifier(method, net, tr, tc, log=log)
-            for split in splits:
-                data = tensors(split)
-                res[split] = {
-                    **classification(data.action.numpy(), predict_windows(method, net, data)),
-                    "frames": data.n_frames,
-                }
-        res["seconds"] = round(time.perf_counter() - t0, 1)
+            todo.append(method)
+
+    def finished(method: str, res: dict) -> None:
         results["methods"][method] = res
         log(
-            f"  done in {res['seconds']:.0f} s: "
+            f"{LABELS[method]} done in {res['seconds']:.0f} s: "
             + ", ".join(
                 f"{s} ACC {r.get('ACC', float('nan')):.3f}"
                 for s, r in res.items()
                 if isinstance(r, dict) and "ACC" in r
             )
         )
-        (out_dir / "table1.json").write_text(json.dumps(results, indent=1))
+        _write_json(previous, results)
+
+    if (parallel > 1 or ray_address) and len(todo) > 1:
+        _run_on_ray(todo, ds.root, out_dir, tc, train_split, parallel, ray_address, finished, log)
+    else:
+        cache: dict[str, SplitTensors] = {}
+        for method in todo:
+            finished(method, run_method(method, ds, out_dir, tc, train_split, log, cache))
     results["seconds"] = round(time.perf_counter() - t_all, 1)
-    (out_dir / "table1.json").write_text(json.dumps(results, indent=1))
+    _write_json(previous, results)
     (out_dir / "table1.md").write_text(markdown(results))
     return results
+
+
+def _write_json(path: Path, doc: dict) -> None:
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(doc, indent=1))
+    tmp.replace(path)
+
+
+def _run_on_ray(
+    todo: list[str],
+    data_dir: Path,
+    out_dir: Path,
+    tc: TrainConfig,
+    train_split: str,
+    parallel: int,
+    address: str | None,
+    finished: Callable[[str, dict], None],
+    log: Callable[[str], None],
+) -> None:
+    """The methods as Ray tasks; the checkpoints go to `out_dir`, which every worker must reach
+    (one machine, or a shared filesystem on a cluster)."""
+    try:
+        import ray
+    except ImportError:
+        raise MmhriError("parallel methods need Ray: pip install 'mmhri[ray]'") from None
+    started = not ray.is_initialized()
+    if started:
+        where = {"address": address} if address else {"num_cpus": parallel}
+        ray.init(**where, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
+    try:
+        res = ray.cluster_resources()
+        cpus = max(1, int(res.get("CPU", parallel)) // len(todo))
+        gpus = 1 if res.get("GPU", 0) >= len(todo) else 0
+        task = ray.remote(num_cpus=cpus, num_gpus=gpus, max_retries=0)(_method_task)
+        log(f"{len(todo)} methods as Ray tasks, {cpus} CPU{'s' if cpus > 1 else ''}{' + 1 GPU' if gpus else ''} each")
+        pending = {task.remote(m, str(data_dir), str(out_dir), tc, train_split, cpus): m for m in todo}
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                method = pending.pop(ref)
+                finished(method, ray.get(ref))
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def _method_task(method: str, data_dir: str, out_dir: str, tc: TrainConfig, train_split: str, threads: int) -> dict:
+    torch.set_num_threads(threads)
+    return run_method(method, Dataset(data_dir), Path(out_dir), tc, train_split, lambda s: None, {})
+
+
+def run_method(
+    method: str,
+    ds: Dataset,
+    out_dir: Path,
+    tc: TrainConfig,
+    train_split: str,
+    log: Callable[[str], None] = print,
+    cache: dict[str, SplitTensors] | None = None,
+) -> dict:
+    """Train one method of Table I on `train_split` and evaluate it on every test split present."""
+    splits = [s for s in list(CONDITIONS.values()) + list(GENERALISATION.values()) if s in ds.splits]
+    cache = {} if cache is None else cache
+
+    def tensors(split: str) -> SplitTensors:
+        if split not in cache:
+            cache[split] = SplitTensors(ds, split)
+        return cache[split]
+
+    t0 = time.perf_counter()
+    log(f"{LABELS[method]}: training on {train_split}")
+    torch.manual_seed(tc.seed)  # every network starts from the same weights whatever ran before it in the process
+    res: dict = {}
+    if method in ("drp-fusion", "drp-mssm"):
+        ck = out_dir / method
+        _train_resumable(ds, train_split, ck, method, tc)
+        model, _ = load_checkpoint(ck)
+        for split in splits:
+            res[split] = metrics_from_predictions(predict_split(model, ds, split), model.cfg.static_class)
+    elif method == "pt-agcn":
+        ck = out_dir / "rpc-pose"
+        _train_resumable(ds, train_split, ck, "rpc-pose", tc)
+        pose_model, _ = load_checkpoint(ck)
+
+        def predicted_joints(split, pose_model=pose_model):
+            p = predict_split(pose_model, ds, split)
+            return torch.from_numpy(p["root_pred"][:, None] + p["pose_pred"]).float(), p
+
+        j_train, _ = predicted_joints(train_split)
+        net = train_window_classifier("agcn", AGCN(len(ds.classes)), tensors(train_split), tc, joints=j_train, log=log)
+        for split in splits:
+            j, p = predicted_joints(split)
+            m = classification(tensors(split).action.numpy(), predict_windows("agcn", net, tensors(split), j))
+            m.update(
+                {k: v for k, v in metrics_from_predictions(p, None).items() if k in ("MPJPE_cm", "TE_cm", "jitter_cm")}
+            )
+            res[split] = {**m, "frames": tensors(split).n_frames}
+    elif method == "rgb-agcn":
+        tr = tensors(train_split)
+        j_train, _ = camera_joints(tr, _visible_frames(ds, tr), tc.seed)
+        net = train_window_classifier(
+            "agcn", AGCN(len(ds.classes)), tr, tc, joints=j_train, usable=_visible_frames(ds, tr), log=log
+        )
+        for split in splits:
+            data = tensors(split)
+            vis = _visible_frames(ds, data)
+            if not vis.any():
+                res[split] = {"valid": False, "note": "person hidden by the curtain: no camera output"}
+                continue
+            j, _ = camera_joints(data, vis, tc.seed + 1)
+            pred = predict_windows("agcn", net, data, j)
+            res[split] = {**classification(data.action.numpy()[vis], pred[vis]), "frames": int(vis.sum())}
+    else:
+        tr = tensors(train_split)
+        net = RadHARNet(len(ds.classes)) if method == "radhar" else WaveManNet(tr.rd.shape[-1] // 2, len(ds.classes))
+        net = train_window_classifier(method, net, tr, tc, log=log)
+        for split in splits:
+            data = tensors(split)
+            res[split] = {
+                **classification(data.action.numpy(), predict_windows(method, net, data)),
+                "frames": data.n_frames,
+            }
+    res["seconds"] = round(time.perf_counter() - t0, 1)
+    return res
 
 
 def _train_resumable(ds: Dataset, split: str, ck: Path, method: str, tc: TrainConfig) -> None:
