@@ -43,7 +43,7 @@ def train_cmd(
 ) -> None:
     """Train a perception model; checkpoints (safetensors + config.json) after every epoch.
 
-    On several processes (DDP): torchrun --nproc-per-node N -m mmhri.cli train ... (docs/training.md)."""
+    On several processes (DDP): torchrun --nproc-per-node N -m mmhri.cli train ... (docs/scale.md)."""
     import os
 
     import torch
