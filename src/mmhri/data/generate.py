@@ -238,20 +238,11 @@ def _run_ray(
     on_result: Callable[[EpisodeSpec, dict], None],
 ) -> None:
     """Episodes as Ray tasks (one CPU each), at most two per CPU in flight, results in completion order."""
-    try:
-        import ray
-    except ImportError:
-        raise MmhriError("--backend ray needs Ray: pip install 'mmhri[ray]'") from None
+    from mmhri.cluster import ray_session
+
     if not todo:
         return
-    started = not ray.is_initialized()
-    if started:
-        where = {"address": address} if address else {"num_cpus": max(1, workers)}
-        try:
-            ray.init(**where, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
-        except (ConnectionError, RuntimeError, ValueError) as e:
-            raise MmhriError(f"cannot start or join Ray ({address or 'local'}): {str(e).splitlines()[0]}") from None
-    try:
+    with ray_session(workers, address) as ray:
         task = ray.remote(num_cpus=1, max_retries=2)(simulate_one_core)
         options_ref = ray.put(options)
         scene_refs = {name: ray.put(sc) for name, sc in scenes.items()}
@@ -264,9 +255,6 @@ def _run_ray(
             ready, _ = ray.wait(list(pending), num_returns=1)
             for ref in ready:
                 on_result(pending.pop(ref), ray.get(ref))
-    finally:
-        if started:
-            ray.shutdown()
 
 
 # ------------------------------------------------------------------------------ presets

@@ -32,7 +32,6 @@ import torch
 import torch.nn.functional as F
 
 from mmhri.data.format import Dataset
-from mmhri.errors import MmhriError
 from mmhri.perception.baselines import AGCN, RadHARNet, WaveManNet, camera_joints, window_inputs
 from mmhri.perception.checkpoint import load_checkpoint
 from mmhri.perception.data import SplitTensors
@@ -194,15 +193,9 @@ def _run_on_ray(
 ) -> None:
     """The methods as Ray tasks; the checkpoints go to `out_dir`, which every worker must reach
     (one machine, or a shared filesystem on a cluster)."""
-    try:
-        import ray
-    except ImportError:
-        raise MmhriError("parallel methods need Ray: pip install 'mmhri[ray]'") from None
-    started = not ray.is_initialized()
-    if started:
-        where = {"address": address} if address else {"num_cpus": parallel}
-        ray.init(**where, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
-    try:
+    from mmhri.cluster import ray_session
+
+    with ray_session(parallel, address) as ray:
         res = ray.cluster_resources()
         cpus = max(1, int(res.get("CPU", parallel)) // len(todo))
         gpus = 1 if res.get("GPU", 0) >= len(todo) else 0
@@ -214,9 +207,6 @@ def _run_on_ray(
             for ref in ready:
                 method = pending.pop(ref)
                 finished(method, ray.get(ref))
-    finally:
-        if started:
-            ray.shutdown()
 
 
 def _method_task(method: str, data_dir: str, out_dir: str, tc: TrainConfig, train_split: str, threads: int) -> dict:
