@@ -79,12 +79,9 @@ def pipeline_run(cfg, frames: list[bytes], seconds: float) -> dict:
 def capture_only(cfg, frames: list[bytes], fps: float, seconds: float, rcvbuf: int | None) -> dict:
     port = free_port()
     n = max(10, int(seconds * fps))
-    kw = {} if rcvbuf is None else {"rcvbuf_bytes": rcvbuf}
     if rcvbuf is None:  # the kernel default: do not ask for more
-        kw["rcvbuf_bytes"] = (
-            socket.socket(socket.AF_INET, socket.SOCK_DGRAM).getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) // 2
-        )
-    rx = UdpFrameReceiver(cfg.bytes_per_frame, "127.0.0.1", port, queue_frames=100_000, **kw).start()
+        rcvbuf = socket.socket(socket.AF_INET, socket.SOCK_DGRAM).getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) // 2
+    rx = UdpFrameReceiver(cfg.bytes_per_frame, "127.0.0.1", port, rcvbuf_bytes=rcvbuf, queue_frames=100_000).start()
     emu = Dca1000Emulator(itertools.islice(itertools.cycle(frames), n), 1.0 / fps, host_data_port=port).start()
     client = Dca1000Client("127.0.0.1", "127.0.0.1", 0, emu.config_address[1])
     client.start_record()
@@ -99,7 +96,8 @@ def capture_only(cfg, frames: list[bytes], fps: float, seconds: float, rcvbuf: i
         else 0
     )
     rx.stop(flush=True)
-    client.close(), emu.close()
+    client.close()
+    emu.close()
     s = rx.stats
     return {
         "fps_asked": fps,

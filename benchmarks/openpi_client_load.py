@@ -12,7 +12,7 @@ import sys
 import time
 
 import numpy as np
-from openpi_client import websocket_client_policy
+from openpi_client import websocket_client_policy  # pyright: ignore[reportMissingImports] (openpi-client venv)
 
 port, n, rate, radar_kind = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3]), sys.argv[4]
 key = sys.argv[5] if len(sys.argv) > 5 else None

@@ -103,11 +103,13 @@ def main() -> None:
     args = ap.parse_args()
     py = openpi_python()
     srv = start_mmhri()
+    assert srv.bound_port is not None  # start_mmhri returns a server that is listening
+    port = srv.bound_port
     bare = start_bare()
     res = {}
     for radar in ("processed", "adc"):
         base = clients(py, bare, args.requests, 0, radar)[0][10:]
-        rows = clients(py, srv.bound_port, args.requests, 0, radar)[0][10:]  # the first requests warm up
+        rows = clients(py, port, args.requests, 0, radar)[0][10:]  # the first requests warm up
         rt = np.array([r["rt_ms"] for r in rows])
         compute = np.array([r.get("dsp_ms", 0.0) + r.get("perception_ms", 0.0) + r.get("policy_ms", 0.0) for r in rows])
         over = rt - compute
@@ -129,7 +131,7 @@ def main() -> None:
             f"{'met' if r['overhead_ms_p50'] < 5 else 'NOT met'}"
         )
     n = int(args.seconds * 10)
-    runs = clients(py, srv.bound_port, n, 10.0, "processed", args.robots)
+    runs = clients(py, port, n, 10.0, "processed", args.robots)
     late = [sum(r["late"] for r in rows[5:]) for rows in runs]
     rts = np.concatenate([[r["rt_ms"] for r in rows[5:]] for rows in runs])
     res["robots"] = {

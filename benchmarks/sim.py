@@ -82,16 +82,16 @@ def main() -> None:
 
     # the scatterers of one frame, as the simulator would synthesise them
     captured = {}
-    engine_synth = sim.engine.synthesize
 
-    def capture(q, a):
-        captured["q"], captured["a"] = q, a
-        return engine_synth(q, a)
+    class Capturing(SynthesisEngine):
+        def synthesize(self, q: np.ndarray, amplitudes: np.ndarray) -> np.ndarray:
+            captured["q"], captured["a"] = q, amplitudes
+            return super().synthesize(q, amplitudes)
 
-    sim.engine.synthesize = capture
+    sim.engine = Capturing(cfg, sim.engine.blocks)
     sim.frame(episode, surface, 5)
-    sim.engine.synthesize = engine_synth
     q, a = captured["q"], captured["a"]
+    engine_synth = SynthesisEngine(cfg, sim.engine.blocks).synthesize
     reps = 5
     t0 = time.perf_counter()
     for _ in range(reps):

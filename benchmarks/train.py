@@ -16,7 +16,7 @@ import tempfile
 from pathlib import Path
 
 import torch
-import torch.multiprocessing as mp
+from torch.multiprocessing.spawn import start_processes
 
 from mmhri.perception.train import TrainConfig, train
 
@@ -55,7 +55,7 @@ def main() -> None:
             s.bind(("127.0.0.1", 0))
             port = s.getsockname()[1]
         out = Path(tmp) / "ddp"
-        mp.start_processes(
+        start_processes(
             _process,
             args=(cores, port, args.data, args.split, str(out), args.steps),
             nprocs=cores,

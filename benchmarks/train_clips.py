@@ -43,7 +43,7 @@ def main() -> None:
         for _ in range(args.repeats):
             t0 = time.perf_counter()
             inputs, targets = data.batch(frames, scored=scored)
-            loss = sum(losses(model(inputs, head_frames=scored), targets, cfg, 1.0).values())
+            loss = torch.stack(list(losses(model(inputs, head_frames=scored), targets, cfg, 1.0).values())).sum()
             opt.zero_grad()
             loss.backward()
             opt.step()

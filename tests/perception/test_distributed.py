@@ -9,7 +9,7 @@ import sys
 
 import pytest
 import torch
-import torch.multiprocessing as mp
+from torch.multiprocessing.spawn import start_processes
 
 from mmhri.perception.train import TrainConfig
 
@@ -50,7 +50,7 @@ def test_two_gloo_processes_take_the_steps_of_one(tiny_dataset, tmp_path, use_rd
     from mmhri.perception.drp import DRPModel
 
     _run(0, 1, 0, tiny_dataset, tmp_path / "one", use_rdt)
-    mp.start_processes(
+    start_processes(
         _run,
         args=(2, _free_port(), tiny_dataset, tmp_path / "two", use_rdt),
         nprocs=2,

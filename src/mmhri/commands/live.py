@@ -135,6 +135,7 @@ def live(
     elif source == "sim":
         src = SimSource(radar)
     else:
+        assert bin_path is not None  # neither udp nor sim: a capture file, checked above
         src = FileSource(radar, bin_path)
     recorder = (
         Recorder(record, radar, source, packets_recorded_by_receiver=src.records_packets, stats=lambda: src.stats)

@@ -76,7 +76,8 @@ def perceive_capture(
             on_frame=lambda i: bar.advance(task),
         )
     arrays = result.as_arrays()
-    np.savez(out_dir / "processed.npz", **arrays, frame_period_s=np.float64(radar.frame_period_s))
+    arrays["frame_period_s"] = np.asarray(radar.frame_period_s, np.float64)
+    np.savez(out_dir / "processed.npz", allow_pickle=False, **arrays)
     labels = np.load(labels_path)
     states = perceive(result)
     figures = []

@@ -166,7 +166,8 @@ def evaluate_cmd(
         )
         return
     t = Table(title=f"{meta.get('method', '?')} on {data}:{split}")
-    t.add_column("metric"), t.add_column("value")
+    t.add_column("metric")
+    t.add_column("value")
     for k, v in m.items():
         t.add_row(k, f"{v:.4f}" if isinstance(v, float) else str(v))
     out.print(t)

@@ -106,9 +106,9 @@ def radar_process(
         tail = cap.tail_bytes
     arrays = result.as_arrays()
     arrays["config_cfg"] = np.array(to_cfg_text(c))
-    arrays["frame_period_s"] = np.float64(c.frame_period_s)
+    arrays["frame_period_s"] = np.asarray(c.frame_period_s, np.float64)
     with atomic_output(output) as tmp, open(tmp, "wb") as f:
-        np.savez(f, **arrays)
+        np.savez(f, allow_pickle=False, **arrays)
     n_pts = result.points_valid.sum(axis=1)
     err.print(
         f"wrote {output}: {result.rd.shape[0]} frames ({int((~result.frame_complete).sum())} incomplete), "

@@ -96,7 +96,7 @@ def serve(
     kind, path = parse_radar_spec(radar)
     if cfg is not None:
         radar_cfg = load_cfg(cfg)
-    elif kind == "file" and path.with_suffix(".cfg").is_file():
+    elif kind == "file" and path is not None and path.with_suffix(".cfg").is_file():
         radar_cfg = load_cfg(path.with_suffix(".cfg"))
     else:
         radar_cfg = load_profile()

@@ -77,6 +77,14 @@ class EpisodeMeta:
         return d
 
 
+def h5_array(f: h5py.File | h5py.Group, key: str) -> h5py.Dataset:
+    """`f[key]` as an HDF5 dataset (not a group): one clear error for a malformed file."""
+    node = f[key]
+    if not isinstance(node, h5py.Dataset):
+        raise MmhriError(f"{f.file.filename}: {key} is not an array")
+    return node
+
+
 def write_episode(
     path: str | Path, arrays: dict[str, np.ndarray], subject: str = "", scene: str = "", seed: int = 0
 ) -> int:
@@ -229,7 +237,7 @@ class Dataset:
         try:
             with h5py.File(path, "r") as f:
                 names = [k for k in (keys or f.keys()) if k in f]
-                out = {k: f[k][()] for k in names}
+                out: dict[str, np.ndarray] = {k: np.asarray(h5_array(f, k)[()]) for k in names}
         except FileNotFoundError:
             raise MmhriError(f"{self.root}: the manifest names episode {episode_id}, but {path} is missing") from None
         except OSError as e:

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mmhri.data.format import DatasetWriter, EpisodeMeta, write_episode
+from mmhri.data.format import DatasetWriter, EpisodeMeta, h5_array, write_episode
 from mmhri.dsp.pipeline import FrameProcessor
 from mmhri.dsp.pointcloud import POINT_COLUMNS, PointCloudParams
 from mmhri.dsp.range_doppler import RangeDopplerParams
@@ -71,6 +71,7 @@ def simulate_episode(
     for i, (frame, labels) in enumerate(sim.run(episode, surface, n)):
         res = proc(frame)
         out["rd"][i], out["points"][i], out["points_valid"][i] = res.rd_db, res.cloud.points, res.cloud.valid
+        assert labels is not None  # an episode's frames carry the person's labels
         out["action"][i], out["root_m"][i], out["joints_m"][i] = labels.action, labels.root_m, labels.joints_m
         if progress is not None:
             progress()
@@ -136,8 +137,8 @@ def _finished_frames(path: Path) -> int | None:
 
     try:
         with h5py.File(path, "r") as f:
-            return int(f["action"].shape[0])
-    except (OSError, KeyError):
+            return int(h5_array(f, "action").shape[0])
+    except (OSError, KeyError, MmhriError):
         return None
 
 

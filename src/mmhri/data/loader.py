@@ -29,7 +29,7 @@ def cut_window(
     lo = max(0, end - stack + 1)
     pts, mask = stack_frames(arrays["points"][lo : end + 1], arrays["points_valid"][lo : end + 1], stack)
     out["points"], out["points_mask"] = pts, mask
-    out["action"] = np.int64(arrays["action"][end])
+    out["action"] = np.asarray(arrays["action"][end], np.int64)
     if "root_m" in arrays:
         out["root_m"] = arrays["root_m"][end]
     if "joints_m" in arrays:

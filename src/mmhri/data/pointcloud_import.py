@@ -265,7 +265,7 @@ def import_point_clouds(
         **({"columns": cmap.__dict__} if cmap is not None else {}),
     }
     w = DatasetWriter(out_dir, classes=names, info=info, frame_rate_hz=frame_rate_hz / stride)
-    summary = {"episodes": 0, "frames": 0, "points_dropped": 0, "empty_files": 0}
+    summary: dict = {"episodes": 0, "frames": 0, "points_dropped": 0, "empty_files": 0}
     for k, (path, (label, split)) in enumerate(zip(files, labels, strict=True)):
         frames = read_frames(path, layout, cmap)[::stride]
         if not frames:

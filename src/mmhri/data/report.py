@@ -200,9 +200,9 @@ def action_figure(ds: Dataset, path: Path) -> Path:
         p = pts[valid]
         ax_pc.scatter(p[:, 0], p[:, 1], c=p[:, 3], cmap="coolwarm", vmin=-1.5, vmax=1.5, s=10)
         ax_pc.scatter([root[0]], [root[1]], marker="x", c="k", s=60, label="true root")
-        ax_pc.set_xlim(-2.5, 2.5), ax_pc.set_ylim(0, 5)
-        ax_rt.set_ylabel("range (m)"), ax_dt.set_ylabel("velocity (m/s)"), ax_pc.set_ylabel("y (m)")
-        ax_rt.set_xlabel("time (s)"), ax_dt.set_xlabel("time (s)"), ax_pc.set_xlabel("x (m)")
+        ax_pc.set(xlim=(-2.5, 2.5), ylim=(0, 5), xlabel="x (m)", ylabel="y (m)")
+        ax_rt.set(xlabel="time (s)", ylabel="range (m)")
+        ax_dt.set(xlabel="time (s)", ylabel="velocity (m/s)")
     if examples:
         axes[2, min(examples)].legend(loc="upper left")
     fig.suptitle("Range-Time, Doppler-Time and point cloud (colour: radial velocity) of each action")
@@ -257,7 +257,7 @@ def ghost_figure(points_by_scene: dict, path: Path) -> Path | None:
             ax.plot(c.x_m, [c.y_m, c.y_m], "r-", lw=3, label="curtain")
         ax.set_title(f"{s}: all detections, top view")
         ax.set_aspect("equal")
-        ax.set_xlabel("x (m)"), ax.set_ylabel("y (m)")
+        ax.set(xlabel="x (m)", ylabel="y (m)")
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)

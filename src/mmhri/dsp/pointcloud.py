@@ -103,7 +103,7 @@ class PointCloudExtractor:
         k_pts = snap.shape[0]
         padded = np.zeros((k_pts, n_fft), dtype=np.complex64)
         padded[:, self._az_pos] = snap[:, self._az_ch]
-        mag = np.abs(scipy.fft.fft(padded, axis=1, workers=1))
+        mag = np.abs(np.asarray(scipy.fft.fft(padded, axis=1, workers=1)))
         k = mag.argmax(axis=1)
         rows = np.arange(k_pts)
         left, mid, right = mag[rows, (k - 1) % n_fft], mag[rows, k], mag[rows, (k + 1) % n_fft]

@@ -70,8 +70,8 @@ class RangeDopplerProcessor:
         self.range_slice = slice(int(keep[0]), int(keep[-1]) + 1)
         self.range_m = full_range_m[self.range_slice]
         self.velocity_mps = cfg.velocity_axis_mps()
-        self._range_window = scipy.signal.get_window(params.range_window, cfg.n_samples).astype(np.float32)
-        doppler_window = scipy.signal.get_window(params.doppler_window, cfg.n_loops)
+        self._range_window = np.asarray(scipy.signal.get_window(params.range_window, cfg.n_samples), np.float32)
+        doppler_window = np.asarray(scipy.signal.get_window(params.doppler_window, cfg.n_loops))
         self._shift_in_window = cfg.n_loops % 2 == 0
         if self._shift_in_window:
             doppler_window = doppler_window * (-1.0) ** np.arange(cfg.n_loops)
@@ -92,7 +92,7 @@ class RangeDopplerProcessor:
         buf = self._buffer("range", x.shape)
         np.multiply(x, self._range_window, out=buf)
         # overwrite_x on a contiguous complex64 buffer makes pocketfft transform in place
-        spec = scipy.fft.fft(buf, axis=-1, overwrite_x=True, workers=1)
+        spec = np.asarray(scipy.fft.fft(buf, axis=-1, overwrite_x=True, workers=1))
         return spec[..., self.range_slice]
 
     def doppler_spectrum(self, profile: np.ndarray) -> np.ndarray:
@@ -106,8 +106,8 @@ class RangeDopplerProcessor:
             np.multiply(buf, self._doppler_window, out=buf)
         else:
             np.multiply(profile, self._doppler_window, out=buf)
-        spec = scipy.fft.fft(buf, axis=0, overwrite_x=True, workers=1)
-        return spec if self._shift_in_window else scipy.fft.fftshift(spec, axes=0)
+        spec = np.asarray(scipy.fft.fft(buf, axis=0, overwrite_x=True, workers=1))
+        return spec if self._shift_in_window else np.fft.fftshift(spec, axes=0)
 
     def _buffer(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
         """A preallocated complex64 work array (fresh large allocations cost page faults every frame)."""

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import threading
 from collections import deque
+from collections.abc import Callable
 
 import numpy as np
 
@@ -54,5 +55,6 @@ class FeedCursor:
         return [(frame, t_s, received) for _, frame, t_s, received in new]
 
 
-def live_clock_factory(feed: LiveFeed):
+def live_clock_factory(feed: LiveFeed) -> Callable[[], FeedCursor]:
+    """Each robot session its own cursor into the one live feed."""
     return lambda: FeedCursor(feed)

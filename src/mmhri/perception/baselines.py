@@ -130,7 +130,7 @@ class AdaptiveGraphConv(nn.Module):
         c = torch.softmax(emb, dim=-1)
         y = 0
         for k, conv in enumerate(self.conv):
-            a = self.A[k] + self.B[k] + c
+            a = self.A[k] + self.B[k] + c  # pyright: ignore[reportIndexIssue] (registered buffers: tensors)
             y = y + conv(torch.einsum("bctj,bjk->bctk", x, a))
         return torch.relu(self.bn(y) + self.res(x))
 
@@ -180,8 +180,12 @@ def window_inputs(
     if kind == "radhar":
         return voxelize(data.points[idx], data.valid[idx] & real[..., None])
     if kind == "waveman":
+        if data.rd is None or data.floor is None:
+            raise ValueError("the waveman baseline needs RD maps")
         return rdt_views(data.rd[idx], data.floor[idx], 2)[0]
     if kind == "agcn":
+        if joints_source is None:
+            raise ValueError("the agcn baseline needs joints")
         j = joints_source[idx]
         return j - j[:, -1:, :1]  # relative to the last frame's head: position-invariant
     raise ValueError(kind)
@@ -189,6 +193,8 @@ def window_inputs(
 
 def camera_joints(data: SplitTensors, visible: np.ndarray, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
     """Simulated RGB skeletons: true joints + Gaussian detection noise; `visible` [F] frames only."""
+    if data.joints is None:
+        raise ValueError("camera skeletons need the true joints (a dataset with pose labels)")
     g = torch.Generator().manual_seed(seed)
     noisy = data.joints + CAMERA_NOISE_M * torch.randn(data.joints.shape, generator=g)
     return noisy, torch.from_numpy(np.asarray(visible, bool))

@@ -277,7 +277,8 @@ def run_method(
             res[split] = {**classification(data.action.numpy()[vis], pred[vis]), "frames": int(vis.sum())}
     else:
         tr = tensors(train_split)
-        net = RadHARNet(len(ds.classes)) if method == "radhar" else WaveManNet(tr.rd.shape[-1] // 2, len(ds.classes))
+        doppler_bins = 0 if tr.rd is None else tr.rd.shape[-1]
+        net = RadHARNet(len(ds.classes)) if method == "radhar" else WaveManNet(doppler_bins // 2, len(ds.classes))
         net = train_window_classifier(method, net, tr, tc, log=log)
         for split in splits:
             data = tensors(split)

@@ -67,8 +67,11 @@ class SplitTensors:
             first.append(np.full(n, start))
             length.append(np.full(n, n))
             start += n
-        self.rd = torch.from_numpy(np.concatenate(parts["rd"]).astype(np.float16)) if need_rd else None
-        self.floor = torch.cat([frame_floor_db(c) for c in torch.split(self.rd, 1024)]) if need_rd else None
+        self.rd: torch.Tensor | None = None
+        self.floor: torch.Tensor | None = None
+        if need_rd:
+            self.rd = torch.from_numpy(np.concatenate(parts["rd"]).astype(np.float16))
+            self.floor = torch.cat([frame_floor_db(c) for c in torch.split(self.rd, 1024)])
         self.points = torch.from_numpy(np.concatenate(parts["points"]).astype(np.float32))
         self.valid = torch.from_numpy(np.concatenate(parts["points_valid"]))
         self.action = torch.from_numpy(np.concatenate(parts["action"]).astype(np.int64))
@@ -127,7 +130,7 @@ class SplitTensors:
         first = self.first[frames]
         inputs: dict[str, torch.Tensor] = {}
         tail = frames if scored is None else frames[:, -scored:]
-        if self.rd is not None:
+        if self.rd is not None and self.floor is not None:
             win = tail[..., None] - self.rdt_frames + 1 + torch.arange(self.rdt_frames)
             win = torch.maximum(win, self.first[tail][..., None])
             inputs["rt"], inputs["dt"] = rdt_views(self.rd[win], self.floor[win], self.doppler_pool)
@@ -141,7 +144,7 @@ class SplitTensors:
         stack = torch.cat([pts, age], dim=-1).flatten(-3, -2)
         inputs["points"], inputs["points_mask"] = point_inputs(stack, valid.flatten(-2), self.max_points, n)
         targets = {"action": self.action[tail]}
-        if self.root is not None:
+        if self.root is not None and self.joints is not None:
             targets["root_m"] = self.root[tail]
             targets["pose_m"] = self.joints[tail] - self.root[tail][..., None, :]
         return inputs, targets

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from typing import TypeVar
 
 import torch
 import torch.distributed as dist
@@ -22,6 +23,7 @@ from torch import nn
 from mmhri.errors import MmhriError
 
 DEVICES = ("auto", "cpu", "cuda")
+ModuleT = TypeVar("ModuleT", bound=nn.Module)
 
 
 @dataclass(frozen=True)
@@ -98,18 +100,20 @@ class GlobalBatchNorm2d(nn.BatchNorm2d):
                 m = self.momentum if self.momentum is not None else 0.1
                 self.running_mean.lerp_(mean.detach(), m)
                 self.running_var.lerp_(var.detach() * n / (n - 1).clamp(min=1), m)
-                self.num_batches_tracked.add_(1)
+                if self.num_batches_tracked is not None:
+                    self.num_batches_tracked.add_(1)
         y = (x - mean[None, :, None, None]) * torch.rsqrt(var + self.eps)[None, :, None, None]
         if self.affine:
             y = y * self.weight[None, :, None, None] + self.bias[None, :, None, None]
         return y
 
 
-def synchronise_batch_norms(model: nn.Module, cuda: bool) -> nn.Module:
+def synchronise_batch_norms(model: ModuleT, cuda: bool) -> ModuleT:
     """Batch norms with statistics over all processes' batches: PyTorch's SyncBatchNorm on CUDA,
     `GlobalBatchNorm2d` on the CPU (the same parameter and buffer tensors, shared, not copied)."""
     if cuda:
-        return nn.SyncBatchNorm.convert_sync_batchnorm(model)
+        nn.SyncBatchNorm.convert_sync_batchnorm(model)  # replaces the children in place
+        return model
     for parent in list(model.modules()):
         for name, child in list(parent.named_children()):
             if type(child) is nn.BatchNorm2d:

@@ -168,6 +168,7 @@ class DRPModel(nn.Module):
         z = self.fuse(torch.cat(parts, dim=-1))
         out = {"action_logits": self.action_head(z)}
         if self.locating:
+            assert where is not None  # a locating model encodes points, which give `where`
             zw = torch.cat([z, where], dim=-1)
             out["root_m"] = where[..., :3] + self.root_head(zw)
             out["root_sigma_m"] = nn.functional.softplus(self.sigma_head(zw)[..., 0]) + 0.01
@@ -200,12 +201,18 @@ class DRPModel(nn.Module):
                 with torch.no_grad():
                     xb, wb = self.encode_points(pts[:, :burn], mask[:, :burn])
                 xs, ws = self.encode_points(pts[:, burn:], mask[:, burn:])
-                x_rpc, where = torch.cat([xb, xs], 1), (None if ws is None else torch.cat([wb, ws], 1))
+                x_rpc = torch.cat([xb, xs], 1)
+                where = None if ws is None or wb is None else torch.cat([wb, ws], 1)
             else:
                 x_rpc, where = self.encode_points(pts, mask)
         y_rpc = x_rpc
         if x_rpc is not None and self.mssm is not None:
-            y_rpc, h = self.mssm(self.mem_in(torch.cat([x_rpc, where], -1)) if self.locating else x_rpc, h0)
+            if self.locating:
+                assert self.mem_in is not None and where is not None  # built and encoded together
+                x_mem = self.mem_in(torch.cat([x_rpc, where], -1))
+            else:
+                x_mem = x_rpc
+            y_rpc, h = self.mssm(x_mem, h0)
         if head_frames is not None:
             y_rpc = None if y_rpc is None else y_rpc[:, -head_frames:]
             where = None if where is None else where[:, -head_frames:]
@@ -216,7 +223,8 @@ class DRPModel(nn.Module):
                 rt, dt = rt[:, -head_frames:], dt[:, -head_frames:]
             x_rdt = self.encode_rdt(rt, dt)
         out = self.heads(x_rdt, y_rpc, where)
-        out["h"] = h
+        if h is not None:
+            out["h"] = h
         return out
 
 

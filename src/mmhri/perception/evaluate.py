@@ -56,7 +56,7 @@ def predict_split(
     if "root_sigma" in res:  # what the robot gets: the network's root held through frames it cannot place (`root_hold`)
         res["root_net"], res["sigma_net"] = res["root_pred"], res["root_sigma"]
         res["root_pred"], res["root_sigma"] = hold_roots(res["root_net"], res["sigma_net"], res["episode"])
-    if data.root is not None:
+    if data.root is not None and data.joints is not None:
         res["root_true"], res["pose_true"] = data.root.numpy(), (data.joints - data.root[:, None]).numpy()
     return res
 

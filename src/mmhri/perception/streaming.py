@@ -48,7 +48,10 @@ class Perceiver:
     @property
     def rd_shape(self) -> tuple[int, int] | None:
         """The RD map shape [range, doppler] this perceiver takes (None: a point-cloud-only model)."""
-        return None if self._rd is None else tuple(self._rd.map_shape)
+        if self._rd is None:
+            return None
+        r, d = self._rd.map_shape
+        return r, d
 
     def reset(self) -> None:
         if self._rd is not None:

@@ -199,8 +199,10 @@ def _train(
         start_epoch, history, state = 0, [], None
     data = SplitTensors.for_model(ds, split, cfg)
     if not resume and init is None and data.root is not None and not model.locating:
+        head = model.root_head
+        assert isinstance(head, torch.nn.Linear)  # the direct root head (a locating model has an MLP)
         with torch.no_grad():  # start the root head at the mean position of the training people
-            model.root_head.bias.copy_(data.root.mean(0))
+            head.bias.copy_(data.root.mean(0))
     model.to(where.device)
     net = model
     if where.distributed:
@@ -268,7 +270,7 @@ def _train(
                 out = net(inputs, head_frames=scored)
             out = {k: v.float() if torch.is_tensor(v) else v for k, v in out.items()}  # the losses in float32
             parts = losses(out, targets, cfg, tc.position_weight, active_frames(targets["action"]))
-            loss = sum(parts.values())
+            loss = torch.stack(list(parts.values())).sum()
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)

@@ -41,7 +41,9 @@ def _decode(obj: dict):
 
 
 def packb(obj) -> bytes:
-    return msgpack.packb(obj, default=_encode)
+    data = msgpack.packb(obj, default=_encode)
+    assert isinstance(data, bytes)  # packb without a stream returns the bytes
+    return data
 
 
 def unpackb(data: bytes):

@@ -66,7 +66,12 @@ class RemoteOpenpiPolicy:
             )
         except (OSError, TimeoutError, websockets.exceptions.InvalidHandshake) as e:
             raise OpenpiPolicyError(f"cannot connect to the openpi policy server at {self.uri}: {e}") from None
-        self.metadata = codec.unpackb(self._ws.recv())
+        first = self._ws.recv()
+        if not isinstance(first, bytes):
+            raise OpenpiPolicyError(
+                f"{self.uri}: the server's first message is text, not msgpack metadata: {first[:200]}"
+            )
+        self.metadata = codec.unpackb(first)
 
     @staticmethod
     def aloha_observation(obs: dict) -> dict:

@@ -200,7 +200,8 @@ def parse_cfg_text(text: str, board: str = "IWR1843BOOST", source: str = "<cfg>"
         rx_gain_db=int(p[13]),
     )
     n_virtual = len(tx_per_slot) * len(rx_enabled)
-    calibration, range_bias_m = None, 0.0
+    calibration: tuple[complex, ...] = ()  # () : none in the file
+    range_bias_m = 0.0
     if "compRangeBiasAndRxChanPhase" in seen:
         c_line, v = seen["compRangeBiasAndRxChanPhase"]
         n_pairs = (len(v) - 1) // 2

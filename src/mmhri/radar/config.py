@@ -77,14 +77,14 @@ class RadarConfig:
     profile: Profile
     tx_per_slot: tuple[int, ...]
     rx_enabled: tuple[int, ...] = (0, 1, 2, 3)
-    tx_enabled: tuple[int, ...] | None = None
+    tx_enabled: tuple[int, ...] = ()  # () : the TX the chirps use
     n_loops: int = 128
     n_frames: int = 0
     frame_period_s: float = 0.1
     adc_bits: int = 16
     adc_complex: bool = True
     adcbuf_sample_swap: bool = False
-    rx_phase_calibration: tuple[complex, ...] | None = None
+    rx_phase_calibration: tuple[complex, ...] = ()  # () : no correction (all 1)
     range_bias_m: float = 0.0
     board: str = "IWR1843BOOST"
     trigger_select: int = 1
@@ -92,9 +92,9 @@ class RadarConfig:
     extras: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
-        if self.tx_enabled is None:
+        if not self.tx_enabled:
             object.__setattr__(self, "tx_enabled", tuple(sorted(set(self.tx_per_slot))))
-        if self.rx_phase_calibration is None:
+        if not self.rx_phase_calibration:
             object.__setattr__(self, "rx_phase_calibration", (1 + 0j,) * self.n_virtual)
         object.__setattr__(self, "rx_phase_calibration", tuple(complex(c) for c in self.rx_phase_calibration))
         self._validate()

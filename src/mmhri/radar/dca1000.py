@@ -26,7 +26,7 @@ import os
 import re
 import struct
 import warnings
-from collections.abc import Iterator
+from collections.abc import Collection, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -79,8 +79,8 @@ def encode_chirps(chirps: np.ndarray, lanes: Lanes = 2, iq_order: IqOrder = "iq"
     _check_layout(lanes, iq_order)
     n_chirps, n_rx, n_samples = chirps.shape
     i16 = np.iinfo(np.int16)
-    re = np.clip(np.rint(chirps.real), i16.min, i16.max).astype(np.int16)
-    im = np.clip(np.rint(chirps.imag), i16.min, i16.max).astype(np.int16)
+    re = np.clip(np.rint(np.real(chirps)), i16.min, i16.max).astype(np.int16)
+    im = np.clip(np.rint(np.imag(chirps)), i16.min, i16.max).astype(np.int16)
     first, second = (re, im) if iq_order == "iq" else (im, re)
     if lanes == 2:
         g = np.empty((n_chirps, n_rx * n_samples // 2, 2, 2), dtype=np.int16)
@@ -274,7 +274,9 @@ class Dca1000File:
         if not cfg.adc_complex:
             raise MmhriError("real ADC sampling is not supported by the DCA1000 reader; use adcCfg 2 1 (complex)")
         self.path = Path(path)
-        self.cfg, self.lanes, self.iq_order = cfg, lanes, iq_order
+        self.cfg = cfg
+        self.lanes: Lanes = lanes
+        self.iq_order: IqOrder = iq_order
         self.frame_bytes = cfg.bytes_per_frame
         self.parts = capture_parts(self.path)
         self._files = []
@@ -319,7 +321,7 @@ class Dca1000File:
                 f"{self.path}: {stream_bytes} bytes of samples, shorter than one frame of the config "
                 f"({self.frame_bytes} bytes)"
             )
-        if self.packet_records:
+        if self._index is not None:  # packet records: what each frame received
             starts = np.arange(self.n_frames, dtype=np.int64) * self.frame_bytes
             got = self._index.covered_bytes(starts, starts + self.frame_bytes)
             self.frame_complete = got == self.frame_bytes
@@ -347,6 +349,7 @@ class Dca1000File:
             return out
         out = np.zeros(self.frame_bytes, dtype=np.uint8)
         idx = self._index
+        assert idx is not None  # packet records (plain files returned above)
         lo = np.searchsorted(idx.stream_offset, a - self._max_packet_bytes, side="left")
         hi = np.searchsorted(idx.stream_offset, b, side="left")
         for k in range(lo, hi):
@@ -368,7 +371,7 @@ class Dca1000File:
             self._release_before(i * self.frame_bytes)
 
     def _release_before(self, byte: int) -> None:
-        if self.packet_records:
+        if self._index is not None:
             byte = int(self._index.file_offset[max(np.searchsorted(self._index.stream_offset, byte) - 1, 0)])
         self._seg.release_before(byte)
 
@@ -403,7 +406,9 @@ class Dca1000Writer:
 
     def __init__(self, path: str | Path, lanes: Lanes = 2, iq_order: IqOrder = "iq"):
         _check_layout(lanes, iq_order)
-        self.path, self.lanes, self.iq_order = Path(path), lanes, iq_order
+        self.path = Path(path)
+        self.lanes: Lanes = lanes
+        self.iq_order: IqOrder = iq_order
         self._f = open(self.path, "wb")
         self.n_frames = 0
 
@@ -449,7 +454,7 @@ def pack_record(seq: int, byte_count: int, payload: bytes) -> bytes:
 
 
 def write_packet_records(
-    path: str | Path, stream: bytes, payload_bytes: int = MAX_PACKET_PAYLOAD_BYTES, drop: set[int] = frozenset()
+    path: str | Path, stream: bytes, payload_bytes: int = MAX_PACKET_PAYLOAD_BYTES, drop: Collection[int] = ()
 ) -> None:
     """Write `stream` as packet records, leaving out the packets whose sequence numbers are in `drop`."""
     with open(path, "wb") as f:

@@ -28,7 +28,7 @@ class HumanAwareReasoner:
 
     def set_task(self, text: str) -> str:
         """Parse the task text (raises `UnknownObject` with a clear message); a new task restarts."""
-        if text != self._task:
+        if text != self._task or self.object is None:
             self.object = find_object(text, self.objects)
             self._task = text
             self.tracker.reset()

@@ -82,7 +82,7 @@ class DeliveryEnv(gym.Env):
         )
         tables = [b for b in self.scene.boxes if b.kind == "table"]
         self.table_xy = np.array(tables[0].centre_m[:2]) if tables else np.array([0.0, 0.75])
-        self.table_size = tuple(tables[0].size_m[:2]) if tables else (1.4, 0.7)
+        self.table_size: tuple[float, float] = (tables[0].size_m[0], tables[0].size_m[1]) if tables else (1.4, 0.7)
         self.dt = 1.0 / CONTROL_HZ
 
     # ------------------------------------------------------------------ gymnasium

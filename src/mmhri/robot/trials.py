@@ -137,6 +137,7 @@ def run_trial(
                 }
             )
             event, chunk, k = None, out["actions"], 0
+        assert chunk is not None  # the first step is a radar frame, which asks the policy
         obs, _, terminated, truncated, info = env.step(chunk[min(k, len(chunk) - 1)])
         k += 1
         for e in info["events"]:
@@ -167,9 +168,13 @@ def run_trial(
                 log.trigger_s, log.side_locked = t, session.reasoner.side
             if log.retrieve_s is None and tracker.stage == "retrieve":
                 log.retrieve_s = t
-            log.t_s.append(t), log.stage.append(tracker.current), log.task_stage.append(tracker.stage)
-            log.true_action.append(truth.action), log.perceived_action.append(state.action if state.valid else -1)
-            log.valid.append(state.valid), log.true_distance_m.append(person_distance_m(truth))
+            log.t_s.append(t)
+            log.stage.append(tracker.current)
+            log.task_stage.append(tracker.stage)
+            log.true_action.append(truth.action)
+            log.perceived_action.append(state.action if state.valid else -1)
+            log.valid.append(state.valid)
+            log.true_distance_m.append(person_distance_m(truth))
             log.joint_speed_radps.append(float(np.abs(obs["state"] - q_prev).max()) / (STEPS_PER_RADAR_FRAME * env.dt))
             log.instruction_text.append(session.instruction.text)
             q_prev = obs["state"].copy()
@@ -193,7 +198,7 @@ def score(log: TrialLog, tracker: TrackerConfig | None = None) -> dict[str, tupl
     g0, g1 = log.greet_s
     a0, a1 = log.ask_s
     side_pa = log.trigger_s is not None and g0 <= log.trigger_s <= g1 + TRIGGER_GRACE_S and log.side_locked == log.side
-    out = {SUBTASKS[0]: (side_pa, log.grasp_arm == log.side)}
+    out: dict[str, tuple[bool | None, bool | None]] = {SUBTASKS[0]: (side_pa, log.grasp_arm == log.side)}
     delivered_t = t[-1]
     if log.delivered_side is not None:
         stages = list(log.task_stage)

@@ -163,7 +163,7 @@ class LivePipeline:
         for k in sm.stage_ms:
             sm.stage_ms[k].append(lat[k])
         report = FrameReport(f.index, f.complete, state, s.instruction, lat)
-        if self.view is not None:
+        if self.view is not None and s.last_frame is not None:
             res = s.last_frame
             self._rd = (self._rd + [res.rd_db])[-RDT_FRAMES:]
             self._points = (self._points + [(res.cloud.points, res.cloud.valid)])[-POINT_STACK_FRAMES:]

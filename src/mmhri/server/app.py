@@ -46,7 +46,7 @@ from mmhri.errors import MmhriError
 from mmhri.policy import codec
 from mmhri.policy.protocol import ACTION_DIM, ACTION_HORIZON, WIRE_SCHEMA_VERSION, check_observation
 from mmhri.runtime.session import RobotSession
-from mmhri.server.radar_source import FrameClock
+from mmhri.server.radar_source import FrameSchedule
 
 log = logging.getLogger("mmhri.serve")
 DEFAULT_MAX_MESSAGE_BYTES = 8 << 20  # three 224x224 images + one raw ADC frame (1.5 MB) fit easily
@@ -99,7 +99,7 @@ class PolicyServer:
         self,
         cfg: ServeConfig,
         make_session: Callable[[], RobotSession],
-        make_clock: Callable[[], FrameClock | None] = lambda: None,
+        make_clock: Callable[[], FrameSchedule | None] = lambda: None,
         metadata: dict | None = None,
     ):
         self.cfg = cfg
@@ -140,7 +140,7 @@ class PolicyServer:
         return None
 
     # ------------------------------------------------------------------ one robot
-    def _step(self, session: RobotSession, clock: FrameClock | None, obs: dict, t_recv: float) -> dict:
+    def _step(self, session: RobotSession, clock: FrameSchedule | None, obs: dict, t_recv: float) -> dict:
         """Radar in, decision, chunk out (runs on a worker thread). Times are session seconds."""
         t0 = time.perf_counter()
         radar = obs.get("radar")

@@ -12,7 +12,7 @@ from mmhri.radar.config import RadarConfig
 from mmhri.radar.dca1000 import capture_frames
 from mmhri.runtime.config import RuntimeConfig
 from mmhri.runtime.session import RobotSession
-from mmhri.server.radar_source import FrameClock, parse_radar_spec
+from mmhri.server.radar_source import FrameClock, FrameSchedule, parse_radar_spec
 
 
 def policy_factory(spec: str, scene: str = "office-curtain") -> Callable[[], Policy]:
@@ -52,10 +52,11 @@ def session_factory(
     return make
 
 
-def clock_factory(radar_spec: str, radar_cfg: RadarConfig, live=None) -> Callable[[], FrameClock | None]:
+def clock_factory(radar_spec: str, radar_cfg: RadarConfig, live=None) -> Callable[[], FrameSchedule | None]:
     kind, path = parse_radar_spec(radar_spec)
     period = radar_cfg.frame_period_s
     if kind == "file":
+        assert path is not None  # parse_radar_spec gives a file spec its path
         return lambda: FrameClock(capture_frames(path, radar_cfg), period)
     if kind == "sim":  # rendered by a producer thread at the radar's rate, never in a request
         from mmhri.live.feed import LiveFeed, live_clock_factory

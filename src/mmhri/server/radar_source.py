@@ -16,10 +16,19 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
 from mmhri.errors import MmhriError
+
+
+class FrameSchedule(Protocol):
+    """What a session pulls its attached radar frames from: a replayed file or a live feed."""
+
+    def due(self, now: float | None = None) -> list[tuple[np.ndarray, float, bool]]:
+        """The frames due since the last call: (ADC frame, radar time s, frame complete)."""
+        ...
 
 
 class FrameClock:

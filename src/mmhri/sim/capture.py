@@ -103,6 +103,7 @@ def simulate_capture(
 
     def frames():
         for frame, lab in sim.run(episode, surface, n_frames):
+            assert lab is not None  # an episode's frames carry the person's labels
             labels.append(lab)
             if on_frame:
                 on_frame()

@@ -179,8 +179,8 @@ class NonUniformDFT:
             shape=(b * self.m, b * p),
         )
         grid = (spread @ values.reshape(b * p, k)).reshape(b, self.m, k)
-        tones = scipy.fft.ifft(grid, axis=1, norm="forward", overwrite_x=True)  # unscaled sums over the grid
-        samples = tones[:, self.rows, :]  # [B, n, K]
+        tones = np.asarray(scipy.fft.ifft(grid, axis=1, norm="forward", overwrite_x=True))  # unscaled sums
+        samples = np.take(tones, self.rows, axis=1)  # [B, n, K]
         samples *= self.deconvolve[None, :, None]
         out += samples.transpose(0, 2, 1)
 

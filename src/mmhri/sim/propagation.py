@@ -151,7 +151,10 @@ def trace_paths(scene: Scene, origin: np.ndarray, points: np.ndarray, with_ghost
             # second order: an echo from the image point
             pos.append(img_ok)
             coef.append(k.gamma**2 * 10 ** (-2 * loss_img / 20))
-            r_out.append(r2), r_back.append(r2), source.append(src), order.append(np.full(len(src), 2, np.int8))
+            r_out.append(r2)
+            r_back.append(r2)
+            source.append(src)
+            order.append(np.full(len(src), 2, np.int8))
             # first order: along the bisector of the two directions, at the mean path length
             u1 = (p_ok - origin) / np.linalg.norm(p_ok - origin, axis=-1, keepdims=True)
             u2 = (img_ok - origin) / np.linalg.norm(img_ok - origin, axis=-1, keepdims=True)
@@ -159,7 +162,10 @@ def trace_paths(scene: Scene, origin: np.ndarray, points: np.ndarray, with_ghost
             r_eq = (np.linalg.norm(p_ok - origin, axis=-1) + np.linalg.norm(img_ok - origin, axis=-1)) / 2
             pos.append(origin + bis * r_eq[..., None])
             coef.append(2 * k.gamma * 10 ** (-(crossings_loss_db(origin, p_ok[:, 1], occ) + loss_img) / 20))
-            r_out.append(r1), r_back.append(r2), source.append(src), order.append(np.full(len(src), 1, np.int8))
+            r_out.append(r1)
+            r_back.append(r2)
+            source.append(src)
+            order.append(np.full(len(src), 1, np.int8))
     return PathSet(
         positions_m=np.concatenate(pos),
         coefficient=np.concatenate(coef),

@@ -107,6 +107,14 @@ class SceneSimulator:
     ) -> tuple[np.ndarray, FrameLabels | None]:
         times = self.frame_times(frame_index)
         pts, rcs, ghost, fluct, labels = [], [], [], [], None
+
+        def add(points: np.ndarray, rcs_m2: np.ndarray, ghosts: np.ndarray, gain: np.ndarray) -> None:
+            """One group of scatterers: positions [N, 3 instants, 3], RCS, whether they cast ghosts, gain."""
+            pts.append(points)
+            rcs.append(rcs_m2)
+            ghost.append(ghosts)
+            fluct.append(gain)
+
         if episode is not None and surface is not None:
             poses = [episode.pose(t) for t in times]
             surfs = [pose_surface(surface, j, fwd) for j, fwd in poses]
@@ -117,12 +125,7 @@ class SceneSimulator:
             else:
                 self._body_gain = self._ar1(self._body_gain, BODY_FLUCTUATION_CORR)
             vis = body_rcs > 0
-            (
-                pts.append(body_pts[vis]),
-                rcs.append(body_rcs[vis]),
-                ghost.append(np.ones(vis.sum(), bool)),
-                fluct.append(self._body_gain[vis]),
-            )
+            add(body_pts[vis], body_rcs[vis], np.ones(vis.sum(), bool), self._body_gain[vis])
             joints_mid = self.to_radar(poses[1][0])
             labels = FrameLabels(
                 t_s=float(times[1]),
@@ -133,21 +136,11 @@ class SceneSimulator:
         if self.scene.arms.enabled:
             arm = np.stack([link_points(self.scene.arms, self.origin, self.arm_joints(t))[0] for t in times], axis=1)
             arm_rcs = link_rcs_m2(self.scene.arms, arm[:, 1], self.origin, link_axes(arm[:, 1]), self.cfg.wavelength_m)
-            (
-                pts.append(arm),
-                rcs.append(arm_rcs),
-                ghost.append(np.ones(len(arm), bool)),
-                fluct.append(np.ones(len(arm), np.complex64)),
-            )
+            add(arm, arm_rcs, np.ones(len(arm), bool), np.ones(len(arm), np.complex64))
         if len(self._curtain[0]):
             self._curtain_gain = self._ar1(self._curtain_gain, CURTAIN_FLUCTUATION_CORR)
             cur = np.stack([self._curtain_at(t) for t in times], axis=1)
-            (
-                pts.append(cur),
-                rcs.append(self._curtain[1]),
-                ghost.append(np.zeros(len(cur), bool)),
-                fluct.append(self._curtain_gain),
-            )
+            add(cur, self._curtain[1], np.zeros(len(cur), bool), self._curtain_gain)
         if pts:  # a new array (the engine's), the static scene added in place
             frame = self._synthesize(
                 np.concatenate(pts), np.concatenate(rcs), np.concatenate(ghost), np.concatenate(fluct)

@@ -249,8 +249,8 @@ def _furniture(rng: np.random.Generator, room: Room, person: PersonArea) -> Box 
         if clear_x or clear_y:
             return Box(
                 kind,
-                tuple(_r(v) for v in c),
-                tuple(_r(v) for v in size),
+                (_r(c[0]), _r(c[1]), _r(c[2])),
+                (_r(size[0]), _r(size[1]), _r(size[2])),
                 rcs_m2=_r(_u(rng, kit["rcs_m2"])),
                 reflection=_r(_u(rng, kit["reflection"])),
                 one_pass_loss_db=_r(_u(rng, kit["loss_db"]), 2),

@@ -59,10 +59,8 @@ def episode_report(
     if joints_est is not None:
         for a, b in BONES:
             ax.plot(joints_est[[a, b], 0], joints_est[[a, b], 1], color="tab:red", lw=2)
-        (
-            ax.plot([], [], color="tab:red", label="estimated skeleton"),
-            ax.plot([], [], color="0.6", label="true skeleton"),
-        )
+        ax.plot([], [], color="tab:red", label="estimated skeleton")
+        ax.plot([], [], color="0.6", label="true skeleton")
     if root_est is not None:
         ax.plot(root_est[0], root_est[1], "r*", ms=14, label="estimated root")
     ax.set(

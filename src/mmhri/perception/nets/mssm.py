@@ -31,13 +31,12 @@ class MSSM(nn.Module):
         return c * h + d * x, h
 
     def forward(self, x: torch.Tensor, h0: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-        """x [B, T, D] -> (y [B, T, D], final h [B, D])."""
+        """x [B, T ≥ 1, D] -> (y [B, T, D], final h [B, D])."""
         a, b, c, d = self.coefficients(x)
         bx = b * x
-        h = h0
-        hs = []
-        for t in range(x.shape[1]):
-            h = bx[:, t] if h is None else a[:, t] * h + bx[:, t]
+        h = bx[:, 0] if h0 is None else a[:, 0] * h0 + bx[:, 0]
+        hs = [h]
+        for t in range(1, x.shape[1]):
+            h = a[:, t] * h + bx[:, t]
             hs.append(h)
-        hs = torch.stack(hs, dim=1)
-        return c * hs + d * x, h
+        return c * torch.stack(hs, dim=1) + d * x, h

@@ -52,9 +52,10 @@ class UNetEncoder(nn.Module):
         for seq in self.modules():
             if isinstance(seq, nn.Sequential):
                 for i in range(len(seq) - 1):
-                    if isinstance(seq[i], nn.Conv2d) and isinstance(seq[i + 1], nn.BatchNorm2d):
-                        seq[i], seq[i + 1] = fuse_conv_bn_eval(seq[i], seq[i + 1]), nn.Identity()
-        self.to(memory_format=torch.channels_last)
+                    conv, bn = seq[i], seq[i + 1]
+                    if isinstance(conv, nn.Conv2d) and isinstance(bn, nn.BatchNorm2d):
+                        seq[i], seq[i + 1] = fuse_conv_bn_eval(conv, bn), nn.Identity()
+        self.to(memory_format=torch.channels_last)  # pyright: ignore[reportCallIssue] (Module.to takes it)
         self.channels_last = True
         return self
 
