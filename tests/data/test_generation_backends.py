@@ -37,6 +37,8 @@ def test_ray_backend_writes_the_same_bytes_as_the_process_pool(tmp_path):
     assert sorted(pool) == ["e0.h5", "e1.h5", "e2.h5"] and pool == ray_
     assert (tmp_path / "pool" / "manifest.json").read_bytes() == (tmp_path / "ray" / "manifest.json").read_bytes()
     assert not (tmp_path / "ray" / RESUME_FILE).exists()
+    ds = Dataset(tmp_path / "ray")  # whether a camera would see the person, from the scene: curtains hide
+    assert [ds.meta(e)["camera_visible"] for e in ("e0", "e1", "e2")] == [False, True, False]
 
 
 def test_a_stopped_generation_resumes_with_its_finished_episodes(tmp_path):

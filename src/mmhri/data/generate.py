@@ -86,25 +86,28 @@ def simulate_one_core(spec: EpisodeSpec, options: GenerationOptions, scene: Scen
         return simulate_episode(spec, options, scene=scene)
 
 
-def _episode_meta(spec: EpisodeSpec, dataset_dir: Path, n_frames: int) -> EpisodeMeta:
-    scene = Path(spec.scene)  # a world written inside the dataset is recorded relative to it
+def _episode_meta(spec: EpisodeSpec, dataset_dir: Path, n_frames: int, scene: Scene | None = None) -> EpisodeMeta:
+    where = Path(spec.scene)  # a world written inside the dataset is recorded relative to it
     label = (
-        scene.relative_to(dataset_dir).as_posix()
-        if scene.is_absolute() and scene.is_relative_to(dataset_dir)
+        where.relative_to(dataset_dir).as_posix()
+        if where.is_absolute() and where.is_relative_to(dataset_dir)
         else spec.scene
     )
-    return EpisodeMeta(spec.id, n_frames, spec.subject, label, spec.seed, {"duration_s": spec.duration_s})
+    visible = (scene or load_scene(spec.scene)).camera_sees_person
+    return EpisodeMeta(
+        spec.id, n_frames, spec.subject, label, spec.seed, {"duration_s": spec.duration_s, "camera_visible": visible}
+    )
 
 
-def _write(spec: EpisodeSpec, arrays: dict[str, np.ndarray], dataset_dir: Path) -> EpisodeMeta:
-    meta = _episode_meta(spec, dataset_dir, 0)
+def _write(spec: EpisodeSpec, arrays: dict[str, np.ndarray], dataset_dir: Path, scene: Scene) -> EpisodeMeta:
+    meta = _episode_meta(spec, dataset_dir, 0, scene)
     path = dataset_dir / "episodes" / f"{spec.id}.h5"
     meta.n_frames = write_episode(path, arrays, meta.subject, meta.scene, spec.seed)
     return meta
 
 
 def _process_worker(spec: EpisodeSpec, options: GenerationOptions, scene: Scene, dataset_dir: str) -> EpisodeMeta:
-    return _write(spec, simulate_one_core(spec, options, scene), Path(dataset_dir))
+    return _write(spec, simulate_one_core(spec, options, scene), Path(dataset_dir), scene)
 
 
 BACKENDS = ("process", "ray")
@@ -214,7 +217,14 @@ def generate(
             done(s, _episode_meta(s, root, n))
     scenes = {name: load_scene(name) for name in sorted({s.scene for s in todo})}
     if backend == "ray":
-        _run_ray(todo, options, scenes, workers, ray_address, lambda s, arrays: done(s, _write(s, arrays, root)))
+        _run_ray(
+            todo,
+            options,
+            scenes,
+            workers,
+            ray_address,
+            lambda s, arrays: done(s, _write(s, arrays, root, scenes[s.scene])),
+        )
     elif workers <= 1:
         for s in todo:
             done(s, _process_worker(s, options, scenes[s.scene], str(root)))

@@ -38,7 +38,6 @@ from mmhri.perception.data import SplitTensors
 from mmhri.perception.evaluate import metrics_from_predictions, predict_split
 from mmhri.perception.metrics import classification
 from mmhri.perception.train import TrainConfig, train
-from mmhri.sim.scene import SceneError, load_scene
 
 PROTOCOLS = {"paper": "clear_train", "randomised": "clear_train+random_train"}
 CONDITIONS = {"Clear": "clear_test", "Occlusion": "occlusion_test", "Cross-Env": "cross_env_test"}
@@ -55,19 +54,25 @@ LABELS = {
 
 
 def _visible_frames(ds: Dataset, data: SplitTensors) -> np.ndarray:
-    """Frames where a camera would see the person: scenes without a curtain."""
+    """Frames where a camera would see the person: the episode's `camera_visible` (written by
+    `mmhri data generate`); datasets made before the field existed fall back to their scene files."""
     out = []
     for ep, sl in data.episode_slices():
-        scene = ds.meta(ep).get("scene", "")
-        if (ds.root / scene).is_file():  # a world written inside the dataset
-            scene = str(ds.root / scene)
-        try:
-            sc = load_scene(scene)
-            vis = not sc.curtains and not any(b.one_pass_loss_db > 0 for b in sc.boxes)
-        except SceneError:
-            vis = True
-        out.append(np.full(sl.stop - sl.start, vis))
+        meta = ds.meta(ep)
+        vis = meta["camera_visible"] if "camera_visible" in meta else _scene_visible(ds, meta.get("scene", ""))
+        out.append(np.full(sl.stop - sl.start, bool(vis)))
     return np.concatenate(out)
+
+
+def _scene_visible(ds: Dataset, scene: str) -> bool:
+    from mmhri.sim.scene import SceneError, load_scene
+
+    if (ds.root / scene).is_file():  # a world written inside the dataset
+        scene = str(ds.root / scene)
+    try:
+        return load_scene(scene).camera_sees_person
+    except SceneError:
+        return True
 
 
 def train_window_classifier(

@@ -37,7 +37,7 @@ def predict_split(
             frames = torch.arange(lo, min(lo + CHUNK, sl.stop))[None]
             inputs, _ = data.batch(frames)
             o = model(inputs, h0=h)
-            h = o["h"]
+            h = o.get("h")
             out["pred"].append(predicted_class(o, cfg)[0].numpy())
             out["p_active"].append(
                 torch.sigmoid(o["active_logit"])[0].numpy() if "active_logit" in o else np.ones(frames.shape[1])

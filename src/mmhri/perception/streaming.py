@@ -107,7 +107,7 @@ class Perceiver:
             self._floors.append(float(frame_floor_db(rd16)))
         self._points.append((np.asarray(points, np.float32), np.asarray(valid, bool)))
         out = self.model(self._inputs(), h0=self._h)
-        self._h = out["h"]
+        self._h = out.get("h")
         n_points = int(sum(v.sum() for _, v in self._points))
         if not reason and n_points == 0:
             reason = "no radar points in the last 4 frames"

@@ -124,6 +124,12 @@ class Scene:
     def __post_init__(self) -> None:
         _check(self)
 
+    @property
+    def camera_sees_person(self) -> bool:
+        """Whether a camera beside the radar would see the person: no curtain, no box that
+        attenuates (the RGB reference of Table I and the trials acts only then)."""
+        return not self.curtains and not any(b.one_pass_loss_db > 0 for b in self.boxes)
+
 
 def _check(s: Scene) -> None:
     def need(cond: bool, key: str, why: str) -> None:
