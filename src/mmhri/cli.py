@@ -7,7 +7,7 @@ import warnings
 
 import typer
 
-from mmhri.commands import bench, data, demo, live, perception, radar, serve, sim, trials
+from mmhri.commands import bench, data, demo, demos, live, perception, radar, serve, sim, trials
 from mmhri.errors import MmhriError
 
 app = typer.Typer(
@@ -20,6 +20,7 @@ app.add_typer(radar.app, name="radar")
 app.add_typer(sim.app, name="sim")
 app.add_typer(data.app, name="data")
 app.add_typer(bench.app, name="bench")
+app.add_typer(demos.app, name="demos")
 app.command("demo")(demo.demo)
 app.command("train")(perception.train_cmd)
 app.command("evaluate")(perception.evaluate_cmd)

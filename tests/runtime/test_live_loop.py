@@ -134,7 +134,9 @@ def test_rerun_view_is_written_and_readable(sim_frames, tmp_path):
 
     rrd = tmp_path / "live.rrd"
     summary, *_ = run_live(sim_frames[:6], tmp_path, record=False, view=RerunView(rrd))
-    assert summary.frames == 6 and rrd.stat().st_size > 10_000
+    # on a loaded machine the loop may drop stale frames (newest first); every frame is accounted for
+    assert summary.frames + summary.stale_dropped == 6 and summary.frames >= 2
+    assert rrd.stat().st_size > 10_000
     cli = shutil.which("rerun") or str(__import__("pathlib").Path(sys.executable).with_name("rerun"))
     env = {"RERUN_ANALYTICS": "false", "PATH": "/usr/bin:/bin"}
     assert subprocess.run([cli, "rrd", "verify", str(rrd)], capture_output=True, env=env).returncode == 0

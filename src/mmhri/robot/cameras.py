@@ -24,22 +24,34 @@ COLOURS = {
 }
 
 
+def _span(mask: np.ndarray) -> slice:
+    """The pixels where a 1-D mask holds (one run: shapes are convex) as a slice."""
+    idx = np.flatnonzero(mask)
+    return slice(int(idx[0]), int(idx[-1]) + 1) if idx.size else slice(0, 0)
+
+
 class _Canvas:
+    """Pixel centres: x (m) per column, y (m) per row; shapes are filled on their bounding boxes."""
+
     def __init__(self, centre_xy: np.ndarray, span_m: tuple[float, float]):
         self.img = np.empty((SIZE, SIZE, 3), np.uint8)
         self.img[:] = COLOURS["floor"]
         self.c, self.span = np.asarray(centre_xy, float), span_m
-        v, u = np.mgrid[0:SIZE, 0:SIZE]
+        i = np.arange(SIZE)
         # image up = away from the robot (+y), image right = the robot's right (+x)
-        self.x = self.c[0] + (u + 0.5 - SIZE / 2) / SIZE * span_m[0]
-        self.y = self.c[1] - (v + 0.5 - SIZE / 2) / SIZE * span_m[1]
+        self.x = self.c[0] + (i + 0.5 - SIZE / 2) / SIZE * span_m[0]  # [columns]
+        self.y = self.c[1] - (i + 0.5 - SIZE / 2) / SIZE * span_m[1]  # [rows]
 
     def rect(self, centre: np.ndarray, size: tuple[float, float], colour: str) -> None:
-        m = (np.abs(self.x - centre[0]) <= size[0] / 2) & (np.abs(self.y - centre[1]) <= size[1] / 2)
-        self.img[m] = COLOURS[colour]
+        rows = _span(np.abs(self.y - centre[1]) <= size[1] / 2)
+        cols = _span(np.abs(self.x - centre[0]) <= size[0] / 2)
+        self.img[rows, cols] = COLOURS[colour]
 
     def disc(self, centre: np.ndarray, radius: float, colour: str) -> None:
-        self.img[(self.x - centre[0]) ** 2 + (self.y - centre[1]) ** 2 <= radius**2] = COLOURS[colour]
+        rows = _span(np.abs(self.y - centre[1]) <= radius)
+        cols = _span(np.abs(self.x - centre[0]) <= radius)
+        inside = (self.x[cols][None, :] - centre[0]) ** 2 + (self.y[rows][:, None] - centre[1]) ** 2 <= radius**2
+        self.img[rows, cols][inside] = COLOURS[colour]
 
     def chw(self) -> np.ndarray:
         return np.ascontiguousarray(self.img.transpose(2, 0, 1))

@@ -24,7 +24,9 @@ Scores per subtask (each a yes/no per trial; docs/results.md defines them):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -35,6 +37,9 @@ from mmhri.robot.env import STEPS_PER_RADAR_FRAME, DeliveryEnv
 from mmhri.robot.faults import NO_FAULT, Fault, lose_packets
 from mmhri.robot.scripted_expert import ScriptedDeliveryPolicy
 from mmhri.runtime.config import RuntimeConfig
+
+if TYPE_CHECKING:
+    from mmhri.runtime.session import RobotSession
 
 CONDITIONS = {"clear": "office", "occlusion": "office-curtain", "cross-env": "ward-curtain"}
 GENERALISATION = {"unseen-subjects": "office-curtain", "unseen-clutter": "office-curtain-metal-box"}
@@ -103,8 +108,11 @@ def run_trial(
     on_frame=None,
     runtime: RuntimeConfig | None = None,
     fault: Fault = NO_FAULT,
+    on_step: Callable[[DeliveryEnv, dict, np.ndarray, RobotSession], None] | None = None,
 ) -> TrialLog:
-    """One closed-loop episode; `on_frame(log, session, info)` after every radar frame. `runtime`:
+    """One closed-loop episode; `on_frame(log, session, info)` after every radar frame, and
+    `on_step(env, obs, action, session)` before every control step (the observation the action
+    answers; what `mmhri demos record` writes). `runtime`:
     the served configuration (tracker, proximity check; default: `RuntimeConfig()`); `fault`: what
     goes wrong between the radar and the session (radar mode only; `mmhri.robot.faults`)."""
     runtime = runtime or RuntimeConfig()
@@ -138,7 +146,10 @@ def run_trial(
             )
             event, chunk, k = None, out["actions"], 0
         assert chunk is not None  # the first step is a radar frame, which asks the policy
-        obs, _, terminated, truncated, info = env.step(chunk[min(k, len(chunk) - 1)])
+        action = chunk[min(k, len(chunk) - 1)]
+        if on_step is not None:
+            on_step(env, obs, action, session)
+        obs, _, terminated, truncated, info = env.step(action)
         k += 1
         for e in info["events"]:
             if e == "grasped" and log.grasp_arm is None:
