@@ -33,7 +33,7 @@ from mmhri.policy.protocol import ACTION_DIM, IMAGE_KEYS, IMAGE_SHAPE
 from mmhri.reasoning.stage import STAGES, person_distance_m
 from mmhri.robot.env import CONTROL_HZ, DeliveryEnv
 from mmhri.robot.table2 import trial_specs
-from mmhri.robot.trials import run_trial
+from mmhri.robot.trials import run_trial_spec
 from mmhri.runtime.config import RuntimeConfig
 from mmhri.runtime.session import RobotSession
 
@@ -125,16 +125,7 @@ def record_demos(
     for scene in scenes:
         for spec in trial_specs(scene, episodes, seed):
             rec = EpisodeRecord.empty()
-            log = run_trial(
-                spec["scene"],
-                mode,
-                spec["seed"],
-                perceiver=perceiver,
-                subject=spec["subject"],
-                approach=spec["approach"],
-                runtime=runtime,
-                on_step=rec.add,
-            )
+            log = run_trial_spec(spec, mode, perceiver=perceiver, runtime=runtime, on_step=rec.add)
             data, videos = rec.arrays()
             ep = writer.add_episode(data, videos, rec.tasks)
             summary["episodes"] += 1

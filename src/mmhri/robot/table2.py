@@ -7,7 +7,7 @@ import os
 from collections.abc import Callable
 
 from mmhri.robot.faults import NO_FAULT, Fault
-from mmhri.robot.trials import MODES, SUBTASKS, run_trial, score, table
+from mmhri.robot.trials import MODES, SUBTASKS, run_trial_spec, score, table
 from mmhri.runtime.config import RuntimeConfig
 
 _PERCEIVER = None
@@ -39,16 +39,7 @@ def trial_specs(scene: str, episodes: int, seed: int, unseen_subjects: bool = Fa
 
 
 def _run(spec: dict, mode: str) -> tuple[str, dict]:
-    log = run_trial(
-        spec["scene"],
-        mode,
-        spec["seed"],
-        perceiver=_PERCEIVER,
-        subject=spec["subject"],
-        approach=spec["approach"],
-        runtime=_RUNTIME,
-        fault=_FAULT,
-    )
+    log = run_trial_spec(spec, mode, perceiver=_PERCEIVER, runtime=_RUNTIME, fault=_FAULT)
     return mode, score(log, _RUNTIME.tracker)
 
 

@@ -198,6 +198,11 @@ def run_trial(
 
 
 # ---------------------------------------------------------------------- scoring
+def run_trial_spec(spec: dict, mode: str, **kw) -> TrialLog:
+    """`run_trial` of a trial spec (`mmhri.robot.table2.trial_specs`: scene, seed, subject, approach)."""
+    return run_trial(spec["scene"], mode, spec["seed"], subject=spec["subject"], approach=spec["approach"], **kw)
+
+
 def score(log: TrialLog, tracker: TrackerConfig | None = None) -> dict[str, tuple[bool | None, bool | None]]:
     """Per subtask: (perception correct, task success); None where the subtask does not apply.
     Scored against the safety distance of the `tracker` the trial ran with."""
