@@ -180,7 +180,8 @@ class LeRobotWriter:
             for img in frames:
                 for packet in stream.encode(av.VideoFrame.from_ndarray(img, format="rgb24")):
                     container.mux(packet)
-            stats[key] = _stats(frames[:: max(1, n // 100)] / 255.0)  # LeRobot samples ~100 frames
+            # LeRobot's image statistics: ~100 frames, downsampled, per channel in [0, 1]
+            stats[key] = _stats(frames[:: max(1, n // 100), ::2, ::2] / np.float32(255.0))
         self.episodes.append(_Episode(ep, n, sorted(set(tasks), key=tasks.index), self._frames, self._video_s, stats))
         for k, s in stats.items():
             self.stats[k] = _merge(self.stats[k], s) if k in self.stats else s

@@ -24,6 +24,9 @@ COLOURS = {
 }
 
 
+_FLOOR = np.broadcast_to(np.array(COLOURS["floor"], np.uint8), (SIZE, SIZE, 3)).copy()
+
+
 def _span(mask: np.ndarray) -> slice:
     """The pixels where a 1-D mask holds (one run: shapes are convex) as a slice."""
     idx = np.flatnonzero(mask)
@@ -34,8 +37,7 @@ class _Canvas:
     """Pixel centres: x (m) per column, y (m) per row; shapes are filled on their bounding boxes."""
 
     def __init__(self, centre_xy: np.ndarray, span_m: tuple[float, float]):
-        self.img = np.empty((SIZE, SIZE, 3), np.uint8)
-        self.img[:] = COLOURS["floor"]
+        self.img = _FLOOR.copy()
         self.c, self.span = np.asarray(centre_xy, float), span_m
         i = np.arange(SIZE)
         # image up = away from the robot (+y), image right = the robot's right (+x)
@@ -68,14 +70,15 @@ def _draw(cv: _Canvas, task: TaskState, tools: dict, table_xy: np.ndarray, table
 
 
 def render_cameras(
-    task: TaskState, tools: dict, table_xy: np.ndarray, table_size: tuple[float, float]
+    task: TaskState, tools: dict, table_xy: np.ndarray, table_size: tuple[float, float], hwc: bool = False
 ) -> dict[str, np.ndarray]:
+    """The three cameras, uint8 [3, H, W] as the policy protocol sends them (`hwc`: [H, W, 3], as video)."""
     images = {}
     high = _Canvas(np.array([0.0, table_xy[1]]), (1.6, 0.9))
     _draw(high, task, tools, table_xy, table_size)
-    images["cam_high"] = high.chw()
+    images["cam_high"] = high.img if hwc else high.chw()
     for arm in ("left", "right"):
         wrist = _Canvas(tools[arm][:2], (0.4, 0.4))
         _draw(wrist, task, tools, table_xy, table_size)
-        images[f"cam_{arm}_wrist"] = wrist.chw()
+        images[f"cam_{arm}_wrist"] = wrist.img if hwc else wrist.chw()
     return images

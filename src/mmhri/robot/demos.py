@@ -81,8 +81,8 @@ class EpisodeRecord:
     def add(self, env: DeliveryEnv, obs: dict, action: np.ndarray, session: RobotSession) -> None:
         ins, state = session.instruction, session.state
         d = self.data
-        for k, img in env.images().items():
-            self.videos[f"observation.images.{k}"].append(np.ascontiguousarray(img.transpose(1, 2, 0)))
+        for k, img in env.images(hwc=True).items():
+            self.videos[f"observation.images.{k}"].append(img)
         d["observation.state"].append(np.asarray(obs["state"], np.float32))
         d["action"].append(np.asarray(action, np.float32))
         d["instruction.stage"].append(STAGES.index(ins.stage) if ins.stage in STAGES else STAGES.index("pause"))

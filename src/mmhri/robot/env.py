@@ -138,8 +138,9 @@ class DeliveryEnv(gym.Env):
         origin = self.sim.origin
         return {arm: tool_m(self.scene.arms, origin, arm, self.q[arm_slice(arm)]) for arm in ARMS}
 
-    def images(self) -> dict[str, np.ndarray]:
-        return render_cameras(self.task, self.tools(), self.table_xy, self.table_size)
+    def images(self, hwc: bool = False) -> dict[str, np.ndarray]:
+        """The cameras, uint8 [3, H, W] (`hwc`: [H, W, 3])."""
+        return render_cameras(self.task, self.tools(), self.table_xy, self.table_size, hwc)
 
     def _obs(self) -> dict:
         return {"state": self.q.astype(np.float32), "task": self.task.as_vector()}
