@@ -6,8 +6,10 @@ steps close, asks for the box back), run three times with the same seed —
 - "radar": the radar simulator renders each 100 ms frame (person, curtain, the arms as they
   move), DSP + the DRP model give the human state;
 - "gt": the true human state (what the policy achieves when perception is perfect: MA);
-- "rgb": a camera reference: true joints + 3 cm noise and the true action where the person is
-  visible, no valid state behind a curtain (the robot then never acts).
+- "rgb": the camera reference of Table I's RGB row (`mmhri.perception.rgb_reference`): true
+  joints + 3 cm detection noise, the action from the shipped AGCN over the last 20 skeletons
+  (never the true action), no valid state where a curtain or box hides the person (the robot
+  then never acts).
 
 Scores per subtask (each a yes/no per trial; docs/results.md defines them):
 - Side Decision & Grasping: PA — delivery triggered during the greeting (or within 3 s after)
@@ -30,6 +32,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from mmhri.perception.rgb_reference import CameraReference
 from mmhri.perception.state import HumanState
 from mmhri.perception.streaming import Perceiver
 from mmhri.reasoning.stage import TrackerConfig, person_distance_m
@@ -46,7 +49,6 @@ GENERALISATION = {"unseen-subjects": "office-curtain", "unseen-clutter": "office
 SUBTASKS = ("Side Decision & Grasping", "Object Delivery", "Box Retrieval", "Collision Avoidance", "Pause When Blind")
 MODES = ("radar", "gt", "rgb")
 TASK_TEXT = "Bring me water"
-CAMERA_NOISE_M = 0.03
 REACT_S = 1.0
 TRIGGER_GRACE_S = 3.0
 STILL_RADPS = 0.05
@@ -83,21 +85,6 @@ class TrialLog:
         }
 
 
-def camera_state(truth: HumanState, visible: bool, rng: np.random.Generator) -> HumanState:
-    if not visible:
-        return HumanState.invalid(truth.timestamp_s, "person not visible to the camera")
-    noisy = truth.joints_m + rng.normal(0, CAMERA_NOISE_M, truth.joints_m.shape).astype(np.float32)
-    return HumanState(
-        truth.timestamp_s,
-        truth.p_active,
-        truth.p_action,
-        truth.root_m + rng.normal(0, CAMERA_NOISE_M, 3).astype(np.float32),
-        noisy,
-        True,
-        0,
-    )
-
-
 def run_trial(
     scene: str,
     mode: str,
@@ -109,12 +96,14 @@ def run_trial(
     runtime: RuntimeConfig | None = None,
     fault: Fault = NO_FAULT,
     on_step: Callable[[DeliveryEnv, dict, np.ndarray, RobotSession], None] | None = None,
+    camera: CameraReference | None = None,
 ) -> TrialLog:
     """One closed-loop episode; `on_frame(log, session, info)` after every radar frame, and
     `on_step(env, obs, action, session)` before every control step (the observation the action
     answers; what `mmhri demos record` writes). `runtime`:
     the served configuration (tracker, proximity check; default: `RuntimeConfig()`); `fault`: what
-    goes wrong between the radar and the session (radar mode only; `mmhri.robot.faults`)."""
+    goes wrong between the radar and the session (radar mode only; `mmhri.robot.faults`);
+    `camera`: the RGB reference of mode "rgb" (default: the shipped one)."""
     runtime = runtime or RuntimeConfig()
     env = DeliveryEnv(scene, render_radar=mode == "radar", approach=approach, subject=subject)
     obs, info = env.reset(seed=seed)
@@ -132,7 +121,10 @@ def run_trial(
     log.blind_s = fault.stall_window(person.greet_s[1]) if mode == "radar" else None
     fault_rng = np.random.default_rng(seed + 29)
     rng = np.random.default_rng(seed + 17)
-    visible = not env.scene.curtains
+    visible = env.scene.camera_sees_person
+    if mode == "rgb":
+        camera = camera or CameraReference()
+        camera.reset()
     event, chunk, k, q_prev = None, None, 0, obs["state"].copy()
     while True:
         if env.steps % STEPS_PER_RADAR_FRAME == 0:
@@ -173,7 +165,8 @@ def run_trial(
             elif mode == "gt":
                 state = session.human_state(truth)
             else:
-                state = session.human_state(camera_state(truth, visible, rng))
+                assert camera is not None
+                state = session.human_state(camera.step(truth, visible, rng))
             tracker = session.reasoner.tracker
             if log.trigger_s is None and tracker.stage == "deliver":
                 log.trigger_s, log.side_locked = t, session.reasoner.side
