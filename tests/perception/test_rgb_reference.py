@@ -28,3 +28,18 @@ def test_the_camera_classifies_simulated_people_from_skeletons_not_from_the_true
     assert (seen == true).mean() > 0.8  # measured 0.9+ on held-out subjects (docs/results.md)
     hidden = cam.step(truth, False, rng)
     assert not hidden.valid and "not visible" in hidden.reason
+
+
+def test_cli_trains_an_rgb_reference_that_loads(tiny_dataset, tmp_path):
+    import subprocess
+    import sys
+
+    from mmhri.perception.rgb_reference import load_rgb_reference
+
+    out = tmp_path / "rgb"
+    cmd = [sys.executable, "-m", "mmhri.cli", "train", "--data", str(tiny_dataset), "--split", "train"]
+    cmd += ["-o", str(out), "--method", "rgb-agcn", "--epochs", "1", "--max-steps", "2", "--batch", "16"]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    net, meta = load_rgb_reference(out)
+    assert meta["kind"] == "rgb-agcn" and meta["window_frames"] == 20 and meta["frames"] == 160

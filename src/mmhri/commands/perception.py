@@ -17,7 +17,10 @@ def train_cmd(
     data: Annotated[Path, typer.Option(help="dataset directory")],
     out_dir: Annotated[Path, typer.Option("-o", "--out-dir", help="checkpoint directory")],
     split: Annotated[str, typer.Option(help="training split")] = "clear_train",
-    method: Annotated[str, typer.Option(help="drp-mssm | drp-fusion | rpc-mssm")] = "drp-mssm",
+    method: Annotated[
+        str,
+        typer.Option(help="drp-mssm | drp-fusion | rpc-mssm | rgb-agcn (the camera reference of the trials)"),
+    ] = "drp-mssm",
     epochs: Annotated[int, typer.Option(help="epochs (the paper's recipe: 10)")] = 10,
     lr: Annotated[float, typer.Option(help="AdamW learning rate (the paper's recipe: 1e-4)")] = 1e-4,
     batch: Annotated[int, typer.Option(help="frames per batch")] = 64,
@@ -93,6 +96,16 @@ def train_cmd(
         max_steps_per_epoch=max_steps,
         amp=amp,
     )
+    if method == "rgb-agcn":  # the AGCN on camera skeletons of the frames a camera sees
+        from mmhri.perception.rgb_reference import train_rgb_reference
+
+        if resume or init_path is not None:
+            raise MmhriError("--method rgb-agcn trains from scratch (no --resume or --init)")
+        train_rgb_reference(data, split, out_dir, tc)
+        err.print(
+            f"wrote RGB reference {out_dir} (use it in trials: the shipped one is perception/checkpoints/rgb_agcn)"
+        )
+        return
     if not is_main:  # another process of a torchrun: the first shows progress and writes the checkpoint
         train(data, split, out_dir, method, tc, resume=resume, val_split=val_split, init=init_path, device=device)
         return
