@@ -23,26 +23,19 @@ from mmhri.policy.protocol import (  # noqa: F401 - the action layout, defined b
     JOINTS_PER_ARM,
     arm_slice,
 )
+from mmhri.sim.arm import SIM_ARM_ORDER, arm_base_m, arm_chain_m
 from mmhri.sim.scene import RobotArms
 
 HOME_ARM = np.array([0.0, 1.25, -2.18, 0.0, 0.0, 0.0, GRIPPER_OPEN])  # tool 0.31 m ahead of the shoulder, just below it
 HOME = np.concatenate([HOME_ARM, HOME_ARM])
 
 
-def base_m(arms: RobotArms, radar_world_m: np.ndarray, arm: str) -> np.ndarray:
-    """Shoulder (base) of an arm: the right arm at +x of the radar, the left mirrored."""
-    sx = 1.0 if arm == "right" else -1.0
-    ox, oy, oz = arms.base_offset_m
-    return np.asarray(radar_world_m, float) + np.array([sx * ox, oy, oz])
+base_m = arm_base_m  # the arm's shoulder, as the simulator places it
 
 
 def tool_m(arms: RobotArms, radar_world_m: np.ndarray, arm: str, q_arm: np.ndarray) -> np.ndarray:
-    """Gripper tip position of one arm from its 7 joints."""
-    yaw, p1, p2 = q_arm[:3]
-    l1, l2, l3 = arms.link_lengths_m
-    d1 = np.array([np.sin(yaw) * np.cos(p1), np.cos(yaw) * np.cos(p1), np.sin(p1)])
-    d2 = np.array([np.sin(yaw) * np.cos(p1 + p2), np.cos(yaw) * np.cos(p1 + p2), np.sin(p1 + p2)])
-    return base_m(arms, radar_world_m, arm) + l1 * d1 + (l2 + l3) * d2
+    """Gripper tip position of one arm from its 7 joints (the simulator's forward kinematics)."""
+    return arm_chain_m(arms, radar_world_m, arm, float(q_arm[0]), float(q_arm[1]), float(q_arm[2]))[0][3]
 
 
 def solve_ik(arms: RobotArms, radar_world_m: np.ndarray, arm: str, target_m: np.ndarray) -> np.ndarray:
@@ -61,6 +54,6 @@ def solve_ik(arms: RobotArms, radar_world_m: np.ndarray, arm: str, target_m: np.
 
 
 def sim_arm_joints(q: np.ndarray) -> np.ndarray:
-    """14-number state -> the radar simulator's arm joints [right, left] x [yaw, pitch1, pitch2]."""
+    """14-number state -> the radar simulator's arm joints [SIM_ARM_ORDER] x [yaw, pitch1, pitch2]."""
     q = np.asarray(q, float)
-    return np.stack([q[arm_slice("right")][:3], q[arm_slice("left")][:3]])
+    return np.stack([q[arm_slice(arm)][:3] for arm in SIM_ARM_ORDER])

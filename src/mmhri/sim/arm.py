@@ -17,7 +17,8 @@ import numpy as np
 
 from mmhri.sim.scene import RobotArms
 
-ArmJoints = Callable[[float], np.ndarray]  # t_s -> joint angles [2 arms, 3] (rad)
+ArmJoints = Callable[[float], np.ndarray]  # t_s -> joint angles [2 arms in SIM_ARM_ORDER, 3] (rad)
+SIM_ARM_ORDER = ("right", "left")  # the rows of ArmJoints
 POINTS_PER_LINK = 3
 EDGE_RCS_M2 = 2e-3
 
@@ -38,20 +39,35 @@ def still_motion() -> ArmJoints:
     return lambda t: np.array([[0.0, -1.2, 1.4], [0.0, -1.2, 1.4]])
 
 
+def arm_base_m(arms: RobotArms, radar_world_m: np.ndarray, arm: str) -> np.ndarray:
+    """Shoulder (base) of an arm (world): the right arm at +x of the radar, the left mirrored."""
+    sx = 1.0 if arm == "right" else -1.0
+    ox, oy, oz = arms.base_offset_m
+    return np.asarray(radar_world_m, float) + np.array([sx * ox, oy, oz])
+
+
+def arm_chain_m(
+    arms: RobotArms, radar_world_m: np.ndarray, arm: str, yaw: float, pitch1: float, pitch2: float
+) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+    """Forward kinematics of one arm (the one definition the simulator and the robot share):
+    the joints [base, elbow, wrist, tool tip] (world) and the unit directions of the upper arm
+    and of the forearm (the gripper link continues the forearm)."""
+    d1 = np.array([np.sin(yaw) * np.cos(pitch1), np.cos(yaw) * np.cos(pitch1), np.sin(pitch1)])
+    p2 = pitch1 + pitch2
+    d2 = np.array([np.sin(yaw) * np.cos(p2), np.cos(yaw) * np.cos(p2), np.sin(p2)])
+    l1, l2, l3 = arms.link_lengths_m
+    base = arm_base_m(arms, radar_world_m, arm)
+    elbow = base + l1 * d1
+    wrist = elbow + l2 * d2
+    return [base, elbow, wrist, wrist + l3 * d2], d1, d2
+
+
 def link_points(arms: RobotArms, radar_world_m: np.ndarray, joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Sample points [2 arms * 3 links * POINTS_PER_LINK, 3] (world) and the link index of each."""
     pts, link_id = [], []
-    for arm, sx in enumerate((1.0, -1.0)):
-        yaw, pitch1, pitch2 = joints[arm]
-        base = radar_world_m + np.array([sx * arms.base_offset_m[0], arms.base_offset_m[1], arms.base_offset_m[2]])
-        d1 = np.array([np.sin(yaw) * np.cos(pitch1), np.cos(yaw) * np.cos(pitch1), np.sin(pitch1)])
-        p2 = pitch1 + pitch2
-        d2 = np.array([np.sin(yaw) * np.cos(p2), np.cos(yaw) * np.cos(p2), np.sin(p2)])
-        starts = [
-            base,
-            base + arms.link_lengths_m[0] * d1,
-            base + arms.link_lengths_m[0] * d1 + arms.link_lengths_m[1] * d2,
-        ]
+    for arm, name in enumerate(SIM_ARM_ORDER):
+        chain, d1, d2 = arm_chain_m(arms, radar_world_m, name, *joints[arm])
+        starts = chain[:3]
         dirs = [d1, d2, d2]
         for li, (s, d, length) in enumerate(zip(starts, dirs, arms.link_lengths_m, strict=False)):
             f = (np.arange(POINTS_PER_LINK) + 0.5) / POINTS_PER_LINK
