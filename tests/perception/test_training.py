@@ -195,3 +195,20 @@ def test_checkpoint_records_its_input_spec_and_refuses_another_radar(tiny_datase
 def test_configs_are_validated_on_construction(make, field):
     with pytest.raises(MmhriError, match=field):
         make()
+
+
+@pytest.mark.parametrize("method", ["radhar", "waveman"])
+def test_cli_trains_and_evaluates_a_window_classifier(tiny_dataset, tmp_path, method):
+    ck = tmp_path / method
+    args = ["--method", method, "--epochs", "10", "--lr", "1e-3", "--batch", "16"]
+    res = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", ck, *args)
+    assert res.returncode == 0, res.stderr
+    assert json.loads((ck / "config.json").read_text())["kind"] == "window-classifier"
+    res = _cli("evaluate", "--checkpoint", ck, "--data", tiny_dataset, "--split", "test", "--json")
+    assert res.returncode == 0, res.stderr
+    m = json.loads(res.stdout)
+    assert m["frames"] == 80 and sum(map(sum, m["confusion"])) == 80
+    assert m["ACC"] > 0.4  # the class is planted in the data (chance 0.25; measured 0.5 radhar, 0.9 waveman)
+    assert {f"recall_{k}" for k in range(4)} & set(m)  # per-class recall of the classes present
+    again = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", ck, "--method", method)
+    assert again.returncode == 2 and "already holds a checkpoint" in again.stderr

@@ -19,7 +19,10 @@ def train_cmd(
     split: Annotated[str, typer.Option(help="training split")] = "clear_train",
     method: Annotated[
         str,
-        typer.Option(help="drp-mssm | drp-fusion | rpc-mssm | rgb-agcn (the camera reference of the trials)"),
+        typer.Option(
+            help="drp-mssm | drp-fusion | rpc-mssm | rpc-pose | radhar | waveman (Table I's window classifiers) | "
+            "rgb-agcn (the camera reference of the trials)"
+        ),
     ] = "drp-mssm",
     epochs: Annotated[int, typer.Option(help="epochs (the paper's recipe: 10)")] = 10,
     lr: Annotated[float, typer.Option(help="AdamW learning rate (the paper's recipe: 1e-4)")] = 1e-4,
@@ -96,6 +99,14 @@ def train_cmd(
         max_steps_per_epoch=max_steps,
         amp=amp,
     )
+    if method in ("radhar", "waveman"):  # Table I's window classifiers, as checkpoints
+        from mmhri.perception.window_methods import train_window_method
+
+        if resume or init_path is not None:
+            raise MmhriError(f"--method {method} trains from scratch (no --resume or --init)")
+        train_window_method(data, split, out_dir, method, tc)
+        err.print(f"wrote {method} checkpoint {out_dir} (evaluate it with mmhri evaluate)")
+        return
     if method == "rgb-agcn":  # the AGCN on camera skeletons of the frames a camera sees
         from mmhri.perception.rgb_reference import train_rgb_reference
 
@@ -149,24 +160,39 @@ def evaluate_cmd(
     from mmhri.perception.checkpoint import check_frame_rate, load_checkpoint
     from mmhri.perception.evaluate import metrics_from_predictions, predict_split
     from mmhri.perception.metrics import confusion
+    from mmhri.perception.window_methods import is_window_checkpoint, load_window_method, predict_window_method
 
-    model, meta = load_checkpoint(checkpoint)
-    ds = Dataset(data)
-    if ds.classes != meta["classes"]:
-        raise MmhriError(f"{data}: classes {ds.classes} differ from the checkpoint's {meta['classes']}")
-    check_frame_rate(meta, ds)
     if every < 1 or max_frames < 0:
         raise MmhriError("--every must be >= 1 and --max-frames >= 0")
+    ds = Dataset(data)
+    window = is_window_checkpoint(checkpoint)
+    if window:
+        net, meta = load_window_method(checkpoint)
+        model = None
+    else:
+        model, meta = load_checkpoint(checkpoint)
+        if ds.classes != meta["classes"]:
+            raise MmhriError(f"{data}: classes {ds.classes} differ from the checkpoint's {meta['classes']}")
+        check_frame_rate(meta, ds)
     ids, n = [], 0
     for ep in ds.episodes(split)[::every]:
         if max_frames and n >= max_frames:
             break
         ids.append(ep)
         n += int(ds.meta(ep).get("n_frames", 0))
-    with progress(transient=True) as bar:  # on stderr: --json output stays one object
-        task = bar.add_task(f"evaluating {len(ids)} episodes of {split}", total=len(ids))
-        p = predict_split(model, ds, split, ids, on_episode=lambda: bar.advance(task))
-    m = metrics_from_predictions(p, model.cfg.static_class)
+    if window:  # a window classifier: classification metrics only
+        from mmhri.perception.metrics import classification
+
+        true, pred = predict_window_method(net, meta, ds, split, ids)
+        static = ds.classes.index("static") if "static" in ds.classes else None
+        p = {"true": true, "pred": pred}
+        m = {**classification(true, pred, static), "frames": int(true.size)}
+    else:
+        assert model is not None
+        with progress(transient=True) as bar:  # on stderr: --json output stays one object
+            task = bar.add_task(f"evaluating {len(ids)} episodes of {split}", total=len(ids))
+            p = predict_split(model, ds, split, ids, on_episode=lambda: bar.advance(task))
+        m = metrics_from_predictions(p, model.cfg.static_class)
     cm = confusion(p["true"], p["pred"], len(ds.classes))  # rows: true class, columns: predicted
     if as_json:  # strict JSON: a metric that is undefined on this split (NaN) is null
         print(
