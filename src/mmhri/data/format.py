@@ -3,7 +3,7 @@
     DIR/manifest.json
     DIR/episodes/<episode_id>.h5
 
-Episode file (HDF5, chunked per frame, gzip for the labels):
+Episode file (HDF5; RD maps chunked per frame, points in chunks of 256 frames, gzip but for RD):
 
     rd            float16 [frames, range, doppler]  RD map in dB (optional: point-cloud-only data)
     points        float32 [frames, K, 5]            x, y, z (m), velocity (m/s), energy (dB)
@@ -37,6 +37,7 @@ from mmhri.errors import MmhriError
 FORMAT_NAME = "mmhri-dataset"
 FORMAT_VERSION = 1
 REQUIRED = ("points", "points_valid", "action")
+POINT_CHUNK_FRAMES = 256
 OPTIONAL = ("rd", "root_m", "joints_m", "frame_complete", "timestamp_s")
 _DTYPES = {
     "rd": np.float16,
@@ -104,7 +105,10 @@ def write_episode(
     with h5py.File(tmp, "w") as f:
         for k, v in arrays.items():
             v = np.asarray(v, dtype=_DTYPES[k])
-            chunks = (1, *v.shape[1:]) if v.ndim > 1 and k in ("rd", "points", "points_valid") else True
+            # RD maps: a frame per chunk (23 KB, uncompressed); points: blocks of frames (gzip works on
+            # blocks, and per-frame chunks made writing a long recording 10x slower)
+            frames_per_chunk = 1 if k == "rd" else min(max(n, 1), POINT_CHUNK_FRAMES)
+            chunks = (frames_per_chunk, *v.shape[1:]) if v.ndim > 1 and k in ("rd", "points", "points_valid") else True
             f.create_dataset(
                 k,
                 data=v,

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import csv
 import re
+import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -110,28 +111,46 @@ def _table_to_frames(cols: dict[str, np.ndarray], cmap: ColumnMap, source: str) 
 
 
 def read_csv_frames(path: str | Path, cmap: ColumnMap) -> list[np.ndarray]:
-    """Frames of one CSV file (header row, one point per row), each float32 [n_points, 5]."""
+    """Frames of one CSV file (header row, one point per row), each float32 [n_points, 5].
+
+    The header is read with the csv module, the body with numpy's C parser (`np.loadtxt`, only
+    the mapped columns; blank lines skipped, quoted numbers accepted): `benchmarks/import_csv.py`."""
     path = Path(path)
     try:
         with open(path, newline="", encoding="utf-8-sig") as f:
-            rows = list(csv.reader(f))
+            header = [h.strip() for h in next(csv.reader(f), [])]
     except FileNotFoundError:
         raise MmhriError(f"{path}: no such file") from None
     except (OSError, UnicodeDecodeError) as e:
         raise MmhriError(f"{path}: cannot read as CSV text ({e})") from None
-    if not rows:
+    if not header:
         raise MmhriError(f"{path}: empty file (a header row is needed)")
-    header = [h.strip() for h in rows[0]]
     wanted = [c for c in (cmap.frame, cmap.x, cmap.y, cmap.z, cmap.velocity, cmap.energy) if c]
     missing = [c for c in wanted if c not in header]
     if missing:
         raise MmhriError(f"{path}: no column {', '.join(map(repr, missing))} (columns: {', '.join(header)})")
-    idx = {c: header.index(c) for c in wanted}
-    body = [r for r in rows[1:] if any(cell.strip() for cell in r)]
+    usecols = [header.index(c) for c in wanted]
     try:
-        table = np.array([[float(r[idx[c]]) for c in wanted] for r in body], np.float64).reshape(-1, len(wanted))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # a header-only file: "input contained no data"
+            table = np.loadtxt(
+                path,
+                delimiter=",",
+                skiprows=1,
+                usecols=usecols,
+                quotechar='"',
+                comments=None,
+                encoding="utf-8-sig",
+                ndmin=2,
+                dtype=np.float64,
+            )
     except (ValueError, IndexError) as e:
-        raise MmhriError(f"{path}: a row that is not numbers in the mapped columns ({e})") from None
+        raise MmhriError(
+            f"{path}: a row that is not numbers in the mapped columns ({str(e).splitlines()[0]})"
+        ) from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise MmhriError(f"{path}: cannot read as CSV text ({e})") from None
+    table = table.reshape(-1, len(wanted))
     return _table_to_frames({c: table[:, i] for i, c in enumerate(wanted)}, cmap, str(path))
 
 
