@@ -157,23 +157,24 @@ def evaluate_cmd(
 ) -> None:
     """Metrics of a checkpoint on a split (docs/metrics.md); whole episodes, so the memory runs as on a robot."""
     from mmhri.data.format import Dataset
-    from mmhri.perception.checkpoint import check_frame_rate, load_checkpoint
+    from mmhri.perception.checkpoint import check_frame_rate, checkpoint_kind, load_checkpoint
     from mmhri.perception.evaluate import metrics_from_predictions, predict_split
     from mmhri.perception.metrics import confusion
-    from mmhri.perception.window_methods import is_window_checkpoint, load_window_method, predict_window_method
+    from mmhri.perception.window_methods import KIND as WINDOW_KIND
+    from mmhri.perception.window_methods import load_window_method, predict_window_method
 
     if every < 1 or max_frames < 0:
         raise MmhriError("--every must be >= 1 and --max-frames >= 0")
     ds = Dataset(data)
-    window = is_window_checkpoint(checkpoint)
+    window = checkpoint_kind(checkpoint) == WINDOW_KIND
+    model = None
     if window:
         net, meta = load_window_method(checkpoint)
-        model = None
     else:
         model, meta = load_checkpoint(checkpoint)
-        if ds.classes != meta["classes"]:
-            raise MmhriError(f"{data}: classes {ds.classes} differ from the checkpoint's {meta['classes']}")
-        check_frame_rate(meta, ds)
+    if ds.classes != meta["classes"]:
+        raise MmhriError(f"{data}: classes {ds.classes} differ from the checkpoint's {meta['classes']}")
+    check_frame_rate(meta, ds)
     ids, n = [], 0
     for ep in ds.episodes(split)[::every]:
         if max_frames and n >= max_frames:

@@ -86,14 +86,14 @@ def simulate_one_core(spec: EpisodeSpec, options: GenerationOptions, scene: Scen
         return simulate_episode(spec, options, scene=scene)
 
 
-def _episode_meta(spec: EpisodeSpec, dataset_dir: Path, n_frames: int, scene: Scene | None = None) -> EpisodeMeta:
+def _episode_meta(spec: EpisodeSpec, dataset_dir: Path, n_frames: int, scene: Scene) -> EpisodeMeta:
     where = Path(spec.scene)  # a world written inside the dataset is recorded relative to it
     label = (
         where.relative_to(dataset_dir).as_posix()
         if where.is_absolute() and where.is_relative_to(dataset_dir)
         else spec.scene
     )
-    visible = (scene or load_scene(spec.scene)).camera_sees_person
+    visible = scene.camera_sees_person
     return EpisodeMeta(
         spec.id, n_frames, spec.subject, label, spec.seed, {"duration_s": spec.duration_s, "camera_visible": visible}
     )
@@ -208,14 +208,14 @@ def generate(
         if on_episode:
             on_episode(spec)
 
+    scenes = {name: load_scene(name) for name in sorted({s.scene for s in specs})}
     todo = []
     for s in specs:
         n = _finished_frames(writer.episode_path(s.id)) if reuse else None
         if n is None:
             todo.append(s)
         else:
-            done(s, _episode_meta(s, root, n))
-    scenes = {name: load_scene(name) for name in sorted({s.scene for s in todo})}
+            done(s, _episode_meta(s, root, n, scenes[s.scene]))
     if backend == "ray":
         _run_ray(
             todo,

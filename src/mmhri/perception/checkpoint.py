@@ -6,8 +6,10 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections.abc import Callable
 from pathlib import Path
 
+import torch
 from safetensors.torch import load_file, save_file
 
 from mmhri.errors import MmhriError
@@ -118,6 +120,47 @@ def input_spec(ds_manifest: dict, model_cfg) -> dict:
         "dsp": ds_manifest.get("dsp", {}),
         "radar_profile": radar_profile_spec(parse_cfg_text(cfg_text)) if cfg_text else None,
     }
+
+
+def checkpoint_kind(path: str | Path) -> str | None:
+    """The `kind` a small-module checkpoint's config.json declares (None: a DRP checkpoint or none)."""
+    try:
+        kind = json.loads((Path(path) / CONFIG).read_text()).get("kind")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return kind if isinstance(kind, str) else None
+
+
+def save_module_checkpoint(out_dir: str | Path, net: torch.nn.Module, meta: dict) -> Path:
+    """A baseline network (`meta["kind"]` says which) as `model.safetensors` + `config.json`.
+    `save_model`: tolerates tensors shared between layers (the AGCN's adjacency)."""
+    from safetensors.torch import save_model
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    save_model(net, str(out / WEIGHTS))
+    tmp = out / (CONFIG + ".tmp")
+    tmp.write_text(json.dumps(meta, indent=1))
+    os.replace(tmp, out / CONFIG)
+    return out
+
+
+def load_module_checkpoint(
+    path: str | Path, kind: str, build: Callable[[dict], torch.nn.Module]
+) -> tuple[torch.nn.Module, dict]:
+    """The network `build(meta)` with the weights of a checkpoint of `kind`, in eval mode."""
+    from safetensors.torch import load_model
+
+    path = Path(path)
+    try:
+        meta = json.loads((path / CONFIG).read_text())
+        if not isinstance(meta, dict) or meta.get("kind") != kind:
+            raise MmhriError(f"{path}: not a {kind} checkpoint")
+        net = build(meta)
+        load_model(net, str(path / WEIGHTS))
+    except (OSError, ValueError, KeyError, RuntimeError) as e:
+        raise MmhriError(f"{path}: not a readable {kind} checkpoint ({str(e).splitlines()[0]})") from None
+    return net.eval(), meta
 
 
 def check_frame_rate(meta: dict, dataset) -> None:

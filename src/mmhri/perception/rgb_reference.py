@@ -10,7 +10,6 @@ sees the true action. The classifier is trained on camera skeletons of the clear
 
 from __future__ import annotations
 
-import json
 from collections import deque
 from pathlib import Path
 
@@ -21,6 +20,7 @@ from mmhri.data.format import Dataset
 from mmhri.dsp.rdt import RDT_FRAMES
 from mmhri.errors import MmhriError
 from mmhri.perception.baselines import AGCN, CAMERA_NOISE_M, camera_joints
+from mmhri.perception.checkpoint import load_module_checkpoint, save_module_checkpoint
 from mmhri.perception.state import HumanState
 
 KIND = "rgb-agcn"
@@ -33,8 +33,6 @@ def shipped_rgb_reference() -> Path:
 def train_rgb_reference(data_dir: str | Path, split: str, out_dir: str | Path, tc) -> Path:
     """Train the AGCN on camera skeletons of the frames of `split` a camera sees; write
     `model.safetensors` + `config.json` into `out_dir`."""
-    from safetensors.torch import save_model
-
     from mmhri.perception.bench import _visible_frames, train_window_classifier
     from mmhri.perception.data import SplitTensors
 
@@ -46,9 +44,6 @@ def train_rgb_reference(data_dir: str | Path, split: str, out_dir: str | Path, t
     joints, _ = camera_joints(data, visible, tc.seed)
     torch.manual_seed(tc.seed)
     net = train_window_classifier("agcn", AGCN(len(ds.classes)), data, tc, joints=joints, usable=visible)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    save_model(net, str(out / "model.safetensors"))  # the layers share one adjacency buffer
     meta = {
         "kind": KIND,
         "classes": ds.classes,
@@ -57,31 +52,21 @@ def train_rgb_reference(data_dir: str | Path, split: str, out_dir: str | Path, t
         "dataset": ds.root.name,
         "split": split,
         "frames": int(visible.sum()),
-        "train": {k: v for k, v in tc.__dict__.items()},
+        "train": dict(tc.__dict__),
     }
-    (out / "config.json").write_text(json.dumps(meta, indent=1))
-    return out
+    return save_module_checkpoint(out_dir, net, meta)
 
 
-def load_rgb_reference(path: str | Path | None = None) -> tuple[AGCN, dict]:
-    from safetensors.torch import load_model
-
-    path = Path(path) if path is not None else shipped_rgb_reference()
-    try:
-        meta = json.loads((path / "config.json").read_text())
-        if meta.get("kind") != KIND:
-            raise MmhriError(f"{path}: not an RGB reference checkpoint (kind {meta.get('kind')!r})")
-        net = AGCN(len(meta["classes"]))
-        load_model(net, str(path / "model.safetensors"))
-    except (OSError, ValueError, RuntimeError) as e:
-        raise MmhriError(f"{path}: not a readable RGB reference checkpoint ({str(e).splitlines()[0]})") from None
-    return net.eval(), meta
+def load_rgb_reference(path: str | Path | None = None) -> tuple[torch.nn.Module, dict]:
+    return load_module_checkpoint(
+        path if path is not None else shipped_rgb_reference(), KIND, lambda m: AGCN(len(m["classes"]))
+    )
 
 
 class CameraReference:
     """Streaming RGB reference: one camera skeleton per radar frame -> a human state."""
 
-    def __init__(self, net: AGCN | None = None, meta: dict | None = None):
+    def __init__(self, net: torch.nn.Module | None = None, meta: dict | None = None):
         if net is None or meta is None:
             net, meta = load_rgb_reference()
         self.net, self.meta = net, meta

@@ -13,8 +13,9 @@ from __future__ import annotations
 from mmhri.policy.protocol import ACTION_DIM, IMAGE_KEYS, IMAGE_SHAPE
 
 ACTION_HORIZON = 20  # steps per chunk: what mmHRI's server returns and pi0.5 is fine-tuned to predict
+OPENPI_IMAGES = {k: f"observation.images.{k}" for k in IMAGE_KEYS}  # openpi camera name -> dataset key
 OPENPI_REPACK = {
-    "images": {k: f"observation.images.{k}" for k in IMAGE_KEYS},
+    "images": OPENPI_IMAGES,
     "state": "observation.state",
     "actions": "action",
 }
@@ -27,9 +28,7 @@ def check_for_openpi(info: dict, episode_lengths: list[int], task_texts: list[st
     problems = []
     feats = info.get("features", {})
     want = {
-        **{
-            key: ("video", [IMAGE_SHAPE[1], IMAGE_SHAPE[2], IMAGE_SHAPE[0]]) for key in OPENPI_REPACK["images"].values()
-        },
+        **{key: ("video", [IMAGE_SHAPE[1], IMAGE_SHAPE[2], IMAGE_SHAPE[0]]) for key in OPENPI_IMAGES.values()},
         OPENPI_REPACK["state"]: ("float32", [ACTION_DIM]),
         OPENPI_REPACK["actions"]: ("float32", [ACTION_DIM]),
         "task_index": ("int64", [1]),
