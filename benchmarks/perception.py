@@ -4,13 +4,17 @@
 
 Single thread. The streaming step is measured on simulated frames of the reference profile:
 DSP (RD map + point cloud) and `Perceiver.step` separately and together; the baseline in the same
-run is the frame budget at 10 frames/s (100 ms).
+run is the frame budget at 10 frames/s (100 ms). The two RDT streams are then compared in the same
+process on the same frames (untrained networks of the checkpoint's shape: the cost does not depend
+on the weights): "window" (the paper's U-Nets over the whole 20-frame view) against "frames"
+(each frame encoded once, a temporal network over the cached window).
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
 
 import numpy as np
 import torch
@@ -44,7 +48,26 @@ def main() -> None:
     except Exception:
         model = DRPModel(DRPConfig()).eval()
         path = "untrained DRP + MSSM (no checkpoint found)"
-    perceiver = Perceiver(model, *proc.rd.shape)
+    dsp_ms, model_ms = step_times(Perceiver(model, *proc.rd.shape), proc, frames)
+    total = dsp_ms + model_ms
+    print(f"model: {path} (RDT stream: {model.cfg.rdt_stream})")
+    print(f"DSP per frame            : median {np.median(dsp_ms):6.1f} ms, p99 {np.percentile(dsp_ms, 99):6.1f} ms")
+    print(f"perceiver step per frame : median {np.median(model_ms):6.1f} ms, p99 {np.percentile(model_ms, 99):6.1f} ms")
+    print(
+        f"streaming step (both)    : median {np.median(total):6.1f} ms, p99 {np.percentile(total, 99):6.1f} ms  = "
+        f"{np.median(total) / 100:.1%} of the 100 ms frame budget"
+    )
+    per_stream = {}
+    for stream in ("window", "frames"):
+        torch.manual_seed(0)
+        m = DRPModel(replace(model.cfg, rdt_stream=stream)).eval()
+        per_stream[stream] = np.median(step_times(Perceiver(m, *proc.rd.shape), proc, frames)[1])
+        print(f"perceiver step, {stream:6s} RDT stream: median {per_stream[stream]:6.1f} ms")
+    print(f"frame-wise over window stream: {per_stream['window'] / per_stream['frames']:.2f}x faster")
+
+
+def step_times(perceiver: Perceiver, proc: FrameProcessor, frames: list) -> tuple[np.ndarray, np.ndarray]:
+    """DSP and perceiver milliseconds per frame (the first 5 frames, warm-up, left out)."""
     dsp_ms, model_ms = [], []
     for i, f in enumerate(frames):
         t0 = time.perf_counter()
@@ -54,15 +77,7 @@ def main() -> None:
         t2 = time.perf_counter()
         dsp_ms.append((t1 - t0) * 1e3)
         model_ms.append((t2 - t1) * 1e3)
-    dsp_ms, model_ms = np.array(dsp_ms[5:]), np.array(model_ms[5:])
-    total = dsp_ms + model_ms
-    print(f"model: {path}")
-    print(f"DSP per frame            : median {np.median(dsp_ms):6.1f} ms, p99 {np.percentile(dsp_ms, 99):6.1f} ms")
-    print(f"perceiver step per frame : median {np.median(model_ms):6.1f} ms, p99 {np.percentile(model_ms, 99):6.1f} ms")
-    print(
-        f"streaming step (both)    : median {np.median(total):6.1f} ms, p99 {np.percentile(total, 99):6.1f} ms  = "
-        f"{np.median(total) / 100:.1%} of the 100 ms frame budget"
-    )
+    return np.array(dsp_ms[5:]), np.array(model_ms[5:])
 
 
 if __name__ == "__main__":

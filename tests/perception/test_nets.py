@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 import torch
 
 from mmhri.data.format import Dataset
@@ -42,22 +43,32 @@ def test_point_transformer_ignores_invalid_points():
     assert torch.isfinite(empty).all()
 
 
-def test_gradients_reach_every_stream(tiny_dataset):
-    data = SplitTensors(Dataset(tiny_dataset), "train", 32)
-    model = DRPModel(tiny_config())
+@pytest.mark.parametrize("rdt_stream", ["frames", "window"])
+def test_gradients_reach_every_stream(tiny_dataset, rdt_stream):
+    model = DRPModel(tiny_config(rdt_stream=rdt_stream))
+    data = SplitTensors.for_model(Dataset(tiny_dataset), "train", model.cfg)
     inputs, targets = data.batch(torch.arange(8)[None] + 2)
     out = model(inputs)
     (out["action_logits"].sum() + out["active_logit"].sum() + out["pose_m"].sum()).backward()
-    for name in ("rt.reduce.0.weight", "dt.reduce.0.weight", "rpc.embed.0.weight", "mssm.g_a.weight"):
+    names = ["rt.reduce.0.weight", "dt.reduce.0.weight", "rpc.embed.0.weight", "mssm.g_a.weight"]
+    if rdt_stream == "frames":
+        names += ["rt_time.convs.0.weight", "dt_time.convs.0.weight"]
+    for name in names:
         g = dict(model.named_parameters())[name].grad
         assert g is not None and g.abs().sum() > 0, name
 
 
-def test_streaming_equals_the_batched_sequence(tiny_dataset):
+@pytest.mark.parametrize("rdt_stream", ["frames", "window"])
+def test_streaming_equals_the_batched_sequence(tiny_dataset, rdt_stream):
     ds = Dataset(tiny_dataset)
     torch.manual_seed(1)
-    model = DRPModel(tiny_config()).eval()
-    data = SplitTensors(ds, "test", 32)
+    model = DRPModel(tiny_config(rdt_stream=rdt_stream))
+    for p in model.modules():  # batch statistics that differ from 0 / 1, so folding them is tested
+        if isinstance(p, torch.nn.BatchNorm1d | torch.nn.BatchNorm2d):
+            torch.nn.init.uniform_(p.running_mean, -0.5, 0.5)
+            torch.nn.init.uniform_(p.running_var, 0.5, 2.0)
+    model.eval()
+    data = SplitTensors.for_model(ds, "test", model.cfg)
     ep = ds.episodes("test")[0]
     a = ds.load(ep)
     n = len(a["action"])

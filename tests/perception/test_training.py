@@ -212,3 +212,36 @@ def test_cli_trains_and_evaluates_a_window_classifier(tiny_dataset, tmp_path, me
     assert {f"recall_{k}" for k in range(4)} & set(m)  # per-class recall of the classes present
     again = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", ck, "--method", method)
     assert again.returncode == 2 and "already holds a checkpoint" in again.stderr
+
+
+def test_fine_tuning_into_the_other_rdt_stream_keeps_the_rest(tiny_dataset, tmp_path, monkeypatch):
+    """`--init CK --rdt-stream frames`: the point stream, memory and heads come from CK; the RDT
+    networks are new (a 2D window U-Net's tensors would mean nothing in a 1D frame encoder)."""
+    import torch
+
+    from mmhri.perception import train as train_mod
+
+    from .conftest import tiny_config
+
+    monkeypatch.setattr(train_mod, "model_config_for", lambda ds, method, split: tiny_config(rdt_stream="window"))
+    base = tmp_path / "base"
+    train(tiny_dataset, "train", base, tc=TrainConfig(epochs=1, batch_frames=16, clip_len=4, max_steps_per_epoch=2))
+    old, _ = load_checkpoint(base)
+    new, meta = load_checkpoint(base, warm_start=True, overrides={"rdt_stream": "frames"})
+    assert old.cfg.rdt_stream == "window" and new.cfg.rdt_stream == "frames"
+    fresh = set(meta["warm_start_fresh"])
+    assert {k for k in new.state_dict() if k.startswith(("rt.", "dt."))} <= fresh
+    assert not any(k.startswith(("rpc.", "mssm.", "fuse.")) for k in fresh)
+    olds = old.state_dict()
+    for k, v in new.state_dict().items():
+        if k.startswith(("rpc.", "mssm.")):
+            torch.testing.assert_close(v, olds[k])
+    tuned = tmp_path / "tuned"
+    res = _cli(
+        "train", "--data", tiny_dataset, "--split", "train", "-o", tuned, "--epochs", "1", "--max-steps", "1",
+        "--batch", "16", "--init", base, "--rdt-stream", "frames",
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert load_checkpoint(tuned)[0].cfg.rdt_stream == "frames"
+    bad = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", tmp_path / "x", "--rdt-stream", "video")
+    assert bad.returncode == 2 and "--rdt-stream must be one of window, frames" in bad.stderr

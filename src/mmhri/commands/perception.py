@@ -46,10 +46,18 @@ def train_cmd(
     ] = 0,
     device: Annotated[str, typer.Option(help="auto (CUDA when present) | cpu | cuda")] = "auto",
     amp: Annotated[bool, typer.Option(help="bfloat16 mixed precision on CUDA")] = True,
+    rdt_stream: Annotated[
+        str | None,
+        typer.Option(
+            help="frames (each frame encoded once, the default of new models) | window (the paper's U-Nets over the "
+            "whole 20-frame view); with --init: changes the checkpoint's, its RDT networks start fresh"
+        ),
+    ] = None,
 ) -> None:
     """Train a perception model; checkpoints (safetensors + config.json) after every epoch.
 
     On several processes (DDP): torchrun --nproc-per-node N -m mmhri.cli train ... (docs/scale.md)."""
+    import functools
     import os
 
     import torch
@@ -99,6 +107,13 @@ def train_cmd(
         max_steps_per_epoch=max_steps,
         amp=amp,
     )
+    from mmhri.perception.drp import RDT_STREAMS
+
+    if rdt_stream is not None and rdt_stream not in RDT_STREAMS:
+        raise MmhriError(f"--rdt-stream must be one of {', '.join(RDT_STREAMS)}, got {rdt_stream!r}")
+    if rdt_stream is not None and resume:
+        raise MmhriError("--rdt-stream cannot change a checkpoint being resumed")
+    overrides = {"rdt_stream": rdt_stream} if rdt_stream else None
     if method in ("radhar", "waveman"):  # Table I's window classifiers, as checkpoints
         from mmhri.perception.window_methods import train_window_method
 
@@ -117,33 +132,26 @@ def train_cmd(
             f"wrote RGB reference {out_dir} (use it in trials: the shipped one is perception/checkpoints/rgb_agcn)"
         )
         return
+    fit = functools.partial(
+        train, data, split, out_dir, method, tc, resume=resume, val_split=val_split, init=init_path, device=device,
+        model_overrides=overrides,
+    )  # fmt: skip
     if not is_main:  # another process of a torchrun: the first shows progress and writes the checkpoint
-        train(data, split, out_dir, method, tc, resume=resume, val_split=val_split, init=init_path, device=device)
+        fit()
         return
     with progress() as bar:
         task = bar.add_task("training", total=None)
 
-        def on_step(epoch: int, step: int, run: dict) -> None:
+        def on_step(epoch: int, step: int, stats: dict) -> None:
             bar.update(
                 task,
-                total=run["n_steps"],
+                total=stats["n_steps"],
                 completed=step + 1,
                 description=f"epoch {epoch + 1}/{epochs} "
-                + " ".join(f"{k} {v:.3f}" for k, v in run.items() if k != "n_steps"),
+                + " ".join(f"{k} {v:.3f}" for k, v in stats.items() if k != "n_steps"),
             )
 
-        train(
-            data,
-            split,
-            out_dir,
-            method,
-            tc,
-            resume=resume,
-            on_step=on_step,
-            val_split=val_split,
-            init=init_path,
-            device=device,
-        )
+        fit(on_step=on_step)
     err.print(f"wrote checkpoint {out_dir}")
 
 

@@ -7,6 +7,7 @@ import json
 import math
 import os
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -28,11 +29,13 @@ def save_checkpoint(out_dir: Path, model: DRPModel, meta: dict) -> None:
     os.replace(tmp_cfg, out_dir / CONFIG)
 
 
-def load_checkpoint(path: str | Path, warm_start: bool = False) -> tuple[DRPModel, dict]:
+def load_checkpoint(path: str | Path, warm_start: bool = False, overrides: dict | None = None) -> tuple[DRPModel, dict]:
     """A model ready for inference (eval mode) and the checkpoint's config record.
 
     `warm_start` (fine-tuning): tensors whose name or shape no longer match this mmHRI's model
-    (a changed head) start fresh instead of being an error; the record lists them."""
+    (a changed head) start fresh instead of being an error; the record lists them. `overrides`
+    (warm start only): model-config fields to change, e.g. {"rdt_stream": "frames"} — a changed
+    RDT stream starts its networks (`rt.`, `dt.`) fresh."""
     path = Path(path)
     try:
         meta = json.loads((path / CONFIG).read_text())
@@ -43,7 +46,12 @@ def load_checkpoint(path: str | Path, warm_start: bool = False) -> tuple[DRPMode
     if not isinstance(meta, dict) or not isinstance(meta.get("model"), dict):
         raise MmhriError(f"{path / CONFIG}: not a checkpoint config (no 'model' table)")
     try:
-        cfg = DRPConfig(**{"locate": False, **meta["model"]})  # checkpoints before localisation
+        # checkpoints from before localisation and before the frame-wise RDT stream
+        cfg = DRPConfig(**{"locate": False, "rdt_stream": "window", **meta["model"]})
+        if overrides and not warm_start:
+            raise ValueError("config overrides need warm_start")
+        fresh_streams = bool(overrides) and overrides.get("rdt_stream", cfg.rdt_stream) != cfg.rdt_stream
+        cfg = replace(cfg, **(overrides or {}))
         model = DRPModel(cfg)
     except (KeyError, TypeError, ValueError, RuntimeError) as e:
         raise MmhriError(f"{path / CONFIG}: model config does not match this mmHRI ({e})") from None
@@ -58,7 +66,11 @@ def load_checkpoint(path: str | Path, warm_start: bool = False) -> tuple[DRPMode
     missing, unexpected = set(model.state_dict()) - set(state), set(state) - set(model.state_dict())
     if warm_start:
         own = model.state_dict()
-        keep = {k: v for k, v in state.items() if k in own and own[k].shape == v.shape}
+        keep = {
+            k: v
+            for k, v in state.items()
+            if k in own and own[k].shape == v.shape and not (fresh_streams and k.startswith(("rt.", "dt.")))
+        }
         model.load_state_dict(keep, strict=False)
         meta["warm_start_fresh"] = sorted(set(own) - set(keep))
         model.eval()

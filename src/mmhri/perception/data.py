@@ -1,8 +1,9 @@
 """A dataset split in memory as tensors, cut into clips of consecutive frames for training.
 
 Every frame of an episode is the end of a window: its RDT window (20 frames, padded with the
-episode's first frame at the start) and its 4-frame point stack. A clip is T consecutive frames of
-one episode, so the MSSM learns across time; a batch is several clips.
+episode's first frame at the start) and its 4-frame point stack. A clip is T consecutive frames
+of one episode, so the MSSM learns across time; a batch is several clips. For the frame-wise RDT
+stream a clip carries each RD map of its windows once (T + 19 maps), not one window per frame.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from mmhri.data.format import Dataset
 from mmhri.dsp.pointcloud import POINT_STACK_FRAMES, stack_ages
 from mmhri.dsp.rdt import RDT_FRAMES
 from mmhri.errors import MmhriError
-from mmhri.perception.inputs import frame_floor_db, point_inputs, rdt_views
+from mmhri.perception.inputs import frame_floor_db, frame_maps, point_inputs, rdt_views
 
 if TYPE_CHECKING:
     from mmhri.perception.drp import DRPConfig
@@ -34,9 +35,10 @@ class SplitTensors:
         doppler_pool: int = 2,
         rdt_frames: int = RDT_FRAMES,
         episode_ids: list[str] | None = None,
+        rdt_stream: str = "window",
     ):
         """`episode_ids`: only these episodes of the split (a quick evaluation), in this order."""
-        self.doppler_pool, self.rdt_frames = doppler_pool, rdt_frames
+        self.doppler_pool, self.rdt_frames, self.rdt_stream = doppler_pool, rdt_frames, rdt_stream
         splits = [split] if isinstance(split, str) else list(split)
         ids = [ep for s in splits for ep in dataset.episodes(s)]
         if episode_ids is not None:
@@ -103,6 +105,7 @@ class SplitTensors:
             doppler_pool=cfg.doppler_pool,
             rdt_frames=cfg.rdt_frames,
             episode_ids=episode_ids,
+            rdt_stream=cfg.rdt_stream,
         )
 
     def clip_starts(self, clip_len: int) -> np.ndarray:
@@ -130,7 +133,12 @@ class SplitTensors:
         first = self.first[frames]
         inputs: dict[str, torch.Tensor] = {}
         tail = frames if scored is None else frames[:, -scored:]
-        if self.rd is not None and self.floor is not None:
+        if self.rd is not None and self.floor is not None and self.rdt_stream == "frames":
+            # the scored frames are consecutive: their windows together span T + W − 1 maps
+            span = tail[:, :1] - self.rdt_frames + 1 + torch.arange(tail.shape[1] + self.rdt_frames - 1)
+            span = torch.maximum(span, self.first[tail[:, :1]])  # padded with the episode's first map
+            inputs["rd_frames"] = frame_maps(self.rd[span], self.floor[span], self.doppler_pool)
+        elif self.rd is not None and self.floor is not None:
             win = tail[..., None] - self.rdt_frames + 1 + torch.arange(self.rdt_frames)
             win = torch.maximum(win, self.first[tail][..., None])
             inputs["rt"], inputs["dt"] = rdt_views(self.rd[win], self.floor[win], self.doppler_pool)

@@ -14,6 +14,11 @@ where the person was through frames with no person return (a still person behind
 The root is p_att plus a learned offset (from the fused feature, which holds the memory), and a
 σ head estimates the root's error (metres) for reasoning to threshold.
 
+Two RDT streams (`rdt_stream`): "window", the paper's — each U-Net reads the whole 20-frame view
+(range x time, Doppler x time) and recomputes it every frame; "frames" — each frame's range and
+Doppler profiles are encoded once by 1D U-Nets (`encode_rd_frames`) and a temporal network reads
+the window of cached frame features (`window_rdt`), so a streaming step encodes one frame, not 20.
+
 Variants by configuration: `use_rdt=False` (point-cloud only), `use_mssm=False` (Fusion without
 memory), `static_class=None` (datasets without a static class: no active head, the action head
 covers every class).
@@ -31,9 +36,10 @@ from mmhri.errors import InvalidConfig, check_fields
 from mmhri.labels import N_JOINTS
 from mmhri.perception.nets.mssm import MSSM
 from mmhri.perception.nets.point_transformer import PointTransformerEncoder, knn
-from mmhri.perception.nets.unet import UNetEncoder
+from mmhri.perception.nets.unet import TemporalEncoder, UNetEncoder, fuse_batch_norms
 
 POINT_FEATURES = 3  # after xyz: velocity, relative energy, age
+RDT_STREAMS = ("window", "frames")
 
 
 @dataclass(frozen=True)
@@ -56,6 +62,7 @@ class DRPConfig:
     knn: int = 16
     locate: bool = True  # root = attention-weighted point position + offset, with σ (needs points)
     head_dropout: float = 0.1  # in the fused head, while training
+    rdt_stream: str = "frames"  # "window" (the paper's 2D U-Nets over the whole window) or "frames" (see above)
 
     def __post_init__(self) -> None:
         positive = (
@@ -74,6 +81,7 @@ class DRPConfig:
         checks = {name: getattr(self, name) >= 1 for name in positive}
         checks["static_class"] = self.static_class is None or 0 <= self.static_class < self.n_classes
         checks["head_dropout"] = 0 <= self.head_dropout < 1
+        checks["rdt_stream"] = self.rdt_stream in RDT_STREAMS
         check_fields(self, checks)
         if not (self.use_rdt or self.use_points):
             raise InvalidConfig("DRPConfig: needs at least one stream (use_rdt or use_points)")
@@ -93,9 +101,14 @@ class DRPModel(nn.Module):
             raise ValueError("DRP needs at least one stream")
         self.cfg = cfg
         fused = 0
+        self.framewise = cfg.use_rdt and cfg.rdt_stream == "frames"
         if cfg.use_rdt:
-            self.rt = UNetEncoder(cfg.doppler_bins, cfg.unet_width, cfg.feature_dim)
-            self.dt = UNetEncoder(cfg.range_bins, cfg.unet_width, cfg.feature_dim)
+            dims = 1 if self.framewise else 2
+            self.rt = UNetEncoder(cfg.doppler_bins, cfg.unet_width, cfg.feature_dim, dims)
+            self.dt = UNetEncoder(cfg.range_bins, cfg.unet_width, cfg.feature_dim, dims)
+            if self.framewise:
+                self.rt_time = TemporalEncoder(cfg.feature_dim, cfg.feature_dim)
+                self.dt_time = TemporalEncoder(cfg.feature_dim, cfg.feature_dim)
             fused += 2 * cfg.feature_dim
         if cfg.use_points:
             self.rpc = PointTransformerEncoder(
@@ -141,6 +154,9 @@ class DRPModel(nn.Module):
         if self.cfg.use_rdt:
             m.rt.fuse_for_inference()
             m.dt.fuse_for_inference()
+            if self.framewise:
+                fuse_batch_norms(m.rt_time)
+                fuse_batch_norms(m.dt_time)
         return m
 
     def encode_points(self, points: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -159,9 +175,28 @@ class DRPModel(nn.Module):
         return x_rpc, torch.cat([p_att, has], dim=-1).reshape(b, t, 4)
 
     def encode_rdt(self, rt: torch.Tensor, dt: torch.Tensor) -> torch.Tensor:
-        """RT/DT views [B, T, ...] -> x_rdt [B, T, 2F]."""
+        """The window stream: RT/DT views [B, T, ...] -> x_rdt [B, T, 2F]."""
         b, t = rt.shape[:2]
         return torch.cat([self.rt(rt.flatten(0, 1)), self.dt(dt.flatten(0, 1))], dim=-1).reshape(b, t, -1)
+
+    def encode_rd_frames(self, maps: torch.Tensor) -> torch.Tensor:
+        """The frame-wise stream, first half: normalised RD maps [B, L, R, D'] (`inputs.frame_maps`)
+        -> per-frame features [B, L, 2F] (range profile with Doppler channels; Doppler profile with
+        range channels). Each frame on its own: computed once per frame when streaming."""
+        b, n = maps.shape[:2]
+        x = maps.flatten(0, 1)
+        feats = torch.cat([self.rt(x.transpose(1, 2)), self.dt(x)], dim=-1)
+        return feats.reshape(b, n, -1)
+
+    def window_rdt(self, frame_feats: torch.Tensor) -> torch.Tensor:
+        """The frame-wise stream, second half: per-frame features [B, T + W − 1, 2F] -> x_rdt
+        [B, T, 2F], frame t read over the W = `rdt_frames` frames ending at it."""
+        w, f = self.cfg.rdt_frames, self.cfg.feature_dim
+        win = frame_feats.unfold(1, w, 1).transpose(-1, -2)  # [B, T, W, 2F]
+        b, t = win.shape[:2]
+        flat = win.flatten(0, 1)
+        x = torch.cat([self.rt_time(flat[..., :f]), self.dt_time(flat[..., f:])], dim=-1)
+        return x.reshape(b, t, -1)
 
     def heads(self, x_rdt, y_rpc, where=None) -> dict[str, torch.Tensor]:
         parts = [p for p in (x_rdt, y_rpc) if p is not None]
@@ -217,7 +252,17 @@ class DRPModel(nn.Module):
             y_rpc = None if y_rpc is None else y_rpc[:, -head_frames:]
             where = None if where is None else where[:, -head_frames:]
         x_rdt = None
-        if self.cfg.use_rdt:
+        if self.framewise:
+            if "rd_frame_features" in batch:  # streaming: the window's frames, each encoded when it arrived
+                feats = batch["rd_frame_features"]
+            else:
+                maps = batch["rd_frames"]  # [B, T' + W − 1, R, D']: every map of the scored frames' windows
+                n_out = maps.shape[1] - self.cfg.rdt_frames + 1
+                if head_frames is not None and n_out > head_frames:
+                    maps = maps[:, n_out - head_frames :]
+                feats = self.encode_rd_frames(maps)
+            x_rdt = self.window_rdt(feats)
+        elif self.cfg.use_rdt:
             rt, dt = batch["rt"], batch["dt"]
             if head_frames is not None and rt.shape[1] > head_frames:
                 rt, dt = rt[:, -head_frames:], dt[:, -head_frames:]

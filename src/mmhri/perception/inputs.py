@@ -4,6 +4,8 @@ One definition for training (batched, from a loaded split), evaluation and strea
 
 - RDT window [T, R, D] in dB -> (dB − mean of the frames' median) / 20, clipped to [−1, 4],
   Doppler max-pooled by 2; RT view [D/2, R, T] and DT view [R, D/2, T] (`mmhri.dsp.rdt`).
+- one RD map [R, D] in dB, for the frame-wise stream -> (dB − its own median) / 20, clipped and
+  pooled the same way, [R, D/2] (a frame's encoding then never depends on its window).
 - point stack [4·K, 6] (x, y, z, v, energy dB, age) -> the `max_points` strongest valid points,
   features x, y, z (m), v (m/s), (energy − strongest) / 20, age / 3; mask for the rest.
 """
@@ -28,12 +30,23 @@ def rdt_views(rdt: torch.Tensor, floors: torch.Tensor, doppler_pool: int = 2) ->
     Normalised as (dB − mean floor of the window) / 20, clipped to [−1, 4]; Doppler max-pooled by
     `doppler_pool`. Returns RT [..., D', R, T] and DT [..., R, D', T].
     """
-    x = ((rdt.float() - floors.float().mean(-1)[..., None, None, None]) / RD_SCALE_DB).clamp(-1.0, 4.0)
-    if doppler_pool > 1:
-        x = x.unflatten(-1, (-1, doppler_pool)).amax(-1)
+    x = _normalised(rdt, floors.float().mean(-1)[..., None], doppler_pool)
     rt = x.permute(view_axes(x.ndim, RANGE_TIME_AXES)).contiguous()
     dt = x.permute(view_axes(x.ndim, DOPPLER_TIME_AXES)).contiguous()
     return rt, dt
+
+
+def frame_maps(rd: torch.Tensor, floors: torch.Tensor, doppler_pool: int = 2) -> torch.Tensor:
+    """RD maps [..., R, D] dB and their floors [...] -> [..., R, D'] each normalised by its own floor."""
+    return _normalised(rd, floors.float(), doppler_pool)
+
+
+def _normalised(rd: torch.Tensor, floor_db: torch.Tensor, doppler_pool: int) -> torch.Tensor:
+    """(dB − floor) / 20 clipped to [−1, 4], Doppler max-pooled; `floor_db` broadcasts over the last two axes."""
+    x = ((rd.float() - floor_db[..., None, None]) / RD_SCALE_DB).clamp(-1.0, 4.0)
+    if doppler_pool > 1:
+        x = x.unflatten(-1, (-1, doppler_pool)).amax(-1)
+    return x
 
 
 def point_inputs(

@@ -1,7 +1,8 @@
 """Streaming perception: one frame in (RD map + point cloud), one `HumanState` out.
 
 The perceiver keeps what the batched model sees as windows: the last `rdt_frames` (20) RD maps
-with their noise floors, the last 4 point clouds (`dsp.pointcloud.stack_frames`), the MSSM state
+with their noise floors (for the frame-wise RDT stream: the last 20 frames' encodings, each
+computed once when its frame arrived), the last 4 point clouds (`dsp.pointcloud.stack_frames`), the MSSM state
 and the root hold (`root_hold`). Fed an episode frame by frame it gives the same outputs as the
 batched model on the whole sequence (tested). `reset()` between people or sessions.
 """
@@ -16,7 +17,7 @@ import torch
 from mmhri.dsp.pointcloud import POINT_STACK_FRAMES, stack_frames
 from mmhri.dsp.rdt import RdtBuffer
 from mmhri.perception.drp import DRPModel
-from mmhri.perception.inputs import frame_floor_db, point_inputs, rdt_views
+from mmhri.perception.inputs import frame_floor_db, frame_maps, point_inputs, rdt_views
 from mmhri.perception.root_hold import RootHold
 from mmhri.perception.state import HumanState
 
@@ -39,6 +40,7 @@ class Perceiver:
             if cfg.use_rdt
             else None
         )
+        self._rd_feats: deque[torch.Tensor] = deque(maxlen=cfg.rdt_frames)  # frame-wise stream
         self._floors: deque[float] = deque(maxlen=cfg.rdt_frames)
         self._points: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=POINT_STACK_FRAMES)
         self._h: torch.Tensor | None = None
@@ -57,13 +59,18 @@ class Perceiver:
         if self._rd is not None:
             self._rd.reset()
         self._floors.clear()
+        self._rd_feats.clear()
         self._points.clear()
         self._h = None
         self._hold.reset()
 
     def _inputs(self) -> dict[str, torch.Tensor]:
         inputs = {}
-        if self._rd is not None:
+        if self._rd_feats:
+            feats = list(self._rd_feats)
+            feats = [feats[0]] * (self.cfg.rdt_frames - len(feats)) + feats  # padded with the first frame
+            inputs["rd_frame_features"] = torch.stack(feats, dim=1)  # [1, W, 2F]
+        elif self._rd is not None:
             rdt = torch.from_numpy(self._rd.window())[None, None]  # [1, 1, T, R, D]
             floors = list(self._floors)
             floors = [floors[0]] * (self.cfg.rdt_frames - len(floors)) + floors
@@ -104,7 +111,11 @@ class Perceiver:
                 rd_db = self._rd.window()[-1] if self._floors else np.zeros(self._rd.map_shape, np.float32)
             rd16 = torch.from_numpy(np.array(rd_db, np.float32)).half()
             self._rd.push(rd16.float().numpy())
-            self._floors.append(float(frame_floor_db(rd16)))
+            floor = frame_floor_db(rd16)
+            self._floors.append(float(floor))
+            if self.model.framewise:
+                maps = frame_maps(rd16[None, None], floor[None, None], self.cfg.doppler_pool)
+                self._rd_feats.append(self.model.encode_rd_frames(maps)[:, 0])
         self._points.append((np.asarray(points, np.float32), np.asarray(valid, bool)))
         out = self.model(self._inputs(), h0=self._h)
         self._h = out.get("h")

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -144,17 +144,19 @@ def train(
     val_split: str | None = None,
     init: str | Path | None = None,
     device: str = "auto",
+    model_overrides: dict | None = None,
 ) -> Path:
     """Train `method` on `split` of a dataset into the checkpoint directory `out_dir`.
 
-    `init`: start from the weights of that checkpoint (fine-tuning; its model config is kept).
+    `init`: start from the weights of that checkpoint (fine-tuning; its model config is kept but
+    for `model_overrides`, model-config fields such as {"rdt_stream": "frames"}).
     `device`: 'auto' (CUDA when present), 'cpu' or 'cuda'. Under `torchrun` every process trains
     on its share of each batch (DDP, `mmhri.perception.distributed`); the first one writes the
     checkpoint and calls `on_step`.
     """
     where = place(device)
     try:
-        return _train(data_dir, split, out_dir, method, tc, resume, on_step, val_split, init, where)
+        return _train(data_dir, split, out_dir, method, tc, resume, on_step, val_split, init, where, model_overrides)
     finally:
         leave(where)
 
@@ -170,6 +172,7 @@ def _train(
     val_split: str | None,
     init: str | Path | None,
     where: Placement,
+    model_overrides: dict | None = None,
 ) -> Path:
     from torch.nn.parallel import DistributedDataParallel
 
@@ -187,14 +190,14 @@ def _train(
         rng.bit_generator.state = state["rng"]
         torch.set_rng_state(state["torch_rng"])
     elif init is not None:
-        model, init_meta = load_checkpoint(init, warm_start=True)
+        model, init_meta = load_checkpoint(init, warm_start=True, overrides=model_overrides)
         check_frame_rate(init_meta, ds)  # fine-tuning on another frame rate would change what the windows mean
         model.train()
         cfg = model.cfg
         method = init_meta.get("method", method)
         start_epoch, history, state = 0, [], None
     else:
-        cfg = model_config_for(ds, method, split)
+        cfg = replace(model_config_for(ds, method, split), **(model_overrides or {}))
         model = DRPModel(cfg)
         start_epoch, history, state = 0, [], None
     data = SplitTensors.for_model(ds, split, cfg)

@@ -1,12 +1,16 @@
-"""A small three-level 2D U-Net that turns a radar view into a feature vector.
+"""A small three-level U-Net that turns a radar view into a feature vector, in 2D or 1D.
 
-Input [B, C_in, H, W] (e.g. the Range-Time view: Doppler bins as channels, range x time image).
-A 1x1 convolution first reduces the many radar channels, then three encoder levels (two 3x3
+2D (the paper's RDT stream): input [B, C_in, H, W], e.g. the Range-Time view of a whole window
+(Doppler bins as channels, range x time image). 1D (the frame-wise stream, `TemporalEncoder`
+after it): input [B, C_in, L], one frame's range profile (Doppler bins as channels) or Doppler
+profile (range bins as channels).
+
+A 1x1 convolution first reduces the many radar channels, then three encoder levels (two size-3
 convolutions each, max-pool between), a decoder with skip connections back to the first level,
 and a global average + max pool to a vector [B, out_dim].
 
-`fuse_for_inference()` folds each batch norm into its convolution and stores the weights
-channels-last (the layout oneDNN's CPU convolutions are fastest in): the same function, ~35 %
+`fuse_for_inference()` folds each batch norm into its convolution (and, in 2D, stores the weights
+channels-last, the layout oneDNN's CPU convolutions are fastest in): the same function, ~35 %
 faster for the streaming step (benchmarks/perception.py). Inference only.
 """
 
@@ -16,52 +20,66 @@ import torch
 from torch import nn
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
+_LAYERS = {
+    1: (nn.Conv1d, nn.BatchNorm1d, nn.MaxPool1d, nn.ConvTranspose1d),
+    2: (nn.Conv2d, nn.BatchNorm2d, nn.MaxPool2d, nn.ConvTranspose2d),
+}
 
-def _block(c_in: int, c_out: int) -> nn.Sequential:
+
+def _block(c_in: int, c_out: int, dims: int) -> nn.Sequential:
+    conv, norm = _LAYERS[dims][:2]
     return nn.Sequential(
-        nn.Conv2d(c_in, c_out, 3, padding=1, bias=False),
-        nn.BatchNorm2d(c_out),
+        conv(c_in, c_out, 3, padding=1, bias=False),
+        norm(c_out),
         nn.ReLU(inplace=True),
-        nn.Conv2d(c_out, c_out, 3, padding=1, bias=False),
-        nn.BatchNorm2d(c_out),
+        conv(c_out, c_out, 3, padding=1, bias=False),
+        norm(c_out),
         nn.ReLU(inplace=True),
     )
 
 
+def fuse_batch_norms(module: nn.Module) -> None:
+    """Fold every (convolution, batch norm) pair of the module's Sequentials into one convolution.
+    In place; the module must be in eval mode and stay there (the batch statistics are gone)."""
+    for seq in module.modules():
+        if isinstance(seq, nn.Sequential):
+            for i in range(len(seq) - 1):
+                conv, bn = seq[i], seq[i + 1]
+                if isinstance(conv, nn.Conv1d | nn.Conv2d) and isinstance(bn, nn.BatchNorm1d | nn.BatchNorm2d):
+                    seq[i], seq[i + 1] = fuse_conv_bn_eval(conv, bn), nn.Identity()
+
+
 class UNetEncoder(nn.Module):
-    def __init__(self, in_channels: int, width: int = 16, out_dim: int = 64):
+    def __init__(self, in_channels: int, width: int = 16, out_dim: int = 64, dims: int = 2):
         super().__init__()
+        if dims not in _LAYERS:
+            raise ValueError(f"UNetEncoder: dims must be 1 or 2, got {dims}")
+        conv, norm, pool, up = _LAYERS[dims]
         w1, w2, w3 = width, 2 * width, 4 * width
-        self.reduce = nn.Sequential(
-            nn.Conv2d(in_channels, w1, 1, bias=False), nn.BatchNorm2d(w1), nn.ReLU(inplace=True)
-        )
-        self.enc1, self.enc2, self.enc3 = _block(w1, w1), _block(w1, w2), _block(w2, w3)
-        self.pool = nn.MaxPool2d(2, ceil_mode=True)
-        self.up3 = nn.ConvTranspose2d(w3, w2, 2, stride=2)
-        self.dec2 = _block(2 * w2, w2)
-        self.up2 = nn.ConvTranspose2d(w2, w1, 2, stride=2)
-        self.dec1 = _block(2 * w1, w1)
+        self.reduce = nn.Sequential(conv(in_channels, w1, 1, bias=False), norm(w1), nn.ReLU(inplace=True))
+        self.enc1, self.enc2, self.enc3 = _block(w1, w1, dims), _block(w1, w2, dims), _block(w2, w3, dims)
+        self.pool = pool(2, ceil_mode=True)
+        self.up3 = up(w3, w2, 2, stride=2)
+        self.dec2 = _block(2 * w2, w2, dims)
+        self.up2 = up(w2, w1, 2, stride=2)
+        self.dec1 = _block(2 * w1, w1, dims)
         self.head = nn.Linear(2 * (w1 + w3), out_dim)
         self.out_dim = out_dim
+        self.dims = dims
         self.channels_last = False
 
     def fuse_for_inference(self) -> UNetEncoder:
-        """Fold every (Conv2d, BatchNorm2d) pair into one convolution and go channels-last. In place;
-        the module is put in eval mode and must stay there (the batch statistics are gone)."""
+        """Batch norms folded into the convolutions (`fuse_batch_norms`), 2D weights channels-last.
+        In place; the module is put in eval mode and must stay there."""
         self.eval()
-        for seq in self.modules():
-            if isinstance(seq, nn.Sequential):
-                for i in range(len(seq) - 1):
-                    conv, bn = seq[i], seq[i + 1]
-                    if isinstance(conv, nn.Conv2d) and isinstance(bn, nn.BatchNorm2d):
-                        seq[i], seq[i + 1] = fuse_conv_bn_eval(conv, bn), nn.Identity()
-        self.to(memory_format=torch.channels_last)  # pyright: ignore[reportCallIssue] (Module.to takes it)
-        self.channels_last = True
+        fuse_batch_norms(self)
+        if self.dims == 2:
+            self.to(memory_format=torch.channels_last)  # pyright: ignore[reportCallIssue] (Module.to takes it)
+            self.channels_last = True
         return self
 
-    @staticmethod
-    def _fit(x: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
-        return x[..., : like.shape[-2], : like.shape[-1]]
+    def _fit(self, x: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+        return x[..., : like.shape[-1]] if self.dims == 1 else x[..., : like.shape[-2], : like.shape[-1]]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if self.channels_last:
@@ -71,5 +89,35 @@ class UNetEncoder(nn.Module):
         e3 = self.enc3(self.pool(e2))
         d2 = self.dec2(torch.cat([self._fit(self.up3(e3), e2), e2], dim=1))
         d1 = self.dec1(torch.cat([self._fit(self.up2(d2), e1), e1], dim=1))
-        pooled = torch.cat([d1.mean((2, 3)), d1.amax((2, 3)), e3.mean((2, 3)), e3.amax((2, 3))], dim=1)
+        space = tuple(range(2, x.ndim))
+        pooled = torch.cat([d1.mean(space), d1.amax(space), e3.mean(space), e3.amax(space)], dim=1)
         return self.head(pooled)
+
+
+class TemporalEncoder(nn.Module):
+    """Per-frame feature vectors of a window [B, T, C_in] -> one vector [B, out_dim].
+
+    Three size-3 convolutions over time (dilations 1, 2, 4: a 15-frame receptive field), then the
+    time-average, time-max and the last frame's features, mixed by a linear layer. The frame-wise
+    RDT stream's second half: each frame is encoded once (`UNetEncoder(dims=1)`) and this runs over
+    the cached window, so a streaming step costs one frame's encoding, not the whole window's.
+    """
+
+    def __init__(self, in_dim: int, out_dim: int = 64, width: int = 64):
+        super().__init__()
+        layers: list[nn.Module] = []
+        c = in_dim
+        for dilation in (1, 2, 4):
+            layers += [
+                nn.Conv1d(c, width, 3, padding=dilation, dilation=dilation, bias=False),
+                nn.BatchNorm1d(width),
+                nn.ReLU(inplace=True),
+            ]
+            c = width
+        self.convs = nn.Sequential(*layers)
+        self.head = nn.Linear(3 * width, out_dim)
+        self.out_dim = out_dim
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = self.convs(x.transpose(1, 2))  # [B, width, T]
+        return self.head(torch.cat([y.mean(-1), y.amax(-1), y[..., -1]], dim=1))
