@@ -149,8 +149,11 @@ class DRPModel(nn.Module):
 
     def for_streaming(self) -> DRPModel:
         """An inference copy for one frame at a time: batch norms folded into the U-Nets'
-        convolutions (`UNetEncoder.fuse_for_inference`). Same outputs within float rounding."""
+        convolutions (`UNetEncoder.fuse_for_inference`), the point attention's three input layers
+        as one. Same outputs within float rounding."""
         m = copy.deepcopy(self).eval()
+        if self.cfg.use_points:
+            m.rpc.fuse_for_inference()
         if self.cfg.use_rdt:
             m.rt.fuse_for_inference()
             m.dt.fuse_for_inference()

@@ -4,12 +4,13 @@ A policy is anything with `infer(obs: dict) -> dict` (the result has "actions", 
 [horizon, 14]) and `reset()`: the same shape as `openpi_client.base_policy.BasePolicy`, so an
 openpi policy object can be used here unchanged and ours can be served to openpi clients.
 
-Observation keys:
-- "state": float [14] joint positions (`mmhri.robot.kinematics` layout);
+Observation keys (typed in `mmhri.policy.wire`: `Observation`, `RadarPayload`, `Reply`):
+- "state": float [14] joint positions (the layout below);
 - "images": {"cam_high", "cam_left_wrist", "cam_right_wrist"} -> uint8 [3, 224, 224];
 - "prompt": str, the instruction text;
 - optional "instruction": the structured RobotInstruction as a dict (built-in policies use it);
-- optional "task": float [8], the simulator's privileged table state (scripted policy only).
+- optional "task": float [8], the simulator's privileged table state (scripted policy only);
+- optional "radar": one radar frame (`wire.parse_radar` checks it).
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from mmhri.errors import MmhriError
+from mmhri.policy.wire import Observation, ObservationError, RadarPayload
 
 # The action layout (ALOHA / openpi): 14 numbers per step, the state and every action alike —
 # [left waist, shoulder, elbow, forearm roll, wrist pitch, wrist roll, gripper, right: the same 7],
@@ -43,10 +45,10 @@ MAX_STATE_ABS = 100.0  # joint positions (rad) and gripper openings: anything la
 WIRE_SCHEMA_VERSION = 1  # the observation / reply layout above; sent in the server's connect metadata
 
 
-def fake_observation(prompt: str = "Bring me water", radar: dict | None = None) -> dict:
+def fake_observation(prompt: str = "Bring me water", radar: RadarPayload | None = None) -> Observation:
     """A well-formed observation — zero joint state, black camera images, `prompt` — for tests,
     benchmarks and examples; `radar` becomes obs["radar"] when given."""
-    obs = {
+    obs: Observation = {
         "state": np.zeros(ACTION_DIM, np.float32),
         "images": {k: np.zeros(IMAGE_SHAPE, np.uint8) for k in IMAGE_KEYS},
         "prompt": prompt,
@@ -63,12 +65,9 @@ class Policy(Protocol):
     def reset(self) -> None: ...
 
 
-class ObservationError(MmhriError):
-    """A malformed or wrong-typed observation (answered with an error frame by the server)."""
-
-
-def check_observation(obs: object, need_images: bool = True) -> dict:
-    """Validate an ALOHA observation; raises `ObservationError` naming the bad key."""
+def check_observation(obs: object, need_images: bool = True) -> Observation:
+    """Validate an ALOHA observation; raises `ObservationError` naming the bad key. (Its radar
+    payload, if any, is checked by `wire.parse_radar` where it is read.)"""
     if not isinstance(obs, dict):
         raise ObservationError(f"observation must be a map, got {type(obs).__name__}")
     state = obs.get("state")
@@ -105,7 +104,7 @@ def check_observation(obs: object, need_images: bool = True) -> dict:
             if not isinstance(im, np.ndarray) or im.dtype != np.uint8 or im.shape != IMAGE_SHAPE:
                 got = f"{im.dtype}{list(im.shape)}" if isinstance(im, np.ndarray) else type(im).__name__
                 raise ObservationError(f"observation['images'][{k!r}] must be uint8 {list(IMAGE_SHAPE)}, got {got}")
-    return obs
+    return obs  # pyright: ignore[reportReturnType] (checked above: the keys an Observation has)
 
 
 def check_actions(result: dict, horizon: int | None = None) -> np.ndarray:

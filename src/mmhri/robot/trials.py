@@ -35,6 +35,7 @@ import numpy as np
 from mmhri.perception.rgb_reference import CameraReference
 from mmhri.perception.state import HumanState
 from mmhri.perception.streaming import Perceiver
+from mmhri.policy.wire import Observation
 from mmhri.reasoning.stage import TrackerConfig, person_distance_m
 from mmhri.robot.env import STEPS_PER_RADAR_FRAME, DeliveryEnv
 from mmhri.robot.faults import NO_FAULT, Fault, lose_packets
@@ -128,14 +129,10 @@ def run_trial(
     event, chunk, k, q_prev = None, None, 0, obs["state"].copy()
     while True:
         if env.steps % STEPS_PER_RADAR_FRAME == 0:
-            out = session.act(
-                {
-                    "state": obs["state"],
-                    "task": obs["task"],
-                    "prompt": TASK_TEXT,
-                    **({"robot_event": event} if event else {}),
-                }
-            )
+            request: Observation = {"state": obs["state"], "task": obs["task"], "prompt": TASK_TEXT}
+            if event:
+                request["robot_event"] = event
+            out = session.act(request)
             event, chunk, k = None, out["actions"], 0
         assert chunk is not None  # the first step is a radar frame, which asks the policy
         action = chunk[min(k, len(chunk) - 1)]

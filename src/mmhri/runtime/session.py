@@ -26,6 +26,7 @@ from mmhri.errors import MmhriError
 from mmhri.perception.state import HumanState
 from mmhri.perception.streaming import Perceiver
 from mmhri.policy.protocol import ACTION_HORIZON, Policy, check_actions
+from mmhri.policy.wire import Observation, Reply
 from mmhri.policy.wrappers import ChunkCut, InstructionInjection
 from mmhri.radar.config import RadarConfig
 from mmhri.reasoning.htr import HumanAwareReasoner
@@ -187,22 +188,23 @@ class RobotSession:
     def robot_event(self, event: str) -> None:
         self.instruction = self.reasoner.step(None, self.now_s(), robot_event=event)
 
-    def act(self, obs: dict) -> dict:
+    def act(self, obs: Observation) -> Reply:
         """The next action chunk for this observation, with the instruction and the human state."""
         if self.policy is None:
             raise ValueError("this session has no policy (perception and reasoning only)")
-        if isinstance(obs.get("prompt"), str) and obs["prompt"] != self.reasoner.task:
-            self.set_task(obs["prompt"])
-        if isinstance(obs.get("robot_event"), str):
-            self.robot_event(obs["robot_event"])
+        prompt, event = obs.get("prompt"), obs.get("robot_event")
+        if isinstance(prompt, str) and prompt != self.reasoner.task:
+            self.set_task(prompt)
+        if isinstance(event, str):
+            self.robot_event(event)
         else:
             self.instruction = self.reasoner.step(None, self.now_s())  # notices a stalled radar
         t0 = time.perf_counter()
         out = self.policy.infer({k: v for k, v in obs.items() if k != "prompt"})
         self.timing_ms["policy_ms"] = 1e3 * (time.perf_counter() - t0)
-        return {
-            **out,
+        reply: Reply = {
             "actions": check_actions(out),
             "instruction": dataclasses.asdict(self.instruction),
             "human_state": state_dict(self.state),
         }
+        return {**out, **reply}  # pyright: ignore[reportReturnType] (a policy may add its own keys, as openpi's do)

@@ -45,6 +45,7 @@ from mmhri import __version__
 from mmhri.errors import MmhriError
 from mmhri.policy import codec
 from mmhri.policy.protocol import ACTION_DIM, ACTION_HORIZON, WIRE_SCHEMA_VERSION, check_observation
+from mmhri.policy.wire import Observation, RadarFrame, Reply, parse_radar
 from mmhri.runtime.session import RobotSession
 from mmhri.server.radar_source import FrameSchedule
 
@@ -78,18 +79,12 @@ class ServeConfig:
             raise MmhriError("--api-key must not be empty")
 
 
-def check_inputs(obs: dict) -> None:
-    """Refuse what a robot cannot mean before it is parsed: a huge task text, non-finite radar
-    arrays (the joint state is checked by `check_observation`, with the rest of the layout)."""
+def check_prompt(obs: dict) -> None:
+    """Refuse a task text no robot means before it is parsed (the rest of the observation is
+    checked by `check_observation` and `parse_radar`)."""
     prompt = obs.get("prompt")
     if isinstance(prompt, str) and len(prompt) > MAX_PROMPT_CHARS:
         raise MmhriError(f"the task text has {len(prompt)} characters; at most {MAX_PROMPT_CHARS} are accepted")
-    radar = obs.get("radar")
-    if isinstance(radar, dict):
-        for key in ("rd_db", "points"):
-            v = radar.get(key)
-            if isinstance(v, np.ndarray) and v.dtype.kind == "f" and not np.isfinite(v).all():
-                raise MmhriError(f"observation['radar']['{key}'] has NaN or inf")
 
 
 class PolicyServer:
@@ -140,36 +135,23 @@ class PolicyServer:
         return None
 
     # ------------------------------------------------------------------ one robot
-    def _step(self, session: RobotSession, clock: FrameSchedule | None, obs: dict, t_recv: float) -> dict:
+    def _step(
+        self,
+        session: RobotSession,
+        clock: FrameSchedule | None,
+        obs: Observation,
+        radar: RadarFrame | None,
+        t_recv: float,
+    ) -> Reply:
         """Radar in, decision, chunk out (runs on a worker thread). Times are session seconds."""
         t0 = time.perf_counter()
-        radar = obs.get("radar")
-        if isinstance(radar, dict):
-            # the client's t_s is its own clock: kept for logs, never compared with ours
-            t_s = radar.get("t_s", session.now_s())
-            t_s = (
-                float(t_s)
-                if isinstance(t_s, (int, float)) and not isinstance(t_s, bool) and np.isfinite(t_s)
-                else session.now_s()
-            )
-            received = radar.get("received", 1.0 if radar.get("complete", True) else 0.0)  # share of the frame's bytes
-            if isinstance(received, bool) or not isinstance(received, (int, float)) or not 0 <= received <= 1:
-                raise MmhriError(
-                    "observation['radar']['received'] must be a number in [0, 1] (the share of the frame's bytes "
-                    "received)"
-                )
-            if "adc" in radar:
-                session.radar_adc(self._adc_frame(session, radar["adc"]), t_s, received)
+        if radar is not None:
+            t_s = radar.t_s if radar.t_s is not None else session.now_s()  # the client's clock: for logs only
+            if radar.adc is not None:
+                session.radar_adc(self._adc_frame(session, radar.adc), t_s, radar.received)
             else:
-                session.radar_processed(
-                    radar.get("rd_db"),
-                    np.asarray(radar["points"], np.float32),
-                    np.asarray(radar["valid"], bool),
-                    t_s,
-                    received,
-                )
-        elif radar is not None:
-            raise MmhriError("observation['radar'] must be a map with 'adc' or 'rd_db'/'points'/'valid'")
+                assert radar.points is not None and radar.valid is not None  # `parse_radar`: adc or points
+                session.radar_processed(radar.rd_db, radar.points, radar.valid, t_s, radar.received)
         elif clock is not None:
             for frame, t_s, received in clock.due():
                 session.radar_adc(frame, t_s, received)
@@ -184,15 +166,14 @@ class PolicyServer:
         return out
 
     @staticmethod
-    def _adc_frame(session: RobotSession, words) -> np.ndarray:
+    def _adc_frame(session: RobotSession, words: np.ndarray) -> np.ndarray:
         from mmhri.radar.dca1000 import words_to_frame
 
         cfg = session.radar_cfg
         if cfg is None:
             raise MmhriError("this server has no radar configuration for raw ADC frames")
-        words = np.asarray(words)
         n = cfg.bytes_per_frame // 2
-        if words.dtype != np.int16 or words.size != n:
+        if words.size != n:
             raise MmhriError(
                 f"observation['radar']['adc'] must be int16 [{n}] (one frame in the DCA1000 layout), got "
                 f"{words.dtype}{list(words.shape)}"
@@ -219,13 +200,14 @@ class PolicyServer:
                         obs = codec.unpackb(msg)
                     except Exception as e:  # noqa: BLE001 - any decoding failure is the client's
                         raise MmhriError(f"cannot decode the observation as msgpack: {e}") from None
-                    check_inputs(obs)
-                    check_observation(obs, need_images=self.cfg.need_images)
+                    check_prompt(obs)
+                    obs = check_observation(obs, need_images=self.cfg.need_images)
+                    radar = parse_radar(obs.get("radar"))
                 except (MmhriError, ValueError, KeyError, TypeError) as e:
                     await ws.send(f"mmhri: bad observation: {e}")
                     continue
                 try:
-                    out = await loop.run_in_executor(self.pool, self._step, session, clock, obs, t_recv)
+                    out = await loop.run_in_executor(self.pool, self._step, session, clock, obs, radar, t_recv)
                 except MmhriError as e:  # the observation's content, found while processing it
                     await ws.send(f"mmhri: bad observation: {e}")
                     continue
@@ -238,7 +220,7 @@ class PolicyServer:
                     )
                     continue
                 if prev_total_ms is not None:
-                    out["server_timing"]["prev_total_ms"] = prev_total_ms
+                    out.setdefault("server_timing", {})["prev_total_ms"] = prev_total_ms
                 await ws.send(codec.packb(out))
                 prev_total_ms = 1e3 * (time.perf_counter() - t_recv)
         except websockets.ConnectionClosed:

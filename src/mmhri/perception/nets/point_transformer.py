@@ -42,18 +42,32 @@ class PointTransformerLayer(nn.Module):
         self.phi, self.psi, self.alpha = nn.Linear(dim, dim), nn.Linear(dim, dim), nn.Linear(dim, dim)
         self.theta = nn.Sequential(nn.Linear(3, dim), nn.ReLU(inplace=True), nn.Linear(dim, dim))
         self.gamma = nn.Sequential(nn.Linear(dim, dim), nn.ReLU(inplace=True), nn.Linear(dim, dim))
+        self.qkv: nn.Linear | None = None  # phi, psi and alpha as one layer (`fuse_for_inference`)
+
+    def fuse_for_inference(self) -> None:
+        """phi, psi and alpha as one [dim -> 3 dim] layer: one matrix product instead of three."""
+        dim = self.phi.in_features
+        self.qkv = nn.Linear(dim, 3 * dim)
+        with torch.no_grad():
+            self.qkv.weight.copy_(torch.cat([self.phi.weight, self.psi.weight, self.alpha.weight]))
+            self.qkv.bias.copy_(torch.cat([self.phi.bias, self.psi.bias, self.alpha.bias]))
 
     def forward(
         self, x: torch.Tensor, pos: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor | None = None
     ) -> torch.Tensor:
         """`idx`: the k-nearest-neighbour indices of `pos` [B, N, k], if already computed."""
         idx = knn(pos, mask, self.k) if idx is None else idx
-        nb_valid = gather(mask[..., None].float(), idx)[..., 0] > 0  # [B, N, k]
         delta = self.theta(pos[:, :, None, :] - gather(pos, idx))  # [B, N, k, C]
-        logits = self.gamma(self.phi(x)[:, :, None, :] - gather(self.psi(x), idx) + delta)
-        logits = logits.masked_fill(~nb_valid[..., None], NEG)
+        if self.qkv is None:
+            q, k, v = self.phi(x), self.psi(x), self.alpha(x)
+        else:
+            q, k, v = self.qkv(x).chunk(3, dim=-1)
+        logits = self.gamma(q[:, :, None, :] - gather(k, idx) + delta)
+        if not bool(mask.all()):  # (all points valid, as when streaming: every neighbour is)
+            nb_valid = gather(mask[..., None].float(), idx)[..., 0] > 0  # [B, N, k]
+            logits = logits.masked_fill(~nb_valid[..., None], NEG)
         attn = torch.softmax(logits, dim=2)
-        return (attn * (gather(self.alpha(x), idx) + delta)).sum(2)
+        return (attn * (gather(v, idx) + delta)).sum(2)
 
 
 class PointTransformerBlock(nn.Module):
@@ -84,9 +98,11 @@ class TransitionDown(nn.Module):
     def forward(self, x, pos, mask, idx: torch.Tensor | None = None):
         c_pos, c_mask = pos[:, : self.n_out], mask[:, : self.n_out]
         idx = knn(pos, mask, self.k, query=c_pos) if idx is None else idx[:, : self.n_out]
-        nb_valid = gather(mask[..., None].float(), idx)[..., 0] > 0
         feat = self.mlp(torch.cat([gather(x, idx), gather(pos, idx) - c_pos[:, :, None, :]], dim=-1))
-        feat = feat.masked_fill(~nb_valid[..., None], NEG).amax(2)
+        if not bool(mask.all()):
+            nb_valid = gather(mask[..., None].float(), idx)[..., 0] > 0
+            feat = feat.masked_fill(~nb_valid[..., None], NEG)
+        feat = feat.amax(2)
         return feat * c_mask[..., None], c_pos, c_mask
 
 
@@ -101,6 +117,13 @@ class PointTransformerEncoder(nn.Module):
         self.block2 = PointTransformerBlock(2 * dim, k)
         self.head = nn.Linear(4 * dim, out_dim)
         self.out_dim = out_dim
+
+    def fuse_for_inference(self) -> PointTransformerEncoder:
+        """Each attention layer's phi, psi, alpha as one layer (`PointTransformerLayer.fuse_for_inference`).
+        Same function; for inference (training would update the unfused weights)."""
+        for block in (self.block1, self.block2):
+            block.attn.fuse_for_inference()
+        return self
 
     def per_point(self, points: torch.Tensor, mask: torch.Tensor, idx: torch.Tensor | None = None) -> torch.Tensor:
         """Features of every input point after the first block: [B, N, dim] (full resolution).
