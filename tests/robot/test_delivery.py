@@ -136,3 +136,18 @@ def test_scripted_policy_holds_still_when_it_may_not_act():
     assert not np.allclose(a[:, arm_slice("left")], obs["state"][arm_slice("left")]) and np.allclose(
         a[:, arm_slice("right")], obs["state"][arm_slice("right")]
     )
+
+
+def test_the_table_oracle_round_trips_its_vector_and_refuses_a_bad_one():
+    import pytest
+
+    from mmhri.robot.task import TableOracle
+
+    o = TableOracle(np.array([0.1, 0.5, 0.8]), np.array([0.0, 0.45]), False, "object", None)
+    back = TableOracle.from_vector(o.to_vector())
+    assert back.holds("left") == "object" and back.holds("right") is None and not back.in_box
+    np.testing.assert_allclose(back.object_m, o.object_m, atol=1e-6)
+    bad = o.to_vector()
+    bad[7] = 3
+    with pytest.raises(ValueError, match="holds codes"):
+        TableOracle.from_vector(bad)

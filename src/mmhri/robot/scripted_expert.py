@@ -1,8 +1,8 @@
 """The built-in policy of the simulated delivery task: carries out each instruction.
 
 It reads the structured instruction (stage, side) and the simulator's privileged table state
-("task": object, box, what each gripper holds), plans the next motion primitive of the stage and
-returns a chunk of `horizon` absolute joint targets, like a VLA would:
+(observation["task"], the `TableOracle`: object, box, what each gripper holds), plans the next
+motion primitive of the stage and returns a chunk of `horizon` absolute joint targets, like a VLA would:
 
 - deliver: the side's arm grasps the object, places it in the box, takes the box by its near
   rim, pushes it to the side's delivery zone and lets go;
@@ -27,7 +27,7 @@ from mmhri.robot.kinematics import (
     solve_ik,
     tool_m,
 )
-from mmhri.robot.task import OBJECT_HEIGHT_M, TableLayout
+from mmhri.robot.task import OBJECT_HEIGHT_M, TableLayout, TableOracle
 from mmhri.sim.scene import RobotArms
 
 TOOL_SPEED_MPS = 0.2  # a cautious speed beside people
@@ -52,15 +52,16 @@ class ScriptedDeliveryPolicy:
         stage, side = ins.get("stage", "pause"), ins.get("side", "right")
         chunk = np.repeat(q[None], self.horizon, axis=0)
         if ins.get("may_act") and stage in ("deliver", "retrieve") and "task" in obs:
-            target, grip = self._next_primitive(q, side, stage, np.asarray(obs["task"], np.float64))
+            target, grip = self._next_primitive(q, side, stage, TableOracle.from_vector(obs["task"]))
             chunk[:, arm_slice(side)] = self._move(q[arm_slice(side)], side, target, grip)
         return {"actions": chunk.astype(np.float32), "primitive": stage}
 
     # ------------------------------------------------------------------ planning
-    def _next_primitive(self, q: np.ndarray, arm: str, stage: str, task: np.ndarray) -> tuple[np.ndarray | None, float]:
+    def _next_primitive(
+        self, q: np.ndarray, arm: str, stage: str, table: TableOracle
+    ) -> tuple[np.ndarray | None, float]:
         """(tool target or None to stay, gripper command) for the arm's next primitive."""
-        obj, box, in_box = task[:3], task[3:5], bool(task[5])
-        holds = {0: None, 1: "object", 2: "box"}[int(task[6 if arm == "left" else 7])]
+        obj, box, in_box, holds = table.object_m, table.box_xy_m, table.in_box, table.holds(arm)
         tool = tool_m(self.arms, self.radar_world_m, arm, q[arm_slice(arm)])
         gripper = q[arm_slice(arm)][GRIPPER]
         top = self.layout.top_z_m

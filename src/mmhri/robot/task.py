@@ -116,16 +116,50 @@ class TaskState:
             self.object_m = np.array([self.box_xy_m[0], self.box_xy_m[1], self.layout.top_z_m + OBJECT_HEIGHT_M / 2])
         return events
 
+    def oracle(self) -> TableOracle:
+        """What the simulator knows of the table now (privileged: only the scripted expert reads it)."""
+        return TableOracle(
+            self.object_m.copy(), self.box_xy_m.copy(), self.in_box, self.holding["left"], self.holding["right"]
+        )
+
     def as_vector(self) -> np.ndarray:
-        """[object xyz, box xy, object in box, left holds (0 none, 1 object, 2 box), right holds]."""
-        code = {None: 0.0, "object": 1.0, "box": 2.0}
+        """The oracle as observation["task"] (`TableOracle.to_vector`)."""
+        return self.oracle().to_vector()
+
+
+HOLDS = (None, "object", "box")  # what a gripper holds, coded 0, 1, 2 in the task vector
+
+
+@dataclass(frozen=True)
+class TableOracle:
+    """The privileged table state of the simulated task — the one way simulator knowledge reaches a
+    policy. It travels as observation["task"], float [8]: [object xyz, box xy, object in box,
+    left holds, right holds] (`HOLDS` codes); a learned or remote policy never receives it."""
+
+    object_m: np.ndarray  # [3] world frame
+    box_xy_m: np.ndarray  # [2]
+    in_box: bool
+    left_holds: str | None
+    right_holds: str | None
+
+    def holds(self, arm: str) -> str | None:
+        return self.left_holds if arm == "left" else self.right_holds
+
+    def to_vector(self) -> np.ndarray:
         return np.array(
             [
                 *self.object_m,
                 *self.box_xy_m,
                 float(self.in_box),
-                code[self.holding["left"]],
-                code[self.holding["right"]],
+                HOLDS.index(self.left_holds),
+                HOLDS.index(self.right_holds),
             ],
             np.float32,
         )
+
+    @classmethod
+    def from_vector(cls, v: np.ndarray) -> TableOracle:
+        v = np.asarray(v, np.float64)
+        if v.shape != (8,) or v[6] not in (0, 1, 2) or v[7] not in (0, 1, 2):
+            raise ValueError(f"a table-oracle vector is [8] with holds codes 0, 1, 2 at 6 and 7, got {v.tolist()}")
+        return cls(v[:3].copy(), v[3:5].copy(), bool(v[5]), HOLDS[int(v[6])], HOLDS[int(v[7])])
