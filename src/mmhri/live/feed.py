@@ -12,12 +12,14 @@ from collections.abc import Callable
 
 import numpy as np
 
+from mmhri.live.sources import FrameSource
 from mmhri.radar.config import RadarConfig
 from mmhri.radar.dca1000 import words_to_frame
+from mmhri.radar.pacing import newest
 
 
 class LiveFeed:
-    def __init__(self, cfg: RadarConfig, source, keep: int = 8):
+    def __init__(self, cfg: RadarConfig, source: FrameSource, keep: int = 8):
         self.cfg, self.source = cfg, source
         self._frames: deque = deque(maxlen=keep)
         self._lock = threading.Lock()
@@ -49,7 +51,7 @@ class FeedCursor:
         self.feed, self.cursor = feed, -1
 
     def due(self, now: float | None = None) -> list[tuple[np.ndarray, float, bool]]:
-        new = self.feed.since(self.cursor)[-3:]
+        new = newest(self.feed.since(self.cursor))
         if new:
             self.cursor = new[-1][0]
         return [(frame, t_s, received) for _, frame, t_s, received in new]

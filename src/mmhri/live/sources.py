@@ -1,4 +1,5 @@
-"""Frame sources of the live loop, all handing over `ReceivedFrame`s at the radar's frame rate.
+"""Frame sources of the live loop and the server's live feed (`FrameSource`), all handing over
+`ReceivedFrame`s at the radar's frame rate (`radar.pacing.FramePacer`).
 
 - `UdpSource`: a DCA1000 (or `mmhri radar emulate`): config commands, then the UDP stream;
 - `FileSource`: a capture replayed in real time;
@@ -8,14 +9,40 @@
 from __future__ import annotations
 
 import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
 from mmhri.radar.config import RadarConfig
+from mmhri.radar.pacing import FramePacer
 from mmhri.radar.udp_capture import Dca1000Client, ReceivedFrame, UdpFrameReceiver
+
+
+class FrameSource(Protocol):
+    """What the live loop and the server's live feed read radar frames from (all sources here)."""
+
+    @property
+    def records_packets(self) -> bool:
+        """The source writes a packet record beside the capture (UDP only)."""
+        ...
+
+    @property
+    def version(self) -> object:
+        """The board's firmware version (None without a board)."""
+        ...
+
+    @property
+    def stats(self) -> dict: ...
+
+    def get(self, timeout_s: float) -> ReceivedFrame | None:
+        """The next whole (or timed-out partial) frame, or None after `timeout_s`."""
+        ...
+
+    def close(self) -> list[ReceivedFrame]:
+        """Stop; the frames still in flight."""
+        ...
 
 
 class UdpSource:
@@ -93,17 +120,13 @@ class _PacedSource:
     def _run(self) -> None:
         from mmhri.radar.dca1000 import frame_to_words
 
-        t_next = time.monotonic()
+        pacer = FramePacer(self.cfg.frame_period_s)
         for i, (frame, received) in enumerate(self._frames):
             if self._stop.is_set():
                 return
-            delay = t_next - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            now = time.monotonic()
+            now = pacer.wait()
             missing = int(round((1.0 - float(received)) * self.cfg.bytes_per_frame))
             self._q.put(ReceivedFrame(i, frame_to_words(np.rint(frame)), missing == 0, missing, now, now))
-            t_next += self.cfg.frame_period_s
 
     def get(self, timeout_s: float) -> ReceivedFrame | None:
         import queue

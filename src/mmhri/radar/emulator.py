@@ -18,6 +18,7 @@ from collections.abc import Iterator
 import numpy as np
 
 from mmhri.radar import dca1000_protocol as p
+from mmhri.radar.pacing import FramePacer
 
 DEFAULT_VERSION = p.FpgaVersion(2, 9, False)
 
@@ -104,15 +105,12 @@ class Dca1000Emulator:
 
     def _stream(self) -> None:
         seq, count = 1, 0
-        t_next = time.monotonic()
+        pacer = FramePacer(self.period_s)
         pending: bytes | None = None  # a packet held back to be sent after the next one (reordering)
         for frame in self.frames:
             if not self._streaming.is_set():
                 break
-            now = time.monotonic()
-            if t_next > now:
-                time.sleep(t_next - now)
-            t0 = time.monotonic()
+            t0 = pacer.wait()
             n_pk = -(-len(frame) // self.payload_bytes)
             for k in range(n_pk):
                 payload = frame[k * self.payload_bytes : (k + 1) * self.payload_bytes]
@@ -138,7 +136,6 @@ class Dca1000Emulator:
                 pending = None
             self.sent_frames += 1
             self.send_times_s.append(time.monotonic())
-            t_next += self.period_s
         self._streaming.clear()
         self.finished.set()
 

@@ -21,6 +21,7 @@ from typing import Protocol
 import numpy as np
 
 from mmhri.errors import MmhriError
+from mmhri.radar.pacing import newest
 
 
 class FrameSchedule(Protocol):
@@ -54,7 +55,7 @@ class FrameClock:
                 break
             out.append((frame, self.released * self.period_s, received))
             self.released += 1
-        return out[-3:]  # a session that fell behind catches up on the newest frames only
+        return newest(out)  # a session that fell behind catches up on the newest frames only
 
 
 def parse_radar_spec(spec: str) -> tuple[str, Path | None]:
