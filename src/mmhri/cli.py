@@ -7,7 +7,7 @@ import warnings
 
 import typer
 
-from mmhri.commands import bench, data, demo, demos, live, perception, radar, serve, sim, trials
+from mmhri.commands import bench, data, demo, demos, live, perception, radar, record, serve, sim, trials
 from mmhri.errors import MmhriError
 
 app = typer.Typer(
@@ -27,6 +27,7 @@ app.command("evaluate")(perception.evaluate_cmd)
 app.command("serve")(serve.serve)
 app.command("trials")(trials.trials)
 app.command("live")(live.live)
+app.command("record")(record.record)
 
 
 def main() -> None:

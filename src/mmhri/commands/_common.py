@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 from enum import Enum
+from typing import Annotated
 
+import typer
 from rich.console import Console
 from rich.progress import (
     BarColumn,
@@ -18,6 +20,16 @@ from mmhri.errors import MmhriError
 
 out = Console()
 err = Console(stderr=True)
+
+# The DCA1000 link, for every command that reads a live board (`live`, `record`)
+HostIp = Annotated[str, typer.Option(help="this host's address on the DCA1000 link")]
+FpgaIp = Annotated[str, typer.Option(help="the DCA1000's address")]
+DataPort = Annotated[int, typer.Option(help="data port on this host")]
+ConfigPort = Annotated[int, typer.Option(help="config port on this host")]
+FpgaConfigPort = Annotated[int, typer.Option(help="config port on the board")]
+NoSetup = Annotated[
+    bool, typer.Option("--no-setup", help="do not send config commands (the board is already streaming)")
+]
 
 
 class Board(str, Enum):

@@ -12,7 +12,16 @@ import typer
 from rich.live import Live
 from rich.table import Table
 
-from mmhri.commands._common import err, out
+from mmhri.commands._common import (
+    ConfigPort,
+    DataPort,
+    FpgaConfigPort,
+    FpgaIp,
+    HostIp,
+    NoSetup,
+    err,
+    out,
+)
 from mmhri.errors import MmhriError
 from mmhri.labels import ACTIONS
 
@@ -58,14 +67,12 @@ def live(
         float | None, typer.Option(help="stop after this long (default: until Ctrl-C / SIGTERM)")
     ] = None,
     frames: Annotated[int | None, typer.Option(help="stop after this many frames")] = None,
-    host_ip: Annotated[str, typer.Option(help="this host's address on the DCA1000 link")] = "192.168.33.30",
-    fpga_ip: Annotated[str, typer.Option(help="the DCA1000's address")] = "192.168.33.180",
-    data_port: Annotated[int, typer.Option(help="data port on this host")] = 4098,
-    config_port: Annotated[int, typer.Option(help="config port on this host")] = 4096,
-    fpga_config_port: Annotated[int, typer.Option(help="config port on the board")] = 4096,
-    no_setup: Annotated[
-        bool, typer.Option("--no-setup", help="do not send config commands (the board is already streaming)")
-    ] = False,
+    host_ip: HostIp = "192.168.33.30",
+    fpga_ip: FpgaIp = "192.168.33.180",
+    data_port: DataPort = 4098,
+    config_port: ConfigPort = 4096,
+    fpga_config_port: FpgaConfigPort = 4096,
+    no_setup: NoSetup = False,
     checkpoint: Annotated[
         Path | None, typer.Option(help="perception checkpoint (default: the shipped DRP + MSSM)")
     ] = None,
@@ -80,10 +87,7 @@ def live(
     import torch
 
     from mmhri.live.recorder import Recorder
-    from mmhri.live.sources import FileSource, SimSource, UdpSource
     from mmhri.perception.streaming import Perceiver
-    from mmhri.radar.cfg import load_cfg
-    from mmhri.radar.profiles import load_profile
     from mmhri.runtime.config import runtime_config
     from mmhri.runtime.live_loop import LivePipeline
 
@@ -91,52 +95,23 @@ def live(
         raise MmhriError(f"--record {record}: exists and is not a directory")
     if record is not None and record.exists() and any(record.iterdir()):
         raise MmhriError(f"--record {record}: exists and is not empty (nothing was overwritten)")
-    bin_path = Path(source) if source not in ("udp", "sim") else None
-    if bin_path is not None and not bin_path.is_file():
-        raise MmhriError(f"--source must be udp, sim or an existing capture file, got {source!r}")
-    if cfg is not None:
-        radar = load_cfg(cfg)
-    elif bin_path is not None and bin_path.with_suffix(".cfg").is_file():
-        radar = load_cfg(bin_path.with_suffix(".cfg"))
-    else:
-        radar = load_profile()
+    bin_path, radar = source_and_profile(source, cfg)
     runtime = runtime_config(config, checkpoint)
     err.print(runtime.describe())
     torch.set_num_threads(1)
     model = runtime.load_model(radar)
     session = runtime.session(None, Perceiver(model), radar)
     session.warm_up()
+    made = False
     if record is not None:
         made = not record.exists()
         try:
             record.mkdir(parents=True, exist_ok=True)
         except OSError as e:
             raise MmhriError(f"--record {record}: cannot create the directory ({e.strerror})") from None
-    if source == "udp":
-        try:
-            src = UdpSource(
-                radar,
-                host_ip,
-                fpga_ip,
-                data_port,
-                config_port,
-                fpga_config_port,
-                record=record / "adc_data.bin" if record else None,
-                setup=not no_setup,
-            )
-        except MmhriError:
-            if record is not None:  # no board: leave nothing that blocks the next run
-                (record / "adc_data.bin").unlink(missing_ok=True)
-                if made and not any(record.iterdir()):
-                    record.rmdir()
-            raise
-        if src.version is not None:
-            err.print(f"DCA1000 FPGA version {src.version}; recording started")
-    elif source == "sim":
-        src = SimSource(radar)
-    else:
-        assert bin_path is not None  # neither udp nor sim: a capture file, checked above
-        src = FileSource(radar, bin_path)
+    src = open_source(
+        source, radar, bin_path, record, host_ip, fpga_ip, data_port, config_port, fpga_config_port, no_setup, made
+    )
     recorder = (
         Recorder(record, radar, source, packets_recorded_by_receiver=src.records_packets, stats=lambda: src.stats)
         if record is not None
@@ -186,3 +161,63 @@ def live(
         + (f"; recorded in {record}" if record else "")
         + (f"; view in {rrd}" if rrd else "")
     )
+
+
+def source_and_profile(source: str, cfg: Path | None):
+    """--source and --cfg -> (the capture file or None, the radar profile: --cfg, else the
+    capture's own .cfg, else the reference profile)."""
+    from mmhri.radar.cfg import load_cfg
+    from mmhri.radar.profiles import load_profile
+
+    bin_path = Path(source) if source not in ("udp", "sim") else None
+    if bin_path is not None and not bin_path.is_file():
+        raise MmhriError(f"--source must be udp, sim or an existing capture file, got {source!r}")
+    if cfg is not None:
+        return bin_path, load_cfg(cfg)
+    if bin_path is not None and bin_path.with_suffix(".cfg").is_file():
+        return bin_path, load_cfg(bin_path.with_suffix(".cfg"))
+    return bin_path, load_profile()
+
+
+def open_source(
+    source: str,
+    radar,
+    bin_path: Path | None,
+    record: Path | None,
+    host_ip: str,
+    fpga_ip: str,
+    data_port: int,
+    config_port: int,
+    fpga_config_port: int,
+    no_setup: bool,
+    made_record_dir: bool,
+):
+    """The frame source of `live` and `record`: a DCA1000 over UDP (its packets recorded into
+    `record`/adc_data.bin when given), the simulator, or a capture file replayed in real time."""
+    from mmhri.live.sources import FileSource, SimSource, UdpSource
+
+    if source == "udp":
+        try:
+            src = UdpSource(
+                radar,
+                host_ip,
+                fpga_ip,
+                data_port,
+                config_port,
+                fpga_config_port,
+                record=record / "adc_data.bin" if record else None,
+                setup=not no_setup,
+            )
+        except MmhriError:
+            if record is not None:  # no board: leave nothing that blocks the next run
+                (record / "adc_data.bin").unlink(missing_ok=True)
+                if made_record_dir and not any(record.iterdir()):
+                    record.rmdir()
+            raise
+        if src.version is not None:
+            err.print(f"DCA1000 FPGA version {src.version}; recording started")
+        return src
+    if source == "sim":
+        return SimSource(radar)
+    assert bin_path is not None  # neither udp nor sim: a capture file, checked by the caller
+    return FileSource(radar, bin_path)

@@ -164,6 +164,24 @@ class DatasetWriter:
     def episode_path(self, episode_id: str) -> Path:
         return self.root / "episodes" / f"{episode_id}.h5"
 
+    def extend(self, new_ids: list[str]) -> None:
+        """Add to the dataset already in `root` instead of starting one: its manifest is kept (and
+        rewritten at `close`); refused when it was made with another radar profile, DSP options or
+        classes, or already holds one of `new_ids`."""
+        old = Dataset(self.root).manifest
+        for key, what in (("radar_cfg", "radar profile"), ("dsp", "DSP options"), ("classes", "classes")):
+            if old.get(key) != self.manifest[key]:
+                raise MmhriError(
+                    f"{self.root}: the dataset was made with another radar profile, DSP options or classes "
+                    f"(its {what} differ); cannot extend it"
+                )
+        clash = sorted(set(new_ids) & {e["id"] for e in old["episodes"]})
+        if clash:
+            raise MmhriError(
+                f"{self.root}: already has episodes {', '.join(clash[:3])}{' ...' if len(clash) > 3 else ''}"
+            )
+        self.manifest = old
+
     def add_episode(
         self,
         episode_id: str,

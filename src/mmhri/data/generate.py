@@ -36,6 +36,22 @@ class GenerationOptions:
     top_k: int = 128
     threshold_db: float = 12.0
 
+    def writer(self, out_dir: Path, joints=(), info: dict | None = None) -> DatasetWriter:
+        """A dataset writer whose manifest records this radar profile, these DSP options, the
+        frame rate and the axes of the RD maps (`processor`), with the classes of `labels`."""
+        cfg, proc = self.processor()
+        return DatasetWriter(
+            out_dir,
+            classes=ACTIONS,
+            joints=joints,
+            radar_cfg_text=self.cfg_text,
+            range_m=proc.range_m,
+            velocity_mps=proc.velocity_mps,
+            dsp={k: v for k, v in asdict(self).items() if k != "cfg_text"},
+            info=info,
+            frame_rate_hz=1.0 / cfg.frame_period_s,
+        )
+
     def processor(self):
         cfg = parse_cfg_text(self.cfg_text)
         return cfg, FrameProcessor(
@@ -171,33 +187,10 @@ def generate(
 
     if backend not in BACKENDS:
         raise MmhriError(f"unknown backend {backend!r} (known: {', '.join(BACKENDS)})")
-    cfg, proc = options.processor()
-    writer = DatasetWriter(
-        out_dir,
-        classes=ACTIONS,
-        joints=JOINTS,
-        radar_cfg_text=options.cfg_text,
-        range_m=proc.range_m,
-        velocity_mps=proc.velocity_mps,
-        dsp={k: v for k, v in asdict(options).items() if k != "cfg_text"},
-        info=info,
-        frame_rate_hz=1.0 / cfg.frame_period_s,
-    )
+    writer = options.writer(out_dir, JOINTS, info)
     if extend:
-        from mmhri.data.format import Dataset
-
-        old = Dataset(out_dir).manifest
-        if old["radar_cfg"] != options.cfg_text or old["dsp"] != writer.manifest["dsp"]:
-            raise MmhriError(
-                f"{out_dir}: the dataset was made with another radar profile or DSP options; cannot extend it"
-            )
-        clash = sorted({s.id for s in specs} & {e["id"] for e in old["episodes"]})
-        if clash:
-            raise MmhriError(
-                f"{out_dir}: already has episodes {', '.join(clash[:3])}{' ...' if len(clash) > 3 else ''}"
-            )
-        old.setdefault("info", {}).setdefault("extended_with", []).append(sorted({s.split for s in specs}))
-        writer.manifest = old
+        writer.extend([s.id for s in specs])
+        writer.manifest.setdefault("info", {}).setdefault("extended_with", []).append(sorted({s.split for s in specs}))
     root = writer.root
     digest = fingerprint(specs, options)
     reuse = resumable(root, digest)

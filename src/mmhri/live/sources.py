@@ -137,8 +137,16 @@ class _PacedSource:
             return None
 
     def close(self) -> list[ReceivedFrame]:
+        """Stop the thread (draining the queue, so a blocked hand-over returns) and wait for it:
+        the interpreter must not exit under a thread still rendering; returns the frames left."""
         self._stop.set()
         rest = []
+        for _ in range(100):  # at most ~5 s (a frame being rendered finishes first)
+            while (f := self.get(0)) is not None:
+                rest.append(f)
+            self._th.join(0.05)
+            if not self._th.is_alive():
+                break
         while (f := self.get(0)) is not None:
             rest.append(f)
         return rest

@@ -1,0 +1,92 @@
+"""Guided labelled recording (`mmhri record`, `live.guided`): labels follow the protocol by the
+radar's frame clock, lost frames keep the rate, a recording joins (or starts) a dataset."""
+
+import subprocess
+import sys
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from mmhri.data.format import Dataset
+from mmhri.errors import MmhriError
+from mmhri.labels import ACTIONS
+from mmhri.live.guided import GuidedRecording, ProtocolStep, load_protocol
+from mmhri.radar.profiles import load_profile
+
+
+def fake_processor(frame, received=1.0):
+    """Stands in for the DSP: the frame's first sample as the RD map level, 3 valid points."""
+    level = float(frame.flat[0].real)
+    cloud = SimpleNamespace(points=np.full((4, 5), level, np.float32), valid=np.array([1, 1, 1, 0], bool))
+    return SimpleNamespace(rd_db=np.full((2, 3), level, np.float32), cloud=cloud)
+
+
+def test_frames_are_labelled_by_the_step_their_time_falls_in_and_lost_frames_keep_the_rate():
+    steps = (ProtocolStep("static", 0.3, "still"), ProtocolStep("radial_wave", 0.2, "wave"))
+    rec = GuidedRecording(steps, 0.1, fake_processor)
+    assert rec.n_frames == 5 and rec.current()[0].action == "static"
+    for index in (10, 11, 11, 13, 14, 15, 16):  # 11 repeated, 12 never arrived, 15 and 16 beyond the protocol
+        rec.add(index, np.full((1, 1), index, np.complex64))
+    a = rec.arrays()
+    assert rec.done and rec.lost_frames == 1
+    assert a["action"].tolist() == [0, 0, 0, 2, 2]
+    assert a["rd"][:, 0, 0].tolist() == [10, 11, 11, 13, 14]  # the lost frame repeats the previous map
+    assert a["points_valid"].sum(1).tolist() == [3, 3, 0, 3, 3]  # ... with no points
+    now, left, nxt = GuidedRecording(steps, 0.1, fake_processor).current()
+    assert (now.action, round(left, 6), nxt.action) == ("static", 0.3, "radial_wave")
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ('[[step]]\naction = "jump"\nseconds = 2\n', "action must be one of static"),
+        ('[[step]]\naction = "static"\nseconds = 0\n', "seconds must be a number in (0, 3600)"),
+        ('title = "no steps"\n', "no [[step]] tables"),
+        ("[[step]\n", "not valid TOML"),
+    ],
+)
+def test_bad_protocols_are_one_clear_error(tmp_path, text, message):
+    p = tmp_path / "p.toml"
+    p.write_text(text)
+    with pytest.raises(MmhriError, match=message.replace("(", r"\(").replace(")", r"\)").replace("[", r"\[")):
+        load_protocol(p)
+
+
+def _record(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "mmhri.cli", "record", "--source", "sim", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def test_record_from_the_simulator_writes_a_labelled_episode_and_extends_the_dataset(tmp_path):
+    proto = tmp_path / "p.toml"
+    proto.write_text(
+        '[[step]]\naction = "static"\nseconds = 0.4\nprompt = "Stand still"\n\n'
+        '[[step]]\naction = "azimuth_wave"\nseconds = 0.6\nprompt = "Wave sideways"\n'
+    )
+    ds_dir = tmp_path / "ds"
+    res = _record("-o", ds_dir, "--episode", "r1", "--protocol", proto, "--subject", "P1")
+    assert res.returncode == 0, res.stderr
+    assert "NOW: Stand still" in res.stdout and "NOW: Wave sideways" in res.stdout
+    ds = Dataset(ds_dir)
+    a = ds.load("r1")
+    assert a["action"].tolist() == [0] * 4 + [ACTIONS.index("azimuth_wave")] * 6
+    assert a["rd"].shape == (10, 92, 128) and a["points"].shape == (10, 128, 5)
+    assert a["points_valid"].any()  # the simulated person is seen
+    meta = ds.meta("r1")
+    assert meta["complete"] and meta["subject"] == "P1" and ds.frame_rate_hz == 10.0
+    raw = ds_dir / "raw" / "r1"
+    assert (raw / "adc_data.bin").stat().st_size >= 10 * load_profile().bytes_per_frame  # the raw frames kept
+    assert (raw / "protocol.toml").read_text() == proto.read_text()
+    res = _record("-o", ds_dir, "--episode", "r2", "--protocol", proto, "--split", "test")
+    assert res.returncode == 0, res.stderr
+    assert Dataset(ds_dir).splits == {"test": ["r2"], "train": ["r1"]}
+    again = _record("-o", ds_dir, "--episode", "r2", "--protocol", proto)
+    assert again.returncode == 2 and "already has an episode 'r2'" in again.stderr
+    assert again.stderr.strip().count("\n") == 0
+    bad = _record("-o", ds_dir, "--episode", "../x")
+    assert bad.returncode == 2 and "--episode must be" in bad.stderr
