@@ -6,6 +6,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import numpy as np
+from jaxtyping import Complex
 
 from mmhri.dsp.pointcloud import PointCloud, PointCloudExtractor, PointCloudParams
 from mmhri.dsp.range_doppler import RangeDopplerParams, RangeDopplerProcessor
@@ -54,7 +55,7 @@ class FrameProcessor:
     def velocity_mps(self) -> np.ndarray:
         return self.rd.velocity_mps
 
-    def __call__(self, frame: np.ndarray, received: float = 1.0) -> FrameResult:
+    def __call__(self, frame: Complex[np.ndarray, "loops tx rx samples"], received: float = 1.0) -> FrameResult:
         """complex [loops, tx, rx, samples] -> `FrameResult`. `received` < 1: the frame lost
         packets (zero-filled); the lost samples are filled first (`fill_lost_samples`)."""
         if received < 1.0:

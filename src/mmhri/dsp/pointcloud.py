@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.fft
+from jaxtyping import Bool, Float
 
 from mmhri.errors import ConfigError
 from mmhri.radar.config import RadarConfig
@@ -157,8 +158,8 @@ def stack_ages(n_frames: int = POINT_STACK_FRAMES) -> np.ndarray:
 
 
 def stack_frames(
-    points: np.ndarray, valid: np.ndarray, n_frames: int = POINT_STACK_FRAMES
-) -> tuple[np.ndarray, np.ndarray]:
+    points: Float[np.ndarray, "frames k 5"], valid: Bool[np.ndarray, "frames k"], n_frames: int = POINT_STACK_FRAMES
+) -> tuple[Float[np.ndarray, "n 6"], Bool[np.ndarray, " n"]]:
     """Stack the last `n_frames` clouds into one with an age column.
 
     Args:

@@ -21,6 +21,7 @@ up faster than the held σ grows.
 from __future__ import annotations
 
 import numpy as np
+from jaxtyping import Float, Integer
 
 HOLD_GROWTH_MPS = 0.1  # how fast a held root's σ grows (m/s)
 
@@ -48,8 +49,12 @@ class RootHold:
 
 
 def hold_roots(
-    root_m: np.ndarray, sigma_m: np.ndarray, episode: np.ndarray, dt_s: float = 0.1, growth_mps: float = HOLD_GROWTH_MPS
-) -> tuple[np.ndarray, np.ndarray]:
+    root_m: Float[np.ndarray, "f 3"],
+    sigma_m: Float[np.ndarray, " f"],
+    episode: Integer[np.ndarray, " f"],
+    dt_s: float = 0.1,
+    growth_mps: float = HOLD_GROWTH_MPS,
+) -> tuple[Float[np.ndarray, "f 3"], Float[np.ndarray, " f"]]:
     """Batched: roots [F, 3] and σ [F] of consecutive frames, episode id [F] (the hold restarts at
     each new episode) -> (held roots [F, 3], held σ [F]). Equals `RootHold` frame by frame."""
     hold = RootHold(growth_mps)

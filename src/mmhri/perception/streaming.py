@@ -13,6 +13,7 @@ from collections import deque
 
 import numpy as np
 import torch
+from jaxtyping import Bool, Float
 
 from mmhri.dsp.pointcloud import POINT_STACK_FRAMES, stack_frames
 from mmhri.dsp.rdt import RdtBuffer
@@ -89,9 +90,9 @@ class Perceiver:
     @torch.no_grad()
     def step(
         self,
-        rd_db: np.ndarray | None,
-        points: np.ndarray,
-        valid: np.ndarray,
+        rd_db: Float[np.ndarray, "range doppler"] | None,
+        points: Float[np.ndarray, "k 5"],
+        valid: Bool[np.ndarray, " k"],
         timestamp_s: float = 0.0,
         received: float = 1.0,
     ) -> HumanState:
