@@ -384,3 +384,20 @@ def default_options() -> GenerationOptions:
 
 def cpu_count() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def camera_visible(ds, episode_id: str) -> bool:
+    """Whether a camera sees the person in an episode of `ds` (a `Dataset`): its `camera_visible`
+    record (written by `generate`); datasets made before the field existed: from the scene file."""
+    from mmhri.sim.scene import SceneError
+
+    meta = ds.meta(episode_id)
+    if "camera_visible" in meta:
+        return bool(meta["camera_visible"])
+    scene = meta.get("scene", "")
+    if (ds.root / scene).is_file():  # a world written inside the dataset
+        scene = str(ds.root / scene)
+    try:
+        return load_scene(scene).camera_sees_person
+    except SceneError:
+        return True

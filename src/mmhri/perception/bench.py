@@ -54,25 +54,10 @@ LABELS = {
 
 
 def _visible_frames(ds: Dataset, data: SplitTensors) -> np.ndarray:
-    """Frames where a camera would see the person: the episode's `camera_visible` (written by
-    `mmhri data generate`); datasets made before the field existed fall back to their scene files."""
-    out = []
-    for ep, sl in data.episode_slices():
-        meta = ds.meta(ep)
-        vis = meta["camera_visible"] if "camera_visible" in meta else _scene_visible(ds, meta.get("scene", ""))
-        out.append(np.full(sl.stop - sl.start, bool(vis)))
-    return np.concatenate(out)
+    """Frames where a camera would see the person (`data.generate.camera_visible`)."""
+    from mmhri.data.generate import camera_visible
 
-
-def _scene_visible(ds: Dataset, scene: str) -> bool:
-    from mmhri.sim.scene import SceneError, load_scene
-
-    if (ds.root / scene).is_file():  # a world written inside the dataset
-        scene = str(ds.root / scene)
-    try:
-        return load_scene(scene).camera_sees_person
-    except SceneError:
-        return True
+    return np.concatenate([np.full(sl.stop - sl.start, camera_visible(ds, ep)) for ep, sl in data.episode_slices()])
 
 
 def train_window_classifier(
