@@ -90,3 +90,39 @@ def test_record_from_the_simulator_writes_a_labelled_episode_and_extends_the_dat
     assert again.stderr.strip().count("\n") == 0
     bad = _record("-o", ds_dir, "--episode", "../x")
     assert bad.returncode == 2 and "--episode must be" in bad.stderr
+
+
+def test_record_from_a_dca1000_over_udp(tmp_path):
+    """The board path: config commands, the UDP stream of `mmhri radar emulate`'s emulator."""
+    import socket
+
+    from mmhri.radar.dca1000 import frame_to_words
+    from mmhri.radar.emulator import Dca1000Emulator
+    from mmhri.sim.capture import parse_script, scripted_episode
+    from mmhri.sim.scene import load_scene
+    from mmhri.sim.simulator import SceneSimulator
+
+    cfg = load_profile()
+    episode, surface = scripted_episode("office-curtain", parse_script("static:1.5"), 0, subject="S01")
+    frames = [frame_to_words(f).tobytes() for f, _ in SceneSimulator(cfg, load_scene("office-curtain")).run(
+        episode, surface, 15
+    )]  # fmt: skip
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    emu = Dca1000Emulator(iter(frames), cfg.frame_period_s, host_data_port=port).start()
+    proto = tmp_path / "p.toml"
+    proto.write_text('[[step]]\naction = "body_move"\nseconds = 1.0\n')
+    try:
+        res = subprocess.run(
+            [sys.executable, "-m", "mmhri.cli", "record", "-o", tmp_path / "ds", "--episode", "board1",
+             "--protocol", proto, "--source", "udp", "--host-ip", "127.0.0.1", "--fpga-ip", "127.0.0.1",
+             "--data-port", str(port), "--config-port", "0", "--fpga-config-port", str(emu.config_address[1])],
+            capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+    finally:
+        emu.close()
+    assert res.returncode == 0, res.stderr
+    ds = Dataset(tmp_path / "ds")
+    assert ds.load("board1")["action"].tolist() == [ACTIONS.index("body_move")] * 10
+    assert (tmp_path / "ds" / "raw" / "board1" / "frames.jsonl").read_text().count("\n") >= 10
