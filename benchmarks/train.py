@@ -1,9 +1,9 @@
 """Training throughput of DRP + MSSM (the shipped recipe's batch, clip and scored frames) on the CPU:
 one process with all cores, one process with one thread, and DDP with one process per core (gloo),
-in one run, for the frame-wise RDT stream (new models' default); then the paper's window stream
-(2D U-Nets over the whole 20-frame view) in the same run, one process with all cores, as its
-baseline. The figure is scored frames/s of `mmhri.perception.train.train` itself (the epoch's
-record: batch building, forward, backward, AdamW), over `--steps` steps after one warm-up epoch.
+in one run, for the paper's window RDT stream (the default); then the frame-wise stream (each
+frame encoded once) in the same run, one process with all cores, against that baseline. The
+figure is scored frames/s of `mmhri.perception.train.train` itself (the epoch's record: batch
+building, forward, backward, AdamW), over `--steps` steps after one warm-up epoch.
 
     python benchmarks/train.py --data DATASET [--split random_val] [--steps 20]
 """
@@ -65,10 +65,10 @@ def main() -> None:
         )
         rates[f"DDP, {cores} processes x 1 thread"] = _frames_per_s(out)
         torch.set_num_threads(cores)
-        out = Path(tmp) / "window"
-        window = {"rdt_stream": "window"}
-        train(args.data, args.split, out, tc=_config(args.steps), device="cpu", model_overrides=window)
-        rates[f"window stream, 1 process, {cores} threads"] = _frames_per_s(out)
+        out = Path(tmp) / "frames"
+        frames = {"rdt_stream": "frames"}
+        train(args.data, args.split, out, tc=_config(args.steps), device="cpu", model_overrides=frames)
+        rates[f"frame-wise stream, 1 process, {cores} threads"] = _frames_per_s(out)
     base = rates[f"1 process, {cores} threads"]
     for name, r in rates.items():
         print(f"  {name:32s} {r:7.1f} scored frames/s   {r / base:5.2f}x")

@@ -49,8 +49,8 @@ def train_cmd(
     rdt_stream: Annotated[
         str | None,
         typer.Option(
-            help="frames (each frame encoded once, the default of new models) | window (the paper's U-Nets over the "
-            "whole 20-frame view); with --init: changes the checkpoint's, its RDT networks start fresh"
+            help="window (the paper's U-Nets over the whole 20-frame view, the default) | frames (each frame encoded "
+            "once: a faster streaming step); with --init: changes the checkpoint's, its RDT networks start fresh"
         ),
     ] = None,
 ) -> None:

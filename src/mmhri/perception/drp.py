@@ -62,7 +62,7 @@ class DRPConfig:
     knn: int = 16
     locate: bool = True  # root = attention-weighted point position + offset, with σ (needs points)
     head_dropout: float = 0.1  # in the fused head, while training
-    rdt_stream: str = "frames"  # "window" (the paper's 2D U-Nets over the whole window) or "frames" (see above)
+    rdt_stream: str = "window"  # the paper's 2D U-Nets over the whole window, or "frames" (see above)
 
     def __post_init__(self) -> None:
         positive = (
