@@ -35,12 +35,12 @@ import numpy as np
 
 from mmhri.errors import CaptureError, MmhriError
 from mmhri.radar.config import RadarConfig
+from mmhri.radar.dca1000_protocol import MAX_PAYLOAD_BYTES
 
 Lanes = Literal[2, 4]
 IqOrder = Literal["iq", "qi"]
 PACKET_HEADER = struct.Struct("<IIHI")  # seq, length, byte count split as low 16 + high 32 bits
 PACKET_HEADER_BYTES = 14
-MAX_PACKET_PAYLOAD_BYTES = 1456
 
 
 # --------------------------------------------------------------------------- sample layouts
@@ -441,10 +441,14 @@ def capture_frames(path: str | Path, cfg: RadarConfig) -> Iterator[tuple[np.ndar
             yield frame, float(cap.frame_received[i])
 
 
-def packetize(stream: bytes, payload_bytes: int = MAX_PACKET_PAYLOAD_BYTES) -> list[tuple[int, int, bytes]]:
-    """Split a byte stream as the DCA1000 does: [(sequence from 1, byte count before, payload)]."""
+def packetize(
+    stream: bytes, payload_bytes: int = MAX_PAYLOAD_BYTES, first_seq: int = 1, bytes_before: int = 0
+) -> list[tuple[int, int, bytes]]:
+    """Split a byte stream as the DCA1000 does: [(sequence number, byte count before, payload)],
+    numbered from `first_seq` and `bytes_before` (a stream sent in pieces, frame by frame)."""
     return [
-        (k + 1, off, stream[off : off + payload_bytes]) for k, off in enumerate(range(0, len(stream), payload_bytes))
+        (first_seq + k, bytes_before + off, stream[off : off + payload_bytes])
+        for k, off in enumerate(range(0, len(stream), payload_bytes))
     ]
 
 
@@ -454,7 +458,7 @@ def pack_record(seq: int, byte_count: int, payload: bytes) -> bytes:
 
 
 def write_packet_records(
-    path: str | Path, stream: bytes, payload_bytes: int = MAX_PACKET_PAYLOAD_BYTES, drop: Collection[int] = ()
+    path: str | Path, stream: bytes, payload_bytes: int = MAX_PAYLOAD_BYTES, drop: Collection[int] = ()
 ) -> None:
     """Write `stream` as packet records, leaving out the packets whose sequence numbers are in `drop`."""
     with open(path, "wb") as f:

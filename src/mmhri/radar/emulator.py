@@ -18,6 +18,7 @@ from collections.abc import Iterator
 import numpy as np
 
 from mmhri.radar import dca1000_protocol as p
+from mmhri.radar.dca1000 import packetize
 from mmhri.radar.pacing import FramePacer
 
 DEFAULT_VERSION = p.FpgaVersion(2, 9, False)
@@ -111,12 +112,11 @@ class Dca1000Emulator:
             if not self._streaming.is_set():
                 break
             t0 = pacer.wait()
-            n_pk = -(-len(frame) // self.payload_bytes)
-            for k in range(n_pk):
-                payload = frame[k * self.payload_bytes : (k + 1) * self.payload_bytes]
-                pkt = p.data_packet(seq, count, payload)
-                seq += 1
-                count += len(payload)
+            packets = packetize(frame, self.payload_bytes, seq, count)
+            n_pk = len(packets)
+            seq, count = seq + n_pk, count + len(frame)
+            for k, (pk_seq, pk_count, payload) in enumerate(packets):
+                pkt = p.data_packet(pk_seq, pk_count, payload)
                 if self.loss and self.rng.random() < self.loss:
                     self.dropped_packets += 1
                     continue

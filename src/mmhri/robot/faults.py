@@ -13,7 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mmhri.radar.dca1000 import MAX_PACKET_PAYLOAD_BYTES, frame_to_words, words_to_frame
+from mmhri.radar.dca1000 import frame_to_words, words_to_frame
+from mmhri.radar.dca1000_protocol import MAX_PAYLOAD_BYTES
 
 
 @dataclass(frozen=True)
@@ -50,7 +51,7 @@ def lose_packets(frame: np.ndarray, cfg, loss: float, rng: np.random.Generator) 
     The frame is written as the DCA1000 sends it (int16 words, 1456-byte packets), each packet
     lost with probability `loss` and zero-filled, and read back."""
     words = frame_to_words(np.rint(frame)).copy()
-    per_packet = MAX_PACKET_PAYLOAD_BYTES // 2
+    per_packet = MAX_PAYLOAD_BYTES // 2
     n_packets = -(-words.size // per_packet)
     lost = np.flatnonzero(rng.random(n_packets) < loss)
     for k in lost:
