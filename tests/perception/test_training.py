@@ -245,3 +245,20 @@ def test_fine_tuning_into_the_other_rdt_stream_keeps_the_rest(tiny_dataset, tmp_
     assert load_checkpoint(tuned)[0].cfg.rdt_stream == "frames"
     bad = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", tmp_path / "x", "--rdt-stream", "video")
     assert bad.returncode == 2 and "--rdt-stream must be one of window, frames" in bad.stderr
+
+
+def test_action_loss_is_the_mean_over_active_frames_and_always_in_the_graph():
+    """Whatever index the static class has; a share of a batch without an active frame gives 0
+    but still reaches the action head (DDP runs without find_unused_parameters)."""
+    import torch
+
+    from mmhri.perception.drp import DRPConfig
+    from mmhri.perception.train import losses
+
+    cfg = DRPConfig(n_classes=3, static_class=2, with_pose=False)
+    logits = torch.randn(1, 4, 2, requires_grad=True)
+    out = {"active_logit": torch.zeros(1, 4), "action_logits": logits}
+    got = losses(out, {"action": torch.tensor([[2, 0, 1, 2]])}, cfg, 1.0)["action"]
+    torch.testing.assert_close(got, torch.nn.functional.cross_entropy(logits[0, 1:3], torch.tensor([0, 1])))
+    none = losses(out, {"action": torch.full((1, 4), 2)}, cfg, 1.0)["action"]
+    assert float(none.detach()) == 0.0 and none.requires_grad

@@ -99,11 +99,12 @@ def losses(
     if cfg.static_class is not None:
         active = action != cfg.static_class
         parts["active"] = F.binary_cross_entropy_with_logits(out["active_logit"], active.float())
-        if active.any():
-            idx = action[active]
-            idx = idx - (idx > cfg.static_class).long()  # class -> index among non-static classes
-            per_frame = F.cross_entropy(out["action_logits"][active], idx, reduction="sum")
-            parts["action"] = per_frame / (active_frames or int(active.sum()))
+        # over every frame, weighted by "active" (a batch share with none still reaches the head:
+        # DDP needs every parameter in every step's graph)
+        idx = torch.where(active, action - (action > cfg.static_class).long(), 0)  # index among non-static classes
+        logits = out["action_logits"]
+        per_frame = F.cross_entropy(logits.reshape(-1, logits.shape[-1]), idx.reshape(-1), reduction="none")
+        parts["action"] = (per_frame * active.reshape(-1)).sum() / (active_frames or max(int(active.sum()), 1))
     else:
         parts["action"] = F.cross_entropy(out["action_logits"].flatten(0, 1), action.flatten())
     if "root_m" in targets and cfg.with_pose:
@@ -210,8 +211,11 @@ def _train(
     net = model
     if where.distributed:
         model = synchronise_batch_norms(model, where.cuda)
+        # every parameter is in every step's loss, except the root/pose heads on data without poses
         net = DistributedDataParallel(
-            model, device_ids=[where.device.index] if where.cuda else None, find_unused_parameters=True
+            model,
+            device_ids=[where.device.index] if where.cuda else None,
+            find_unused_parameters=data.root is None or not cfg.with_pose,
         )
     opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     if state is not None:
