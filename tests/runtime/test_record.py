@@ -125,4 +125,5 @@ def test_record_from_a_dca1000_over_udp(tmp_path):
     assert res.returncode == 0, res.stderr
     ds = Dataset(tmp_path / "ds")
     assert ds.load("board1")["action"].tolist() == [ACTIONS.index("body_move")] * 10
-    assert (tmp_path / "ds" / "raw" / "board1" / "frames.jsonl").read_text().count("\n") >= 10
+    received = (tmp_path / "ds" / "raw" / "board1" / "frames.jsonl").read_text().count("\n")
+    assert received + ds.meta("board1")["lost_frames"] >= 10  # every frame recorded raw, or counted lost

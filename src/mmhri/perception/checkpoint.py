@@ -36,6 +36,8 @@ def load_checkpoint(path: str | Path, warm_start: bool = False, overrides: dict 
     (a changed head) start fresh instead of being an error; the record lists them. `overrides`
     (warm start only): model-config fields to change, e.g. {"rdt_stream": "frames"} — a changed
     RDT stream starts its networks (`rt.`, `dt.`) fresh."""
+    if overrides and not warm_start:
+        raise ValueError("load_checkpoint: config overrides need warm_start (the weights are for the saved config)")
     path = Path(path)
     try:
         meta = json.loads((path / CONFIG).read_text())
@@ -48,8 +50,6 @@ def load_checkpoint(path: str | Path, warm_start: bool = False, overrides: dict 
     try:
         # checkpoints from before localisation and before the frame-wise RDT stream
         cfg = DRPConfig(**{"locate": False, "rdt_stream": "window", **meta["model"]})
-        if overrides and not warm_start:
-            raise ValueError("config overrides need warm_start")
         fresh_streams = bool(overrides) and overrides.get("rdt_stream", cfg.rdt_stream) != cfg.rdt_stream
         cfg = replace(cfg, **(overrides or {}))
         model = DRPModel(cfg)
