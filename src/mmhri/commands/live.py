@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import signal
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
 
@@ -109,9 +110,8 @@ def live(
             record.mkdir(parents=True, exist_ok=True)
         except OSError as e:
             raise MmhriError(f"--record {record}: cannot create the directory ({e.strerror})") from None
-    src = open_source(
-        source, radar, bin_path, record, host_ip, fpga_ip, data_port, config_port, fpga_config_port, no_setup, made
-    )
+    board = BoardLink(host_ip, fpga_ip, data_port, config_port, fpga_config_port, setup=not no_setup)
+    src = open_source(source, radar, bin_path, record, board, made)
     recorder = (
         Recorder(record, radar, source, packets_recorded_by_receiver=src.records_packets, stats=lambda: src.stats)
         if record is not None
@@ -179,18 +179,20 @@ def source_and_profile(source: str, cfg: Path | None):
     return bin_path, load_profile()
 
 
+@dataclass(frozen=True)
+class BoardLink:
+    """Where the DCA1000 is and how to reach it (the board options of `live` and `record`)."""
+
+    host_ip: str
+    fpga_ip: str
+    data_port: int
+    config_port: int
+    fpga_config_port: int
+    setup: bool = True  # send the config commands (False: the board is already streaming)
+
+
 def open_source(
-    source: str,
-    radar,
-    bin_path: Path | None,
-    record: Path | None,
-    host_ip: str,
-    fpga_ip: str,
-    data_port: int,
-    config_port: int,
-    fpga_config_port: int,
-    no_setup: bool,
-    made_record_dir: bool,
+    source: str, radar, bin_path: Path | None, record: Path | None, board: BoardLink, made_record_dir: bool
 ):
     """The frame source of `live` and `record`: a DCA1000 over UDP (its packets recorded into
     `record`/adc_data.bin when given), the simulator, or a capture file replayed in real time."""
@@ -200,13 +202,13 @@ def open_source(
         try:
             src = UdpSource(
                 radar,
-                host_ip,
-                fpga_ip,
-                data_port,
-                config_port,
-                fpga_config_port,
+                board.host_ip,
+                board.fpga_ip,
+                board.data_port,
+                board.config_port,
+                board.fpga_config_port,
                 record=record / "adc_data.bin" if record else None,
-                setup=not no_setup,
+                setup=board.setup,
             )
         except MmhriError:
             if record is not None:  # no board: leave nothing that blocks the next run

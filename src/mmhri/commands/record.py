@@ -24,7 +24,7 @@ from mmhri.commands._common import (
     err,
     out,
 )
-from mmhri.commands.live import open_source, source_and_profile
+from mmhri.commands.live import BoardLink, open_source, source_and_profile
 from mmhri.errors import MmhriError
 
 STALL_ABORT_S = 5.0  # no frame for this long: the radar is gone, stop (what was recorded is kept)
@@ -87,9 +87,8 @@ def record(
         raise MmhriError(f"{raw}: a raw recording of that name exists (nothing was overwritten)")
     raw.mkdir(parents=True)
     rec = GuidedRecording(steps, radar.frame_period_s, proc)
-    src = open_source(
-        source, radar, bin_path, raw, host_ip, fpga_ip, data_port, config_port, fpga_config_port, no_setup, True
-    )
+    board = BoardLink(host_ip, fpga_ip, data_port, config_port, fpga_config_port, setup=not no_setup)
+    src = open_source(source, radar, bin_path, raw, board, made_record_dir=True)
     if protocol is not None:
         shutil.copyfile(protocol, raw / "protocol.toml")
     recorder = Recorder(raw, radar, source, packets_recorded_by_receiver=src.records_packets, stats=lambda: src.stats)
