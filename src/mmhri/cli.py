@@ -7,7 +7,7 @@ import warnings
 
 import typer
 
-from mmhri.commands import bench, data, demo, demos, live, perception, radar, record, serve, sim, trials
+from mmhri.commands import bench, data, demo, demos, live, perception, policy, radar, record, serve, sim, trials
 from mmhri.errors import MmhriError
 
 app = typer.Typer(
@@ -21,6 +21,7 @@ app.add_typer(sim.app, name="sim")
 app.add_typer(data.app, name="data")
 app.add_typer(bench.app, name="bench")
 app.add_typer(demos.app, name="demos")
+app.add_typer(policy.app, name="policy")
 app.command("demo")(demo.demo)
 app.command("train")(perception.train_cmd)
 app.command("evaluate")(perception.evaluate_cmd)

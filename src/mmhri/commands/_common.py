@@ -32,6 +32,17 @@ NoSetup = Annotated[
 ]
 
 
+# The robot's policy, for every command that drives one (`serve`, `trials`, `demo`)
+PolicySpec = Annotated[
+    str,
+    typer.Option(
+        "--policy",
+        help="scripted (the simulated expert: reads the table oracle) | learned (the shipped learned policy: "
+        "cameras, joints, prompt) | learned:DIR | openpi://HOST:PORT",
+    ),
+]
+
+
 class Board(str, Enum):
     IWR1843BOOST = "IWR1843BOOST"
     IWR1843AOP = "IWR1843AOP"

@@ -3,7 +3,8 @@
 The occluded office: a person behind the privacy curtain greets (azimuth wave), waits, steps
 toward the robot, goes back, asks for the box back (radial wave). Each 100 ms the radar
 simulator renders the scene with the robot's arms as they actually move; DSP + the shipped DRP
-+ MSSM model give the human state; HTR writes the instruction; the scripted policy carries it out.
++ MSSM model give the human state; HTR writes the instruction; the policy (the scripted expert, or
+`--policy learned`) carries it out.
 Prints the timeline live; writes the radar frames as a DCA1000 capture, the timeline, and a PNG
 report.
 """
@@ -18,7 +19,7 @@ from typing import Annotated
 import numpy as np
 import typer
 
-from mmhri.commands._common import out, progress
+from mmhri.commands._common import PolicySpec, out, progress
 from mmhri.labels import ACTIONS
 
 
@@ -29,12 +30,13 @@ def demo(
     scene: Annotated[str, typer.Option(help="scene preset or file")] = "office-curtain",
     seed: Annotated[int, typer.Option(help="seed of the person, the table and the radar noise")] = 0,
     approach: Annotated[bool, typer.Option(help="the person steps into the safety distance mid-delivery")] = True,
+    policy: PolicySpec = "scripted",
     config: Annotated[
         Path | None,
         typer.Option("--config", help="runtime configuration TOML (the one `serve`, `live` and `trials` take)"),
     ] = None,
 ) -> None:
-    """Run one closed-loop episode: radar -> perception -> instruction -> scripted policy -> robot."""
+    """Run one closed-loop episode: radar -> perception -> instruction -> policy -> robot."""
     import torch
 
     from mmhri.dsp.pointcloud import POINT_STACK_FRAMES
@@ -50,7 +52,12 @@ def demo(
 
     runtime = runtime_config(config)
     check_writable_dir(out_dir)
-    out.print(runtime.describe())
+    robot_policy = None
+    if policy != "scripted":
+        from mmhri.policy.specs import policy_maker
+
+        robot_policy = policy_maker(policy)()
+    out.print(runtime.describe() + f"; policy {policy}")
     torch.set_num_threads(1)
     model = runtime.load_model(load_profile())
     perceiver = Perceiver(model)
@@ -84,7 +91,14 @@ def demo(
     with files, progress() as bar:
         task = bar.add_task(f"closed-loop episode in {scene}", total=None)
         log = run_trial(
-            scene, "radar", seed, perceiver=perceiver, approach=approach, on_frame=on_frame, runtime=runtime
+            scene,
+            "radar",
+            seed,
+            perceiver=perceiver,
+            approach=approach,
+            on_frame=on_frame,
+            runtime=runtime,
+            policy=robot_policy,
         )
     s = score(log, runtime.tracker)
     t = np.asarray(log.t_s)

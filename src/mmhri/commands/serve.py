@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from mmhri.commands._common import err
+from mmhri.commands._common import PolicySpec, err
 
 
 def serve(
@@ -23,9 +23,7 @@ def serve(
     api_key: Annotated[
         str | None, typer.Option("--api-key", help="require 'Authorization: Api-Key <key>' (openpi-client's api_key)")
     ] = None,
-    policy: Annotated[
-        str, typer.Option(help="scripted | openpi://HOST:PORT (pi0.5 served by openpi's serve_policy)")
-    ] = "scripted",
+    policy: PolicySpec = "scripted",
     radar: Annotated[
         str,
         typer.Option(
@@ -93,6 +91,8 @@ def serve(
     if exposed and api_key is None:
         err.print(f"warning: serving {host}:{port} to the network without --api-key: any host can drive this robot")
     runtime = runtime_config(config, checkpoint)
+    if no_images and policy != "scripted":
+        raise MmhriError(f"--no-images: only the scripted policy acts without camera images, not {policy!r}")
     kind, path = parse_radar_spec(radar)
     if cfg is not None:
         radar_cfg = load_cfg(cfg)

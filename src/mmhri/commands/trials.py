@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from mmhri.commands._common import err, out, progress
+from mmhri.commands._common import PolicySpec, err, out, progress
 from mmhri.errors import MmhriError
 
 
@@ -36,6 +36,7 @@ def trials(
     config: Annotated[
         Path | None, typer.Option("--config", help="runtime configuration TOML (the one `serve` and `live` take)")
     ] = None,
+    policy: PolicySpec = "scripted",
     json_out: Annotated[bool, typer.Option("--json", help="print the table as one JSON object")] = False,
     save: Annotated[
         Path | None, typer.Option(help="also write the table (Markdown + JSON) to this path prefix")
@@ -62,7 +63,11 @@ def trials(
         load_scene(scene)  # one clear error before any work
         scenes = {**scenes, condition: scene}
     runtime = runtime_config(config, checkpoint)
-    err.print(runtime.describe())
+    if policy != "scripted":
+        from mmhri.policy.specs import policy_maker
+
+        policy_maker(policy)  # one clear error before any work
+    err.print(runtime.describe() + f"; policy {policy}")
     specs = trial_specs(scenes[condition], episodes, seed, unseen_subjects=condition == "unseen-subjects")
     with progress() as bar:
         task = bar.add_task(f"trials ({condition}, fault {fault})", total=len(specs) * len(chosen))
@@ -73,6 +78,7 @@ def trials(
             runtime=runtime,
             on_done=lambda: bar.advance(task),
             fault=FAULTS[fault],
+            policy=policy,
         )
     result = {
         "condition": condition,
@@ -80,11 +86,14 @@ def trials(
         "fault": fault,
         "episodes": episodes,
         "seed": seed,
+        "policy": policy,
         "runtime": runtime.describe(),
         "table": tab,
     }
     md = markdown(
-        tab, f"Table II analogue — {condition} ({scenes[condition]}), fault {fault}, {episodes} trials, seed {seed}"
+        tab,
+        f"Table II analogue — {condition} ({scenes[condition]}), fault {fault}, policy {policy}, "
+        f"{episodes} trials, seed {seed}",
     )
     if save is not None:
         Path(f"{save}.json").write_text(json.dumps(result, indent=1))

@@ -24,6 +24,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -299,6 +300,31 @@ class LeRobotReader:
 
     def task(self, task_index: int) -> str:
         return str(self.tasks.index[(self.tasks["task_index"] == task_index).to_numpy()][0])
+
+    def video_files(self, key: str) -> list[Path]:
+        """The camera's video files in the order of the episodes they hold."""
+        files: list[Path] = []
+        chunks = self.episodes[f"videos/{key}/chunk_index"].to_numpy()
+        indices = self.episodes[f"videos/{key}/file_index"].to_numpy()
+        for chunk, index in zip(chunks, indices, strict=True):
+            path = self.root / self.info["video_path"].format(
+                video_key=key, chunk_index=int(chunk), file_index=int(index)
+            )
+            if path not in files:
+                files.append(path)
+        return files
+
+    def iter_video(self, key: str) -> Iterator[np.ndarray]:
+        """Every frame of the camera, uint8 [H, W, 3], in dataset index order, each video file
+        decoded once (an episode's `video_frames` decodes its whole file to find its segment)."""
+        import av
+
+        for path in self.video_files(key):
+            with av.open(str(path)) as container:
+                stream = container.streams.video[0]
+                stream.thread_type = "AUTO"
+                for frame in container.decode(stream):
+                    yield frame.to_ndarray(format="rgb24")
 
     def video_frames(self, i: int, key: str) -> np.ndarray:
         """uint8 [T, H, W, 3]: the frames of episode i's segment of the camera's video."""

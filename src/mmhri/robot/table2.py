@@ -13,19 +13,22 @@ from mmhri.runtime.config import RuntimeConfig
 _PERCEIVER = None
 _RUNTIME = RuntimeConfig()
 _FAULT = NO_FAULT
+_POLICY = None  # None: each trial's own scripted expert
 
 
-def _init(runtime: RuntimeConfig, fault: Fault = NO_FAULT) -> None:
-    global _PERCEIVER, _RUNTIME, _FAULT
+def _init(runtime: RuntimeConfig, fault: Fault = NO_FAULT, policy: str = "scripted") -> None:
+    global _PERCEIVER, _RUNTIME, _FAULT, _POLICY
     import torch
 
     from mmhri.perception.streaming import Perceiver
+    from mmhri.policy.specs import policy_maker
 
     torch.set_num_threads(1)
     from mmhri.radar.profiles import load_profile
 
     model = runtime.load_model(load_profile())  # the trials' radar: the reference profile
     _PERCEIVER, _RUNTIME, _FAULT = Perceiver(model), runtime, fault
+    _POLICY = None if policy == "scripted" else policy_maker(policy)()  # loaded once a worker
 
 
 def trial_specs(scene: str, episodes: int, seed: int, unseen_subjects: bool = False) -> list[dict]:
@@ -39,7 +42,9 @@ def trial_specs(scene: str, episodes: int, seed: int, unseen_subjects: bool = Fa
 
 
 def _run(spec: dict, mode: str) -> tuple[str, dict]:
-    log = run_trial_spec(spec, mode, perceiver=_PERCEIVER, runtime=_RUNTIME, fault=_FAULT)
+    if _POLICY is not None:
+        _POLICY.reset()
+    log = run_trial_spec(spec, mode, perceiver=_PERCEIVER, runtime=_RUNTIME, fault=_FAULT, policy=_POLICY)
     return mode, score(log, _RUNTIME.tracker)
 
 
@@ -50,22 +55,25 @@ def run_table(
     runtime: RuntimeConfig | None = None,
     on_done: Callable[[], None] | None = None,
     fault: Fault = NO_FAULT,
+    policy: str = "scripted",
 ) -> tuple[dict, dict]:
-    """(Table II as nested dict, the per-trial scores by mode), run with the served `runtime` and
-    the radar `fault` injected (radar mode)."""
+    """(Table II as nested dict, the per-trial scores by mode), run with the served `runtime`, the
+    radar `fault` injected (radar mode) and the robot's `policy` (`server.factory.policy_factory`
+    specs; "scripted": each trial's own scripted expert)."""
     runtime = runtime or RuntimeConfig()
     workers = workers or os.cpu_count() or 1
     jobs = [(s, m) for m in modes for s in specs]
     scores: dict[str, list] = {m: [] for m in modes}
     if workers == 1:
-        _init(runtime, fault)
+        _init(runtime, fault, policy)
         for s, m in jobs:
             mode, sc = _run(s, m)
             scores[mode].append(sc)
             if on_done:
                 on_done()
     else:
-        with concurrent.futures.ProcessPoolExecutor(workers, initializer=_init, initargs=(runtime, fault)) as pool:
+        init = (runtime, fault, policy)
+        with concurrent.futures.ProcessPoolExecutor(workers, initializer=_init, initargs=init) as pool:
             futures = [pool.submit(_run, s, m) for s, m in jobs]
             for f in futures:  # in submission order: the result does not depend on scheduling
                 mode, sc = f.result()

@@ -35,6 +35,7 @@ import numpy as np
 from mmhri.perception.rgb_reference import CameraReference
 from mmhri.perception.state import HumanState
 from mmhri.perception.streaming import Perceiver
+from mmhri.policy.protocol import Policy
 from mmhri.policy.wire import Observation
 from mmhri.reasoning.stage import TrackerConfig, person_distance_m
 from mmhri.robot.env import STEPS_PER_RADAR_FRAME, DeliveryEnv
@@ -98,17 +99,22 @@ def run_trial(
     fault: Fault = NO_FAULT,
     on_step: Callable[[DeliveryEnv, dict, np.ndarray, RobotSession], None] | None = None,
     camera: CameraReference | None = None,
+    policy: Policy | None = None,
 ) -> TrialLog:
     """One closed-loop episode; `on_frame(log, session, info)` after every radar frame, and
     `on_step(env, obs, action, session)` before every control step (the observation the action
     answers; what `mmhri demos record` writes). `runtime`:
     the served configuration (tracker, proximity check; default: `RuntimeConfig()`); `fault`: what
     goes wrong between the radar and the session (radar mode only; `mmhri.robot.faults`);
-    `camera`: the RGB reference of mode "rgb" (default: the shipped one)."""
+    `camera`: the RGB reference of mode "rgb" (default: the shipped one); `policy`: the robot's
+    policy (default: the scripted expert of this table, which reads the table oracle); any other
+    policy gets what a real robot sends — the cameras, the joint state, the prompt — never the oracle."""
     runtime = runtime or RuntimeConfig()
     env = DeliveryEnv(scene, render_radar=mode == "radar", approach=approach, subject=subject)
     obs, info = env.reset(seed=seed)
-    policy = ScriptedDeliveryPolicy(env.task.layout, env.scene.arms, env.sim.origin)
+    expert = policy is None
+    if policy is None:
+        policy = ScriptedDeliveryPolicy(env.task.layout, env.scene.arms, env.sim.origin)
     if perceiver is not None:
         perceiver.reset()
     session = runtime.session(
@@ -129,7 +135,11 @@ def run_trial(
     event, chunk, k, q_prev = None, None, 0, obs["state"].copy()
     while True:
         if env.steps % STEPS_PER_RADAR_FRAME == 0:
-            request: Observation = {"state": obs["state"], "task": obs["task"], "prompt": TASK_TEXT}
+            request: Observation = (
+                {"state": obs["state"], "task": obs["task"], "prompt": TASK_TEXT}
+                if expert
+                else {"state": obs["state"], "images": env.images(), "prompt": TASK_TEXT}
+            )
             if event:
                 request["robot_event"] = event
             out = session.act(request)

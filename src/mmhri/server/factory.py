@@ -16,7 +16,8 @@ from mmhri.server.radar_source import FrameClock, FrameSchedule, parse_radar_spe
 
 
 def policy_factory(spec: str, scene: str = "office-curtain") -> Callable[[], Policy]:
-    """'scripted' (the simulated delivery table of `scene`) or 'openpi://HOST:PORT' (pi0.5 serve_policy)."""
+    """'scripted' (the simulated delivery table of `scene`), 'learned' (the shipped learned policy) or
+    'learned:DIR' (a `mmhri policy train` checkpoint), or 'openpi://HOST:PORT' (pi0.5 serve_policy)."""
     if spec == "scripted":
         from mmhri.robot.scripted_expert import ScriptedDeliveryPolicy
         from mmhri.robot.task import table_layout
@@ -26,12 +27,9 @@ def policy_factory(spec: str, scene: str = "office-curtain") -> Callable[[], Pol
         layout = table_layout(sc, np.random.default_rng(0))
         origin = np.array([0.0, 0.0, sc.radar.height_m])
         return lambda: ScriptedDeliveryPolicy(layout, sc.arms, origin)
-    if spec.startswith("openpi://"):
-        from mmhri.policy.openpi_remote import RemoteOpenpiPolicy
+    from mmhri.policy.specs import policy_maker
 
-        uri = "ws://" + spec.removeprefix("openpi://")
-        return lambda: RemoteOpenpiPolicy(uri)
-    raise MmhriError(f"--policy must be 'scripted' or 'openpi://HOST:PORT', got {spec!r}")
+    return policy_maker(spec)
 
 
 def session_factory(

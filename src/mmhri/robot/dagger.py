@@ -1,0 +1,91 @@
+"""DAgger for the learned policy: let it drive, and ask the scripted expert what it should have done.
+
+A policy cloned from demonstrations drifts into states the expert never visited (a grasp a few
+centimetres off, an arm left hovering), and nothing in the demonstrations says how to recover.
+Each round runs the closed-loop trials with the learned policy in control (true human state: the
+instructions are the served ones, perception is not what is being learned) and, at every query of
+the policy (each radar frame), records what the policy saw — cameras, joint state, prompt — with
+the expert's chunk for that very state and instruction (`ScriptedDeliveryPolicy`, which reads the
+simulator's table oracle: labels only, never an input of the learned policy). Ross et al., "A
+Reduction of Imitation Learning and Structured Prediction to No-Regret Online Learning", 2011.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from mmhri.policy.learned import LearnedPolicy, camera_stack
+from mmhri.policy.learned_train import Samples
+from mmhri.robot.env import STEPS_PER_RADAR_FRAME, DeliveryEnv
+from mmhri.robot.scripted_expert import ScriptedDeliveryPolicy
+from mmhri.robot.trials import run_trial_spec, score
+from mmhri.runtime.config import RuntimeConfig
+from mmhri.runtime.session import RobotSession
+
+
+def label_trial(spec: dict, checkpoint: str | Path, runtime: RuntimeConfig | None = None) -> tuple[Samples, dict]:
+    """One trial driven by the learned policy at `checkpoint`, labelled by the expert: (samples, scores)."""
+    import torch
+
+    torch.set_num_threads(1)
+    policy = LearnedPolicy(checkpoint)
+    pool = policy.pool
+    rows: dict[str, list] = {"images": [], "state": [], "prompt": [], "chunk": []}
+    experts: dict[int, ScriptedDeliveryPolicy] = {}
+
+    def on_step(env: DeliveryEnv, obs: dict, action: np.ndarray, session: RobotSession) -> None:
+        if env.steps % STEPS_PER_RADAR_FRAME:
+            return  # the policy is asked once a radar frame: label what it was asked
+        expert = experts.setdefault(id(env), ScriptedDeliveryPolicy(env.task.layout, env.scene.arms, env.sim.origin))
+        ins = session.instruction
+        label = expert.infer({"state": obs["state"], "task": obs["task"], "instruction": dataclasses.asdict(ins)})
+        rows["images"].append(camera_stack(env.images(), pool))
+        rows["state"].append(np.asarray(obs["state"], np.float32))
+        rows["prompt"].append(ins.text)
+        rows["chunk"].append(np.asarray(label["actions"], np.float32)[: policy.net.cfg.horizon])
+
+    runtime = runtime or RuntimeConfig()
+    log = run_trial_spec(spec, "gt", runtime=runtime, on_step=on_step, policy=policy)
+    prompts = sorted(set(rows["prompt"]))
+    samples = Samples(
+        np.stack(rows["images"]),
+        np.stack(rows["state"]),
+        np.array([prompts.index(p) for p in rows["prompt"]], np.int64),
+        prompts,
+        np.stack(rows["chunk"]),
+        np.zeros(len(rows["state"]), np.int64),
+    )
+    return samples, score(log, runtime.tracker)
+
+
+def collect(
+    specs: list[dict],
+    checkpoint: str | Path,
+    workers: int = 1,
+    on_trial: Callable[[dict], None] | None = None,
+) -> tuple[Samples, list[dict]]:
+    """`label_trial` for every spec (in worker processes when `workers` > 1): the samples as one
+    set (one episode per trial) and each trial's scores."""
+    parts, scores = [], []
+    if workers <= 1:
+        results = (label_trial(s, checkpoint) for s in specs)
+        for samples, sc in results:
+            parts.append(samples)
+            scores.append(sc)
+            if on_trial:
+                on_trial(sc)
+    else:
+        with concurrent.futures.ProcessPoolExecutor(workers) as pool:
+            futures = [pool.submit(label_trial, s, str(checkpoint)) for s in specs]
+            for f in futures:  # in submission order: the set does not depend on scheduling
+                samples, sc = f.result()
+                parts.append(samples)
+                scores.append(sc)
+                if on_trial:
+                    on_trial(sc)
+    return Samples.concat(parts), scores
