@@ -118,7 +118,7 @@ def test_scores_follow_their_definitions():
 def test_scripted_policy_holds_still_when_it_may_not_act():
     env = DeliveryEnv("office", render_radar=False, approach=False)
     obs, _ = env.reset(seed=0)
-    pol = ScriptedDeliveryPolicy(env.task.layout, env.scene.arms, env.sim.origin)
+    pol = ScriptedDeliveryPolicy.for_env(env)
     for ins in (
         {"stage": "pause", "may_act": False},
         {"stage": "deliver", "side": "left", "may_act": False},

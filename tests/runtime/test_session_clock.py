@@ -4,10 +4,13 @@ radar's (or a client's) timestamps; a stall pauses within the tracker's stalenes
 import numpy as np
 import pytest
 
+from mmhri.errors import MmhriError
 from mmhri.perception.drp import DRPConfig, DRPModel
 from mmhri.perception.state import HumanState
 from mmhri.perception.streaming import Perceiver
 from mmhri.runtime.session import RobotSession
+
+OBS = {"state": np.zeros(14, np.float32)}  # what a robot sends at least: its joint state
 
 
 class StillPolicy:
@@ -30,7 +33,7 @@ def delivering_session(now: list[float]) -> RobotSession:
     for k in range(12):
         session.human_state(greeting(0.1 * k, action=int(k >= 3)))
         now[0] += 0.1
-    assert session.act({})["instruction"]["stage"] == "deliver"
+    assert session.act(OBS)["instruction"]["stage"] == "deliver"
     return session
 
 
@@ -53,12 +56,12 @@ def test_a_dead_radar_on_another_clock_pauses_within_the_staleness_bound(radar_t
     for k in range(12):  # 1.2 s of frames: idle, then a confirmed azimuth wave
         session.human_state(greeting(radar_t0 + 0.1 * k, action=int(k >= 3)))
         now[0] += 0.1
-    assert session.act({})["instruction"]["stage"] == "deliver"
+    assert session.act(OBS)["instruction"]["stage"] == "deliver"
     # the radar dies: nothing arrives; the robot keeps asking for chunks every 50 ms
     stages = []
     for _ in range(10):
         now[0] += 0.05
-        stages.append((round(now[0] - 1001.1, 2), session.act({})["instruction"]))
+        stages.append((round(now[0] - 1001.1, 2), session.act(OBS)["instruction"]))
     acting = [t for t, ins in stages if ins["may_act"]]
     assert acting and max(acting) <= 0.35 + 1e-9  # acts at most 0.35 s after the last frame ...
     assert all(
@@ -73,7 +76,7 @@ def test_processed_frames_keep_the_radar_timestamp_only_for_logs():
     assert s.timestamp_s == 1.7e9 and s.quality == pytest.approx(0.97) and s.valid
     assert session.reasoner.tracker._last_t == pytest.approx(0.0)  # arrival on the session's clock
     now[0] += 0.5
-    assert session.act({})["instruction"]["stage"] == "pause"
+    assert session.act(OBS)["instruction"]["stage"] == "pause"
 
 
 def test_after_a_radar_gap_the_pause_holds_while_perception_warms_up():
@@ -84,7 +87,7 @@ def test_after_a_radar_gap_the_pause_holds_while_perception_warms_up():
     stages = []
     for k in range(40):
         session.human_state(greeting(5.0 + 0.1 * k, action=0))
-        stages.append((0.1 * k, session.act({})["instruction"]))
+        stages.append((0.1 * k, session.act(OBS)["instruction"]))
         now[0] += 0.1
     held = [ins for t, ins in stages if t < warm - 1e-6]
     assert held and all(ins["stage"] == "pause" and "warming up" in ins["text"] for ins in held)
@@ -133,3 +136,38 @@ def test_perceiving_too_few_of_the_radars_frames_pauses(every):
     tracker = session.reasoner.tracker
     held = tracker._hold_until > session.now_s() and "falling behind" in tracker._hold_reason
     assert held == (every == 3) and (tracker.paused or every == 1)
+
+
+class ReachingPolicy:
+    """A policy that always moves joint 0 (a policy that does not obey a pause)."""
+
+    def infer(self, obs: dict) -> dict:
+        actions = np.repeat(np.asarray(obs["state"], np.float32)[None], 20, 0)
+        actions[:, 0] += np.linspace(0.01, 0.2, 20)
+        return {"actions": actions}
+
+    def reset(self) -> None:
+        pass
+
+
+@pytest.mark.parametrize("hold", [True, False])
+def test_the_session_holds_the_arms_whenever_the_instruction_does_not_let_the_robot_act(hold):
+    now = [0.0]
+    session = RobotSession(ReachingPolicy(), clock=lambda: now[0], hold_unless_acting=hold)
+    session.set_task("Bring me water")
+    obs = {"state": np.linspace(-1, 1, 14).astype(np.float32)}
+    idle = session.act(obs)  # no radar yet: pause
+    assert not idle["instruction"]["may_act"]
+    if hold:
+        np.testing.assert_array_equal(idle["actions"], np.repeat(obs["state"][None], 20, 0))
+        assert idle["held"] is True
+    else:
+        assert np.abs(idle["actions"] - obs["state"]).max() > 0.1 and "held" not in idle
+    for k in range(12):  # a confirmed greeting: deliver, the policy's chunk goes through
+        session.human_state(greeting(0.1 * k, action=int(k >= 3)))
+        now[0] += 0.1
+    acting = session.act(obs)
+    assert acting["instruction"]["may_act"] and np.abs(acting["actions"] - obs["state"]).max() > 0.1
+    if hold:
+        with pytest.raises(MmhriError, match="joint state"):
+            RobotSession(StillPolicy(), clock=lambda: now[0]).act({})  # no state: nothing to hold

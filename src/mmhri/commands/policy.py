@@ -106,9 +106,10 @@ def train_cmd(
                 trials = bar.add_task(f"DAgger round {r}: trials driven by the policy", total=len(specs))
                 n_workers = workers or os.cpu_count() or 1
                 new, scores = collect(specs, prev, n_workers, lambda _s, t=trials: bar.advance(t))
+            plain = [{k: [None if x is None else bool(x) for x in v] for k, v in sc.items()} for sc in scores]
+            (stage / "trials.json").write_text(json.dumps(plain))
             new.save(cache.with_suffix(".tmp.npz"))
-            os.replace(cache.with_suffix(".tmp.npz"), cache)
-            (stage / "trials.json").write_text(json.dumps(scores))
+            os.replace(cache.with_suffix(".tmp.npz"), cache)  # last: its presence means the round was collected
         success = _success(scores)
         err.print(f"round {r}: the policy of the previous stage succeeded in {success} (% of {len(scores)} trials)")
         summary[f"dagger-{r}"] = {"trials_before": success}

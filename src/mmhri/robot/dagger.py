@@ -41,7 +41,7 @@ def label_trial(spec: dict, checkpoint: str | Path, runtime: RuntimeConfig | Non
     def on_step(env: DeliveryEnv, obs: dict, action: np.ndarray, session: RobotSession) -> None:
         if env.steps % STEPS_PER_RADAR_FRAME:
             return  # the policy is asked once a radar frame: label what it was asked
-        expert = experts.setdefault(id(env), ScriptedDeliveryPolicy(env.task.layout, env.scene.arms, env.sim.origin))
+        expert = experts.setdefault(id(env), ScriptedDeliveryPolicy.for_env(env))
         ins = session.instruction
         label = expert.infer({"state": obs["state"], "task": obs["task"], "instruction": dataclasses.asdict(ins)})
         rows["images"].append(camera_stack(env.images(), pool))

@@ -15,6 +15,7 @@ Tool paths are straight lines at `TOOL_SPEED_MPS`, turned into joints by `solve_
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -30,6 +31,9 @@ from mmhri.robot.kinematics import (
 from mmhri.robot.task import OBJECT_HEIGHT_M, TableLayout, TableOracle
 from mmhri.sim.scene import RobotArms
 
+if TYPE_CHECKING:
+    from mmhri.robot.env import DeliveryEnv
+
 TOOL_SPEED_MPS = 0.2  # a cautious speed beside people
 CONTROL_DT_S = 0.02
 AT_M = 0.012  # a waypoint is reached within this
@@ -42,6 +46,11 @@ class ScriptedDeliveryPolicy:
     arms: RobotArms
     radar_world_m: np.ndarray
     horizon: int = ACTION_HORIZON
+
+    @classmethod
+    def for_env(cls, env: DeliveryEnv) -> ScriptedDeliveryPolicy:
+        """The expert of the table of `env`'s current episode."""
+        return cls(env.task.layout, env.scene.arms, env.sim.origin)
 
     def reset(self) -> None:
         pass

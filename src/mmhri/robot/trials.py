@@ -114,7 +114,7 @@ def run_trial(
     obs, info = env.reset(seed=seed)
     expert = policy is None
     if policy is None:
-        policy = ScriptedDeliveryPolicy(env.task.layout, env.scene.arms, env.sim.origin)
+        policy = ScriptedDeliveryPolicy.for_env(env)
     if perceiver is not None:
         perceiver.reset()
     session = runtime.session(

@@ -7,6 +7,7 @@ values the trials in docs/results.md were measured with; a TOML file (`--config 
 them, unknown keys and bad values are one error naming the key:
 
     checkpoint = "shipped"          # or a checkpoint directory
+    hold_unless_acting = true       # idle, wait, pause: hold the arms whatever the policy answers
     [tracker]
     safety_distance_m = 1.2
     stale_after_s = 0.35
@@ -31,6 +32,7 @@ class RuntimeConfig:
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     proximity: ProximityConfig = field(default_factory=ProximityConfig)
     checkpoint: str = "shipped"  # "shipped" or a checkpoint directory
+    hold_unless_acting: bool = True  # idle, wait, pause: the session holds the arms, whatever the policy says
 
     def session(self, policy=None, perceiver=None, radar_cfg=None, clock=None):
         """A `RobotSession` with this configuration's tracker and proximity check."""
@@ -39,7 +41,13 @@ class RuntimeConfig:
         from mmhri.runtime.session import RobotSession
 
         return RobotSession(
-            policy, perceiver, radar_cfg, self.tracker, clock=clock or time.monotonic, proximity=self.proximity
+            policy,
+            perceiver,
+            radar_cfg,
+            self.tracker,
+            clock=clock or time.monotonic,
+            proximity=self.proximity,
+            hold_unless_acting=self.hold_unless_acting,
         )
 
     def checkpoint_path(self) -> Path:
@@ -64,7 +72,9 @@ class RuntimeConfig:
             f"stale after {1e3 * t.stale_after_s:.0f} ms, min frame quality {t.min_quality:.2f}, gestures "
             f"{t.confirm_k} of {t.confirm_n} frames; "
             f"proximity check {'on' if self.proximity.enabled else 'OFF'} (≥ {self.proximity.min_points} moving "
-            f"returns ≥ {self.proximity.min_speed_mps:g} m/s)"
+            f"returns ≥ {self.proximity.min_speed_mps:g} m/s); "
+            f"{'arms held' if self.hold_unless_acting else 'the policy alone decides'} when the instruction does not "
+            "let the robot act"
         )
 
 
@@ -117,15 +127,17 @@ def runtime_config(path: str | Path | None = None, checkpoint: str | Path | None
             raise MmhriError(f"--config {path}: no such file") from None
         except (UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
             raise MmhriError(f"--config {path}: not a valid UTF-8 TOML file ({e})") from None
-    unknown = set(data) - {"tracker", "proximity", "checkpoint"}
+    known = {"tracker", "proximity", "checkpoint", "hold_unless_acting"}
+    unknown = set(data) - known
     if unknown:
-        raise MmhriError(f"--config {path}: unknown key {sorted(unknown)[0]!r} (known: checkpoint, proximity, tracker)")
+        raise MmhriError(f"--config {path}: unknown key {sorted(unknown)[0]!r} (known: {', '.join(sorted(known))})")
     tracker = _table(path, data, "tracker", TrackerConfig())
     proximity = _table(path, data, "proximity", ProximityConfig())
     ck = str(checkpoint) if checkpoint is not None else data.get("checkpoint", "shipped")
     if not isinstance(ck, str):
         raise MmhriError(f"--config {path}: checkpoint must be a string")
-    cfg = RuntimeConfig(tracker=tracker, proximity=proximity, checkpoint=ck)
+    hold = bool(_coerce(f"--config {path}: hold_unless_acting", True, data.get("hold_unless_acting", True)))
+    cfg = RuntimeConfig(tracker=tracker, proximity=proximity, checkpoint=ck, hold_unless_acting=hold)
     if cfg.checkpoint != "shipped":
         if not (cfg.checkpoint_path() / "config.json").is_file():
             raise MmhriError(f"checkpoint {cfg.checkpoint}: not a checkpoint directory (no config.json)")

@@ -27,7 +27,7 @@ from mmhri.perception.state import HumanState
 from mmhri.perception.streaming import Perceiver
 from mmhri.policy.protocol import ACTION_HORIZON, Policy, check_actions
 from mmhri.policy.wire import Observation, Reply
-from mmhri.policy.wrappers import ChunkCut, InstructionInjection
+from mmhri.policy.wrappers import ChunkCut, HoldUnlessActing, InstructionInjection
 from mmhri.radar.config import RadarConfig
 from mmhri.reasoning.htr import HumanAwareReasoner
 from mmhri.reasoning.instruction import RobotInstruction
@@ -63,6 +63,7 @@ class RobotSession:
         horizon: int = ACTION_HORIZON,
         clock: Callable[[], float] = time.monotonic,
         proximity: ProximityConfig | None = None,
+        hold_unless_acting: bool = True,
     ):
         self.reasoner = HumanAwareReasoner(tracker=StageTracker(tracker or TrackerConfig()))
         self.proximity = ProximityCheck(proximity or ProximityConfig(), self.reasoner.tracker.cfg.safety_distance_m)
@@ -72,6 +73,8 @@ class RobotSession:
             from mmhri.dsp.pipeline import FrameProcessor
 
             self._dsp = FrameProcessor(radar_cfg)
+        if policy is not None and hold_unless_acting:
+            policy = HoldUnlessActing(policy)  # a pause is the session's to enforce, not the policy's
         self.policy = (
             ChunkCut(InstructionInjection(policy, lambda: self.instruction), horizon) if policy is not None else None
         )
