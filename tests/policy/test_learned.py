@@ -71,9 +71,9 @@ def test_a_tiny_training_run_lowers_the_held_out_loss_and_resumes_exactly(tmp_pa
     net = new_net(s, TINY)
     rows = np.flatnonzero(np.isin(s.episode, [0, 1, 2]))
     before = validation_loss(net, s, rows)
-    opts = TrainOptions(epochs=8, lr=3e-3, batch=16, seed=0, val_share=0.2)
+    opts = TrainOptions(epochs=12, lr=3e-3, batch=16, seed=0, val_share=0.2)
     hist = train(net, s, tmp_path / "full", opts)["history"]
-    assert len(hist) == 8 and hist[-1]["val_loss"] < 0.5 * before
+    assert len(hist) == 12 and hist[-1]["val_loss"] < 0.5 * before
     # it learnt what the image and the prompt say: the last step's joint-0 target follows the square
     # when told to go, and stays put when told to stop (held-out episodes)
     net.eval()
@@ -95,7 +95,7 @@ def test_a_tiny_training_run_lowers_the_held_out_loss_and_resumes_exactly(tmp_pa
         assert torch.allclose(a, b, atol=1e-6), k
     # the checkpoint loads back as the network that was trained
     loaded, meta = load_policy_net(tmp_path / "full")
-    assert meta["kind"] == "learned_policy" and len(meta["history"]) == 8
+    assert meta["kind"] == "learned_policy" and len(meta["history"]) == 12
     for a, b in zip(net.state_dict().values(), loaded.state_dict().values(), strict=True):
         assert torch.equal(a, b)
 

@@ -78,3 +78,26 @@ def test_record_refuses_to_overwrite(demos, tmp_path):
         text=True,
     )
     assert res.returncode == 2 and "not an empty directory" in res.stderr
+
+
+def test_a_recorded_dataset_becomes_policy_samples(demos):
+    """What `mmhri policy train` learns from: every k-th frame's cameras (pooled), state, prompt,
+    and the chunk of the next 20 actions of its episode."""
+    from mmhri.data.lerobot import LeRobotReader
+    from mmhri.policy.learned import pool_images
+    from mmhri.policy.learned_train import demo_samples
+
+    root = demos[0]
+    r = LeRobotReader(root)
+    ep = r.episode(0)
+    action = np.stack(list(ep["action"]))
+    s = demo_samples(root, stride=5)
+    n = len(ep)
+    assert len(s) == (n + 4) // 5 and s.images.shape == (len(s), 3, 3, 56, 56) and s.chunk.shape == (len(s), 20, 14)
+    i = 7  # frame 35
+    np.testing.assert_array_equal(s.chunk[i], action[35:55])
+    np.testing.assert_array_equal(s.state[i], np.stack(list(ep["observation.state"]))[35])
+    assert s.prompts[s.prompt_index[i]] == r.task(int(ep["task_index"].iloc[35]))
+    high = r.video_frames(0, "observation.images.cam_high")[35]
+    np.testing.assert_array_equal(s.images[i, 0], pool_images(high.transpose(2, 0, 1), 4))
+    np.testing.assert_array_equal(s.chunk[-1, -1], action[-1])  # the end of an episode holds its last action

@@ -45,6 +45,9 @@ def train_cmd(
     dagger_scenes: Annotated[str, typer.Option(help="scenes of the DAgger trials")] = DEFAULT_DAGGER_SCENES,
     workers: Annotated[int, typer.Option(help="processes for the DAgger trials (0: all cores)")] = 0,
     threads: Annotated[int, typer.Option(help="torch threads for training (0: all cores)")] = 0,
+    init: Annotated[
+        Path | None, typer.Option(help="start from this policy checkpoint's weights (fine-tuning), not fresh ones")
+    ] = None,
 ) -> None:
     """Clone the scripted expert's action chunks from demonstrations (cameras, joint state,
     instruction text -> 20 x 14 joint targets), then let the policy drive in simulation and add
@@ -86,7 +89,11 @@ def train_cmd(
 
     record = {"demonstrations": [str(r) for r in roots], "stride": stride}
     bc_opts = TrainOptions(epochs=epochs, lr=lr, batch=batch, seed=seed)
-    net = new_net(demos)
+    if init is not None:
+        net, meta = load_policy_net(init)
+        record["init"] = str(init)
+    else:
+        net = new_net(demos)
     _train_stage(net, demos, out_dir / "bc", bc_opts, record, "cloning")
     summary: dict = {"bc": json.loads((out_dir / "bc/config.json").read_text())["history"][-1]}
     prev = out_dir / "bc"

@@ -10,16 +10,18 @@ instruction fields: `infer` takes those three keys only (tested with an observat
         -> spatial soft-argmax: 2 image coordinates per feature map, and a pooled colour feature
     prompt -> hashed word unigrams and bigrams -> EmbeddingBag (mean) -> MLP
     state [14] (normalised by the demonstrations' statistics) -> MLP
-    [cameras; text; state] -> MLP -> 20 x 14 joint targets, as offsets from the current state
-    (normalised per joint by the demonstrations' offsets: the arms' joints move a few
-    centiradians a step, the gripper targets jump by 1)
+    [cameras; text; state] -> MLP -> 20 x 14: the 12 arm joints' targets as offsets from the
+    current state (normalised per joint by the demonstrations' offsets: they move a few
+    centiradians a step), and per gripper a logit of "open" (the expert's gripper commands are
+    open or closed: a regression would average the two near a grasp and never cross the
+    closing threshold)
 
 The spatial soft-argmax (keypoints, as in deep visuomotor policies and robomimic's image
 encoders) gives the network positions — the object, the box, the zones, the grippers in the
 images — not just what is present. The text encoder is trained with the policy: nothing can be
 downloaded at run time, and the instructions are a small closed language (`reasoning.instruction`
 templates), where hashed n-grams separate every stage and side. Trained on the squared error of
-the normalised chunk, `mmhri.policy.learned_train`.
+the joints' normalised offsets plus the grippers' cross-entropy, `mmhri.policy.learned_train`.
 """
 
 from __future__ import annotations
@@ -32,12 +34,30 @@ import numpy as np
 import torch
 from jaxtyping import Float, UInt8
 from torch import nn
+from torch.nn import functional as F
 
 from mmhri.errors import MmhriError
-from mmhri.policy.protocol import ACTION_DIM, ACTION_HORIZON, IMAGE_KEYS, IMAGE_SHAPE
+from mmhri.policy.protocol import (
+    ACTION_DIM,
+    ACTION_HORIZON,
+    ARMS,
+    GRIPPER,
+    GRIPPER_CLOSED,
+    GRIPPER_OPEN,
+    IMAGE_KEYS,
+    IMAGE_SHAPE,
+    JOINTS_PER_ARM,
+)
 
 KIND = "learned_policy"
 IMAGE_POOL = 4  # 224 -> 56 pixels a side
+GRIPPERS = [i * JOINTS_PER_ARM + GRIPPER for i in range(len(ARMS))]  # their commands: open or closed
+JOINTS = [i for i in range(ACTION_DIM) if i not in GRIPPERS]
+GRIPPER_HALF = (GRIPPER_OPEN + GRIPPER_CLOSED) / 2
+# The grippers' cross-entropy, weighted against the joints' squared error: at 1 it drew the shared
+# layers away from the joints on the toy task of tests/policy/test_learned.py (the image position
+# learnt with correlation 0.50 against 0.97 at 0.1, 200 steps).
+GRIPPER_LOSS_WEIGHT = 0.1
 
 
 @dataclass(frozen=True)
@@ -192,12 +212,24 @@ class VisuomotorPolicyNet(nn.Module):
         return self.head(z).reshape(b, self.cfg.horizon, ACTION_DIM)
 
     def targets(self, state: torch.Tensor, chunk: torch.Tensor) -> torch.Tensor:
-        """Absolute chunks [B, H, 14] -> what `forward` is trained to output."""
-        return (chunk - state[:, None] - self.delta_mean) / self.delta_std
+        """Absolute chunks [B, H, 14] -> what `forward` is trained to output: the joints' normalised
+        offsets, and for each gripper 1 (open) or 0 (closed)."""
+        t = (chunk - state[:, None] - self.delta_mean) / self.delta_std
+        t[..., GRIPPERS] = (chunk[..., GRIPPERS] > GRIPPER_HALF).float()
+        return t
+
+    def loss(self, out: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """Squared error of the joints' offsets + `GRIPPER_LOSS_WEIGHT` x the cross-entropy of the
+        grippers' open / closed."""
+        joints = (out[..., JOINTS] - target[..., JOINTS]).square().mean()
+        grippers = F.binary_cross_entropy_with_logits(out[..., GRIPPERS], target[..., GRIPPERS])
+        return joints + GRIPPER_LOSS_WEIGHT * grippers
 
     def actions(self, state: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
-        """`forward`'s output -> absolute joint targets [B, H, 14]."""
-        return state[:, None] + out * self.delta_std + self.delta_mean
+        """`forward`'s output -> absolute joint targets [B, H, 14] (each gripper open or closed)."""
+        a = state[:, None] + out * self.delta_std + self.delta_mean
+        a[..., GRIPPERS] = torch.where(out[..., GRIPPERS] >= 0, GRIPPER_OPEN, GRIPPER_CLOSED)
+        return a
 
 
 def text_batch(prompts: list[str], buckets: int) -> tuple[torch.Tensor, torch.Tensor]:

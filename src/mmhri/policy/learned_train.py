@@ -8,10 +8,11 @@ the joint state, the instruction text, and a chunk of `horizon` absolute joint t
 - From DAgger rounds (`mmhri.robot.dagger`): the expert's own chunk at a state the learned policy
   reached — the states a cloned policy drifts into are labelled too, which plain cloning never sees.
 
-The loss is the squared error of the normalised chunk. ACT's L1 was tried first: on a toy task
+The loss is the squared error of the joints' normalised offsets (ACT's L1 was tried first: on a toy task
 where an image position sets the target (`tests/policy/test_learned.py`) L1 learnt the prompt but
 not the position in 300 steps (correlation 0.24), the squared error did (0.997) — the L1 gradient
-does not grow with the error, and most of a chunk's 280 numbers are near-constant. Training is
+does not grow with the error, and most of a chunk's 280 numbers are near-constant) plus the
+cross-entropy of each gripper's open / closed command. Training is
 resumable per epoch (`train_state.pt` beside the checkpoint), seeded, and reports the loss on
 held-out episodes.
 """
@@ -208,14 +209,14 @@ def _batch(net: VisuomotorPolicyNet, s: Samples, rows: np.ndarray, gen: torch.Ge
 
 @torch.no_grad()
 def validation_loss(net: VisuomotorPolicyNet, s: Samples, rows: np.ndarray, batch: int = 256) -> float:
-    """Mean squared error of the normalised chunk on `rows` (eval mode, no augmentation)."""
+    """The training loss (`VisuomotorPolicyNet.loss`) on `rows` (eval mode, no augmentation)."""
     if len(rows) == 0:
         return float("nan")
     net.eval()
     total = 0.0
     for i in range(0, len(rows), batch):
         images, state, ids, offsets, target = _batch(net, s, rows[i : i + batch], None)
-        total += float((net(images, state, ids, offsets) - target).square().mean()) * len(target)
+        total += float(net.loss(net(images, state, ids, offsets), target)) * len(target)
     return total / len(rows)
 
 
@@ -230,8 +231,7 @@ def train(
     on_epoch: Callable[[int, dict], None] | None = None,
     until_epoch: int | None = None,
 ) -> dict:
-    """Train `net` on `samples` for `opts.epochs` (AdamW, cosine schedule, squared error of the
-    normalised chunk), writing the
+    """Train `net` on `samples` for `opts.epochs` (AdamW, cosine schedule, `net.loss`), writing the
     checkpoint and `train_state.pt` after every epoch; `resume` continues from them. Returns the
     training record (per-epoch train and held-out loss). `until_epoch`: stop after that epoch (a
     time-boxed run, continued later with `resume`; the schedule is that of `opts.epochs`)."""
@@ -263,7 +263,7 @@ def train(
         for k in range(steps_per_epoch):
             rows = order[k * opts.batch : (k + 1) * opts.batch]
             images, state, ids, offsets, target = _batch(net, samples, rows, gen)
-            loss = (net(images, state, ids, offsets) - target).square().mean()
+            loss = net.loss(net(images, state, ids, offsets), target)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)

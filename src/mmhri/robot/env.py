@@ -1,7 +1,8 @@
 """The delivery task as a gymnasium environment, with the radar rendering the scene every 100 ms.
 
 One `step` is one control step of the dual-arm robot (50 Hz): the action is the 14-number
-absolute joint target of ALOHA (`mmhri.robot.kinematics`), reached at a limited joint speed.
+absolute joint target of ALOHA (`mmhri.robot.kinematics`), clamped to the joints' range and
+reached at a limited joint speed.
 Every fifth step (10 Hz, the radar's frame period) the radar simulator renders the person and the
 robot arms as they actually moved (`info["radar_frame"]`, complex ADC cube), and
 `info["truth"]` carries the person's true `HumanState` (for ground-truth runs and scoring).
@@ -23,6 +24,8 @@ from mmhri.robot.kinematics import (
     ARMS,
     GRIPPER,
     HOME,
+    JOINT_HIGH,
+    JOINT_LOW,
     arm_slice,
     sim_arm_joints,
     tool_m,
@@ -111,7 +114,8 @@ class DeliveryEnv(gym.Env):
         lim = np.full(ACTION_DIM, JOINT_SPEED_RADPS * self.dt)
         for arm in ARMS:
             lim[arm_slice(arm).start + GRIPPER] = GRIPPER_SPEED_PER_S * self.dt
-        self.q += np.clip(a - self.q, -lim, lim)
+        target = np.clip(a, JOINT_LOW, JOINT_HIGH)  # the arms' mechanical range
+        self.q += np.clip(target - self.q, -lim, lim)
         self.t_s += self.dt
         self.steps += 1
         self._arm_t.append(self.t_s)

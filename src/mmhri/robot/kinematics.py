@@ -28,6 +28,14 @@ from mmhri.sim.scene import RobotArms
 
 HOME_ARM = np.array([0.0, 1.25, -2.18, 0.0, 0.0, 0.0, GRIPPER_OPEN])  # tool 0.31 m ahead of the shoulder, just below it
 HOME = np.concatenate([HOME_ARM, HOME_ARM])
+# The arm's mechanical range per joint (rad; the gripper closed .. open): the waist a half turn
+# ahead, the shoulder from slightly below horizontal to past vertical, the elbow folded up to
+# straight (this model's elbow-up convention), the wrist joints a full turn. The scripted expert
+# works inside it (waist −0.65 .. 0.69, shoulder 0.02 .. 1.25, elbow −2.18 .. −0.47 in its
+# demonstrations); the robot clamps every joint target to it, whatever a policy sends.
+ARM_LOW = np.array([-np.pi / 2, -0.3, -2.8, -np.pi, -np.pi, -np.pi, GRIPPER_CLOSED])
+ARM_HIGH = np.array([np.pi / 2, 1.8, 0.0, np.pi, np.pi, np.pi, GRIPPER_OPEN])
+JOINT_LOW, JOINT_HIGH = np.tile(ARM_LOW, len(ARMS)), np.tile(ARM_HIGH, len(ARMS))
 
 
 base_m = arm_base_m  # the arm's shoulder, as the simulator places it
