@@ -197,3 +197,31 @@ def test_serve_options_are_validated(kw, msg):
 
     with pytest.raises(MmhriError, match=msg):
         ServeConfig(**kw)
+
+
+def test_the_learned_policy_is_served():
+    """`mmhri serve --policy learned`: chunks from the cameras, the joints and the instruction
+    text; held while the instruction does not let the robot act (one radar frame: pause)."""
+    import asyncio
+    import threading
+
+    from mmhri.server.app import PolicyServer, ServeConfig
+    from mmhri.server.factory import policy_factory, session_factory
+
+    cfg = ServeConfig(host="127.0.0.1", port=0, api_key=None, max_message_bytes=4 << 20, workers=1)
+    srv = PolicyServer(cfg, session_factory(policy_factory("learned"), load_profile()), metadata={"policy": "learned"})
+    th = threading.Thread(target=lambda: asyncio.run(srv.serve()), daemon=True)
+    th.start()
+    try:
+        assert srv.ready.wait(30)
+        ws, meta = connect(srv, key=None)
+        obs = observation(n_points=30)
+        obs["state"] = np.linspace(-0.3, 0.3, 14).astype(np.float32)
+        ws.send(codec.packb(obs))
+        out = codec.unpackb(ws.recv())
+        assert out["actions"].shape == (20, 14) and out["instruction"]["stage"] == "pause" and out["held"]
+        np.testing.assert_array_equal(out["actions"], np.repeat(obs["state"][None], 20, 0))
+        ws.close()
+    finally:
+        srv.stop()
+        th.join(10)

@@ -127,8 +127,14 @@ def train_cmd(
         rec = {**record, "dagger_round": r, "dagger_samples": len(agg) - len(demos)}
         _train_stage(net, agg, stage, opts, rec, f"round {r}")
         prev = stage
-    for name in ("model.safetensors", "config.json"):
-        shutil.copyfile(prev / name, out_dir / name)
+    shutil.copyfile(prev / "model.safetensors", out_dir / "model.safetensors")
+    final = json.loads((prev / "config.json").read_text())
+    final["stage"] = prev.name
+    # the datasets and the initial checkpoint by name: no path of the training machine in a checkpoint
+    final["demonstrations"] = [Path(r).name for r in final.get("demonstrations", [])]
+    if "init" in final:
+        final["init"] = Path(final["init"]).name
+    (out_dir / "config.json").write_text(json.dumps(final, indent=1))
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1))
     err.print(f"wrote {out_dir} (from {prev.name})")
 

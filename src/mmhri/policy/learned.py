@@ -289,7 +289,7 @@ class LearnedPolicy:
         if not isinstance(obs.get("images"), dict) or not isinstance(obs.get("prompt"), str):
             raise MmhriError("the learned policy needs observation['images'] (3 cameras) and a text 'prompt'")
         imgs = torch.from_numpy(camera_stack(obs["images"], self.pool))[None]
-        state = torch.as_tensor(np.asarray(obs["state"], np.float32))[None]
+        state = torch.tensor(np.asarray(obs["state"], np.float32))[None]  # a copy: wire arrays are read-only
         ids, offsets = text_batch([obs["prompt"]], self.net.cfg.text_buckets)
         out = self.net(imgs, state, ids, offsets)
         return {"actions": self.net.actions(state, out)[0].numpy().astype(np.float32)}
