@@ -5,7 +5,7 @@
 The observations are real ones: the cameras, joint state and instruction of a simulated delivery
 (the office, seed 0), captured at each policy query of a ground-truth trial driven by the
 scripted expert. In the same run, on the same observations: the scripted expert (inverse
-kinematics of 20 waypoints, reading the table oracle) as the baseline, the learned policy's own
+kinematics of 20 waypoints, reading the table oracle; timed where it acts) as the baseline, the learned policy's own
 parts (pooling the cameras, the network), and the goal of the issue (< 30 ms a chunk).
 """
 
@@ -54,7 +54,8 @@ def main() -> None:
     for obs, _ in captured[:5]:
         policy.infer(obs)  # warm-up
     learned = [o for o, _ in captured]
-    expert_ms = _median_ms(lambda pair: pair[0].infer(pair[1]), [e for _, e in captured])
+    acting = [e for _, e in captured if e[1]["instruction"]["may_act"]]  # where the expert plans (IK)
+    expert_ms = _median_ms(lambda pair: pair[0].infer(pair[1]), acting)
     pool_ms = _median_ms(lambda o: camera_stack(o["images"], policy.pool), learned)
     net = policy.net
 
@@ -69,7 +70,7 @@ def main() -> None:
     chunk_ms = _median_ms(policy.infer, learned)
     load = os.getloadavg()[0]
     print(f"{len(learned)} observations of a simulated delivery, one thread, load {load:.2f} ({os.cpu_count()} cores)")
-    print(f"  scripted expert (baseline)     {expert_ms:6.2f} ms a chunk")
+    print(f"  scripted expert (baseline)     {expert_ms:6.2f} ms a chunk (the {len(acting)} observations it acts on)")
     print(f"  learned: pool the 3 cameras    {pool_ms:6.2f} ms")
     print(f"  learned: network               {net_ms:6.2f} ms")
     print(
