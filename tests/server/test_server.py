@@ -225,3 +225,52 @@ def test_the_learned_policy_is_served():
     finally:
         srv.stop()
         th.join(10)
+
+
+def test_serve_records_every_connection_as_a_lerobot_episode(tmp_path):
+    """`mmhri serve --record DIR`: what robots sent and got, one episode a connection; a
+    teleoperated robot's own command is the action; `mmhri policy train` reads the result."""
+    import asyncio
+    import threading
+
+    pytest.importorskip("av")
+    from mmhri.data.lerobot import LeRobotReader
+    from mmhri.policy.learned_train import demo_samples
+    from mmhri.server.app import PolicyServer, ServeConfig
+    from mmhri.server.factory import policy_factory, session_factory
+    from mmhri.server.recording import ServeRecorder
+
+    root = tmp_path / "served"
+    cfg = ServeConfig(host="127.0.0.1", port=0, api_key=None, max_message_bytes=4 << 20, workers=1)
+    srv = PolicyServer(cfg, session_factory(policy_factory("scripted"), load_profile()), recorder=ServeRecorder(root))
+    th = threading.Thread(target=lambda: asyncio.run(srv.serve()), daemon=True)
+    th.start()
+    replies, teleop = [], np.linspace(0.1, 1.4, 14).astype(np.float32)
+    try:
+        assert srv.ready.wait(30)
+        for frames in (3, 2):
+            ws, _ = connect(srv, key=None)
+            for k in range(frames):
+                obs = observation(n_points=20, t_s=0.1 * k)
+                obs["images"]["cam_high"][:, :10, :10] = 40 * k
+                if frames == 3 and k == 1:
+                    obs["action"] = teleop
+                ws.send(codec.packb(obs))
+                replies.append(codec.unpackb(ws.recv()))
+            ws.close()
+        for _ in range(100):  # the episode is added when the server notices the close
+            if srv.recorder is not None and srv.recorder.episodes == 2:
+                break
+            __import__("time").sleep(0.05)
+    finally:
+        srv.stop()
+        th.join(30)
+    r = LeRobotReader(root)
+    assert r.info["total_episodes"] == 2 and r.info["fps"] == 10 and r.episodes["length"].tolist() == [3, 2]
+    action = np.stack(list(r.data["action"]))
+    np.testing.assert_array_equal(action[1], teleop)  # the robot's own command
+    np.testing.assert_allclose(action[0], replies[0]["actions"][0])  # else the chunk's first step
+    assert r.task(int(r.data["task_index"].iloc[0])) == replies[0]["instruction"]["text"]
+    high = r.video_frames(0, "observation.images.cam_high")
+    assert high.shape == (3, 224, 224, 3) and abs(float(high[2, :10, :10].mean()) - 80) < 8
+    assert len(demo_samples(root)) == 5

@@ -43,6 +43,13 @@ def serve(
     max_message_mb: Annotated[float, typer.Option(help="largest accepted message")] = 8.0,
     workers: Annotated[int, typer.Option(help="inference threads")] = 2,
     max_connections: Annotated[int, typer.Option(help="robots served at once (503 beyond)")] = 8,
+    record: Annotated[
+        Path | None,
+        typer.Option(
+            help="write every connection as a LeRobot episode here (a teleoperated robot sends its command as "
+            "observation['action'])"
+        ),
+    ] = None,
     no_images: Annotated[
         bool, typer.Option("--no-images", help="accept observations without camera images (scripted policy only)")
     ] = False,
@@ -64,6 +71,7 @@ def serve(
     from mmhri.server.app import PolicyServer, ServeConfig
     from mmhri.server.factory import clock_factory, policy_factory, session_factory
     from mmhri.server.radar_source import parse_radar_spec
+    from mmhri.server.recording import ServeRecorder
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s")
     serve_cfg = ServeConfig(
@@ -93,6 +101,10 @@ def serve(
     runtime = runtime_config(config, checkpoint)
     if no_images and policy != "scripted":
         raise MmhriError(f"--no-images: only the scripted policy acts without camera images, not {policy!r}")
+    if record is not None and no_images:
+        raise MmhriError("--record needs the camera images: drop --no-images")
+    if record is not None and record.exists() and (not record.is_dir() or any(record.iterdir())):
+        raise MmhriError(f"--record {record}: exists and is not an empty directory (nothing was overwritten)")
     kind, path = parse_radar_spec(radar)
     if cfg is not None:
         radar_cfg = load_cfg(cfg)
@@ -113,6 +125,7 @@ def serve(
         session_factory(policy_factory(policy), radar_cfg, runtime),
         clock_factory(radar, radar_cfg, live),
         metadata={"policy": policy, "radar": radar},
+        recorder=ServeRecorder(record) if record is not None else None,
     )
     err.print(runtime.describe())
     err.print(f"mmhri serve: policy {policy}, radar {radar}, ws://{host}:{port} (Ctrl-C to stop)")

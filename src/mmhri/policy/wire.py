@@ -55,6 +55,7 @@ class Observation(TypedDict, total=False):
     task: np.ndarray  # float [8], the simulator's table state (the scripted expert only)
     radar: RadarPayload
     robot_event: str  # e.g. "delivered", "retrieved" (`reasoning`)
+    action: np.ndarray  # float [14]: a teleoperated robot's own command (`serve --record` keeps it)
 
 
 class Reply(TypedDict):

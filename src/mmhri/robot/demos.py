@@ -21,6 +21,7 @@ through the instruction, as a learned policy would.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -30,12 +31,12 @@ import numpy as np
 
 from mmhri.labels import ACTIONS
 from mmhri.policy.protocol import ACTION_DIM, IMAGE_KEYS, IMAGE_SHAPE
-from mmhri.reasoning.stage import STAGES, person_distance_m
+from mmhri.reasoning.stage import STAGES
 from mmhri.robot.env import CONTROL_HZ, DeliveryEnv
 from mmhri.robot.table2 import trial_specs
 from mmhri.robot.trials import run_trial_spec
 from mmhri.runtime.config import RuntimeConfig
-from mmhri.runtime.session import RobotSession
+from mmhri.runtime.session import RobotSession, state_dict
 
 SIDES = ("left", "right")
 HUMAN_SOURCES = {"truth": "gt", "radar": "radar", "camera": "rgb"}
@@ -79,22 +80,39 @@ class EpisodeRecord:
         return cls({k: [] for k in keys}, {f"observation.images.{k}": [] for k in IMAGE_KEYS}, [])
 
     def add(self, env: DeliveryEnv, obs: dict, action: np.ndarray, session: RobotSession) -> None:
-        ins, state = session.instruction, session.state
+        """One control step of a simulated episode (`run_trial`'s `on_step`)."""
+        self.add_frame(
+            env.images(hwc=True),
+            obs["state"],
+            action,
+            dataclasses.asdict(session.instruction),
+            state_dict(session.state),
+        )
+
+    def add_frame(self, images_hwc: dict, state, action, instruction: dict, human: dict) -> None:
+        """One frame: camera name -> uint8 [H, W, 3], joint state and action [14], the instruction
+        as a dict (`RobotInstruction` fields) and the human state as the session reports it
+        (`runtime.session.state_dict`)."""
         d = self.data
-        for k, img in env.images(hwc=True).items():
-            self.videos[f"observation.images.{k}"].append(img)
-        d["observation.state"].append(np.asarray(obs["state"], np.float32))
+        for k in IMAGE_KEYS:
+            self.videos[f"observation.images.{k}"].append(images_hwc[k])
+        d["observation.state"].append(np.asarray(state, np.float32))
         d["action"].append(np.asarray(action, np.float32))
-        d["instruction.stage"].append(STAGES.index(ins.stage) if ins.stage in STAGES else STAGES.index("pause"))
-        d["instruction.side"].append(SIDES.index(ins.side) if ins.side in SIDES else 0)
-        d["instruction.may_act"].append(int(ins.may_act))
-        d["instruction.distance_m"].append(ins.distance_m)
-        valid = state is not None and state.valid
+        stage = instruction.get("stage")
+        d["instruction.stage"].append(STAGES.index(stage) if stage in STAGES else STAGES.index("pause"))
+        d["instruction.side"].append(SIDES.index(instruction["side"]) if instruction.get("side") in SIDES else 0)
+        d["instruction.may_act"].append(int(bool(instruction.get("may_act"))))
+        d["instruction.distance_m"].append(float(instruction.get("distance_m", np.nan)))
+        valid = bool(human.get("valid"))
+        root = np.asarray(human["root_m"], np.float32) if valid else np.full(3, np.nan, np.float32)
         d["human.valid"].append(int(valid))
-        d["human.action"].append(1 + state.action if valid and state is not None else 0)
-        d["human.root_m"].append(state.root_m if valid and state is not None else np.full(3, np.nan))
-        d["human.distance_m"].append(person_distance_m(state) if valid and state is not None else np.nan)
-        self.tasks.append(ins.text)
+        d["human.action"].append(1 + int(human["action"]) if valid else 0)
+        d["human.root_m"].append(root)
+        d["human.distance_m"].append(float(np.hypot(root[0], root[1])) if valid else np.nan)
+        self.tasks.append(str(instruction.get("text", "")))
+
+    def __len__(self) -> int:
+        return len(self.tasks)
 
     def arrays(self) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
         return {k: np.asarray(v) for k, v in self.data.items()}, {k: np.stack(v) for k, v in self.videos.items()}

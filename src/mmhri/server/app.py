@@ -35,6 +35,7 @@ import time
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 from urllib.parse import urlsplit
 
 import numpy as np
@@ -48,6 +49,9 @@ from mmhri.policy.protocol import ACTION_DIM, ACTION_HORIZON, WIRE_SCHEMA_VERSIO
 from mmhri.policy.wire import Observation, RadarFrame, Reply, parse_radar
 from mmhri.runtime.session import RobotSession
 from mmhri.server.radar_source import FrameSchedule
+
+if TYPE_CHECKING:
+    from mmhri.server.recording import ServeRecorder
 
 log = logging.getLogger("mmhri.serve")
 DEFAULT_MAX_MESSAGE_BYTES = 8 << 20  # three 224x224 images + one raw ADC frame (1.5 MB) fit easily
@@ -96,8 +100,10 @@ class PolicyServer:
         make_session: Callable[[], RobotSession],
         make_clock: Callable[[], FrameSchedule | None] = lambda: None,
         metadata: dict | None = None,
+        recorder: ServeRecorder | None = None,
     ):
         self.cfg = cfg
+        self.recorder = recorder  # `mmhri serve --record`: each connection one LeRobot episode
         self.make_session, self.make_clock = make_session, make_clock
         self.metadata = {
             "server": "mmhri",
@@ -182,12 +188,14 @@ class PolicyServer:
 
     async def handler(self, ws) -> None:
         loop = asyncio.get_running_loop()
+        record = None
         self.connections += 1
         peer = ws.remote_address
         log.info("robot connected: %s (%d connected)", peer, self.connections)
         try:
             session = await loop.run_in_executor(self.pool, self.make_session)
             clock = self.make_clock()
+            record = self.recorder.episode() if self.recorder is not None else None
             await ws.send(codec.packb(self.metadata))
             prev_total_ms = None
             while True:
@@ -208,6 +216,9 @@ class PolicyServer:
                     continue
                 try:
                     out = await loop.run_in_executor(self.pool, self._step, session, clock, obs, radar, t_recv)
+                    if record is not None:
+                        assert self.recorder is not None  # a record is made by the recorder
+                        self.recorder.add(record, obs, out)
                 except MmhriError as e:  # the observation's content, found while processing it
                     await ws.send(f"mmhri: bad observation: {e}")
                     continue
@@ -236,6 +247,8 @@ class PolicyServer:
         finally:
             self.connections -= 1
             log.info("robot disconnected: %s", peer)
+            if record is not None and self.recorder is not None:
+                await loop.run_in_executor(self.pool, self.recorder.finish, record)
 
     # ------------------------------------------------------------------ lifecycle
     async def serve(self) -> None:
@@ -259,6 +272,8 @@ class PolicyServer:
             server.close()
             await server.wait_closed()
         self.pool.shutdown(wait=True)
+        if self.recorder is not None:
+            log.info("recorded %d episodes: %s", self.recorder.episodes, self.recorder.close())
 
     def stop(self) -> None:
         """Stop from another thread (tests, an embedding application)."""
