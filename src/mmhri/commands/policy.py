@@ -43,6 +43,9 @@ def train_cmd(
     dagger_episodes: Annotated[int, typer.Option(help="trials per scene in each DAgger round")] = 6,
     dagger_epochs: Annotated[int, typer.Option(help="epochs on demonstrations + DAgger samples per round")] = 4,
     dagger_scenes: Annotated[str, typer.Option(help="scenes of the DAgger trials")] = DEFAULT_DAGGER_SCENES,
+    dagger_human: Annotated[
+        str, typer.Option(help="what makes the DAgger trials' instructions: truth | radar (the shipped perception)")
+    ] = "truth",
     workers: Annotated[int, typer.Option(help="processes for the DAgger trials (0: all cores)")] = 0,
     threads: Annotated[int, typer.Option(help="torch threads for training (0: all cores)")] = 0,
     init: Annotated[
@@ -71,6 +74,8 @@ def train_cmd(
             raise MmhriError(f"--{name} must be >= 1, got {v}")
     if dagger_rounds < 0 or dagger_epochs < 1 or not lr > 0:
         raise MmhriError("--dagger-rounds must be >= 0, --dagger-epochs >= 1 and --lr > 0")
+    if dagger_human not in ("truth", "radar"):
+        raise MmhriError(f"--dagger-human must be truth or radar, got {dagger_human!r}")
     scenes = [s.strip() for s in dagger_scenes.split(",") if s.strip()]
     for s in scenes:
         load_scene(s)  # one clear error before any work
@@ -112,8 +117,10 @@ def train_cmd(
             with progress() as bar:
                 trials = bar.add_task(f"DAgger round {r}: trials driven by the policy", total=len(specs))
                 n_workers = workers or os.cpu_count() or 1
-                new, scores = collect(specs, prev, n_workers, lambda _s, t=trials: bar.advance(t))
+                mode = "radar" if dagger_human == "radar" else "gt"
+                new, scores = collect(specs, prev, n_workers, lambda _s, t=trials: bar.advance(t), mode)
             plain = [{k: [None if x is None else bool(x) for x in v] for k, v in sc.items()} for sc in scores]
+            (stage / "human.txt").write_text(dagger_human + "\n")
             (stage / "trials.json").write_text(json.dumps(plain))
             new.save(cache.with_suffix(".tmp.npz"))
             os.replace(cache.with_suffix(".tmp.npz"), cache)  # last: its presence means the round was collected
@@ -124,7 +131,8 @@ def train_cmd(
         agg = Samples.concat([demos, *collected])
         net, _ = load_policy_net(prev)
         opts = TrainOptions(epochs=dagger_epochs, lr=lr / 2, batch=batch, seed=seed + r)
-        rec = {**record, "dagger_round": r, "dagger_samples": len(agg) - len(demos)}
+        rounds_human = [_round_human(out_dir / f"dagger-{i}") for i in range(1, r + 1)]
+        rec = {**record, "dagger_round": r, "dagger_samples": len(agg) - len(demos), "dagger_human": rounds_human}
         _train_stage(net, agg, stage, opts, rec, f"round {r}")
         prev = stage
     shutil.copyfile(prev / "model.safetensors", out_dir / "model.safetensors")
@@ -137,6 +145,12 @@ def train_cmd(
     (out_dir / "config.json").write_text(json.dumps(final, indent=1))
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1))
     err.print(f"wrote {out_dir} (from {prev.name})")
+
+
+def _round_human(stage: Path) -> str:
+    """What made a collected DAgger round's instructions (rounds from before the option: truth)."""
+    f = stage / "human.txt"
+    return f.read_text().strip() if f.exists() else "truth"
 
 
 def _train_stage(net, samples, stage_dir: Path, opts, record: dict, label: str) -> None:

@@ -2,8 +2,9 @@
 
 A policy cloned from demonstrations drifts into states the expert never visited (a grasp a few
 centimetres off, an arm left hovering), and nothing in the demonstrations says how to recover.
-Each round runs the closed-loop trials with the learned policy in control (true human state: the
-instructions are the served ones, perception is not what is being learned) and, at every query of
+Each round runs the closed-loop trials with the learned policy in control (the true human state,
+or the radar and the shipped perception, whose pauses and late triggers leave the arms in
+places the true state never does) and, at every query of
 the policy (each radar frame), records what the policy saw — cameras, joint state, prompt — with
 the expert's chunk for that very state and instruction (`ScriptedDeliveryPolicy`, which reads the
 simulator's table oracle: labels only, never an input of the learned policy). Ross et al., "A
@@ -27,9 +28,26 @@ from mmhri.robot.trials import run_trial_spec, score
 from mmhri.runtime.config import RuntimeConfig
 from mmhri.runtime.session import RobotSession
 
+_PERCEIVER = None  # one a worker process (radar mode)
 
-def label_trial(spec: dict, checkpoint: str | Path, runtime: RuntimeConfig | None = None) -> tuple[Samples, dict]:
-    """One trial driven by the learned policy at `checkpoint`, labelled by the expert: (samples, scores)."""
+
+def _perceiver(runtime: RuntimeConfig):
+    global _PERCEIVER
+    if _PERCEIVER is None:
+        from mmhri.perception.streaming import Perceiver
+        from mmhri.radar.profiles import load_profile
+
+        _PERCEIVER = Perceiver(runtime.load_model(load_profile()))
+    return _PERCEIVER
+
+
+def label_trial(
+    spec: dict, checkpoint: str | Path, runtime: RuntimeConfig | None = None, mode: str = "gt"
+) -> tuple[Samples, dict]:
+    """One trial driven by the learned policy at `checkpoint`, labelled by the expert: (samples,
+    scores). `mode` "gt": the true human state makes the instructions; "radar": the shipped
+    perception on rendered radar frames (the pauses, late triggers and resumptions the served
+    robot meets)."""
     import torch
 
     torch.set_num_threads(1)
@@ -50,7 +68,8 @@ def label_trial(spec: dict, checkpoint: str | Path, runtime: RuntimeConfig | Non
         rows["chunk"].append(np.asarray(label["actions"], np.float32)[: policy.net.cfg.horizon])
 
     runtime = runtime or RuntimeConfig()
-    log = run_trial_spec(spec, "gt", runtime=runtime, on_step=on_step, policy=policy)
+    perceiver = _perceiver(runtime) if mode == "radar" else None
+    log = run_trial_spec(spec, mode, runtime=runtime, on_step=on_step, policy=policy, perceiver=perceiver)
     prompts = sorted(set(rows["prompt"]))
     samples = Samples(
         np.stack(rows["images"]),
@@ -68,12 +87,13 @@ def collect(
     checkpoint: str | Path,
     workers: int = 1,
     on_trial: Callable[[dict], None] | None = None,
+    mode: str = "gt",
 ) -> tuple[Samples, list[dict]]:
     """`label_trial` for every spec (in worker processes when `workers` > 1): the samples as one
     set (one episode per trial) and each trial's scores."""
     parts, scores = [], []
     if workers <= 1:
-        results = (label_trial(s, checkpoint) for s in specs)
+        results = (label_trial(s, checkpoint, mode=mode) for s in specs)
         for samples, sc in results:
             parts.append(samples)
             scores.append(sc)
@@ -81,7 +101,7 @@ def collect(
                 on_trial(sc)
     else:
         with concurrent.futures.ProcessPoolExecutor(workers) as pool:
-            futures = [pool.submit(label_trial, s, str(checkpoint)) for s in specs]
+            futures = [pool.submit(label_trial, s, str(checkpoint), None, mode) for s in specs]
             for f in futures:  # in submission order: the set does not depend on scheduling
                 samples, sc = f.result()
                 parts.append(samples)
