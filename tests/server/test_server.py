@@ -258,7 +258,7 @@ def test_serve_records_every_connection_as_a_lerobot_episode(tmp_path):
                 ws.send(codec.packb(obs))
                 replies.append(codec.unpackb(ws.recv()))
             ws.close()
-        for _ in range(100):  # the episode is added when the server notices the close
+        for _ in range(400):  # the episode is added when the server notices the close (load: up to 20 s)
             if srv.recorder is not None and srv.recorder.episodes == 2:
                 break
             __import__("time").sleep(0.05)

@@ -59,6 +59,18 @@ class PacketRecords(str, Enum):
     no = "no"
 
 
+def scene_list(text: str, option: str = "--scenes") -> list[str]:
+    """Comma-separated scene presets or files, each loaded once so a bad one is one error before any work."""
+    from mmhri.sim.scene import load_scene
+
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    if not names:
+        raise MmhriError(f"{option}: give at least one scene")
+    for name in names:
+        load_scene(name)
+    return names
+
+
 def parse_range_window(text: str) -> tuple[float, float]:
     try:
         lo, hi = (float(x) for x in text.split(":"))

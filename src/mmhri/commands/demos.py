@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from mmhri.commands._common import err, progress
+from mmhri.commands._common import err, progress, scene_list
 from mmhri.errors import MmhriError
 
 app = typer.Typer(help="Demonstrations (LeRobot v3.0 datasets).", no_args_is_help=True, rich_markup_mode=None)
@@ -29,13 +29,8 @@ def record_cmd(
     """Run the closed loop with the scripted expert and write every control step (cameras as
     video, joint state and action, the structured instruction as the task, the human state)."""
     from mmhri.robot.demos import HUMAN_SOURCES, record_demos
-    from mmhri.sim.scene import load_scene
 
-    names = [s.strip() for s in scenes.split(",") if s.strip()]
-    if not names:
-        raise MmhriError("--scenes: give at least one scene")
-    for name in names:
-        load_scene(name)  # one clear error before any work
+    names = scene_list(scenes)
     if episodes < 1:
         raise MmhriError(f"--episodes must be >= 1, got {episodes}")
     if human not in HUMAN_SOURCES:

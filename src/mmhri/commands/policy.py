@@ -10,7 +10,7 @@ from typing import Annotated
 
 import typer
 
-from mmhri.commands._common import err, progress
+from mmhri.commands._common import err, progress, scene_list
 from mmhri.errors import MmhriError
 
 app = typer.Typer(help="The learned visuomotor policy.", no_args_is_help=True, rich_markup_mode=None)
@@ -19,15 +19,10 @@ DEFAULT_DAGGER_SCENES = "office,office-curtain,ward-curtain"
 
 
 def _success(scores: list[dict]) -> dict[str, float]:
-    """Share of trials (%) where each subtask succeeded, over the trials where it applies."""
-    from mmhri.robot.trials import SUBTASKS
+    """Share of trials (%) where each subtask succeeded (true human state: the trials' MA column)."""
+    from mmhri.robot.trials import table
 
-    out = {}
-    for st in SUBTASKS:
-        vals = [s[st][1] for s in scores if s[st][1] is not None]
-        if vals:
-            out[st] = round(100.0 * sum(vals) / len(vals), 1)
-    return out
+    return {st: round(row["MA"], 1) for st, row in table({"gt": scores}).items() if row.get("MA") is not None}
 
 
 @app.command("train")
@@ -61,7 +56,6 @@ def train_cmd(
     from mmhri.policy.learned import load_policy_net
     from mmhri.policy.learned_train import Samples, TrainOptions, demo_samples, new_net
     from mmhri.robot.table2 import trial_specs
-    from mmhri.sim.scene import load_scene
 
     roots = [Path(d.strip()) for d in data.split(",") if d.strip()]
     if not roots:
@@ -76,9 +70,7 @@ def train_cmd(
         raise MmhriError("--dagger-rounds must be >= 0, --dagger-epochs >= 1 and --lr > 0")
     if dagger_human not in ("truth", "radar"):
         raise MmhriError(f"--dagger-human must be truth or radar, got {dagger_human!r}")
-    scenes = [s.strip() for s in dagger_scenes.split(",") if s.strip()]
-    for s in scenes:
-        load_scene(s)  # one clear error before any work
+    scenes = scene_list(dagger_scenes, "--dagger-scenes")
     if out_dir.exists() and not out_dir.is_dir():
         raise MmhriError(f"-o {out_dir}: exists and is not a directory")
     torch.set_num_threads(threads or os.cpu_count() or 1)
@@ -95,7 +87,7 @@ def train_cmd(
     record = {"demonstrations": [str(r) for r in roots], "stride": stride}
     bc_opts = TrainOptions(epochs=epochs, lr=lr, batch=batch, seed=seed)
     if init is not None:
-        net, meta = load_policy_net(init)
+        net, _ = load_policy_net(init)
         record["init"] = str(init)
     else:
         net = new_net(demos)

@@ -282,7 +282,7 @@ class LearnedPolicy:
         self.pool = self.net.cfg.image_pool
 
     def reset(self) -> None:
-        pass  # no memory: each chunk from the current observation
+        """Nothing to forget: each chunk comes from the current observation alone."""
 
     @torch.inference_mode()
     def infer(self, obs: dict) -> dict:

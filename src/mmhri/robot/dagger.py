@@ -54,14 +54,13 @@ def label_trial(
     policy = LearnedPolicy(checkpoint)
     pool = policy.pool
     rows: dict[str, list] = {"images": [], "state": [], "prompt": [], "chunk": []}
-    experts: dict[int, ScriptedDeliveryPolicy] = {}
 
     def on_step(env: DeliveryEnv, obs: dict, action: np.ndarray, session: RobotSession) -> None:
         if env.steps % STEPS_PER_RADAR_FRAME:
             return  # the policy is asked once a radar frame: label what it was asked
-        expert = experts.setdefault(id(env), ScriptedDeliveryPolicy.for_env(env))
         ins = session.instruction
-        label = expert.infer({"state": obs["state"], "task": obs["task"], "instruction": dataclasses.asdict(ins)})
+        oracle = {"state": obs["state"], "task": obs["task"], "instruction": dataclasses.asdict(ins)}
+        label = ScriptedDeliveryPolicy.for_env(env).infer(oracle)
         rows["images"].append(camera_stack(env.images(), pool))
         rows["state"].append(np.asarray(obs["state"], np.float32))
         rows["prompt"].append(ins.text)
@@ -91,21 +90,19 @@ def collect(
 ) -> tuple[Samples, list[dict]]:
     """`label_trial` for every spec (in worker processes when `workers` > 1): the samples as one
     set (one episode per trial) and each trial's scores."""
-    parts, scores = [], []
     if workers <= 1:
-        results = (label_trial(s, checkpoint, mode=mode) for s in specs)
-        for samples, sc in results:
-            parts.append(samples)
-            scores.append(sc)
-            if on_trial:
-                on_trial(sc)
-    else:
-        with concurrent.futures.ProcessPoolExecutor(workers) as pool:
-            futures = [pool.submit(label_trial, s, str(checkpoint), None, mode) for s in specs]
-            for f in futures:  # in submission order: the set does not depend on scheduling
-                samples, sc = f.result()
-                parts.append(samples)
-                scores.append(sc)
-                if on_trial:
-                    on_trial(sc)
+        return _gather((label_trial(s, checkpoint, mode=mode) for s in specs), on_trial)
+    with concurrent.futures.ProcessPoolExecutor(workers) as pool:
+        futures = [pool.submit(label_trial, s, str(checkpoint), None, mode) for s in specs]
+        # in submission order: the set does not depend on scheduling
+        return _gather((f.result() for f in futures), on_trial)
+
+
+def _gather(results, on_trial: Callable[[dict], None] | None) -> tuple[Samples, list[dict]]:
+    parts, scores = [], []
+    for samples, sc in results:
+        parts.append(samples)
+        scores.append(sc)
+        if on_trial:
+            on_trial(sc)
     return Samples.concat(parts), scores

@@ -87,6 +87,7 @@ class DeliveryEnv(gym.Env):
         self.table_xy = np.array(tables[0].centre_m[:2]) if tables else np.array([0.0, 0.75])
         self.table_size: tuple[float, float] = (tables[0].size_m[0], tables[0].size_m[1]) if tables else (1.4, 0.7)
         self.dt = 1.0 / CONTROL_HZ
+        self._images: dict[bool, dict[str, np.ndarray]] = {}  # this control step's camera images
 
     # ------------------------------------------------------------------ gymnasium
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -97,6 +98,7 @@ class DeliveryEnv(gym.Env):
         self.task = TaskState.start(table_layout(self.scene, rng))
         self.q = HOME.astype(np.float64).copy()
         self.t_s, self.steps, self.frame_index = 0.0, 0, 0
+        self._images = {}
         self._arm_t, self._arm_q = [0.0], [sim_arm_joints(self.q)]
         self.sim = SceneSimulator(
             self.radar_cfg, self.scene, seed=int(rng.integers(1 << 30)), arm_joints=self._arm_joints
@@ -118,6 +120,7 @@ class DeliveryEnv(gym.Env):
         self.q += np.clip(target - self.q, -lim, lim)
         self.t_s += self.dt
         self.steps += 1
+        self._images = {}  # the arms and the table moved
         self._arm_t.append(self.t_s)
         self._arm_q.append(sim_arm_joints(self.q))
         events = self.task.update(self.tools(), {arm: float(self.q[arm_slice(arm)][GRIPPER]) for arm in ARMS})
@@ -143,8 +146,11 @@ class DeliveryEnv(gym.Env):
         return {arm: tool_m(self.scene.arms, origin, arm, self.q[arm_slice(arm)]) for arm in ARMS}
 
     def images(self, hwc: bool = False) -> dict[str, np.ndarray]:
-        """The cameras, uint8 [3, H, W] (`hwc`: [H, W, 3])."""
-        return render_cameras(self.task, self.tools(), self.table_xy, self.table_size, hwc)
+        """The cameras, uint8 [3, H, W] (`hwc`: [H, W, 3]), drawn once a control step: the policy's
+        request and a recorder or DAgger labeller of the same step share them (do not modify)."""
+        if hwc not in self._images:
+            self._images[hwc] = render_cameras(self.task, self.tools(), self.table_xy, self.table_size, hwc)
+        return self._images[hwc]
 
     def _obs(self) -> dict:
         return {"state": self.q.astype(np.float32), "task": self.task.as_vector()}
