@@ -4,11 +4,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from mmhri.embodiment import ARMS, HOME, RobotArms, arm_base_m, arm_slice, solve_ik, tool_m
 from mmhri.robot.env import DeliveryEnv
-from mmhri.robot.kinematics import ARMS, HOME, arm_slice, solve_ik, tool_m
 from mmhri.robot.scripted_expert import ScriptedDeliveryPolicy
 from mmhri.robot.trials import SUBTASKS, TrialLog, run_trial, score, table
-from mmhri.sim.scene import RobotArms
 
 
 @pytest.mark.parametrize("target", [[0.1, 0.5, 0.8], [-0.1, 0.45, 0.85], [0.0, 0.6, 0.95]])
@@ -24,10 +23,9 @@ def test_ik_out_of_reach_stretches_toward_the_target():
     arms, radar = RobotArms(), np.array([0.0, 0.0, 1.1])
     q = HOME[arm_slice("left")].copy()
     q[:3] = solve_ik(arms, radar, "left", np.array([0.6, 0.6, 0.8]))
-    from mmhri.robot.kinematics import base_m
 
     reach = arms.link_lengths_m[0] + arms.link_lengths_m[1] + arms.link_lengths_m[2]
-    assert abs(np.linalg.norm(tool_m(arms, radar, "left", q) - base_m(arms, radar, "left")) - reach) < 2e-3
+    assert abs(np.linalg.norm(tool_m(arms, radar, "left", q) - arm_base_m(arms, radar, "left")) - reach) < 2e-3
 
 
 def test_env_follows_the_gymnasium_api():

@@ -19,24 +19,17 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from mmhri.embodiment import (  # noqa: F401 - the action layout (ALOHA / openpi), re-exported for policies
+    ACTION_DIM,
+    ARMS,
+    GRIPPER,
+    GRIPPER_CLOSED,
+    GRIPPER_OPEN,
+    JOINTS_PER_ARM,
+    arm_slice,
+)
 from mmhri.errors import MmhriError
 from mmhri.policy.wire import Observation, ObservationError, RadarPayload
-
-# The action layout (ALOHA / openpi): 14 numbers per step, the state and every action alike —
-# [left waist, shoulder, elbow, forearm roll, wrist pitch, wrist roll, gripper, right: the same 7],
-# joints in radians, grippers 0 (closed) .. 1 (open). The policy seam owns it; the robot imports it.
-ARMS = ("left", "right")
-JOINTS_PER_ARM = 7
-ACTION_DIM = len(ARMS) * JOINTS_PER_ARM
-GRIPPER = 6  # index of the gripper inside an arm's 7
-GRIPPER_OPEN, GRIPPER_CLOSED = 1.0, 0.0
-
-
-def arm_slice(arm: str) -> slice:
-    """The 7 entries of `arm` ('left' or 'right') in a 14-number state or action."""
-    i = ARMS.index(arm)
-    return slice(i * JOINTS_PER_ARM, (i + 1) * JOINTS_PER_ARM)
-
 
 ACTION_HORIZON = 20
 IMAGE_KEYS = ("cam_high", "cam_left_wrist", "cam_right_wrist")

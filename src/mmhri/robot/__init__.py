@@ -1,1 +1,1 @@
-"""The robot: dual-arm kinematics, the simulated delivery task, closed-loop trials."""
+"""The simulated robot: the delivery task (its body is `mmhri.embodiment`), closed-loop trials."""

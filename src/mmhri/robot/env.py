@@ -1,7 +1,7 @@
 """The delivery task as a gymnasium environment, with the radar rendering the scene every 100 ms.
 
 One `step` is one control step of the dual-arm robot (50 Hz): the action is the 14-number
-absolute joint target of ALOHA (`mmhri.robot.kinematics`), clamped to the joints' range and
+absolute joint target of ALOHA (`mmhri.embodiment`), clamped to the joints' range and
 reached at a limited joint speed.
 Every fifth step (10 Hz, the radar's frame period) the radar simulator renders the person and the
 robot arms as they actually moved (`info["radar_frame"]`, complex ADC cube), and
@@ -15,11 +15,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from mmhri.perception.state import HumanState
-from mmhri.radar.config import RadarConfig
-from mmhri.radar.profiles import load_profile
-from mmhri.robot.cameras import render_cameras
-from mmhri.robot.kinematics import (
+from mmhri.embodiment import (
     ACTION_DIM,
     ARMS,
     GRIPPER,
@@ -30,6 +26,10 @@ from mmhri.robot.kinematics import (
     sim_arm_joints,
     tool_m,
 )
+from mmhri.perception.state import HumanState
+from mmhri.radar.config import RadarConfig
+from mmhri.radar.profiles import load_profile
+from mmhri.robot.cameras import render_cameras
 from mmhri.robot.person import TrialPerson, trial_person
 from mmhri.robot.task import TaskState, table_layout
 from mmhri.sim.body import LABEL_INDEX

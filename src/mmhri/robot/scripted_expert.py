@@ -19,17 +19,17 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mmhri.policy.protocol import ACTION_HORIZON
-from mmhri.robot.kinematics import (
+from mmhri.embodiment import (
     GRIPPER,
     GRIPPER_CLOSED,
     GRIPPER_OPEN,
+    RobotArms,
     arm_slice,
     solve_ik,
     tool_m,
 )
+from mmhri.policy.protocol import ACTION_HORIZON
 from mmhri.robot.task import OBJECT_HEIGHT_M, TableLayout, TableOracle
-from mmhri.sim.scene import RobotArms
 
 if TYPE_CHECKING:
     from mmhri.robot.env import DeliveryEnv

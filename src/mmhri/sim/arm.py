@@ -1,7 +1,8 @@
-"""The robot's arms as metal links, driven by a joint trajectory.
+"""The robot's arms as the radar sees them: metal links, driven by a joint trajectory.
 
-Each arm: a base at the chest (beside the radar), joints (yaw, shoulder pitch, elbow pitch), links
-upper arm -> forearm -> gripper. A link is a metal cylinder; its RCS toward the radar is
+The arms' geometry and kinematics are the robot's body (`mmhri.embodiment`): a base at the chest
+beside the radar, joints (yaw, shoulder pitch, elbow pitch), links upper arm -> forearm ->
+gripper. Here each link is a metal cylinder; its RCS toward the radar is
 
     σ(ψ) = (2π·a·L² / λ) · cos²ψ · sinc²(2·L·sinψ / λ)
 
@@ -15,10 +16,9 @@ from collections.abc import Callable
 
 import numpy as np
 
-from mmhri.sim.scene import RobotArms
+from mmhri.embodiment import SIM_ARM_ORDER, RobotArms, arm_chain_m
 
 ArmJoints = Callable[[float], np.ndarray]  # t_s -> joint angles [2 arms in SIM_ARM_ORDER, 3] (rad)
-SIM_ARM_ORDER = ("right", "left")  # the rows of ArmJoints
 POINTS_PER_LINK = 3
 EDGE_RCS_M2 = 2e-3
 
@@ -37,29 +37,6 @@ def reach_motion(arms: RobotArms, phase: float = 0.0) -> ArmJoints:
 
 def still_motion() -> ArmJoints:
     return lambda t: np.array([[0.0, -1.2, 1.4], [0.0, -1.2, 1.4]])
-
-
-def arm_base_m(arms: RobotArms, radar_world_m: np.ndarray, arm: str) -> np.ndarray:
-    """Shoulder (base) of an arm (world): the right arm at +x of the radar, the left mirrored."""
-    sx = 1.0 if arm == "right" else -1.0
-    ox, oy, oz = arms.base_offset_m
-    return np.asarray(radar_world_m, float) + np.array([sx * ox, oy, oz])
-
-
-def arm_chain_m(
-    arms: RobotArms, radar_world_m: np.ndarray, arm: str, yaw: float, pitch1: float, pitch2: float
-) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
-    """Forward kinematics of one arm (the one definition the simulator and the robot share):
-    the joints [base, elbow, wrist, tool tip] (world) and the unit directions of the upper arm
-    and of the forearm (the gripper link continues the forearm)."""
-    d1 = np.array([np.sin(yaw) * np.cos(pitch1), np.cos(yaw) * np.cos(pitch1), np.sin(pitch1)])
-    p2 = pitch1 + pitch2
-    d2 = np.array([np.sin(yaw) * np.cos(p2), np.cos(yaw) * np.cos(p2), np.sin(p2)])
-    l1, l2, l3 = arms.link_lengths_m
-    base = arm_base_m(arms, radar_world_m, arm)
-    elbow = base + l1 * d1
-    wrist = elbow + l2 * d2
-    return [base, elbow, wrist, wrist + l3 * d2], d1, d2
 
 
 def link_points(arms: RobotArms, radar_world_m: np.ndarray, joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
+from mmhri.embodiment import RobotArms
 from mmhri.errors import MmhriError
 
 
@@ -87,18 +88,6 @@ class Curtain:
     flutter_amplitude_m: float = 0.01
     flutter_hz: float = 0.3
     points_per_m2: float = 6.0
-
-
-@dataclass(frozen=True)
-class RobotArms:
-    """The robot's two arms as metal links (base at the chest beside the radar)."""
-
-    enabled: bool = True
-    motion: str = "reach"  # reach | still | external (joint trajectory given to the simulator)
-    base_offset_m: tuple[float, float, float] = (0.22, 0.05, -0.12)  # right arm; the left is mirrored
-    link_lengths_m: tuple[float, float, float] = (0.28, 0.25, 0.12)
-    link_radius_m: float = 0.035
-    reach_period_s: float = 8.0
 
 
 @dataclass(frozen=True)

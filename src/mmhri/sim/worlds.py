@@ -22,6 +22,7 @@ from functools import lru_cache
 import numpy as np
 import tomli_w
 
+from mmhri.embodiment import RobotArms
 from mmhri.sim.scene import (
     Box,
     Curtain,
@@ -29,7 +30,6 @@ from mmhri.sim.scene import (
     RadarMount,
     Receiver,
     Reflection,
-    RobotArms,
     Room,
     Scene,
     load_scene,

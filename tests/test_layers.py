@@ -1,0 +1,58 @@
+"""The layer arrows: every package imports only the layers below it (every import, lazy ones too)."""
+
+import ast
+from pathlib import Path
+
+import mmhri
+
+SRC = Path(mmhri.__file__).parent
+BASE = {"constants", "errors", "labels", "io_utils", "embodiment", "cluster"}  # the definitions everyone shares
+# What each layer may use besides BASE and itself. The simulator is a radar source: the data layer
+# generates from it, the simulated robot and the live sources run it; perception never sees it.
+BELOW = {
+    "radar": set(),
+    "dsp": {"radar"},
+    "sim": {"radar"},
+    "data": {"radar", "dsp", "sim"},
+    "perception": {"radar", "dsp", "data"},
+    "reasoning": {"perception"},
+    "policy": {"radar", "dsp", "data", "perception", "reasoning"},
+    "runtime": {"radar", "dsp", "perception", "reasoning", "policy"},
+    "robot": {"radar", "dsp", "sim", "data", "perception", "reasoning", "policy", "runtime"},
+    "live": {"radar", "dsp", "sim", "perception", "reasoning", "runtime"},
+    "viz": {"dsp", "perception", "reasoning"},
+    "server": {"radar", "dsp", "sim", "data", "perception", "reasoning", "policy", "runtime", "robot", "live"},
+}
+TOP = {"commands", "cli", "__init__"}  # the command line may use every layer
+
+
+def _imported_layers(path: Path) -> set[str]:
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = [node.module]
+        elif isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        else:
+            continue
+        out |= {n.split(".")[1] for n in names if n.startswith("mmhri.")}
+    return out
+
+
+def test_no_layer_arrow_runs_back_up():
+    wrong = []
+    for path in sorted(SRC.rglob("*.py")):
+        layer = path.relative_to(SRC).parts[0].removesuffix(".py")
+        if layer in TOP:
+            continue
+        assert layer in BELOW or layer in BASE, f"{path}: a package the layer table does not know"
+        allowed = BASE | BELOW.get(layer, set()) | {layer}
+        wrong += [f"{path.relative_to(SRC)} imports mmhri.{x}" for x in sorted(_imported_layers(path) - allowed)]
+    assert not wrong, "\n".join(wrong)
+
+
+def test_the_check_sees_a_backward_arrow(tmp_path):
+    bad = tmp_path / "bad.py"
+    bad.write_text("def f():\n    from mmhri.robot.env import DeliveryEnv\n")
+    assert _imported_layers(bad) == {"robot"}
+    assert "robot" not in BELOW["policy"] and "sim" not in BELOW["perception"] and "sim" not in BELOW["policy"]
