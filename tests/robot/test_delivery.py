@@ -149,3 +149,23 @@ def test_the_table_oracle_round_trips_its_vector_and_refuses_a_bad_one():
     bad[7] = 3
     with pytest.raises(ValueError, match="holds codes"):
         TableOracle.from_vector(bad)
+
+
+def test_cameras_draw_the_fixed_view_once_per_table_and_stay_exact():
+    """`cam_high`'s table and zones are drawn once per layout and reused; every image equals a full
+    redraw, across layouts, and the video frames carry the same pixels as the policy's."""
+    from mmhri.robot import cameras
+
+    for scene in ("office", "ward-curtain", "office"):  # a table, another, the first again (from the cache)
+        env = DeliveryEnv(scene, render_radar=False, approach=False)
+        env.reset(seed=0)
+        env.step(HOME)
+        policy, video = env.images(), env.images(video=True)
+        tools = env.tools()
+        full = cameras._Canvas(np.array([0.0, env.table_xy[1]]), (1.6, 0.9))
+        cameras._draw_static(full, env.task, env.table_xy, env.table_size)
+        cameras._draw_moving(full, env.task, tools)
+        np.testing.assert_array_equal(policy["cam_high"], full.chw())
+        for k in policy:
+            np.testing.assert_array_equal(video[k][..., :3], policy[k].transpose(1, 2, 0))
+        assert len(np.unique(policy["cam_high"].reshape(3, -1), axis=1).T) >= 5  # floor, table, zones, box, object

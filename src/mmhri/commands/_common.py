@@ -33,6 +33,12 @@ NoSetup = Annotated[
 
 
 # The robot's policy, for every command that drives one (`serve`, `trials`, `demo`)
+VideoCodec = Annotated[
+    str,
+    typer.Option(
+        help="camera video codec of the LeRobot dataset: h264 (fast to write) | av1 (LeRobot's default, smaller)"
+    ),
+]
 PolicySpec = Annotated[
     str,
     typer.Option(

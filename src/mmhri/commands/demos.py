@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from mmhri.commands._common import err, progress, scene_list
+from mmhri.commands._common import VideoCodec, err, progress, scene_list
+from mmhri.data.lerobot import DEFAULT_VIDEO_CODEC
 from mmhri.errors import MmhriError
 
 app = typer.Typer(help="Demonstrations (LeRobot v3.0 datasets).", no_args_is_help=True, rich_markup_mode=None)
@@ -25,9 +25,11 @@ def record_cmd(
     human: Annotated[
         str, typer.Option(help="truth (the simulator's person) | radar (the shipped perception) | camera")
     ] = "truth",
+    video_codec: VideoCodec = DEFAULT_VIDEO_CODEC,
 ) -> None:
     """Run the closed loop with the scripted expert and write every control step (cameras as
     video, joint state and action, the structured instruction as the task, the human state)."""
+    from mmhri.data.lerobot import VIDEO_CODECS
     from mmhri.robot.demos import HUMAN_SOURCES, record_demos
 
     names = scene_list(scenes)
@@ -35,12 +37,15 @@ def record_cmd(
         raise MmhriError(f"--episodes must be >= 1, got {episodes}")
     if human not in HUMAN_SOURCES:
         raise MmhriError(f"--human must be one of {', '.join(HUMAN_SOURCES)}, got {human!r}")
+    if video_codec not in VIDEO_CODECS:
+        raise MmhriError(f"--video-codec must be one of {', '.join(VIDEO_CODECS)}, got {video_codec!r}")
     if out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())):
         raise MmhriError(f"-o {out_dir}: exists and is not an empty directory (nothing was overwritten)")
-    os.environ.setdefault("SVT_LOG", "1")
     with progress() as bar:
         task = bar.add_task("episodes", total=len(names) * episodes)
-        summary = record_demos(out_dir, names, episodes, seed, human, on_episode=lambda i, info: bar.advance(task))
+        summary = record_demos(
+            out_dir, names, episodes, seed, human, video_codec, on_episode=lambda i, info: bar.advance(task)
+        )
     err.print(
         f"wrote {out_dir}: {summary['episodes']} episodes, {summary['frames']} frames "
         f"({summary['sim_seconds']:.0f} s simulated in {summary['wall_s']:.0f} s); "

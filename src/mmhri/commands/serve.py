@@ -9,7 +9,8 @@ from typing import Annotated
 
 import typer
 
-from mmhri.commands._common import PolicySpec, err
+from mmhri.commands._common import PolicySpec, VideoCodec, err
+from mmhri.data.lerobot import DEFAULT_VIDEO_CODEC
 
 
 def serve(
@@ -50,6 +51,7 @@ def serve(
             "observation['action'])"
         ),
     ] = None,
+    video_codec: VideoCodec = DEFAULT_VIDEO_CODEC,
     no_images: Annotated[
         bool, typer.Option("--no-images", help="accept observations without camera images (scripted policy only)")
     ] = False,
@@ -125,7 +127,7 @@ def serve(
         session_factory(policy_factory(policy), radar_cfg, runtime),
         clock_factory(radar, radar_cfg, live),
         metadata={"policy": policy, "radar": radar},
-        recorder=ServeRecorder(record) if record is not None else None,
+        recorder=ServeRecorder(record, video_codec=video_codec) if record is not None else None,
     )
     err.print(runtime.describe())
     err.print(f"mmhri serve: policy {policy}, radar {radar}, ws://{host}:{port} (Ctrl-C to stop)")

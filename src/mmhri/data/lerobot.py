@@ -24,7 +24,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -47,8 +47,15 @@ INDEX_FEATURES = {  # what every LeRobot frame carries
     "index": {"dtype": "int64", "shape": [1], "names": None},
     "task_index": {"dtype": "int64", "shape": [1], "names": None},
 }
-VIDEO_CODEC, VIDEO_PIX_FMT, VIDEO_GOP = "libsvtav1", "yuv420p", 2
-VIDEO_PRESET = 12  # SVT-AV1's speed preset (0 slowest .. 13): the rendered tables compress well at any
+VIDEO_PIX_FMT, VIDEO_GOP = "yuv420p", 2  # as LeRobot encodes: 4:2:0, a key frame every 2 frames
+# The codecs LeRobot writes and reads (its `vcodec`): name in info.json -> (FFmpeg encoder, options).
+# h264 (libx264, ultrafast) costs ~0.5 ms of one core per 224 x 224 frame, AV1 (SVT-AV1 at its
+# fastest preset, LeRobot's default) ~2.6 ms; on the rendered tables both reach ~44 dB PSNR.
+VIDEO_CODECS = {
+    "h264": ("libx264", {"preset": "ultrafast", "crf": "23", "threads": "1"}),
+    "av1": ("libsvtav1", {"preset": "12", "crf": "30"}),
+}
+DEFAULT_VIDEO_CODEC = "h264"
 
 
 @dataclass
@@ -64,14 +71,16 @@ class _Episode:
 def _stats(x: np.ndarray) -> dict[str, list]:
     """LeRobot's per-feature statistics over frames (axis 0); images per channel, in [0, 1]."""
     x = np.asarray(x, np.float64)
-    axes = (0, 1, 2) if x.ndim == 4 else 0  # video frames [T, H, W, C] -> per channel
-    shape = (-1, 1, 1) if x.ndim == 4 else x.shape[1:]
+    count = int(x.shape[0])
+    shape, axis = (x.shape[1:], 0) if x.ndim != 4 else ((-1, 1, 1), 1)
+    if x.ndim == 4:  # video frames [T, H, W, C] -> per channel: [C, T*H*W], each row contiguous
+        x = np.ascontiguousarray(np.moveaxis(x, -1, 0).reshape(x.shape[-1], -1))
     return {
-        "min": np.min(x, axis=axes).reshape(shape).tolist(),
-        "max": np.max(x, axis=axes).reshape(shape).tolist(),
-        "mean": np.mean(x, axis=axes).reshape(shape).tolist(),
-        "std": np.std(x, axis=axes).reshape(shape).tolist(),
-        "count": [int(x.shape[0])],
+        "min": np.min(x, axis=axis).reshape(shape).tolist(),
+        "max": np.max(x, axis=axis).reshape(shape).tolist(),
+        "mean": np.mean(x, axis=axis).reshape(shape).tolist(),
+        "std": np.std(x, axis=axis).reshape(shape).tolist(),
+        "count": [count],
     }
 
 
@@ -101,10 +110,15 @@ class LeRobotWriter:
     the task table is built from the texts seen.
     """
 
-    def __init__(self, root: str | Path, fps: int, features: dict, robot_type: str):
+    def __init__(
+        self, root: str | Path, fps: int, features: dict, robot_type: str, video_codec: str = DEFAULT_VIDEO_CODEC
+    ):
         import av  # noqa: F401  (fail here, before any work, when the extra is missing)
         import pyarrow  # noqa: F401
 
+        if video_codec not in VIDEO_CODECS:
+            raise MmhriError(f"video codec must be one of {', '.join(VIDEO_CODECS)}, got {video_codec!r}")
+        self.video_codec = video_codec
         self.root = Path(root)
         if self.root.exists() and any(self.root.iterdir()):
             raise MmhriError(f"{self.root}: exists and is not empty (nothing was overwritten)")
@@ -133,15 +147,19 @@ class LeRobotWriter:
             h, w = self.features[key]["shape"][:2]
             container = av.open(str(path), "w")
             os.environ.setdefault("SVT_LOG", "1")  # SVT-AV1 prints its configuration at info level
-            options = {"g": str(VIDEO_GOP), "crf": "30", "preset": str(VIDEO_PRESET)}
-            stream = container.add_stream(VIDEO_CODEC, rate=self.fps, options=options)
+            encoder, options = VIDEO_CODECS[self.video_codec]
+            stream = container.add_stream(encoder, rate=self.fps, options={"g": str(VIDEO_GOP), **options})
+            assert isinstance(stream, av.VideoStream)  # a video encoder gives a video stream
             stream.width, stream.height, stream.pix_fmt = w, h, VIDEO_PIX_FMT
             self._videos[key] = (container, stream)
         return self._videos[key]
 
-    def add_episode(self, data: dict[str, np.ndarray], videos: dict[str, np.ndarray], tasks: list[str]) -> int:
+    def add_episode(
+        self, data: dict[str, np.ndarray], videos: Mapping[str, Sequence[np.ndarray] | np.ndarray], tasks: list[str]
+    ) -> int:
         """One episode: `data` [T, ...] per non-index feature, `videos` uint8 [T, H, W, 3] per camera
-        key, `tasks` the task text of every frame. Returns the episode index."""
+        key (or [T, H, W, 4]: RGB and an unused byte), `tasks` the task text of every frame.
+        Returns the episode index."""
         import av
 
         n = len(tasks)
@@ -154,35 +172,42 @@ class LeRobotWriter:
             if len(v) != n:
                 raise MmhriError(f"{k}: {len(v)} frames, the tasks have {n}")
         ep = len(self.episodes)
+        task_ids = dict(self.tasks)  # new texts get the next indices (kept once the episode is accepted)
         for t in tasks:
-            self.tasks.setdefault(t, len(self.tasks))
+            task_ids.setdefault(t, len(task_ids))
         index = {
             "timestamp": (np.arange(n) / self.fps).astype(np.float32),
             "frame_index": np.arange(n, dtype=np.int64),
             "episode_index": np.full(n, ep, np.int64),
             "index": self._frames + np.arange(n, dtype=np.int64),
-            "task_index": np.array([self.tasks[t] for t in tasks], np.int64),
+            "task_index": np.array([task_ids[t] for t in tasks], np.int64),
         }
-        stats = {}
+        columns = {}  # every check before anything is kept: a refused episode leaves the dataset as it was
         for k in self.columns:
             v = np.asarray(index[k] if k in index else data[k], dtype=self.features[k]["dtype"]).reshape(n, -1)
             if v.shape[1] != int(np.prod(self.features[k]["shape"])):
                 raise MmhriError(f"{k}: {v.shape[1]} values a frame, the feature has shape {self.features[k]['shape']}")
+            columns[k] = v
+        for key in self.video_keys:  # an array or a list of frames: encoded one by one, never stacked
+            want = tuple(self.features[key]["shape"])
+            for img in videos[key]:
+                if img.dtype != np.uint8 or img.shape not in (want, (*want[:2], 4)):
+                    raise MmhriError(f"{key}: frames must be uint8 {list(want)}, got {img.dtype} {list(img.shape)}")
+        self.tasks = task_ids
+        stats = {}
+        for k, v in columns.items():
             self._rows[k].append(v)
             stats[k] = _stats(v)
         for key in self.video_keys:
-            frames = np.asarray(videos[key])
-            want = tuple(self.features[key]["shape"])
-            if frames.dtype != np.uint8 or frames.shape[1:] != want:
-                raise MmhriError(
-                    f"{key}: frames must be uint8 {list(want)}, got {frames.dtype} {list(frames.shape[1:])}"
-                )
+            frames = videos[key]
             container, stream = self._video(key)
             for img in frames:
-                for packet in stream.encode(av.VideoFrame.from_ndarray(img, format="rgb24")):
+                pixel_format = "rgb24" if img.shape[-1] == 3 else "rgba"  # rgba: the 4th byte is not encoded
+                for packet in stream.encode(av.VideoFrame.from_ndarray(img, format=pixel_format)):
                     container.mux(packet)
             # LeRobot's image statistics: ~100 frames, downsampled, per channel in [0, 1]
-            stats[key] = _stats(frames[:: max(1, n // 100), ::2, ::2] / np.float32(255.0))
+            sample = np.stack([img[::2, ::2, :3] for img in frames[:: max(1, n // 100)]])
+            stats[key] = _stats(sample / np.float32(255.0))
         self.episodes.append(_Episode(ep, n, sorted(set(tasks), key=tasks.index), self._frames, self._video_s, stats))
         for k, s in stats.items():
             self.stats[k] = _merge(self.stats[k], s) if k in self.stats else s
@@ -245,7 +270,7 @@ class LeRobotWriter:
             features[key]["info"] = {
                 "video.height": h,
                 "video.width": w,
-                "video.codec": "av1",
+                "video.codec": self.video_codec,
                 "video.pix_fmt": VIDEO_PIX_FMT,
                 "video.is_depth_map": False,
                 "video.fps": self.fps,

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mmhri.data.lerobot import DEFAULT_VIDEO_CODEC
 from mmhri.labels import ACTIONS
 from mmhri.policy.protocol import ACTION_DIM, IMAGE_KEYS, IMAGE_SHAPE
 from mmhri.reasoning.stage import STAGES
@@ -82,7 +83,7 @@ class EpisodeRecord:
     def add(self, env: DeliveryEnv, obs: dict, action: np.ndarray, session: RobotSession) -> None:
         """One control step of a simulated episode (`run_trial`'s `on_step`)."""
         self.add_frame(
-            env.images(hwc=True),
+            env.images(video=True),
             obs["state"],
             action,
             dataclasses.asdict(session.instruction),
@@ -90,9 +91,9 @@ class EpisodeRecord:
         )
 
     def add_frame(self, images_hwc: dict, state, action, instruction: dict, human: dict) -> None:
-        """One frame: camera name -> uint8 [H, W, 3], joint state and action [14], the instruction
-        as a dict (`RobotInstruction` fields) and the human state as the session reports it
-        (`runtime.session.state_dict`)."""
+        """One frame: camera name -> uint8 [H, W, 3] (or [H, W, 4], the 4th byte unused), joint
+        state and action [14], the instruction as a dict (`RobotInstruction` fields) and the
+        human state as the session reports it (`runtime.session.state_dict`)."""
         d = self.data
         for k in IMAGE_KEYS:
             self.videos[f"observation.images.{k}"].append(images_hwc[k])
@@ -114,8 +115,10 @@ class EpisodeRecord:
     def __len__(self) -> int:
         return len(self.tasks)
 
-    def arrays(self) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-        return {k: np.asarray(v) for k, v in self.data.items()}, {k: np.stack(v) for k, v in self.videos.items()}
+    def arrays(self) -> tuple[dict[str, np.ndarray], dict[str, list[np.ndarray]]]:
+        """The data columns as arrays [T, ...]; the videos as lists of frames (the writer encodes
+        them one by one: stacking an episode's frames would copy ~0.5 GB)."""
+        return {k: np.asarray(v) for k, v in self.data.items()}, dict(self.videos)
 
 
 def record_demos(
@@ -124,6 +127,7 @@ def record_demos(
     episodes: int,
     seed: int = 0,
     human_source: str = "truth",
+    video_codec: str = DEFAULT_VIDEO_CODEC,
     on_episode: Callable[[int, dict], None] | None = None,
 ) -> dict:
     """Record `episodes` demonstrations per scene into a new LeRobot dataset; returns a summary."""
@@ -137,7 +141,9 @@ def record_demos(
         from mmhri.radar.profiles import load_profile
 
         perceiver = Perceiver(runtime.load_model(load_profile()))
-    writer = LeRobotWriter(out_dir, CONTROL_HZ, features(IMAGE_SHAPE[1:]), robot_type="mmhri_sim_bimanual")
+    writer = LeRobotWriter(
+        out_dir, CONTROL_HZ, features(IMAGE_SHAPE[1:]), robot_type="mmhri_sim_bimanual", video_codec=video_codec
+    )
     summary = {"episodes": 0, "frames": 0, "delivered": 0, "retrieved": 0, "sim_seconds": 0.0, "wall_s": 0.0}
     t0 = time.perf_counter()
     for scene in scenes:

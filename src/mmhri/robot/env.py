@@ -145,12 +145,13 @@ class DeliveryEnv(gym.Env):
         origin = self.sim.origin
         return {arm: tool_m(self.scene.arms, origin, arm, self.q[arm_slice(arm)]) for arm in ARMS}
 
-    def images(self, hwc: bool = False) -> dict[str, np.ndarray]:
-        """The cameras, uint8 [3, H, W] (`hwc`: [H, W, 3]), drawn once a control step: the policy's
-        request and a recorder or DAgger labeller of the same step share them (do not modify)."""
-        if hwc not in self._images:
-            self._images[hwc] = render_cameras(self.task, self.tools(), self.table_xy, self.table_size, hwc)
-        return self._images[hwc]
+    def images(self, video: bool = False) -> dict[str, np.ndarray]:
+        """The cameras, uint8 [3, H, W] (`video`: [H, W, 4] as the video writer takes them), drawn
+        once a control step: the policy's request and a recorder or DAgger labeller of the same
+        step share them (do not modify)."""
+        if video not in self._images:
+            self._images[video] = render_cameras(self.task, self.tools(), self.table_xy, self.table_size, video)
+        return self._images[video]
 
     def _obs(self) -> dict:
         return {"state": self.q.astype(np.float32), "task": self.task.as_vector()}

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mmhri.data.lerobot import DEFAULT_VIDEO_CODEC
 from mmhri.errors import MmhriError
 from mmhri.policy.protocol import ACTION_DIM, IMAGE_KEYS, IMAGE_SHAPE
 from mmhri.policy.wire import Observation, Reply
@@ -37,10 +38,12 @@ def robot_action(obs: Observation, reply: Reply) -> np.ndarray:
 
 
 class ServeRecorder:
-    def __init__(self, root: str | Path, fps: int = SERVED_FPS):
+    def __init__(self, root: str | Path, fps: int = SERVED_FPS, video_codec: str = DEFAULT_VIDEO_CODEC):
         from mmhri.data.lerobot import LeRobotWriter
 
-        self.writer = LeRobotWriter(root, fps, features(IMAGE_SHAPE[1:]), robot_type="mmhri_served")
+        self.writer = LeRobotWriter(
+            root, fps, features(IMAGE_SHAPE[1:]), robot_type="mmhri_served", video_codec=video_codec
+        )
         self._lock = threading.Lock()
         self.episodes = 0
 
