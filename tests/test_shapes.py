@@ -55,3 +55,34 @@ def test_streaming_step_and_dsp_shapes():
     proc = FrameProcessor(radar)
     with pytest.raises(TypeCheckError, match="frame"):
         checked(FrameProcessor.__call__)(proc, np.zeros((radar.n_loops, radar.n_tx, radar.n_rx, radar.n_samples)))
+
+
+def test_dsp_chain_and_dca1000_layout_shapes_hold_on_a_real_frame():
+    """Every annotated stage of the DSP chain and of the DCA1000 layout, checked on one simulated
+    frame: the hints hold for what the code really passes, and a wrong layout is refused."""
+    from mmhri.dsp.pointcloud import PointCloudExtractor
+    from mmhri.dsp.range_doppler import RangeDopplerProcessor
+    from mmhri.radar.dca1000 import decode_chirps, encode_chirps, frame_to_words, words_to_frame
+    from mmhri.reasoning.proximity import ProximityConfig, near_returns
+
+    radar = load_profile()
+    rng = np.random.default_rng(0)
+    shape = (radar.n_loops, radar.n_tx, radar.n_rx, radar.n_samples)
+    frame = (rng.normal(0, 30, shape) + 1j * rng.normal(0, 30, shape)).astype(np.complex64)
+    words = checked(frame_to_words)(frame)
+    back = checked(words_to_frame)(words, radar)
+    chirps = back.reshape(-1, radar.n_rx, radar.n_samples)
+    assert np.array_equal(checked(decode_chirps)(checked(encode_chirps)(chirps), radar.n_rx, radar.n_samples), chirps)
+    rd = RangeDopplerProcessor(radar)
+    profile = checked(RangeDopplerProcessor.range_profile)(rd, back)
+    spectrum = checked(RangeDopplerProcessor.doppler_spectrum)(rd, profile)
+    rd_db = checked(RangeDopplerProcessor.rd_map_db)(rd, spectrum)
+    pc = PointCloudExtractor(radar, rd.range_m, rd.velocity_mps)
+    cloud = checked(PointCloudExtractor.extract)(pc, spectrum, rd_db)
+    points, valid = cloud.points, cloud.valid
+    assert points.shape == (len(valid), 5)
+    assert checked(near_returns)(points, valid, 1.0, ProximityConfig()) >= 0
+    with pytest.raises(TypeCheckError, match="spectrum"):
+        checked(RangeDopplerProcessor.rd_map_db)(rd, np.abs(spectrum))  # magnitudes, not the complex spectrum
+    with pytest.raises(TypeCheckError, match="valid"):
+        checked(near_returns)(points, valid[:-1], 1.0, ProximityConfig())

@@ -223,3 +223,12 @@ def test_an_interrupted_generation_blocks_nothing(tmp_path):
     assert (
         ds.meta(ep)["scene"].startswith("worlds/") and (out / ds.meta(ep)["scene"]).is_file()
     )  # the world, replayable, inside the dataset
+
+
+def test_window_index_repeats_the_episode_start_and_flags_it():
+    from mmhri.data.loader import window_index
+
+    idx, real = window_index(2, 4)
+    assert idx.tolist() == [0, 0, 1, 2] and real.tolist() == [False, True, True, True]
+    idx, real = window_index(np.array([[12, 30]]), 3, first=np.array([[11, 20]]))  # two episodes
+    assert idx.tolist() == [[[11, 11, 12], [28, 29, 30]]] and real.tolist() == [[[False, True, True], [True] * 3]]

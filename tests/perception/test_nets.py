@@ -132,15 +132,25 @@ def test_localisation_attends_to_every_input_point_and_finds_a_planted_person():
     assert torch.allclose(where[0, 0, :3], torch.tensor([-0.8, 2.6, 0.1]), atol=0.05)
 
 
-def test_training_batches_stack_points_as_the_numpy_window_reader_does(tiny_dataset):
-    """One convention for the 4-frame point stack: the batched tensors (training, evaluation)
-    equal `dsp.pointcloud.stack_frames` (the numpy reader and the streaming perceiver)."""
+def test_training_batches_cut_windows_as_the_numpy_window_reader_does(tiny_dataset):
+    """One convention for the windows: the batched tensors (training, evaluation) hold the RDT
+    window and the 4-frame point stack the numpy reader (`data.loader.cut_window`) cuts, and the
+    stack equals `dsp.pointcloud.stack_frames` (the streaming perceiver's)."""
     from mmhri.data.loader import cut_window
-    from mmhri.perception.inputs import point_inputs
+    from mmhri.perception.inputs import frame_floor_db, point_inputs, rdt_views
 
     ds = Dataset(tiny_dataset)
     data = SplitTensors(ds, "test", 32)
+    second = data.episode_slices()[1][1].start  # windows of the second episode must not reach into the first
     a = ds.load(ds.episodes("test")[0])
+    b = ds.load(ds.episodes("test")[1])
+    for episode, offset in ((b, second), (a, 0)):
+        for end in (0, 3, 19, 25):
+            inputs, _ = data.batch(torch.tensor([[offset + end]]))
+            w = cut_window(episode, end)
+            rd = torch.from_numpy(w["rdt"].astype(np.float16))
+            rt, dt = rdt_views(rd[None, None], frame_floor_db(rd)[None, None], data.doppler_pool)
+            assert torch.equal(inputs["rt"], rt) and torch.equal(inputs["dt"], dt)
     for end in (0, 2, 7):
         inputs, _ = data.batch(torch.tensor([[end]]))
         w = cut_window(a, end)

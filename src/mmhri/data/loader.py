@@ -1,7 +1,9 @@
 """Windows cut at load time: the 20-frame RDT tensor and the 4-frame point stack ending at a frame.
 
-`WindowDataset` indexes every frame of a split that has a full history (`min_history` frames,
-default the RDT length) and returns numpy arrays; the perception layer wraps it for PyTorch.
+The convention, defined once (`window_index`): the window of W frames ending at frame `end`
+holds frames end − W + 1 .. end; before the episode's first frame the first frame is repeated
+and flagged as not real. `WindowDataset` (numpy, a window at a time: for users of any framework)
+and the training tensors (`mmhri.perception.data.SplitTensors`, batches of clips) both cut by it.
 Pose targets come root-normalised (joint − root), as the model predicts them.
 """
 
@@ -16,16 +18,23 @@ from mmhri.dsp.pointcloud import POINT_STACK_FRAMES, stack_frames
 from mmhri.dsp.rdt import RDT_FRAMES
 
 
+def window_index(end: int | np.ndarray, frames: int, first: int | np.ndarray = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Frame indices [..., frames] of the window ending at each `end` (an int or an integer array
+    of any shape; `first`: each one's episode start, broadcast like `end`), and which of them are
+    real frames (False where the window reaches back before `first`, which is repeated there)."""
+    raw = np.asarray(end)[..., None] - frames + 1 + np.arange(frames)
+    start = np.asarray(first)[..., None]
+    return np.maximum(raw, start), raw >= start
+
+
 def cut_window(
     arrays: dict[str, np.ndarray], end: int, rdt_frames: int = RDT_FRAMES, stack: int = POINT_STACK_FRAMES
 ) -> dict[str, np.ndarray]:
     """The inputs and labels of the window ending at frame `end` of one episode's arrays."""
     out: dict[str, np.ndarray] = {}
     if "rd" in arrays:
-        start = end - rdt_frames + 1
-        idx = np.clip(np.arange(start, end + 1), 0, None)  # before the first frame: repeat it
+        idx, out["rdt_valid"] = window_index(end, rdt_frames)
         out["rdt"] = arrays["rd"][idx]
-        out["rdt_valid"] = np.arange(start, end + 1) >= 0
     lo = max(0, end - stack + 1)
     pts, mask = stack_frames(arrays["points"][lo : end + 1], arrays["points_valid"][lo : end + 1], stack)
     out["points"], out["points_mask"] = pts, mask

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.fft
-from jaxtyping import Bool, Float
+from jaxtyping import Bool, Complex, Float, Int
 
 from mmhri.errors import ConfigError
 from mmhri.radar.config import RadarConfig
@@ -85,12 +85,17 @@ class PointCloudExtractor:
         slot = va.slot_of_channel()
         self._tdm_rad_per_mps = (4 * np.pi / cfg.wavelength_m * slot * cfg.chirp_period_s).astype(np.float32)
 
-    def noise_floor_db(self, rd_db: np.ndarray) -> float:
+    def noise_floor_db(self, rd_db: Float[np.ndarray, "range doppler"]) -> float:
         """Median of the RD map over all range bins and the non-zero Doppler bins."""
         zero = self.velocity_mps.size // 2
         return float(np.median(np.delete(rd_db, zero, axis=1)))
 
-    def snapshots(self, spectrum: np.ndarray, r_idx: np.ndarray, d_idx: np.ndarray) -> np.ndarray:
+    def snapshots(
+        self,
+        spectrum: Complex[np.ndarray, "doppler virtual range"],
+        r_idx: Int[np.ndarray, " k"],
+        d_idx: Int[np.ndarray, " k"],
+    ) -> Complex[np.ndarray, "k virtual"]:
         """Calibrated, motion-compensated channel snapshots complex64 [K, virtual]."""
         snap = spectrum[d_idx, :, r_idx] * self._calibration
         if self.params.doppler_compensation:
@@ -98,7 +103,9 @@ class PointCloudExtractor:
             snap = snap * np.exp(-1j * phase).astype(np.complex64)
         return snap
 
-    def directions(self, snap: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def directions(
+        self, snap: Complex[np.ndarray, "k virtual"]
+    ) -> tuple[Float[np.ndarray, " k"], Float[np.ndarray, " k"]]:
         """Snapshots [K, virtual] -> (u = sinθ·cosφ, w = sinφ), float32 [K] each."""
         n_fft = self.params.azimuth_fft_size
         k_pts = snap.shape[0]
@@ -123,7 +130,9 @@ class PointCloudExtractor:
         w = np.angle(beam_az * np.conj(beam_el)) / (np.pi * self._el_dz)
         return u, w.astype(np.float32)
 
-    def extract(self, spectrum: np.ndarray, rd_db: np.ndarray) -> PointCloud:
+    def extract(
+        self, spectrum: Complex[np.ndarray, "doppler virtual range"], rd_db: Float[np.ndarray, "range doppler"]
+    ) -> PointCloud:
         """spectrum complex [doppler, virtual, range], rd_db [range, doppler] -> `PointCloud`."""
         n_doppler = rd_db.shape[1]
         flat = rd_db.ravel()

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.fft
 import scipy.signal
+from jaxtyping import Complex, Float
 
 from mmhri.errors import ConfigError
 from mmhri.radar.config import RadarConfig
@@ -83,7 +84,9 @@ class RangeDopplerProcessor:
         """RD map shape: (range_bins, doppler_bins)."""
         return (self.range_m.size, self.velocity_mps.size)
 
-    def range_profile(self, frame: np.ndarray) -> np.ndarray:
+    def range_profile(
+        self, frame: Complex[np.ndarray, "loops tx rx samples"]
+    ) -> Complex[np.ndarray, "loops virtual range"]:
         """complex [loops, tx, rx, samples] -> complex64 [loops, virtual, range_bins] (cropped view).
 
         The result lives in a buffer reused by the next call.
@@ -95,7 +98,9 @@ class RangeDopplerProcessor:
         spec = np.asarray(scipy.fft.fft(buf, axis=-1, overwrite_x=True, workers=1))
         return spec[..., self.range_slice]
 
-    def doppler_spectrum(self, profile: np.ndarray) -> np.ndarray:
+    def doppler_spectrum(
+        self, profile: Complex[np.ndarray, "loops virtual range"]
+    ) -> Complex[np.ndarray, "doppler virtual range"]:
         """complex64 [loops, virtual, range] -> complex64 [doppler, virtual, range], zero velocity centred.
 
         The result lives in a buffer reused by the next call.
@@ -116,12 +121,14 @@ class RangeDopplerProcessor:
             buf = self._buffers[name] = np.empty(shape, dtype=np.complex64)
         return buf
 
-    def rd_map_db(self, spectrum: np.ndarray) -> np.ndarray:
+    def rd_map_db(self, spectrum: Complex[np.ndarray, "doppler virtual range"]) -> Float[np.ndarray, "range doppler"]:
         """complex [doppler, virtual, range] -> float32 [range, doppler], mean |X| over channels in dB."""
         mag = np.abs(spectrum).mean(axis=1)
         return (20.0 * np.log10(mag + RD_FLOOR)).T.astype(np.float32, copy=False)
 
-    def process(self, frame: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def process(
+        self, frame: Complex[np.ndarray, "loops tx rx samples"]
+    ) -> tuple[Complex[np.ndarray, "doppler virtual range"], Float[np.ndarray, "range doppler"]]:
         """One frame -> (spectrum complex64 [doppler, virtual, range], rd_db float32 [range, doppler]).
 
         The spectrum is a work buffer, valid until the next call; rd_db is a new array.

@@ -12,12 +12,15 @@ radar paper shows and what WaveMan-style networks read.
 from __future__ import annotations
 
 import numpy as np
+from jaxtyping import Float
 from numpy.lib.stride_tricks import sliding_window_view
 
 RDT_FRAMES = 20
 
 
-def rdt_windows(rd_db: np.ndarray, n_frames: int = RDT_FRAMES) -> np.ndarray:
+def rdt_windows(
+    rd_db: Float[np.ndarray, "frames range doppler"], n_frames: int = RDT_FRAMES
+) -> Float[np.ndarray, "windows window range doppler"]:
     """All full windows of a capture, without copying.
 
     rd_db float32 [frames, range, doppler] -> view [frames - n_frames + 1, n_frames, range, doppler];
@@ -39,17 +42,23 @@ def view_axes(ndim: int, axes: tuple[int, int, int]) -> tuple[int, ...]:
     return tuple(range(ndim - 3)) + tuple(ndim - 3 + a for a in axes)
 
 
-def range_time_view(rdt: np.ndarray) -> np.ndarray:
+def range_time_view(
+    rdt: Float[np.ndarray, "*batch time range doppler"],
+) -> Float[np.ndarray, "*batch doppler range time"]:
     """[..., time, range, doppler] -> [..., doppler, range, time]."""
     return np.transpose(rdt, view_axes(rdt.ndim, RANGE_TIME_AXES))
 
 
-def doppler_time_view(rdt: np.ndarray) -> np.ndarray:
+def doppler_time_view(
+    rdt: Float[np.ndarray, "*batch time range doppler"],
+) -> Float[np.ndarray, "*batch range doppler time"]:
     """[..., time, range, doppler] -> [..., range, doppler, time]."""
     return np.transpose(rdt, view_axes(rdt.ndim, DOPPLER_TIME_AXES))
 
 
-def pooled_views(rdt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def pooled_views(
+    rdt: Float[np.ndarray, "time range doppler"],
+) -> tuple[Float[np.ndarray, "range time"], Float[np.ndarray, "doppler time"]]:
     """[time, range, doppler] -> (range-time [range, time], Doppler-time [doppler, time]), max in dB."""
     return rdt.max(axis=2).T, rdt.max(axis=1).T
 

@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from mmhri.data.format import Dataset
+from mmhri.data.loader import window_index
 from mmhri.dsp.pointcloud import POINT_STACK_FRAMES, stack_ages
 from mmhri.dsp.rdt import RDT_FRAMES
 from mmhri.errors import MmhriError
@@ -130,22 +131,23 @@ class SplitTensors:
         `scored`: only the last `scored` frames get RT/DT views and targets (burn-in training:
         the point stream and the memory see all T frames).
         """
-        first = self.first[frames]
         inputs: dict[str, torch.Tensor] = {}
         tail = frames if scored is None else frames[:, -scored:]
+        first = self.first.numpy()
+
+        def window(end: torch.Tensor, length: int) -> tuple[torch.Tensor, torch.Tensor]:
+            idx, real = window_index(end.numpy(), length, first[end.numpy()])
+            return torch.from_numpy(idx), torch.from_numpy(real)
+
         if self.rd is not None and self.floor is not None and self.rdt_stream == "frames":
-            # the scored frames are consecutive: their windows together span T + W − 1 maps
-            span = tail[:, :1] - self.rdt_frames + 1 + torch.arange(tail.shape[1] + self.rdt_frames - 1)
-            span = torch.maximum(span, self.first[tail[:, :1]])  # padded with the episode's first map
+            # the scored frames are consecutive: their windows together are one window of T + W − 1 maps
+            span, _ = window(tail[:, -1], tail.shape[1] + self.rdt_frames - 1)
             inputs["rd_frames"] = frame_maps(self.rd[span], self.floor[span], self.doppler_pool)
         elif self.rd is not None and self.floor is not None:
-            win = tail[..., None] - self.rdt_frames + 1 + torch.arange(self.rdt_frames)
-            win = torch.maximum(win, self.first[tail][..., None])
+            win, _ = window(tail, self.rdt_frames)
             inputs["rt"], inputs["dt"] = rdt_views(self.rd[win], self.floor[win], self.doppler_pool)
         n = POINT_STACK_FRAMES
-        st = frames[..., None] - n + 1 + torch.arange(n)  # [B, T, 4]
-        ok = st >= first[..., None]
-        st = torch.maximum(st, first[..., None])
+        st, ok = window(frames, n)  # [B, T, 4]
         pts = self.points[st]  # [B, T, 4, K, 5]
         valid = self.valid[st] & ok[..., None]
         age = torch.from_numpy(stack_ages(n)).reshape(1, 1, n, 1, 1).expand(*pts.shape[:-1], 1)

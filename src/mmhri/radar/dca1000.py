@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
+from jaxtyping import Complex, Int
 
 from mmhri.errors import CaptureError, MmhriError
 from mmhri.radar.config import RadarConfig
@@ -52,8 +53,8 @@ def _check_layout(lanes: int, iq_order: str) -> None:
 
 
 def decode_chirps(
-    words: np.ndarray, n_rx: int, n_samples: int, lanes: Lanes = 2, iq_order: IqOrder = "iq"
-) -> np.ndarray:
+    words: Int[np.ndarray, "chirps words"], n_rx: int, n_samples: int, lanes: Lanes = 2, iq_order: IqOrder = "iq"
+) -> Complex[np.ndarray, "chirps rx samples"]:
     """int16 words [chirps, 2 * n_rx * n_samples] -> complex64 [chirps, rx, samples]."""
     _check_layout(lanes, iq_order)
     n_chirps = words.shape[0]
@@ -71,7 +72,9 @@ def decode_chirps(
     return out
 
 
-def encode_chirps(chirps: np.ndarray, lanes: Lanes = 2, iq_order: IqOrder = "iq") -> np.ndarray:
+def encode_chirps(
+    chirps: Complex[np.ndarray, "chirps rx samples"], lanes: Lanes = 2, iq_order: IqOrder = "iq"
+) -> Int[np.ndarray, "chirps words"]:
     """complex [chirps, rx, samples] with integer parts -> int16 words [chirps, 2 * rx * samples].
 
     Values are rounded to the nearest integer and saturated to int16, as the ADC would.
@@ -93,13 +96,17 @@ def encode_chirps(chirps: np.ndarray, lanes: Lanes = 2, iq_order: IqOrder = "iq"
     return g.reshape(n_chirps, -1)
 
 
-def frame_to_words(frame: np.ndarray, lanes: Lanes = 2, iq_order: IqOrder = "iq") -> np.ndarray:
+def frame_to_words(
+    frame: Complex[np.ndarray, "loops tx rx samples"], lanes: Lanes = 2, iq_order: IqOrder = "iq"
+) -> Int[np.ndarray, " words"]:
     """complex [loops, tx, rx, samples] -> int16 words of one frame, in transmit order."""
     loops, n_tx, n_rx, n_samples = frame.shape
     return encode_chirps(frame.reshape(loops * n_tx, n_rx, n_samples), lanes, iq_order).ravel()
 
 
-def words_to_frame(words: np.ndarray, cfg: RadarConfig, lanes: Lanes = 2, iq_order: IqOrder = "iq") -> np.ndarray:
+def words_to_frame(
+    words: Int[np.ndarray, ...], cfg: RadarConfig, lanes: Lanes = 2, iq_order: IqOrder = "iq"
+) -> Complex[np.ndarray, "loops tx rx samples"]:
     """int16 words of one frame -> complex64 [loops, tx, rx, samples]."""
     chirps = decode_chirps(words.reshape(cfg.n_loops * cfg.n_tx, -1), cfg.n_rx, cfg.n_samples, lanes, iq_order)
     return chirps.reshape(cfg.frame_shape)

@@ -21,6 +21,7 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+from jaxtyping import Bool, Float
 
 # x0, x1, y0, y1, z0, z1 (m, radar frame): the robot's two arms reach ~0.65 m forward of the chest
 # and work down to the table top; the table itself (static) does not produce moving returns.
@@ -48,7 +49,9 @@ class ProximityConfig:
                 )
 
 
-def near_returns(points: np.ndarray, valid: np.ndarray, safety_distance_m: float, cfg: ProximityConfig) -> int:
+def near_returns(
+    points: Float[np.ndarray, "k 5"], valid: Bool[np.ndarray, " k"], safety_distance_m: float, cfg: ProximityConfig
+) -> int:
     """How many returns of one frame (points [K, 5], valid [K]) are moving, inside the safety
     distance and outside the robot's own volumes."""
     p = points[valid]
@@ -74,7 +77,7 @@ class ProximityCheck:
     def reset(self) -> None:
         self._counts.clear()
 
-    def update(self, points: np.ndarray, valid: np.ndarray) -> str | None:
+    def update(self, points: Float[np.ndarray, "k 5"], valid: Bool[np.ndarray, " k"]) -> str | None:
         """The pause reason if the check trips on this frame, else None."""
         if not self.cfg.enabled:
             return None
