@@ -170,6 +170,13 @@ def report_cmd(
     err.print(f"wrote {path}")
 
 
+SHARD_EPISODES = 256
+ShardEpisodes = Annotated[
+    int,
+    typer.Option(help="episodes per shard file (many short takes load in seconds); 0: one file per episode"),
+]
+
+
 @app.command("import")
 def import_cmd(
     source: Annotated[Path, typer.Argument(help="a file or a directory of recordings (searched recursively)")],
@@ -201,6 +208,7 @@ def import_cmd(
     ] = "",
     stride: Annotated[int, typer.Option(help="keep every n-th frame (e.g. 3: 30 frames/s -> 10)")] = 1,
     max_points: Annotated[int, typer.Option(help="points kept per frame (strongest first); the rest are counted")] = 64,
+    shard_episodes: ShardEpisodes = SHARD_EPISODES,
 ) -> None:
     """Import point-cloud recordings of any radar (TI visualiser CSV, other CSV/NPZ layouts, RadHAR) as a dataset."""
     from mmhri.data.pointcloud_import import LAYOUTS, ColumnMap, LabelRule, find_files, import_point_clouds, read_frames
@@ -208,6 +216,8 @@ def import_cmd(
 
     if out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())):
         raise MmhriError(f"-o {out_dir}: exists and is not an empty directory (nothing was overwritten)")
+    if shard_episodes < 0:
+        raise MmhriError(f"--shard-episodes must be >= 0 (0: a file per episode), got {shard_episodes}")
     if not source.exists():
         raise MmhriError(f"{source}: no such file or directory")
     if layout not in (*LAYOUTS, "csv", "npz", "radhar"):
@@ -253,6 +263,7 @@ def import_cmd(
                 max_points,
                 names,
                 on_file=lambda: bar.advance(task),
+                shard_episodes=shard_episodes,
             )
     except BaseException:
         import shutil
@@ -278,16 +289,19 @@ def import_radhar_cmd(
     out_dir: Annotated[Path, typer.Option("-o", "--out-dir", help="new dataset directory")],
     stride: Annotated[int, typer.Option(help="keep every n-th frame (RadHAR records ~30 frames/s)")] = 3,
     max_points: Annotated[int, typer.Option(help="points kept per frame (strongest first)")] = 64,
+    shard_episodes: ShardEpisodes = SHARD_EPISODES,
 ) -> None:
     """Convert the real RadHAR point clouds into the mmHRI dataset format."""
     from mmhri.data.radhar import import_radhar, list_files
 
     if out_dir.exists() and any(out_dir.iterdir()):
         raise MmhriError(f"{out_dir}: exists and is not empty (nothing was overwritten)")
-    if stride < 1 or max_points < 1:
-        raise MmhriError("--stride and --max-points must be >= 1")
+    if stride < 1 or max_points < 1 or shard_episodes < 0:
+        raise MmhriError("--stride and --max-points must be >= 1, --shard-episodes >= 0")
     n = len(list_files(root, "Train")) + len(list_files(root, "Test"))
     with progress() as bar:
         task = bar.add_task("RadHAR files", total=n)
-        import_radhar(root, out_dir, max_points, stride, on_file=lambda: bar.advance(task))
+        import_radhar(
+            root, out_dir, max_points, stride, on_file=lambda: bar.advance(task), shard_episodes=shard_episodes
+        )
     err.print(f"wrote {out_dir}")

@@ -151,7 +151,10 @@ def train_cmd(
                 + " ".join(f"{k} {v:.3f}" for k, v in stats.items() if k != "n_steps"),
             )
 
-        fit(on_step=on_step)
+        def on_load(done: int, total: int) -> None:
+            bar.update(task, total=total, completed=done, description=f"loading {split}")
+
+        fit(on_step=on_step, on_load=on_load)
     err.print(f"wrote checkpoint {out_dir}")
 
 

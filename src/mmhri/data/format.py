@@ -1,7 +1,9 @@
-"""The mmHRI dataset format: a directory with `manifest.json` and one HDF5 file per episode.
+"""The mmHRI dataset format: a directory with `manifest.json` and the episodes in HDF5 files —
+one file per episode, or many short episodes per shard file.
 
     DIR/manifest.json
-    DIR/episodes/<episode_id>.h5
+    DIR/episodes/<episode_id>.h5          one episode a file (generated and recorded episodes)
+    DIR/shards/shard-<NNNNN>.h5           many episodes a file (imports of many short takes)
 
 Episode file (HDF5; RD maps chunked per frame, points in chunks of 256 frames, gzip but for RD):
 
@@ -14,6 +16,14 @@ Episode file (HDF5; RD maps chunked per frame, points in chunks of 256 frames, g
     frame_complete bool   [frames]
     timestamp_s   float64 [frames]
     attrs: subject, scene, seed
+
+Shard file (`DatasetWriter(..., shard_episodes=N)`): the same arrays, the episodes of the shard
+concatenated along frames (points padded to the shard's widest K with invalid rows), plus
+`episode_start` int64 [episodes + 1] (episode j is frames episode_start[j]:episode_start[j+1])
+and `episode_points` int32 [episodes] (each episode's own K); attrs: `episode_ids` (JSON). RD
+maps are stored contiguous and uncompressed, so a reader memory-maps them; the rest is read
+once per shard. A manifest entry of a sharded episode names its `file` and its `shard_row` j.
+Readers see no difference: `Dataset.load` returns the same arrays either way.
 
 The manifest holds what is common: the format version, the radar configuration (.cfg text), the
 class and joint names, the range and velocity axes of the RD maps, the DSP options, the splits
@@ -86,20 +96,26 @@ def h5_array(f: h5py.File | h5py.Group, key: str) -> h5py.Dataset:
     return node
 
 
+def _checked_arrays(where: str, arrays: dict[str, np.ndarray]) -> int:
+    """The frame count of an episode's arrays after checking their names and lengths."""
+    missing = [k for k in REQUIRED if k not in arrays]
+    if missing:
+        raise MmhriError(f"episode {where}: missing arrays {missing}")
+    unknown = set(arrays) - set(REQUIRED) - set(OPTIONAL)
+    if unknown:
+        raise MmhriError(f"episode {where}: unknown arrays {sorted(unknown)}")
+    n = len(arrays["action"])
+    for k, v in arrays.items():
+        if len(v) != n:
+            raise MmhriError(f"episode {where}: {k} has {len(v)} frames, action has {n}")
+    return n
+
+
 def write_episode(
     path: str | Path, arrays: dict[str, np.ndarray], subject: str = "", scene: str = "", seed: int = 0
 ) -> int:
     """Write one episode file; returns its frame count. Arrays: REQUIRED plus any of OPTIONAL."""
-    missing = [k for k in REQUIRED if k not in arrays]
-    if missing:
-        raise MmhriError(f"episode {path}: missing arrays {missing}")
-    unknown = set(arrays) - set(REQUIRED) - set(OPTIONAL)
-    if unknown:
-        raise MmhriError(f"episode {path}: unknown arrays {sorted(unknown)}")
-    n = len(arrays["action"])
-    for k, v in arrays.items():
-        if len(v) != n:
-            raise MmhriError(f"episode {path}: {k} has {len(v)} frames, action has {n}")
+    n = _checked_arrays(str(path), arrays)
     path = Path(path)
     tmp = path.with_suffix(".h5.tmp")
     with h5py.File(tmp, "w") as f:
@@ -121,6 +137,44 @@ def write_episode(
     return n
 
 
+def write_shard(path: str | Path, episodes: list[tuple[str, dict[str, np.ndarray]]]) -> list[int]:
+    """Write many episodes (id, arrays) into one shard file; returns their frame counts. Every
+    episode of a shard has the same arrays and, but for the points' K, the same shapes."""
+    path = Path(path)
+    keys = set(episodes[0][1])
+    counts = [_checked_arrays(f"{ep_id} ({path.name})", a) for ep_id, a in episodes]
+    for ep_id, a in episodes:
+        if set(a) != keys:
+            raise MmhriError(f"shard {path.name}: episode {ep_id} has arrays {sorted(a)}, the first {sorted(keys)}")
+    widest = max(np.shape(a["points"])[1] for _, a in episodes)
+    columns: dict[str, list[np.ndarray]] = {k: [] for k in sorted(keys)}
+    for _, a in episodes:
+        for k in columns:
+            v = np.asarray(a[k], dtype=_DTYPES[k])
+            if k in ("points", "points_valid") and v.shape[1] < widest:
+                pad = [(0, 0), (0, widest - v.shape[1])] + [(0, 0)] * (v.ndim - 2)
+                v = np.pad(v, pad)  # zeros: invalid rows
+            columns[k].append(v)
+    tmp = path.with_suffix(".h5.tmp")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with h5py.File(tmp, "w") as f:
+        for k, parts in columns.items():
+            try:
+                v = np.concatenate(parts)
+            except ValueError:
+                raise MmhriError(f"shard {path.name}: the episodes' {k} arrays differ in shape") from None
+            if k == "rd":  # contiguous, uncompressed: memory-mapped by readers
+                f.create_dataset(k, data=v)
+            else:
+                chunks = (min(max(len(v), 1), POINT_CHUNK_FRAMES), *v.shape[1:]) if v.ndim > 1 else True
+                f.create_dataset(k, data=v, chunks=chunks, compression="gzip", compression_opts=4)
+        f.create_dataset("episode_start", data=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64))
+        f.create_dataset("episode_points", data=np.array([np.shape(a["points"])[1] for _, a in episodes], np.int32))
+        f.attrs["episode_ids"] = json.dumps([ep_id for ep_id, _ in episodes])
+    os.replace(tmp, path)
+    return counts
+
+
 class DatasetWriter:
     """Builds a dataset directory: episode files plus the manifest, written last (atomically).
 
@@ -130,6 +184,9 @@ class DatasetWriter:
                           range_m=range_m, velocity_mps=velocity_mps)
         w.add_episode("rec01", arrays, split="train", subject="P1", scene="lab")
         w.close()
+
+    `shard_episodes=N`: N episodes to a shard file instead of one file each (tens of thousands of
+    short takes load in seconds, not minutes); episodes wait in memory until their shard is full.
     """
 
     def __init__(
@@ -143,9 +200,14 @@ class DatasetWriter:
         dsp: dict | None = None,
         info: dict | None = None,
         frame_rate_hz: float | None = None,
+        shard_episodes: int = 0,
     ):
+        if shard_episodes < 0:
+            raise MmhriError(f"shard_episodes must be >= 0 (0: a file per episode), got {shard_episodes}")
         self.root = Path(root)
-        (self.root / "episodes").mkdir(parents=True, exist_ok=True)
+        self.shard_episodes = shard_episodes
+        self._pending: list[tuple[EpisodeMeta, str, dict[str, np.ndarray]]] = []
+        (self.root / ("shards" if shard_episodes else "episodes")).mkdir(parents=True, exist_ok=True)
         self.manifest = {
             "format": FORMAT_NAME,
             "version": FORMAT_VERSION,
@@ -192,15 +254,40 @@ class DatasetWriter:
         seed: int = 0,
         **extra,
     ) -> None:
-        n = write_episode(self.episode_path(episode_id), arrays, subject, scene, seed)
-        self.register(EpisodeMeta(episode_id, n, subject, scene, seed, extra), split)
+        if not self.shard_episodes:
+            n = write_episode(self.episode_path(episode_id), arrays, subject, scene, seed)
+            self.register(EpisodeMeta(episode_id, n, subject, scene, seed, extra), split)
+            return
+        n = _checked_arrays(episode_id, arrays)
+        if self._pending and set(arrays) != set(self._pending[0][2]):
+            self._flush_shard()  # a shard holds one set of arrays
+        self._pending.append((EpisodeMeta(episode_id, n, subject, scene, seed, extra), split, arrays))
+        if len(self._pending) >= self.shard_episodes:
+            self._flush_shard()
+
+    def _flush_shard(self) -> None:
+        if not self._pending:
+            return
+        taken = {e["file"] for e in self.manifest["episodes"] if e["file"].startswith("shards/")}
+        index = len(taken)
+        while f"shards/shard-{index:05d}.h5" in taken:
+            index += 1
+        name = f"shards/shard-{index:05d}.h5"
+        write_shard(self.root / name, [(meta.id, arrays) for meta, _, arrays in self._pending])
+        for row, (meta, split, _) in enumerate(self._pending):
+            self._add_entry(meta, split, {"file": name, "shard_row": row})
+        self._pending = []
 
     def register(self, meta: EpisodeMeta, split: str) -> None:
         """Record an episode file already written (e.g. by a worker process)."""
-        self.manifest["episodes"].append({**meta.as_dict(), "file": f"episodes/{meta.id}.h5", "split": split})
+        self._add_entry(meta, split, {"file": f"episodes/{meta.id}.h5"})
+
+    def _add_entry(self, meta: EpisodeMeta, split: str, where: dict) -> None:
+        self.manifest["episodes"].append({**meta.as_dict(), **where, "split": split})
         self.manifest["splits"].setdefault(split, []).append(meta.id)
 
     def close(self) -> None:
+        self._flush_shard()
         self.manifest["episodes"].sort(key=lambda e: e["id"])  # one order whatever finished first
         self.manifest["splits"] = {name: sorted(ids) for name, ids in sorted(self.manifest["splits"].items())}
         tmp = self.root / "manifest.json.tmp"
@@ -227,6 +314,7 @@ class Dataset:
                 f"{path}: format version {self.manifest['version']} is newer than this mmHRI ({FORMAT_VERSION})"
             )
         self._meta = {e["id"]: e for e in self.manifest["episodes"]}
+        self._shards: dict[str, dict[str, np.ndarray]] = {}  # the last few shards read, by file
 
     @property
     def classes(self) -> list[str]:
@@ -255,7 +343,10 @@ class Dataset:
 
     def load(self, episode_id: str, keys: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
         """Arrays of one episode (all present keys, or `keys`); RD maps come back as float32."""
-        path = self.root / self._meta[episode_id]["file"]
+        meta = self._meta[episode_id]
+        if "shard_row" in meta:
+            return self._load_from_shard(episode_id, meta, keys)
+        path = self.root / meta["file"]
         try:
             with h5py.File(path, "r") as f:
                 names = [k for k in (keys or f.keys()) if k in f]
@@ -264,6 +355,47 @@ class Dataset:
             raise MmhriError(f"{self.root}: the manifest names episode {episode_id}, but {path} is missing") from None
         except OSError as e:
             raise MmhriError(f"{path}: truncated or corrupt episode file ({str(e).splitlines()[0]})") from None
+        if "rd" in out:
+            out["rd"] = out["rd"].astype(np.float32)
+        return out
+
+    def _shard(self, name: str) -> dict[str, np.ndarray]:
+        """A shard's arrays: RD maps memory-mapped, the rest read whole (once; the last 4 kept)."""
+        if name in self._shards:
+            return self._shards[name]
+        path = self.root / name
+        out: dict[str, np.ndarray] = {}
+        try:
+            with h5py.File(path, "r") as f:
+                for k in list(f.keys()):
+                    node = h5_array(f, str(k))
+                    offset = node.id.get_offset() if k == "rd" and node.chunks is None else None
+                    if offset is not None:
+                        out[k] = np.memmap(path, dtype=node.dtype, mode="r", offset=offset, shape=node.shape)
+                    else:
+                        out[k] = np.asarray(node[()])
+        except FileNotFoundError:
+            raise MmhriError(f"{self.root}: the manifest names shard {name}, but it is missing") from None
+        except OSError as e:
+            raise MmhriError(f"{path}: truncated or corrupt shard file ({str(e).splitlines()[0]})") from None
+        if len(self._shards) >= 4:
+            self._shards.pop(next(iter(self._shards)))
+        self._shards[name] = out
+        return out
+
+    def _load_from_shard(self, episode_id: str, meta: dict, keys: tuple[str, ...] | None) -> dict[str, np.ndarray]:
+        shard = self._shard(meta["file"])
+        row = int(meta["shard_row"])
+        start, stop = (int(x) for x in shard["episode_start"][row : row + 2])
+        k_points = int(shard["episode_points"][row])
+        if stop - start != meta["n_frames"]:
+            raise MmhriError(f"{self.root / meta['file']}: episode {episode_id} is not where the manifest says")
+        out: dict[str, np.ndarray] = {}
+        for k in keys or [k for k in shard if k not in ("episode_start", "episode_points")]:
+            if k not in shard or k in ("episode_start", "episode_points"):
+                continue
+            v = shard[k][start:stop]
+            out[k] = np.array(v[:, :k_points] if k in ("points", "points_valid") else v)
         if "rd" in out:
             out["rd"] = out["rd"].astype(np.float32)
         return out

@@ -262,6 +262,7 @@ def import_point_clouds(
     max_points: int = 64,
     classes: list[str] | None = None,
     on_file: Callable[[], None] | None = None,
+    shard_episodes: int = 0,
 ) -> dict:
     """Write one episode per file into a new dataset at `out_dir`; returns a summary (episodes,
     frames, points dropped over `max_points`, classes, splits)."""
@@ -283,7 +284,9 @@ def import_point_clouds(
         "max_points": max_points,
         **({"columns": cmap.__dict__} if cmap is not None else {}),
     }
-    w = DatasetWriter(out_dir, classes=names, info=info, frame_rate_hz=frame_rate_hz / stride)
+    w = DatasetWriter(
+        out_dir, classes=names, info=info, frame_rate_hz=frame_rate_hz / stride, shard_episodes=shard_episodes
+    )
     summary: dict = {"episodes": 0, "frames": 0, "points_dropped": 0, "empty_files": 0}
     for k, (path, (label, split)) in enumerate(zip(files, labels, strict=True)):
         frames = read_frames(path, layout, cmap)[::stride]

@@ -66,7 +66,9 @@ def list_files(root: str | Path, split: str = "Train") -> list[tuple[Path, int]]
     return out
 
 
-def import_radhar(root: str | Path, out_dir: str | Path, max_points: int = 64, stride: int = 1, on_file=None) -> Path:
+def import_radhar(
+    root: str | Path, out_dir: str | Path, max_points: int = 64, stride: int = 1, on_file=None, shard_episodes: int = 0
+) -> Path:
     """Convert RadHAR (Train and Test) into the mmHRI dataset format: one episode per file,
     point clouds only (no RD maps, no pose), splits `train` and `test`, classes RADHAR_CLASSES.
 
@@ -80,6 +82,7 @@ def import_radhar(root: str | Path, out_dir: str | Path, max_points: int = 64, s
         classes=RADHAR_CLASSES,
         info={"source": "RadHAR (nesl/RadHAR, Data/)", "stride": stride, "max_points": max_points},
         frame_rate_hz=RADHAR_FRAME_RATE_HZ / stride,
+        shard_episodes=shard_episodes,
     )
     for split in ("Train", "Test"):
         for k, (path, cls) in enumerate(list_files(root, split)):

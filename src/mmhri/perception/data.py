@@ -8,6 +8,7 @@ stream a clip carries each RD map of its windows once (T + 19 maps), not one win
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -37,8 +38,10 @@ class SplitTensors:
         rdt_frames: int = RDT_FRAMES,
         episode_ids: list[str] | None = None,
         rdt_stream: str = "window",
+        on_load: Callable[[int, int], None] | None = None,
     ):
-        """`episode_ids`: only these episodes of the split (a quick evaluation), in this order."""
+        """`episode_ids`: only these episodes of the split (a quick evaluation), in this order;
+        `on_load(done, total)` after each episode is read (a progress bar)."""
         self.doppler_pool, self.rdt_frames, self.rdt_stream = doppler_pool, rdt_frames, rdt_stream
         splits = [split] if isinstance(split, str) else list(split)
         ids = [ep for s in splits for ep in dataset.episodes(s)]
@@ -55,7 +58,7 @@ class SplitTensors:
         self.episode_ids = ids
         self.has_rd = need_rd
         self.has_pose = True
-        for ep in ids:
+        for done, ep in enumerate(ids, 1):
             a = dataset.load(ep)
             n = len(a["action"])
             if need_rd and "rd" not in a:
@@ -70,13 +73,22 @@ class SplitTensors:
             first.append(np.full(n, start))
             length.append(np.full(n, n))
             start += n
+            if on_load is not None:
+                on_load(done, len(ids))
         self.rd: torch.Tensor | None = None
         self.floor: torch.Tensor | None = None
         if need_rd:
             self.rd = torch.from_numpy(np.concatenate(parts["rd"]).astype(np.float16))
             self.floor = torch.cat([frame_floor_db(c) for c in torch.split(self.rd, 1024)])
-        self.points = torch.from_numpy(np.concatenate(parts["points"]).astype(np.float32))
-        self.valid = torch.from_numpy(np.concatenate(parts["points_valid"]))
+        widest = max(p.shape[1] for p in parts["points"])  # episodes may keep different K: pad with invalid rows
+
+        def padded(x: np.ndarray) -> np.ndarray:
+            return (
+                x if x.shape[1] == widest else np.pad(x, [(0, 0), (0, widest - x.shape[1])] + [(0, 0)] * (x.ndim - 2))
+            )
+
+        self.points = torch.from_numpy(np.concatenate([padded(p) for p in parts["points"]]).astype(np.float32))
+        self.valid = torch.from_numpy(np.concatenate([padded(v) for v in parts["points_valid"]]))
         self.action = torch.from_numpy(np.concatenate(parts["action"]).astype(np.int64))
         self.root = (
             torch.from_numpy(np.concatenate(parts["root_m"]).astype(np.float32))
@@ -95,7 +107,12 @@ class SplitTensors:
 
     @classmethod
     def for_model(
-        cls, dataset: Dataset, split: str | list[str], cfg: DRPConfig, episode_ids: list[str] | None = None
+        cls,
+        dataset: Dataset,
+        split: str | list[str],
+        cfg: DRPConfig,
+        episode_ids: list[str] | None = None,
+        on_load: Callable[[int, int], None] | None = None,
     ) -> SplitTensors:
         """The split as the model with `DRPConfig` `cfg` reads it (points kept, RD maps, window)."""
         return cls(
@@ -107,6 +124,7 @@ class SplitTensors:
             rdt_frames=cfg.rdt_frames,
             episode_ids=episode_ids,
             rdt_stream=cfg.rdt_stream,
+            on_load=on_load,
         )
 
     def clip_starts(self, clip_len: int) -> np.ndarray:

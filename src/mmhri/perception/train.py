@@ -146,6 +146,7 @@ def train(
     init: str | Path | None = None,
     device: str = "auto",
     model_overrides: dict | None = None,
+    on_load: Callable[[int, int], None] | None = None,
 ) -> Path:
     """Train `method` on `split` of a dataset into the checkpoint directory `out_dir`.
 
@@ -157,7 +158,9 @@ def train(
     """
     where = place(device)
     try:
-        return _train(data_dir, split, out_dir, method, tc, resume, on_step, val_split, init, where, model_overrides)
+        return _train(
+            data_dir, split, out_dir, method, tc, resume, on_step, val_split, init, where, model_overrides, on_load
+        )
     finally:
         leave(where)
 
@@ -174,6 +177,7 @@ def _train(
     init: str | Path | None,
     where: Placement,
     model_overrides: dict | None = None,
+    on_load: Callable[[int, int], None] | None = None,
 ) -> Path:
     from torch.nn.parallel import DistributedDataParallel
 
@@ -201,7 +205,7 @@ def _train(
         cfg = replace(model_config_for(ds, method, split), **(model_overrides or {}))
         model = DRPModel(cfg)
         start_epoch, history, state = 0, [], None
-    data = SplitTensors.for_model(ds, split, cfg)
+    data = SplitTensors.for_model(ds, split, cfg, on_load=on_load)
     if not resume and init is None and data.root is not None and not model.locating:
         head = model.root_head
         assert isinstance(head, torch.nn.Linear)  # the direct root head (a locating model has an MLP)
