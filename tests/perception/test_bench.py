@@ -112,3 +112,41 @@ def test_table1_methods_as_ray_tasks_equal_the_sequential_run(tmp_path, rng):
             assert par["methods"][m][split]["ACC"] == seq["methods"][m][split]["ACC"], (m, split)
     saved = json.loads((tmp_path / "par" / "table1.json").read_text())
     assert set(saved["methods"]) == {"radhar", "waveman"}
+
+
+def test_bench_run_on_any_named_splits_resumes_and_scores_through_evaluate(tiny_dataset, tmp_path):
+    """`mmhri bench run`: methods trained on a named split, scored on others (ACC, per-class recall,
+    confusion), the same as `evaluate` re-scores the checkpoint; a rerun keeps what finished; a
+    missing split is one line before any training."""
+    import json
+    import subprocess
+    import sys
+
+    from mmhri.data.format import Dataset
+    from mmhri.perception.evaluate import evaluate_checkpoint
+
+    out = tmp_path / "bench"
+    cmd = [sys.executable, "-m", "mmhri.cli", "bench", "run", "--data", str(tiny_dataset), "--train", "train"]
+    cmd += ["--test", "test,train", "--methods", "radhar,rpc-mssm", "-o", str(out), "--epochs", "1"]
+    cmd += ["--max-steps", "2", "--lr", "1e-3", "--batch", "8"]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    doc = json.loads((out / "bench.json").read_text())
+    ds = Dataset(tiny_dataset)
+    for method in ("radhar", "rpc-mssm"):
+        r = doc["methods"][method]
+        for split in ("test", "train"):
+            cm = np.array(r[split]["confusion"])
+            frames = sum(ds.meta(e)["n_frames"] for e in ds.episodes(split))
+            assert cm.shape == (4, 4) and cm.sum() == frames  # every frame scored once
+            assert r[split]["ACC"] == pytest.approx(np.trace(cm) / frames, abs=1e-4)
+        again, _, _ = evaluate_checkpoint(out / method, ds, "test")  # the checkpoint re-scores the same
+        assert again["ACC"] == pytest.approx(r["test"]["ACC"], abs=1e-4)
+    md = (out / "bench.md").read_text()
+    assert "| rpc-mssm | test |" in md and "recall static" in md
+    stamp = (out / "rpc-mssm" / "model.safetensors").stat().st_mtime_ns
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0 and (out / "rpc-mssm" / "model.safetensors").stat().st_mtime_ns == stamp
+    assert json.loads((out / "bench.json").read_text())["methods"] == doc["methods"]
+    bad = subprocess.run([*cmd[:-6], "--methods", "waveman", "--test", "nope"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "nope" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1

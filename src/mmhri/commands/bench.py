@@ -10,7 +10,9 @@ import typer
 from mmhri.commands._common import err
 from mmhri.errors import MmhriError
 
-app = typer.Typer(help="Benchmarks: Table I.", no_args_is_help=True, rich_markup_mode=None)
+app = typer.Typer(
+    help="Benchmarks: Table I, any dataset's splits (run), RadHAR.", no_args_is_help=True, rich_markup_mode=None
+)
 
 
 @app.command("table1")
@@ -74,28 +76,70 @@ def table1(
     err.print(f"wrote {out_dir / 'table1.md'} and {out_dir / 'table1.json'}")
 
 
+BenchEpochs = Annotated[int, typer.Option(help="epochs per method (the recipe: 10)")]
+BenchLr = Annotated[float, typer.Option(help="AdamW learning rate (the recipe: 1e-4)")]
+BenchMaxSteps = Annotated[int | None, typer.Option(help="cap on steps per epoch (quick runs)")]
+
+
+def _run_bench(data: Path, out_dir: Path, train: str, test: str, methods: str, tc_kw: dict) -> dict:
+    from mmhri.perception.split_bench import run_bench
+    from mmhri.perception.train import TrainConfig
+
+    tests = [s.strip() for s in test.split(",") if s.strip()]
+    chosen = [m.strip() for m in methods.split(",") if m.strip()]
+    if not tests or not chosen:
+        raise MmhriError("--test and --methods need at least one name each")
+    if tc_kw["epochs"] < 1 or tc_kw["lr"] <= 0 or tc_kw["batch_frames"] < 2:
+        raise MmhriError("--epochs >= 1, --lr > 0 and --batch >= 2 are required")
+    res = run_bench(
+        data, out_dir, train, tests, chosen, TrainConfig(**tc_kw), log=lambda s: err.print(s, highlight=False)
+    )
+    err.print(f"wrote {out_dir / 'bench.md'} and {out_dir / 'bench.json'}")
+    return res
+
+
+@app.command("run")
+def run(
+    data: Annotated[Path, typer.Option(help="any mmHRI dataset (generated, imported, recorded)")],
+    train: Annotated[str, typer.Option(help="the split to train on ('a+b': a union)")],
+    test: Annotated[str, typer.Option(help="comma-separated splits to score on")],
+    methods: Annotated[
+        str, typer.Option(help="comma-separated: radhar, waveman, drp-mssm, drp-fusion, rpc-mssm, rpc-pose")
+    ] = "radhar,rpc-mssm",
+    out_dir: Annotated[
+        Path, typer.Option("-o", "--out-dir", help="bench.md, bench.json and a checkpoint a method")
+    ] = Path("bench"),
+    epochs: BenchEpochs = 10,
+    lr: BenchLr = 1e-4,
+    batch: Annotated[int, typer.Option(help="frames per batch")] = 64,
+    seed: Annotated[int, typer.Option(help="seed")] = 0,
+    max_steps: BenchMaxSteps = None,
+) -> None:
+    """Train methods on one split of any dataset and score them on others: ACC, per-class recall and
+    confusion per method and split. Resumable: rerun the same command to continue."""
+    tc_kw = {"epochs": epochs, "lr": lr, "batch_frames": batch, "seed": seed, "max_steps_per_epoch": max_steps}
+    _run_bench(data, out_dir, train, test, methods, tc_kw)
+
+
 @app.command("radhar")
 def radhar(
     data: Annotated[Path, typer.Option(help="RadHAR converted by `mmhri data import-radhar`")],
     out_dir: Annotated[Path, typer.Option("-o", "--out-dir")] = Path("radhar-bench"),
-    epochs: Annotated[int, typer.Option(help="epochs per method")] = 10,
-    lr: Annotated[float, typer.Option(help="AdamW learning rate")] = 1e-4,
+    epochs: BenchEpochs = 10,
+    lr: BenchLr = 1e-4,
     seed: Annotated[int, typer.Option(help="seed")] = 0,
-    max_steps: Annotated[int | None, typer.Option(help="cap on steps per epoch (quick runs)")] = None,
+    max_steps: BenchMaxSteps = None,
+    train: Annotated[str, typer.Option(help="training split")] = "train",
+    test: Annotated[str, typer.Option(help="comma-separated test splits")] = "test",
 ) -> None:
-    """Real radar data: train RadHAR's network and the RPC stream + MSSM on RadHAR Train, report Test accuracy."""
-    from mmhri.data.format import Dataset
-    from mmhri.perception.bench import RADHAR_PUBLISHED_ACC, run_radhar
-    from mmhri.perception.train import TrainConfig
+    """Real radar data: RadHAR's network and the RPC stream + MSSM on RadHAR (the preset of `bench run`)."""
+    from mmhri.perception.split_bench import RADHAR_PRESET, RADHAR_PUBLISHED_ACC
 
-    ds = Dataset(data)
-    if set(ds.splits) != {"train", "test"}:
-        raise MmhriError(f"{data}: expected splits train and test (make it with `mmhri data import-radhar`)")
-    res = run_radhar(
-        data,
-        out_dir,
-        TrainConfig(epochs=epochs, lr=lr, seed=seed, max_steps_per_epoch=max_steps),
-        log=lambda s: err.print(s, highlight=False),
-    )
+    tc_kw = {"epochs": epochs, "lr": lr, "batch_frames": 64, "seed": seed, "max_steps_per_epoch": max_steps}
+    res = _run_bench(data, out_dir, train, test, ",".join(RADHAR_PRESET["methods"]), tc_kw)
     for name, r in res["methods"].items():
-        err.print(f"{name}: test ACC {r['ACC']:.1%} (published RadHAR: {RADHAR_PUBLISHED_ACC:.2%})")
+        for split in test.split(","):
+            if split in r:
+                err.print(
+                    f"{name} on {split}: ACC {r[split]['ACC']:.1%} (published RadHAR: {RADHAR_PUBLISHED_ACC:.2%})"
+                )

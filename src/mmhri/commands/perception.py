@@ -168,44 +168,20 @@ def evaluate_cmd(
 ) -> None:
     """Metrics of a checkpoint on a split (docs/metrics.md); whole episodes, so the memory runs as on a robot."""
     from mmhri.data.format import Dataset
-    from mmhri.perception.checkpoint import check_frame_rate, checkpoint_kind, load_checkpoint
-    from mmhri.perception.evaluate import metrics_from_predictions, predict_split
-    from mmhri.perception.metrics import confusion
-    from mmhri.perception.window_methods import KIND as WINDOW_KIND
-    from mmhri.perception.window_methods import load_window_method, predict_window_method
+    from mmhri.perception.evaluate import evaluate_checkpoint
 
     if every < 1 or max_frames < 0:
         raise MmhriError("--every must be >= 1 and --max-frames >= 0")
     ds = Dataset(data)
-    window = checkpoint_kind(checkpoint) == WINDOW_KIND
-    model = None
-    if window:
-        net, meta = load_window_method(checkpoint)
-    else:
-        model, meta = load_checkpoint(checkpoint)
-    if ds.classes != meta["classes"]:
-        raise MmhriError(f"{data}: classes {ds.classes} differ from the checkpoint's {meta['classes']}")
-    check_frame_rate(meta, ds)
     ids, n = [], 0
     for ep in ds.episodes(split)[::every]:
         if max_frames and n >= max_frames:
             break
         ids.append(ep)
         n += int(ds.meta(ep).get("n_frames", 0))
-    if window:  # a window classifier: classification metrics only
-        from mmhri.perception.metrics import classification
-
-        true, pred = predict_window_method(net, meta, ds, split, ids)
-        static = ds.classes.index("static") if "static" in ds.classes else None
-        p = {"true": true, "pred": pred}
-        m = {**classification(true, pred, static), "frames": int(true.size)}
-    else:
-        assert model is not None
-        with progress(transient=True) as bar:  # on stderr: --json output stays one object
-            task = bar.add_task(f"evaluating {len(ids)} episodes of {split}", total=len(ids))
-            p = predict_split(model, ds, split, ids, on_episode=lambda: bar.advance(task))
-        m = metrics_from_predictions(p, model.cfg.static_class)
-    cm = confusion(p["true"], p["pred"], len(ds.classes))  # rows: true class, columns: predicted
+    with progress(transient=True) as bar:  # on stderr: --json output stays one object
+        task = bar.add_task(f"evaluating {len(ids)} episodes of {split}", total=len(ids))
+        m, cm, meta = evaluate_checkpoint(checkpoint, ds, split, ids, on_episode=lambda: bar.advance(task))
     if as_json:  # strict JSON: a metric that is undefined on this split (NaN) is null
         print(
             json.dumps(

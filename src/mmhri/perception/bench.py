@@ -327,36 +327,3 @@ def markdown(results: dict) -> str:
         lines.append("| " + " | ".join(row) + " |")
     lines += ["", "ACC, FPR, Static-F1 in %; n/a: no valid output (the camera cannot see behind the curtain)."]
     return "\n".join(lines) + "\n"
-
-
-RADHAR_PUBLISHED_ACC = 0.9047  # Singh et al., mmNets 2019, their TD-CNN + BiLSTM, 60-frame windows
-
-
-def run_radhar(data_dir: str | Path, out_dir: str | Path, tc: TrainConfig, log: Callable[[str], None] = print) -> dict:
-    """Real data: the RadHAR network and the RPC stream with MSSM, trained on `train`, tested on `test`."""
-    ds = Dataset(data_dir)
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    results: dict = {
-        "config": {"data": str(ds.root), **tc.__dict__},
-        "published_radhar_acc": RADHAR_PUBLISHED_ACC,
-        "methods": {},
-    }
-    tr, te = SplitTensors(ds, "train", need_rd=False), SplitTensors(ds, "test", need_rd=False)
-    t0 = time.perf_counter()
-    net = train_window_classifier("radhar", RadHARNet(len(ds.classes)), tr, tc, log=log)
-    results["methods"]["radhar"] = {
-        **classification(te.action.numpy(), predict_windows("radhar", net, te), None),
-        "seconds": round(time.perf_counter() - t0, 1),
-    }
-    log(f"RadHAR network: test ACC {results['methods']['radhar']['ACC']:.3f}")
-    t0 = time.perf_counter()
-    train(ds.root, "train", out_dir / "rpc-mssm", "rpc-mssm", tc)
-    model, _ = load_checkpoint(out_dir / "rpc-mssm")
-    results["methods"]["rpc-mssm"] = {
-        **metrics_from_predictions(predict_split(model, ds, "test"), None),
-        "seconds": round(time.perf_counter() - t0, 1),
-    }
-    log(f"RPC stream + MSSM: test ACC {results['methods']['rpc-mssm']['ACC']:.3f}")
-    (out_dir / "radhar.json").write_text(json.dumps(results, indent=1))
-    return results

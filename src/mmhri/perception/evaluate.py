@@ -4,14 +4,16 @@ and the root hold run through each episode as they would on a robot)."""
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from mmhri.data.format import Dataset
+from mmhri.errors import MmhriError
 from mmhri.perception.data import SplitTensors
 from mmhri.perception.drp import DRPModel, predicted_class
-from mmhri.perception.metrics import classification, pose_errors
+from mmhri.perception.metrics import classification, confusion, pose_errors
 from mmhri.perception.root_hold import hold_roots
 
 CHUNK = 100  # frames per forward pass; the MSSM state is carried between chunks
@@ -77,3 +79,36 @@ def metrics_from_predictions(p: dict[str, np.ndarray], static_class: int | None)
 
 def evaluate_model(model: DRPModel, ds: Dataset, split: str) -> dict[str, float]:
     return metrics_from_predictions(predict_split(model, ds, split), model.cfg.static_class)
+
+
+def evaluate_checkpoint(
+    checkpoint: str | Path,
+    ds: Dataset,
+    split: str,
+    episode_ids: list[str] | None = None,
+    on_episode: Callable[[], None] | None = None,
+) -> tuple[dict, np.ndarray, dict]:
+    """Any checkpoint `mmhri train` writes (a DRP model or a window classifier) on a split:
+    (metrics, confusion [true class, predicted class] in frames, the checkpoint's metadata).
+    Refuses other classes or another frame rate than the checkpoint was trained with."""
+    from mmhri.perception.checkpoint import check_frame_rate, checkpoint_kind, load_checkpoint
+    from mmhri.perception.window_methods import KIND as WINDOW_KIND
+    from mmhri.perception.window_methods import load_window_method, predict_window_method
+
+    window = checkpoint_kind(checkpoint) == WINDOW_KIND
+    if window:
+        net, meta = load_window_method(checkpoint)
+    else:
+        model, meta = load_checkpoint(checkpoint)
+    if ds.classes != meta["classes"]:
+        raise MmhriError(f"{ds.root}: classes {ds.classes} differ from the checkpoint's {meta['classes']}")
+    check_frame_rate(meta, ds)
+    if window:  # a window classifier: classification metrics only
+        true, pred = predict_window_method(net, meta, ds, split, episode_ids)
+        static = ds.classes.index("static") if "static" in ds.classes else None
+        p = {"true": true, "pred": pred}
+        m = {**classification(true, pred, static), "frames": int(true.size)}
+    else:
+        p = predict_split(model, ds, split, episode_ids, on_episode=on_episode)
+        m = metrics_from_predictions(p, model.cfg.static_class)
+    return m, confusion(p["true"], p["pred"], len(ds.classes)), meta

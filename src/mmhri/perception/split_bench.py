@@ -1,0 +1,137 @@
+"""A benchmark on any dataset: train methods on one named split, score them on others.
+
+Every method trains through what `mmhri train --method` runs and is scored through what `mmhri
+evaluate` runs (`evaluate_checkpoint`), so a bench result is a checkpoint anyone can re-score.
+Resumable per method and per epoch: a rerun with the same options keeps finished methods and
+scores (`bench.json`), continues a DRP model from its last finished epoch, and retrains a
+window classifier only if its checkpoint was never written. The RadHAR benchmark is one preset
+(`RADHAR_PRESET`).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+
+from mmhri.data.format import Dataset
+from mmhri.errors import MmhriError
+from mmhri.perception.evaluate import evaluate_checkpoint
+from mmhri.perception.train import METHODS as DRP_METHODS
+from mmhri.perception.train import TrainConfig, train
+from mmhri.perception.window_methods import WINDOW_METHODS, train_window_method
+
+BENCH_METHODS = (*WINDOW_METHODS, *DRP_METHODS)
+RADHAR_PUBLISHED_ACC = 0.9047  # Singh et al., mmNets 2019, their TD-CNN + BiLSTM, 60-frame windows
+RADHAR_PRESET = {"train_split": "train", "test_splits": ["test"], "methods": ["radhar", "rpc-mssm"]}
+
+
+def _write_json(path: Path, doc: dict) -> None:
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(doc, indent=1))
+    tmp.replace(path)
+
+
+def train_method(ds: Dataset, split: str, ck: Path, method: str, tc: TrainConfig, log: Callable[[str], None]) -> None:
+    """Train `method` into `ck` as `mmhri train` does, continuing where an earlier run stopped."""
+    done = json.loads((ck / "config.json").read_text()) if (ck / "config.json").exists() else None
+    if method in WINDOW_METHODS:
+        if done is None:
+            train_window_method(ds.root, split, ck, method, tc)
+        return
+    epochs_done = 0 if done is None else done.get("train", {}).get("epochs_done", 0)
+    if epochs_done >= tc.epochs:
+        return
+    if epochs_done:
+        log(f"{method}: continuing from epoch {epochs_done}/{tc.epochs}")
+
+    def on_step(epoch: int, step: int, stats: dict) -> None:
+        if step + 1 == stats["n_steps"]:
+            log(f"{method}: epoch {epoch + 1}/{tc.epochs} " + " ".join(f"{k} {v:.3f}" for k, v in stats.items()))
+
+    train(ds.root, split, ck, method, tc, resume=done is not None, on_step=on_step)
+
+
+def run_bench(
+    data_dir: str | Path,
+    out_dir: str | Path,
+    train_split: str,
+    test_splits: list[str],
+    methods: list[str],
+    tc: TrainConfig,
+    log: Callable[[str], None] = print,
+) -> dict:
+    """Train each of `methods` on `train_split`, score it on every test split; bench.json and
+    bench.md in `out_dir` (the checkpoints in `out_dir/METHOD`)."""
+    ds = Dataset(data_dir)
+    unknown = [m for m in methods if m not in BENCH_METHODS]
+    if unknown:
+        raise MmhriError(f"methods {unknown} unknown (known: {', '.join(BENCH_METHODS)})")
+    for split in (train_split, *test_splits):
+        ds.episodes(split)  # a missing split is one clear error, before any training
+    if not ds.manifest.get("range_m"):
+        needs_rd = [m for m in methods if m == "waveman" or (m in DRP_METHODS and DRP_METHODS[m].get("use_rdt", True))]
+        if needs_rd:
+            raise MmhriError(f"{ds.root}: point clouds only (no RD maps); {', '.join(needs_rd)} need RD maps")
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    config = {"data": ds.root.name, "train_split": train_split, **asdict(tc)}
+    results: dict = {"config": config, "classes": ds.classes, "methods": {}}
+    path = out_dir / "bench.json"
+    if path.exists():
+        try:
+            old = json.loads(path.read_text())
+        except json.JSONDecodeError:
+            old = {}
+        if old.get("config") == config:  # the same training: keep what was scored
+            results["methods"] = old.get("methods", {})
+    for method in methods:
+        res = results["methods"].setdefault(method, {})
+        ck = out_dir / method
+        t0 = time.perf_counter()
+        train_method(ds, train_split, ck, method, tc, log)
+        res["train_seconds"] = res.get("train_seconds", 0.0) + round(time.perf_counter() - t0, 1)
+        for split in test_splits:
+            if split in res:
+                continue
+            metrics, cm, _ = evaluate_checkpoint(ck, ds, split)
+            res[split] = {**metrics, "confusion": cm.tolist()}
+            log(f"{method} on {split}: ACC {metrics['ACC']:.3f}")
+            _write_json(path, results)
+        _write_json(path, results)
+    (out_dir / "bench.md").write_text(markdown(results, methods, test_splits))
+    return results
+
+
+def markdown(results: dict, methods: list[str], test_splits: list[str]) -> str:
+    """ACC and per-class recall per method and test split (%), then each confusion matrix."""
+    classes = results["classes"]
+    cfg = results["config"]
+    lines = [
+        f"Trained on `{cfg['train_split']}` of `{cfg['data']}` ({cfg['epochs']} epochs, lr {cfg['lr']:g}, "
+        f"batch {cfg['batch_frames']}, seed {cfg['seed']}).",
+        "",
+        "| method | test split | ACC | " + " | ".join(f"recall {c}" for c in classes) + " |",
+        "|---|---|---|" + "---|" * len(classes),
+    ]
+    for m in methods:
+        for split in test_splits:
+            r = results["methods"].get(m, {}).get(split)
+            if r is None:
+                continue
+            recall = [r.get(f"recall_{k}") for k in range(len(classes))]
+            cells = ["–" if v is None else f"{100 * v:.1f}" for v in recall]
+            lines.append(f"| {m} | {split} | {100 * r['ACC']:.1f} | " + " | ".join(cells) + " |")
+    for m in methods:
+        for split in test_splits:
+            r = results["methods"].get(m, {}).get(split)
+            if r is None:
+                continue
+            lines += ["", f"{m} on {split}, frames (rows: true class, columns: predicted):", ""]
+            lines += ["| true \\ predicted | " + " | ".join(classes) + " |", "|---|" + "---|" * len(classes)]
+            lines += [
+                f"| {c} | " + " | ".join(map(str, row)) + " |" for c, row in zip(classes, r["confusion"], strict=True)
+            ]
+    return "\n".join(lines) + "\n"
