@@ -28,15 +28,6 @@ VOXEL_SHAPE = (32, 32, 10)  # x, y, z cells
 CAMERA_NOISE_M = 0.03
 
 
-def window_frames(
-    data: SplitTensors, frames: torch.Tensor, length: int = RDT_FRAMES
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Indices [B, length] of the window ending at each frame (clamped to its episode) and a mask of real frames."""
-    idx = frames[:, None] - length + 1 + torch.arange(length)
-    first = data.first[frames][:, None]
-    return torch.maximum(idx, first), idx >= first
-
-
 def voxelize(points: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
     """points [..., K, 5], valid [..., K] -> occupancy counts [..., 1, Z, Y, X] on the fixed grid."""
     lead = points.shape[:-2]
@@ -176,7 +167,7 @@ def window_inputs(
     rng: torch.Generator | None = None,
 ) -> torch.Tensor:
     """The input tensor of baseline `kind` for the windows ending at `frames` [B]."""
-    idx, real = window_frames(data, frames)
+    idx, real = data.windows(frames, RDT_FRAMES)
     if kind == "radhar":
         return voxelize(data.points[idx], data.valid[idx] & real[..., None])
     if kind == "waveman":

@@ -141,6 +141,14 @@ class SplitTensors:
             f += n
         return out
 
+    def windows(self, end: torch.Tensor, length: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """Global frame indices [..., length] of the window ending at each global frame `end`
+        (`data.loader.window_index`: the episode's first frame repeated before it) and a mask
+        of the real frames."""
+        ends = end.numpy()
+        idx, real = window_index(ends, length, self.first.numpy()[ends])
+        return torch.from_numpy(idx), torch.from_numpy(real)
+
     def batch(
         self, frames: torch.Tensor, scored: int | None = None
     ) -> tuple[dict[str, torch.Tensor], dict[str, torch.Tensor]]:
@@ -151,12 +159,7 @@ class SplitTensors:
         """
         inputs: dict[str, torch.Tensor] = {}
         tail = frames if scored is None else frames[:, -scored:]
-        first = self.first.numpy()
-
-        def window(end: torch.Tensor, length: int) -> tuple[torch.Tensor, torch.Tensor]:
-            idx, real = window_index(end.numpy(), length, first[end.numpy()])
-            return torch.from_numpy(idx), torch.from_numpy(real)
-
+        window = self.windows
         if self.rd is not None and self.floor is not None and self.rdt_stream == "frames":
             # the scored frames are consecutive: their windows together are one window of T + W − 1 maps
             span, _ = window(tail[:, -1], tail.shape[1] + self.rdt_frames - 1)
