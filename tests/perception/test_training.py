@@ -262,3 +262,41 @@ def test_action_loss_is_the_mean_over_active_frames_and_always_in_the_graph():
     torch.testing.assert_close(got, torch.nn.functional.cross_entropy(logits[0, 1:3], torch.tensor([0, 1])))
     none = losses(out, {"action": torch.full((1, 4), 2)}, cfg, 1.0)["action"]
     assert float(none.detach()) == 0.0 and none.requires_grad
+
+
+def test_cli_trains_pt_agcn_as_one_checkpoint_and_resumes_its_pose_stage(tiny_dataset, tmp_path):
+    """PT + AGCN (Table I's two-stage baseline) through `mmhri train` and `mmhri evaluate`: one
+    directory with both stages; the pose stage continues with --resume; pose labels required."""
+    from mmhri.data.format import DatasetWriter
+
+    ck = tmp_path / "pt"
+    args = ["--method", "pt-agcn", "--lr", "1e-3", "--batch", "16", "--max-steps", "3"]
+    res = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", ck, *args, "--epochs", "1")
+    assert res.returncode == 0, res.stderr
+    meta = json.loads((ck / "config.json").read_text())
+    assert meta["kind"] == "pt-agcn" and meta["pose"] == "pose" and (ck / "pose/config.json").exists()
+    res = _cli("evaluate", "--checkpoint", ck, "--data", tiny_dataset, "--split", "test", "--json")
+    assert res.returncode == 0, res.stderr
+    m = json.loads(res.stdout)
+    assert m["frames"] == 80 and sum(map(sum, m["confusion"])) == 80
+    assert 0 < m["MPJPE_cm"] < 200 and 0 < m["TE_cm"] < 300  # the pose stage's errors, in cm
+    again = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", ck, *args, "--epochs", "1")
+    assert again.returncode == 2 and "--resume" in again.stderr
+    res = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", ck, *args, "--epochs", "2", "--resume")
+    assert res.returncode == 0, res.stderr
+    assert json.loads((ck / "pose/config.json").read_text())["train"]["epochs_done"] == 2
+    w = DatasetWriter(tmp_path / "no_pose", classes=["static", "a", "b", "c"], frame_rate_hz=10.0)
+    for i, split in enumerate(("train", "test")):
+        n = 30
+        w.add_episode(
+            f"e{i}",
+            {
+                "points": np.ones((n, 4, 5), np.float32),
+                "points_valid": np.ones((n, 4), bool),
+                "action": np.zeros(n, np.int8),
+            },
+            split=split,
+        )
+    w.close()
+    res = _cli("train", "--data", tmp_path / "no_pose", "--split", "train", "-o", tmp_path / "x", *args)
+    assert res.returncode == 2 and "needs pose labels" in res.stderr and len(res.stderr.strip().splitlines()) == 1

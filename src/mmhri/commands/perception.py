@@ -21,7 +21,7 @@ def train_cmd(
         str,
         typer.Option(
             help="drp-mssm | drp-fusion | rpc-mssm | rpc-pose | radhar | waveman (Table I's window classifiers) | "
-            "rgb-agcn (the camera reference of the trials)"
+            "pt-agcn (Table I's two-stage PT + AGCN) | rgb-agcn (the camera reference of the trials)"
         ),
     ] = "drp-mssm",
     epochs: Annotated[int, typer.Option(help="epochs (the paper's recipe: 10)")] = 10,
@@ -93,8 +93,11 @@ def train_cmd(
             raise MmhriError(f"--init {init}: not a checkpoint directory (no config.json)")
     if out_dir.exists() and not out_dir.is_dir():
         raise MmhriError(f"-o {out_dir}: exists and is not a directory")
-    if resume and not (out_dir / "config.json").exists():
+    started = (out_dir / "config.json").exists() or (method == "pt-agcn" and (out_dir / "pose/config.json").exists())
+    if resume and not started:
         raise MmhriError(f"{out_dir}: nothing to resume (no config.json)")
+    if method == "pt-agcn" and not resume and started:
+        raise MmhriError(f"{out_dir}: already holds a PT + AGCN checkpoint or its pose stage; use --resume")
     if not resume and (out_dir / "config.json").exists():
         raise MmhriError(f"{out_dir}: already holds a checkpoint; use --resume or another --out-dir")
     tc = TrainConfig(
@@ -121,6 +124,17 @@ def train_cmd(
             raise MmhriError(f"--method {method} trains from scratch (no --resume or --init)")
         train_window_method(data, split, out_dir, method, tc)
         err.print(f"wrote {method} checkpoint {out_dir} (evaluate it with mmhri evaluate)")
+        return
+    if method == "pt-agcn":  # the pose stage (resumable per epoch), then the AGCN on its skeletons
+        from mmhri.perception.pt_agcn import require_pose, train_pt_agcn
+
+        if init_path is not None:
+            raise MmhriError("--method pt-agcn trains from scratch (no --init)")
+        require_pose(ds, split)
+        with progress() as bar:
+            bar.add_task("PT + AGCN: the pose stage, then the AGCN", total=None)
+            train_pt_agcn(data, split, out_dir, tc)
+        err.print(f"wrote PT + AGCN checkpoint {out_dir} (evaluate it with mmhri evaluate)")
         return
     if method == "rgb-agcn":  # the AGCN on camera skeletons of the frames a camera sees
         from mmhri.perception.rgb_reference import train_rgb_reference

@@ -232,24 +232,15 @@ def run_method(
         model, _ = load_checkpoint(ck)
         for split in splits:
             res[split] = metrics_from_predictions(predict_split(model, ds, split), model.cfg.static_class)
-    elif method == "pt-agcn":
-        ck = out_dir / "rpc-pose"
-        _train_resumable(ds, train_split, ck, "rpc-pose", tc)
-        pose_model, _ = load_checkpoint(ck)
+    elif method == "pt-agcn":  # the one checkpoint `mmhri train --method pt-agcn` writes
+        from mmhri.perception.evaluate import evaluate_checkpoint
+        from mmhri.perception.pt_agcn import train_pt_agcn
 
-        def predicted_joints(split, pose_model=pose_model):
-            p = predict_split(pose_model, ds, split)
-            return torch.from_numpy(p["root_pred"][:, None] + p["pose_pred"]).float(), p
-
-        j_train, _ = predicted_joints(train_split)
-        net = train_window_classifier("agcn", AGCN(len(ds.classes)), tensors(train_split), tc, joints=j_train, log=log)
+        ck = out_dir / "pt-agcn"
+        if not (ck / "config.json").exists():
+            train_pt_agcn(ds.root, train_split, ck, tc, log=log)
         for split in splits:
-            j, p = predicted_joints(split)
-            m = classification(tensors(split).action.numpy(), predict_windows("agcn", net, tensors(split), j))
-            m.update(
-                {k: v for k, v in metrics_from_predictions(p, None).items() if k in ("MPJPE_cm", "TE_cm", "jitter_cm")}
-            )
-            res[split] = {**m, "frames": tensors(split).n_frames}
+            res[split] = evaluate_checkpoint(ck, ds, split)[0]
     elif method == "rgb-agcn":
         tr = tensors(train_split)
         j_train, _ = camera_joints(tr, _visible_frames(ds, tr), tc.seed)

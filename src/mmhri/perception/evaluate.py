@@ -91,13 +91,17 @@ def evaluate_checkpoint(
     """Any checkpoint `mmhri train` writes (a DRP model or a window classifier) on a split:
     (metrics, confusion [true class, predicted class] in frames, the checkpoint's metadata).
     Refuses other classes or another frame rate than the checkpoint was trained with."""
+    from mmhri.perception import pt_agcn
     from mmhri.perception.checkpoint import check_frame_rate, checkpoint_kind, load_checkpoint
     from mmhri.perception.window_methods import KIND as WINDOW_KIND
     from mmhri.perception.window_methods import load_window_method, predict_window_method
 
-    window = checkpoint_kind(checkpoint) == WINDOW_KIND
+    kind = checkpoint_kind(checkpoint)
+    window = kind == WINDOW_KIND
     if window:
         net, meta = load_window_method(checkpoint)
+    elif kind == pt_agcn.KIND:
+        model, net, meta = pt_agcn.load_pt_agcn(checkpoint)
     else:
         model, meta = load_checkpoint(checkpoint)
     if ds.classes != meta["classes"]:
@@ -108,6 +112,9 @@ def evaluate_checkpoint(
         static = ds.classes.index("static") if "static" in ds.classes else None
         p = {"true": true, "pred": pred}
         m = {**classification(true, pred, static), "frames": int(true.size)}
+    elif kind == pt_agcn.KIND:  # the action from the predicted skeletons; the pose stage's errors
+        p = pt_agcn.predict_pt_agcn(model, net, ds, split, episode_ids)
+        m = metrics_from_predictions(p, ds.classes.index("static") if "static" in ds.classes else None)
     else:
         p = predict_split(model, ds, split, episode_ids, on_episode=on_episode)
         m = metrics_from_predictions(p, model.cfg.static_class)

@@ -19,11 +19,13 @@ from pathlib import Path
 from mmhri.data.format import Dataset
 from mmhri.errors import MmhriError
 from mmhri.perception.evaluate import evaluate_checkpoint
+from mmhri.perception.pt_agcn import KIND as PT_AGCN
+from mmhri.perception.pt_agcn import train_pt_agcn
 from mmhri.perception.train import METHODS as DRP_METHODS
 from mmhri.perception.train import TrainConfig, train
 from mmhri.perception.window_methods import WINDOW_METHODS, train_window_method
 
-BENCH_METHODS = (*WINDOW_METHODS, *DRP_METHODS)
+BENCH_METHODS = (*WINDOW_METHODS, *DRP_METHODS, PT_AGCN)
 RADHAR_PUBLISHED_ACC = 0.9047  # Singh et al., mmNets 2019, their TD-CNN + BiLSTM, 60-frame windows
 RADHAR_PRESET = {"train_split": "train", "test_splits": ["test"], "methods": ["radhar", "rpc-mssm"]}
 
@@ -40,6 +42,10 @@ def train_method(ds: Dataset, split: str, ck: Path, method: str, tc: TrainConfig
     if method in WINDOW_METHODS:
         if done is None:
             train_window_method(ds.root, split, ck, method, tc)
+        return
+    if method == PT_AGCN:
+        if done is None:  # its pose stage continues from its last finished epoch
+            train_pt_agcn(ds.root, split, ck, tc)
         return
     epochs_done = 0 if done is None else done.get("train", {}).get("epochs_done", 0)
     if epochs_done >= tc.epochs:
