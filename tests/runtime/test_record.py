@@ -53,12 +53,13 @@ def test_bad_protocols_are_one_clear_error(tmp_path, text, message):
         load_protocol(p)
 
 
-def _record(*args):
+def _record(*args, env=None):
     return subprocess.run(
         [sys.executable, "-m", "mmhri.cli", "record", "--source", "sim", *map(str, args)],
         capture_output=True,
         text=True,
         timeout=300,
+        env=env,
     )
 
 
@@ -127,3 +128,32 @@ def test_record_from_a_dca1000_over_udp(tmp_path):
     assert ds.load("board1")["action"].tolist() == [ACTIONS.index("body_move")] * 10
     received = (tmp_path / "ds" / "raw" / "board1" / "frames.jsonl").read_text().count("\n")
     assert received + ds.meta("board1")["lost_frames"] >= 10  # every frame recorded raw, or counted lost
+
+
+def test_prompts_are_spoken_where_the_machine_has_a_speech_command(tmp_path):
+    """`--speak on`: each prompt said once, in order, as its step starts (a stand-in `espeak-ng`
+    on PATH writes what it was asked to say); no speech command: one line, exit 2."""
+    import os
+
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    said = tmp_path / "said.txt"
+    fake = bin_dir / "espeak-ng"
+    fake.write_text(f'#!/bin/sh\nprintf "%s\\n" "$1" >> "{said}"\n')
+    fake.chmod(0o755)
+    proto = tmp_path / "p.toml"
+    proto.write_text(
+        '[[step]]\naction = "static"\nseconds = 0.3\nprompt = "Stand still"\n\n'
+        '[[step]]\naction = "body_move"\nseconds = 0.3\nprompt = "Step to the side"\n'
+    )
+    env = {**os.environ, "PATH": f"{bin_dir}{os.pathsep}{os.environ['PATH']}"}
+    res = _record("-o", tmp_path / "ds", "--episode", "s1", "--protocol", proto, "--speak", "on", env=env)
+    assert res.returncode == 0, res.stderr
+    for _ in range(50):  # the voice runs beside the recording: give the last one a moment
+        if said.exists() and len(said.read_text().splitlines()) == 2:
+            break
+        __import__("time").sleep(0.1)
+    assert said.read_text().splitlines() == ["Stand still", "Step to the side"]
+    quiet = {**os.environ, "PATH": str(tmp_path / "empty")}
+    res = _record("-o", tmp_path / "ds2", "--episode", "s1", "--protocol", proto, "--speak", "on", env=quiet)
+    assert res.returncode == 2 and "no speech command" in res.stderr

@@ -51,6 +51,12 @@ def record(
     config_port: ConfigPort = 4096,
     fpga_config_port: FpgaConfigPort = 4096,
     no_setup: NoSetup = False,
+    speak: Annotated[
+        str,
+        typer.Option(
+            help="say each prompt aloud: auto (when spd-say, espeak-ng, espeak or say is installed) | on | off"
+        ),
+    ] = "auto",
 ) -> None:
     """Prompt a person through a protocol of actions and record a labelled dataset episode.
 
@@ -61,11 +67,17 @@ def record(
     from mmhri.data.generate import GenerationOptions
     from mmhri.live.guided import DEFAULT_PROTOCOL, GuidedRecording, load_protocol
     from mmhri.live.recorder import Recorder
+    from mmhri.live.speech import Speaker
     from mmhri.radar.cfg import to_cfg_text
     from mmhri.radar.dca1000 import words_to_frame
 
     if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}", episode):
         raise MmhriError(f"--episode must be letters, digits, - and _ (up to 64), got {episode!r}")
+    if speak not in ("auto", "on", "off"):
+        raise MmhriError(f"--speak must be auto, on or off, got {speak!r}")
+    speaker = Speaker() if speak != "off" else None
+    if speak == "on" and (speaker is None or not speaker.available):
+        raise MmhriError("--speak on: no speech command found (install speech-dispatcher or espeak-ng)")
     steps = load_protocol(protocol) if protocol is not None else DEFAULT_PROTOCOL
     bin_path, radar = source_and_profile(source, cfg)
     cfg_text = to_cfg_text(radar)
@@ -110,7 +122,7 @@ def record(
     if ui is not None:
         ui.start()
     last_frame = time.monotonic()
-    shown = None
+    shown = spoken = None
     try:
         while not rec.done and not stop["now"]:
             f = src.get(0.2)
@@ -121,6 +133,9 @@ def record(
             last_frame = time.monotonic()
             recorder.frame(f)
             rec.add(f.index, words_to_frame(f.words, radar), f.received)
+            if speaker is not None and rec.current()[0] is not spoken:  # each prompt aloud as it starts
+                spoken = rec.current()[0]
+                speaker.say(spoken.prompt)
             if ui is not None:
                 ui.update(screen())
             elif rec.current()[0] is not shown:  # not a terminal: each prompt once, as it starts
@@ -129,6 +144,8 @@ def record(
     finally:
         if ui is not None:
             ui.stop()
+        if speaker is not None:
+            speaker.close()
         for f in src.close():
             recorder.frame(f)
         recorder.close(src.stats)
