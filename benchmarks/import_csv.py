@@ -1,6 +1,8 @@
 """Point-cloud CSV import throughput: MB/s of `mmhri.data.pointcloud_import.read_csv_frames` on a
 TI mmWave demo visualiser export (Frame#, #Obj, X, Y, Z, Doppler, Intensity) written here, against
-the straightforward reader (Python's csv module and float() per cell) in the same run.
+the straightforward reader (Python's csv module and float() per cell) in the same run; then
+the whole import of that file (`import_point_clouds`: read, frames to arrays, the dataset
+written), the figure the issue's goal (>= 50 MB/s) is about.
 
     python benchmarks/import_csv.py [--mb 200]
 """
@@ -16,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mmhri.data.pointcloud_import import LAYOUTS, _table_to_frames, read_csv_frames
+from mmhri.data.pointcloud_import import LAYOUTS, LabelRule, _table_to_frames, import_point_clouds, read_csv_frames
 
 
 def write_export(path: Path, mb: float, seed: int = 0) -> int:
@@ -57,7 +59,8 @@ def main() -> None:
     args = ap.parse_args()
     print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores")
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "export.csv"
+        path = Path(tmp) / "rec" / "train" / "wave" / "export.csv"
+        path.parent.mkdir(parents=True)
         n = write_export(path, args.mb)
         size_mb = path.stat().st_size / 1e6
         t0 = time.perf_counter()
@@ -66,10 +69,15 @@ def main() -> None:
         t0 = time.perf_counter()
         ref = straightforward(path)
         slow = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        rule = LabelRule("folder", None, "folder")
+        import_point_clouds([path], Path(tmp) / "rec", Path(tmp) / "ds", "csv", rule, 30.0, LAYOUTS["ti-visualiser"])
+        whole = time.perf_counter() - t0
     assert len(frames) == len(ref) and all(np.array_equal(a, b) for a, b in zip(frames, ref, strict=True))
     print(f"{size_mb:.0f} MB, {n} points in {len(frames)} frames (the two readers agree)")
     print(f"  read_csv_frames     : {size_mb / fast:7.1f} MB/s")
-    print(f"  csv module + float(): {size_mb / slow:7.1f} MB/s   ratio {slow / fast:.1f}x (goal 50 MB/s)")
+    print(f"  csv module + float(): {size_mb / slow:7.1f} MB/s   ratio {slow / fast:.1f}x")
+    print(f"whole import (read, arrays, dataset written): {size_mb / whole:.1f} MB/s (goal 50 MB/s)")
 
 
 if __name__ == "__main__":

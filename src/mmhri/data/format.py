@@ -5,7 +5,8 @@ one file per episode, or many short episodes per shard file.
     DIR/episodes/<episode_id>.h5          one episode a file (generated and recorded episodes)
     DIR/shards/shard-<NNNNN>.h5           many episodes a file (imports of many short takes)
 
-Episode file (HDF5; RD maps chunked per frame, points in chunks of 256 frames, gzip but for RD):
+Episode file (HDF5; RD maps chunked per frame, points in chunks of 256 frames, gzip level 1 with
+the shuffle filter but for RD):
 
     rd            float16 [frames, range, doppler]  RD map in dB (optional: point-cloud-only data)
     points        float32 [frames, K, 5]            x, y, z (m), velocity (m/s), energy (dB)
@@ -48,6 +49,10 @@ FORMAT_NAME = "mmhri-dataset"
 FORMAT_VERSION = 1
 REQUIRED = ("points", "points_valid", "action")
 POINT_CHUNK_FRAMES = 256
+# Every array but the RD maps: gzip (an HDF5 standard filter any reader has) at level 1 with the
+# byte shuffle: the size of level 4 (the padding of unused point rows is what compresses) at 2/3
+# of its write time.
+GZIP = {"compression": "gzip", "compression_opts": 1, "shuffle": True}
 OPTIONAL = ("rd", "root_m", "joints_m", "frame_complete", "timestamp_s")
 _DTYPES = {
     "rd": np.float16,
@@ -129,8 +134,7 @@ def write_episode(
                 k,
                 data=v,
                 chunks=chunks,
-                compression="gzip" if k != "rd" else None,
-                compression_opts=4 if k != "rd" else None,
+                **(GZIP if k != "rd" else {}),
             )
         f.attrs["subject"], f.attrs["scene"], f.attrs["seed"] = subject, scene, int(seed)
     os.replace(tmp, path)
@@ -167,7 +171,7 @@ def write_shard(path: str | Path, episodes: list[tuple[str, dict[str, np.ndarray
                 f.create_dataset(k, data=v)
             else:
                 chunks = (min(max(len(v), 1), POINT_CHUNK_FRAMES), *v.shape[1:]) if v.ndim > 1 else True
-                f.create_dataset(k, data=v, chunks=chunks, compression="gzip", compression_opts=4)
+                f.create_dataset(k, data=v, chunks=chunks, **GZIP)
         f.create_dataset("episode_start", data=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64))
         f.create_dataset("episode_points", data=np.array([np.shape(a["points"])[1] for _, a in episodes], np.int32))
         f.attrs["episode_ids"] = json.dumps([ep_id for ep_id, _ in episodes])
