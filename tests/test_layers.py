@@ -56,3 +56,15 @@ def test_the_check_sees_a_backward_arrow(tmp_path):
     bad.write_text("def f():\n    from mmhri.robot.env import DeliveryEnv\n")
     assert _imported_layers(bad) == {"robot"}
     assert "robot" not in BELOW["policy"] and "sim" not in BELOW["perception"] and "sim" not in BELOW["policy"]
+
+
+def test_worker_pools_start_fresh_interpreters_not_forks():
+    """Workers forked from a process whose BLAS thread pool is running can spin forever in LAPACK
+    (a trial worker hung in `eigvalsh`); every pool the project starts uses a fresh interpreter."""
+    from mmhri.cluster import process_pool
+
+    with process_pool(2) as pool:
+        assert pool.submit(abs, -3).result() == 3
+        assert pool._mp_context.get_start_method() in ("forkserver", "spawn")
+    src = "\n".join(p.read_text() for p in SRC.rglob("*.py"))
+    assert src.count("ProcessPoolExecutor(") == 1  # the one in `process_pool`

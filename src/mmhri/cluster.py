@@ -1,10 +1,14 @@
-"""A Ray session for the commands that fan work out (dataset generation, Table I): a local
-instance of N CPUs, or the cluster at an address ('auto': the one `ray start` made on this
-machine). Ray is an optional dependency (`pip install 'mmhri[ray]'`)."""
+"""Fanning work out: a local process pool (`process_pool`) for the commands that run episodes or
+trials in parallel, and a Ray session (dataset generation, Table I) — a local instance of N CPUs,
+or the cluster at an address ('auto': the one `ray start` made on this machine). Ray is an
+optional dependency (`pip install 'mmhri[ray]'`)."""
 
 from __future__ import annotations
 
+import concurrent.futures
 import logging
+import multiprocessing
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from types import ModuleType
@@ -37,3 +41,12 @@ def ray_session(num_cpus: int, address: str | None = None) -> Iterator[ModuleTyp
     finally:
         if started:
             ray.shutdown()
+
+
+def process_pool(workers: int, **kwargs) -> concurrent.futures.ProcessPoolExecutor:
+    """A local process pool whose workers start from a fresh interpreter ("forkserver"), not as
+    forks of this one: a fork copies the parent's BLAS/OpenMP thread-pool state without its
+    threads, and a LAPACK call in the child can then spin forever (seen: a trial worker stuck in
+    `eigvalsh` for minutes). Tasks and initializer arguments are pickled, as with any pool."""
+    context = multiprocessing.get_context("forkserver" if sys.platform.startswith("linux") else "spawn")
+    return concurrent.futures.ProcessPoolExecutor(workers, mp_context=context, **kwargs)

@@ -9,12 +9,13 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
+from mmhri.cluster import process_pool
 from mmhri.data.format import DatasetWriter, EpisodeMeta, h5_array, write_episode
 from mmhri.dsp.pipeline import FrameProcessor
 from mmhri.dsp.pointcloud import POINT_COLUMNS, PointCloudParams
@@ -223,7 +224,7 @@ def generate(
             done(s, _process_worker(s, options, scenes[s.scene], str(root)))
     else:
         by_id = {s.id: s for s in todo}
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with process_pool(workers) as pool:
             futures = [pool.submit(_process_worker, s, options, scenes[s.scene], str(root)) for s in todo]
             for fut in as_completed(futures):
                 meta = fut.result()

@@ -13,13 +13,13 @@ Reduction of Imitation Learning and Structured Prediction to No-Regret Online Le
 
 from __future__ import annotations
 
-import concurrent.futures
 import dataclasses
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from mmhri.cluster import process_pool
 from mmhri.policy.learned import LearnedPolicy, camera_stack
 from mmhri.policy.learned_train import Samples
 from mmhri.robot.env import STEPS_PER_RADAR_FRAME, DeliveryEnv
@@ -92,7 +92,7 @@ def collect(
     set (one episode per trial) and each trial's scores."""
     if workers <= 1:
         return _gather((label_trial(s, checkpoint, mode=mode) for s in specs), on_trial)
-    with concurrent.futures.ProcessPoolExecutor(workers) as pool:
+    with process_pool(workers) as pool:
         futures = [pool.submit(label_trial, s, str(checkpoint), None, mode) for s in specs]
         # in submission order: the set does not depend on scheduling
         return _gather((f.result() for f in futures), on_trial)

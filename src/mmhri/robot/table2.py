@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import concurrent.futures
 import os
 from collections.abc import Callable
 
+from mmhri.cluster import process_pool
 from mmhri.robot.faults import NO_FAULT, Fault
 from mmhri.robot.trials import MODES, SUBTASKS, run_trial_spec, score, table
 from mmhri.runtime.config import RuntimeConfig
@@ -73,7 +73,7 @@ def run_table(
                 on_done()
     else:
         init = (runtime, fault, policy)
-        with concurrent.futures.ProcessPoolExecutor(workers, initializer=_init, initargs=init) as pool:
+        with process_pool(workers, initializer=_init, initargs=init) as pool:
             futures = [pool.submit(_run, s, m) for s, m in jobs]
             for f in futures:  # in submission order: the result does not depend on scheduling
                 mode, sc = f.result()
