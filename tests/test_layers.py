@@ -58,13 +58,18 @@ def test_the_check_sees_a_backward_arrow(tmp_path):
     assert "robot" not in BELOW["policy"] and "sim" not in BELOW["perception"] and "sim" not in BELOW["policy"]
 
 
-def test_worker_pools_start_fresh_interpreters_not_forks():
-    """Workers forked from a process whose BLAS thread pool is running can spin forever in LAPACK
-    (a trial worker hung in `eigvalsh`); every pool the project starts uses a fresh interpreter."""
+def test_worker_pools_start_fresh_interpreters_with_one_blas_thread():
+    """Workers forked from a process whose BLAS thread pool is loaded can spin forever in LAPACK
+    (trial workers hung in `eigvalsh`); every pool the project starts spawns fresh interpreters
+    whose OpenBLAS runs on one thread, and leaves this process's environment as it was."""
+    import os
+
     from mmhri.cluster import process_pool
 
+    before = os.environ.get("OPENBLAS_NUM_THREADS")
     with process_pool(2) as pool:
-        assert pool.submit(abs, -3).result() == 3
-        assert pool._mp_context.get_start_method() in ("forkserver", "spawn")
+        assert pool.submit(os.getenv, "OPENBLAS_NUM_THREADS").result() == "1"
+        assert pool._mp_context.get_start_method() == "spawn"
+    assert os.environ.get("OPENBLAS_NUM_THREADS") == before
     src = "\n".join(p.read_text() for p in SRC.rglob("*.py"))
     assert src.count("ProcessPoolExecutor(") == 1  # the one in `process_pool`

@@ -8,12 +8,14 @@ from __future__ import annotations
 import concurrent.futures
 import logging
 import multiprocessing
-import sys
+import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 from types import ModuleType
 
 from mmhri.errors import MmhriError
+
+WORKER_BLAS_THREADS = {"OPENBLAS_NUM_THREADS": "1"}
 
 
 @contextmanager
@@ -43,10 +45,24 @@ def ray_session(num_cpus: int, address: str | None = None) -> Iterator[ModuleTyp
             ray.shutdown()
 
 
-def process_pool(workers: int, **kwargs) -> concurrent.futures.ProcessPoolExecutor:
-    """A local process pool whose workers start from a fresh interpreter ("forkserver"), not as
-    forks of this one: a fork copies the parent's BLAS/OpenMP thread-pool state without its
-    threads, and a LAPACK call in the child can then spin forever (seen: a trial worker stuck in
-    `eigvalsh` for minutes). Tasks and initializer arguments are pickled, as with any pool."""
-    context = multiprocessing.get_context("forkserver" if sys.platform.startswith("linux") else "spawn")
-    return concurrent.futures.ProcessPoolExecutor(workers, mp_context=context, **kwargs)
+@contextmanager
+def process_pool(workers: int, **kwargs) -> Iterator[concurrent.futures.ProcessPoolExecutor]:
+    """A local process pool of fresh interpreters ("spawn") whose BLAS runs on one thread.
+
+    Why both: a worker forked from a process that has loaded numpy inherits OpenBLAS's thread
+    pool without its threads, and its first threaded LAPACK call can spin forever (seen: trial
+    workers stuck for minutes in `eigvalsh`, forked by the CLI — and by a forkserver, which
+    preloads the main module and so numpy). A pool of N workers on N cores gains nothing from
+    threaded BLAS anyway. Tasks and initializer arguments are pickled, as with any pool."""
+    saved = {k: os.environ.get(k) for k in WORKER_BLAS_THREADS}
+    os.environ.update(WORKER_BLAS_THREADS)  # read by each worker's numpy as it starts
+    try:
+        context = multiprocessing.get_context("spawn")
+        with concurrent.futures.ProcessPoolExecutor(workers, mp_context=context, **kwargs) as pool:
+            yield pool
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
