@@ -150,3 +150,30 @@ def test_bench_run_on_any_named_splits_resumes_and_scores_through_evaluate(tiny_
     assert json.loads((out / "bench.json").read_text())["methods"] == doc["methods"]
     bad = subprocess.run([*cmd[:-6], "--methods", "waveman", "--test", "nope"], capture_output=True, text=True)
     assert bad.returncode == 2 and "nope" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_a_window_classifier_continues_after_its_last_epoch_as_if_never_stopped(tiny_dataset, tmp_path):
+    from dataclasses import replace
+
+    import torch
+
+    from mmhri.data.format import Dataset
+    from mmhri.perception.baselines import RadHARNet
+    from mmhri.perception.bench import train_window_classifier
+    from mmhri.perception.data import SplitTensors
+    from mmhri.perception.train import TrainConfig
+
+    data = SplitTensors(Dataset(tiny_dataset), "train", need_rd=False)
+    tc = TrainConfig(epochs=2, lr=1e-3, batch_frames=16, seed=3, max_steps_per_epoch=3)
+
+    def net():
+        torch.manual_seed(0)  # the same initial weights, as `train_window_method` seeds before building
+        return RadHARNet(4)
+
+    whole = train_window_classifier("radhar", net(), data, tc, log=lambda s: None)
+    state = tmp_path / "train_state.pt"
+    train_window_classifier("radhar", net(), data, replace(tc, epochs=1), log=lambda s: None, state_path=state)
+    assert state.exists()
+    resumed = train_window_classifier("radhar", net(), data, tc, log=lambda s: None, state_path=state)
+    for (name, a), (_, b) in zip(whole.state_dict().items(), resumed.state_dict().items(), strict=True):
+        assert torch.equal(a, b), name

@@ -68,12 +68,25 @@ def train_window_classifier(
     joints: torch.Tensor | None = None,
     usable: np.ndarray | None = None,
     log: Callable[[str], None] = print,
+    state_path: Path | None = None,
 ) -> torch.nn.Module:
+    """Train a window classifier. `state_path`: after every epoch the weights, the optimiser and
+    both random generators are saved there, and a run that finds the file continues after its
+    last finished epoch (with the same weights an uninterrupted run would have)."""
     torch.manual_seed(tc.seed)
     rng = np.random.default_rng(tc.seed)
     opt = torch.optim.AdamW(net.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
     frames = np.flatnonzero(usable) if usable is not None else np.arange(data.n_frames)
-    for epoch in range(tc.epochs):
+    start = 0
+    if state_path is not None and state_path.exists():
+        state = torch.load(state_path, weights_only=True)
+        net.load_state_dict(state["net"])
+        opt.load_state_dict(state["opt"])
+        rng.bit_generator.state = state["rng"]
+        torch.set_rng_state(state["torch_rng"])
+        start = int(state["epochs_done"])
+        log(f"  {kind}: continuing after epoch {start}/{tc.epochs}")
+    for epoch in range(start, tc.epochs):
         net.train()
         order = rng.permutation(frames)
         steps = len(order) // tc.batch_frames
@@ -88,6 +101,17 @@ def train_window_classifier(
             opt.step()
             run = loss.item() if run is None else 0.9 * run + 0.1 * loss.item()
         log(f"  {kind} epoch {epoch + 1}/{tc.epochs}: loss {run:.3f}")
+        if state_path is not None:
+            state = {
+                "net": net.state_dict(),
+                "opt": opt.state_dict(),
+                "rng": rng.bit_generator.state,
+                "torch_rng": torch.get_rng_state(),
+                "epochs_done": epoch + 1,
+            }
+            tmp = state_path.with_suffix(".tmp")
+            torch.save(state, tmp)
+            tmp.replace(state_path)
     return net.eval()
 
 

@@ -40,8 +40,8 @@ def train_method(ds: Dataset, split: str, ck: Path, method: str, tc: TrainConfig
     """Train `method` into `ck` as `mmhri train` does, continuing where an earlier run stopped."""
     done = json.loads((ck / "config.json").read_text()) if (ck / "config.json").exists() else None
     if method in WINDOW_METHODS:
-        if done is None:
-            train_window_method(ds.root, split, ck, method, tc)
+        if done is None:  # continues after its last finished epoch when interrupted
+            train_window_method(ds.root, split, ck, method, tc, log=log)
         return
     if method == PT_AGCN:
         if done is None:  # its pose stage continues from its last finished epoch

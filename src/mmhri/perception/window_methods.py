@@ -37,8 +37,11 @@ def _tensors(ds: Dataset, split: str, method: str, episode_ids: list[str] | None
     return SplitTensors(ds, split, need_rd=method == "waveman", episode_ids=episode_ids)
 
 
-def train_window_method(data_dir: str | Path, split: str, out_dir: str | Path, method: str, tc) -> Path:
-    """Train `method` on `split` and write its checkpoint into `out_dir`."""
+def train_window_method(
+    data_dir: str | Path, split: str, out_dir: str | Path, method: str, tc, log=lambda s: None
+) -> Path:
+    """Train `method` on `split` and write its checkpoint into `out_dir`; an interrupted run
+    continues after its last finished epoch (`out_dir/train_state.pt`, removed when done)."""
     from mmhri.perception.bench import train_window_classifier
 
     ds = Dataset(data_dir)
@@ -47,7 +50,10 @@ def train_window_method(data_dir: str | Path, split: str, out_dir: str | Path, m
     data = _tensors(ds, split, method)
     doppler = 0 if data.rd is None else data.rd.shape[-1] // 2
     torch.manual_seed(tc.seed)
-    net = train_window_classifier(method, _build(method, len(ds.classes), doppler), data, tc, log=lambda s: None)
+    state = Path(out_dir) / "train_state.pt"
+    state.parent.mkdir(parents=True, exist_ok=True)
+    net = _build(method, len(ds.classes), doppler)
+    net = train_window_classifier(method, net, data, tc, log=log, state_path=state)
     meta = {
         "kind": KIND,
         "method": method,
@@ -58,7 +64,9 @@ def train_window_method(data_dir: str | Path, split: str, out_dir: str | Path, m
         "split": split,
         "train": dict(tc.__dict__),
     }
-    return save_module_checkpoint(out_dir, net, meta)
+    out = save_module_checkpoint(out_dir, net, meta)
+    state.unlink(missing_ok=True)
+    return out
 
 
 def load_window_method(path: str | Path) -> tuple[torch.nn.Module, dict]:
