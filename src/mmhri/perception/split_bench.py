@@ -3,9 +3,8 @@
 Every method trains through what `mmhri train --method` runs and is scored through what `mmhri
 evaluate` runs (`evaluate_checkpoint`), so a bench result is a checkpoint anyone can re-score.
 Resumable per method and per epoch: a rerun with the same options keeps finished methods and
-scores (`bench.json`), continues a DRP model from its last finished epoch, and retrains a
-window classifier only if its checkpoint was never written. The RadHAR benchmark is one preset
-(`RADHAR_PRESET`).
+scores (`bench.json`) and continues a DRP model, a window classifier or PT + AGCN's pose stage
+after its last finished epoch. The RadHAR benchmark is one preset (`RADHAR_PRESET`).
 """
 
 from __future__ import annotations
