@@ -37,7 +37,7 @@ from mmhri.perception.checkpoint import load_checkpoint
 from mmhri.perception.data import SplitTensors
 from mmhri.perception.evaluate import metrics_from_predictions, predict_split
 from mmhri.perception.metrics import classification
-from mmhri.perception.train import TrainConfig, train
+from mmhri.perception.train import TrainConfig, train_resumable
 
 PROTOCOLS = {"paper": "clear_train", "randomised": "clear_train+random_train"}
 CONDITIONS = {"Clear": "clear_test", "Occlusion": "occlusion_test", "Cross-Env": "cross_env_test"}
@@ -174,7 +174,7 @@ def run_table1(
                 if isinstance(r, dict) and "ACC" in r
             )
         )
-        _write_json(previous, results)
+        write_json(previous, results)
 
     if (parallel > 1 or ray_address) and len(todo) > 1:
         _run_on_ray(todo, ds.root, out_dir, tc, train_split, parallel, ray_address, finished, log)
@@ -183,12 +183,13 @@ def run_table1(
         for method in todo:
             finished(method, run_method(method, ds, out_dir, tc, train_split, log, cache))
     results["seconds"] = round(time.perf_counter() - t_all, 1)
-    _write_json(previous, results)
+    write_json(previous, results)
     (out_dir / "table1.md").write_text(markdown(results))
     return results
 
 
-def _write_json(path: Path, doc: dict) -> None:
+def write_json(path: Path, doc: dict) -> None:
+    """`doc` as `path`, replaced in one rename (a killed run never leaves half a file)."""
     tmp = path.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(doc, indent=1))
     tmp.replace(path)
@@ -252,7 +253,7 @@ def run_method(
     res: dict = {}
     if method in ("drp-fusion", "drp-mssm"):
         ck = out_dir / method
-        _train_resumable(ds, train_split, ck, method, tc)
+        train_resumable(ds.root, train_split, ck, method, tc)
         model, _ = load_checkpoint(ck)
         for split in splits:
             res[split] = metrics_from_predictions(predict_split(model, ds, split), model.cfg.static_class)
@@ -293,16 +294,6 @@ def run_method(
             }
     res["seconds"] = round(time.perf_counter() - t0, 1)
     return res
-
-
-def _train_resumable(ds: Dataset, split: str, ck: Path, method: str, tc: TrainConfig) -> None:
-    """Train into `ck`, continuing from its last finished epoch if it holds a checkpoint."""
-    if (ck / "config.json").exists():
-        done = json.loads((ck / "config.json").read_text()).get("train", {}).get("epochs_done", 0)
-        if done < tc.epochs:
-            train(ds.root, split, ck, method, tc, resume=True)
-    else:
-        train(ds.root, split, ck, method, tc)
 
 
 def _fmt(r: dict, key: str, pct: bool = True) -> str:

@@ -46,19 +46,14 @@ def require_pose(ds: Dataset, split: str) -> None:
 def train_pt_agcn(data_dir: str | Path, split: str, out_dir: str | Path, tc, log=lambda s: None) -> Path:
     """Both stages on `split`; the pose stage continues from its last finished epoch if present."""
     from mmhri.perception.bench import train_window_classifier
-    from mmhri.perception.train import train
+    from mmhri.perception.train import train_resumable
 
     ds = Dataset(data_dir)
     require_pose(ds, split)
     data = SplitTensors(ds, split, need_rd=False)
     out = Path(out_dir)
     pose_dir = out / POSE_DIR
-    if (pose_dir / "config.json").exists():
-        done = load_checkpoint(pose_dir)[1].get("train", {}).get("epochs_done", 0)
-        if done < tc.epochs:
-            train(ds.root, split, pose_dir, "rpc-pose", tc, resume=True)
-    else:
-        train(ds.root, split, pose_dir, "rpc-pose", tc)
+    train_resumable(ds.root, split, pose_dir, "rpc-pose", tc)
     pose_model, pose_meta = load_checkpoint(pose_dir)
     joints, _ = predicted_joints(pose_model, ds, split)
     torch.manual_seed(tc.seed)

@@ -17,22 +17,17 @@ from pathlib import Path
 
 from mmhri.data.format import Dataset
 from mmhri.errors import MmhriError
+from mmhri.perception.bench import write_json
 from mmhri.perception.evaluate import evaluate_checkpoint
 from mmhri.perception.pt_agcn import KIND as PT_AGCN
 from mmhri.perception.pt_agcn import train_pt_agcn
 from mmhri.perception.train import METHODS as DRP_METHODS
-from mmhri.perception.train import TrainConfig, train
+from mmhri.perception.train import TrainConfig, train_resumable
 from mmhri.perception.window_methods import WINDOW_METHODS, train_window_method
 
 BENCH_METHODS = (*WINDOW_METHODS, *DRP_METHODS, PT_AGCN)
 RADHAR_PUBLISHED_ACC = 0.9047  # Singh et al., mmNets 2019, their TD-CNN + BiLSTM, 60-frame windows
 RADHAR_PRESET = {"train_split": "train", "test_splits": ["test"], "methods": ["radhar", "rpc-mssm"]}
-
-
-def _write_json(path: Path, doc: dict) -> None:
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(doc, indent=1))
-    tmp.replace(path)
 
 
 def train_method(ds: Dataset, split: str, ck: Path, method: str, tc: TrainConfig, log: Callable[[str], None]) -> None:
@@ -46,17 +41,12 @@ def train_method(ds: Dataset, split: str, ck: Path, method: str, tc: TrainConfig
         if done is None:  # its pose stage continues from its last finished epoch
             train_pt_agcn(ds.root, split, ck, tc)
         return
-    epochs_done = 0 if done is None else done.get("train", {}).get("epochs_done", 0)
-    if epochs_done >= tc.epochs:
-        return
-    if epochs_done:
-        log(f"{method}: continuing from epoch {epochs_done}/{tc.epochs}")
 
     def on_step(epoch: int, step: int, stats: dict) -> None:
         if step + 1 == stats["n_steps"]:
             log(f"{method}: epoch {epoch + 1}/{tc.epochs} " + " ".join(f"{k} {v:.3f}" for k, v in stats.items()))
 
-    train(ds.root, split, ck, method, tc, resume=done is not None, on_step=on_step)
+    train_resumable(ds.root, split, ck, method, tc, on_step=on_step)
 
 
 def run_bench(
@@ -104,8 +94,8 @@ def run_bench(
             metrics, cm, _ = evaluate_checkpoint(ck, ds, split)
             res[split] = {**metrics, "confusion": cm.tolist()}
             log(f"{method} on {split}: ACC {metrics['ACC']:.3f}")
-            _write_json(path, results)
-        _write_json(path, results)
+            write_json(path, results)
+        write_json(path, results)
     (out_dir / "bench.md").write_text(markdown(results, methods, test_splits))
     return results
 

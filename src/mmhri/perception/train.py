@@ -7,6 +7,7 @@ weighs like a small classification error). Without pose labels the position loss
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
@@ -163,6 +164,23 @@ def train(
         )
     finally:
         leave(where)
+
+
+def train_resumable(
+    data_dir: str | Path,
+    split: str,
+    out_dir: str | Path,
+    method: str,
+    tc: TrainConfig,
+    on_step: Callable[[int, int, dict], None] | None = None,
+) -> int:
+    """`train` into `out_dir`, continuing after its last finished epoch when it holds a checkpoint;
+    nothing when all `tc.epochs` are done. Returns the epochs that were already done."""
+    config = Path(out_dir) / "config.json"
+    done = json.loads(config.read_text()).get("train", {}).get("epochs_done", 0) if config.exists() else 0
+    if not config.exists() or done < tc.epochs:
+        train(data_dir, split, out_dir, method, tc, resume=config.exists(), on_step=on_step)
+    return done
 
 
 def _train(
