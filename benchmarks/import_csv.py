@@ -2,7 +2,8 @@
 TI mmWave demo visualiser export (Frame#, #Obj, X, Y, Z, Doppler, Intensity) written here, against
 the straightforward reader (Python's csv module and float() per cell) in the same run; then
 the whole import of that file (`import_point_clouds`: read, frames to arrays, the dataset
-written), the figure the issue's goal (>= 50 MB/s) is about.
+written), the figure the issue's goal (>= 50 MB/s) is about, with one worker and with a worker
+per core (the body parsed in pieces by processes, the chunks compressed on threads).
 
     python benchmarks/import_csv.py [--mb 200]
 """
@@ -18,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from mmhri.cluster import cpu_count
+from mmhri.data.format import Dataset
 from mmhri.data.pointcloud_import import LAYOUTS, LabelRule, _table_to_frames, import_point_clouds, read_csv_frames
 
 
@@ -69,15 +72,26 @@ def main() -> None:
         t0 = time.perf_counter()
         ref = straightforward(path)
         slow = time.perf_counter() - t0
-        t0 = time.perf_counter()
         rule = LabelRule("folder", None, "folder")
-        import_point_clouds([path], Path(tmp) / "rec", Path(tmp) / "ds", "csv", rule, 30.0, LAYOUTS["ti-visualiser"])
-        whole = time.perf_counter() - t0
+        whole = {}
+        for workers in sorted({1, cpu_count()}):
+            t0 = time.perf_counter()
+            out = Path(tmp) / f"ds{workers}"
+            import_point_clouds(
+                [path], Path(tmp) / "rec", out, "csv", rule, 30.0, LAYOUTS["ti-visualiser"], workers=workers
+            )
+            whole[workers] = time.perf_counter() - t0
+        a, b = (Dataset(Path(tmp) / f"ds{w}") for w in sorted(whole))
+        ep = a.manifest["episodes"][0]["id"]
+        same = all(np.array_equal(x, y) for x, y in zip(a.load(ep).values(), b.load(ep).values(), strict=True))
     assert len(frames) == len(ref) and all(np.array_equal(a, b) for a, b in zip(frames, ref, strict=True))
     print(f"{size_mb:.0f} MB, {n} points in {len(frames)} frames (the two readers agree)")
     print(f"  read_csv_frames     : {size_mb / fast:7.1f} MB/s")
     print(f"  csv module + float(): {size_mb / slow:7.1f} MB/s   ratio {slow / fast:.1f}x")
-    print(f"whole import (read, arrays, dataset written): {size_mb / whole:.1f} MB/s (goal 50 MB/s)")
+    print("whole import (read, arrays, dataset written; goal 50 MB/s):")
+    for workers, seconds in whole.items():
+        print(f"  {workers} worker(s): {size_mb / seconds:7.1f} MB/s   ratio {whole[1] / seconds:.2f}x")
+    print(f"  the datasets are equal: {same}")
 
 
 if __name__ == "__main__":

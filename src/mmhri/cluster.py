@@ -18,6 +18,11 @@ from mmhri.errors import MmhriError
 WORKER_BLAS_THREADS = {"OPENBLAS_NUM_THREADS": "1"}
 
 
+def cpu_count() -> int:
+    """The cores this process may run on (its affinity, e.g. a container's or a batch job's share)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
 @contextmanager
 def ray_session(num_cpus: int, address: str | None = None) -> Iterator[ModuleType]:
     """Yield the `ray` module with a session started (and shut down after), or the caller's own

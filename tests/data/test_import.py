@@ -165,3 +165,65 @@ def test_a_checkpoint_refuses_data_at_another_frame_rate(tmp_path, rng):
         check_frame_rate({"input": {"frame_rate_hz": 10.0}}, ds)
     check_frame_rate({"input": {"frame_rate_hz": 30.0}}, ds)  # the same rate passes
     check_frame_rate({"input": {}}, ds)  # a checkpoint that does not say: nothing to compare
+
+
+def test_frames_to_arrays_keeps_the_strongest_points_of_a_full_frame(rng):
+    from mmhri.data.pointcloud_import import frames_to_arrays
+
+    frames = [rng.normal(size=(int(k), 5)).astype(np.float32) for k in rng.integers(0, 12, 300)]
+    frames[3] = rng.normal(size=(9, 5)).astype(np.float32)
+    frames[3][:, 4] = 1.0  # ties: kept in file order
+    frames[4] = rng.normal(size=(8, 5)).astype(np.float32)
+    frames[4][:3, 4] = -np.inf  # no energy (a linear 0): the weakest
+    pts, valid, dropped = frames_to_arrays(frames, max_points=6)
+    assert dropped == sum(max(len(f) - 6, 0) for f in frames)
+    for i, f in enumerate(frames):  # the rule, one frame at a time
+        if len(f) > 6:
+            f = f[np.argsort(-f[:, 4], kind="stable")[:6]]
+        np.testing.assert_array_equal(pts[i, : len(f)], f)
+        assert valid[i].sum() == len(f) and valid[i, : len(f)].all()
+        assert not pts[i, len(f) :].any()
+    empty = frames_to_arrays([], 6)
+    assert empty[0].shape == (0, 6, 5) and empty[2] == 0
+
+
+def _ti_map():
+    from mmhri.data.pointcloud_import import LAYOUTS
+
+    return LAYOUTS["ti-visualiser"]
+
+
+@pytest.mark.parametrize("line_end", ["\n", "\r\n"])
+def test_a_csv_read_in_pieces_by_worker_processes_equals_one_read(tmp_path, rng, monkeypatch, line_end):
+    from mmhri.cluster import process_pool
+    from mmhri.data import pointcloud_import as pci
+
+    path = tmp_path / "a.csv"
+    _write_ti_csv(path, _points(rng, 60, skip={7}))
+    path.write_bytes(path.read_bytes().replace(b"\n", line_end.encode()))
+    whole = pci.read_csv_frames(path, _ti_map())
+    monkeypatch.setattr(pci, "CSV_PIECE_BYTES", 300)  # ~5 rows a piece, cut mid-row then moved to a line end
+    monkeypatch.setattr(pci, "CSV_PARALLEL_MIN_BYTES", 0)
+    assert len(pci._csv_pieces(path, pci._csv_layout(path, _ti_map())[2], path.stat().st_size, 300)) > 20
+    with process_pool(2) as pool:
+        pieces = pci.read_csv_frames(path, _ti_map(), pool=pool)
+    assert len(whole) == len(pieces) == 60 and len(whole[7]) == 0
+    for a, b in zip(whole, pieces, strict=True):
+        np.testing.assert_array_equal(a, b)
+    head = pci.read_csv_frames(path, _ti_map(), max_bytes=1000)  # the column-map check before an import
+    assert 0 < len(head) < 60
+    for a, b in zip(head[:-1], whole, strict=False):  # whole frames but the last, which may be cut
+        np.testing.assert_array_equal(a, b)
+
+
+def test_a_bad_row_in_a_later_piece_names_its_line_in_the_file(tmp_path, rng, monkeypatch):
+    from mmhri.data import pointcloud_import as pci
+
+    path = tmp_path / "a.csv"
+    _write_ti_csv(path, _points(rng, 40))
+    lines = path.read_text().splitlines(keepends=True)
+    lines[100] = "33,0,0.1,abc,0.2,0.0,10.0\n"  # line 101 of the file
+    path.write_text("".join(lines))
+    monkeypatch.setattr(pci, "CSV_PIECE_BYTES", 500)
+    with pytest.raises(MmhriError, match="on line 101"):
+        pci.read_csv_frames(path, _ti_map())

@@ -89,3 +89,31 @@ def test_a_shard_that_disagrees_with_the_manifest_is_one_clear_error(tmp_path):
         Dataset(tmp_path / "ds").load("ep000")
     with pytest.raises(MmhriError, match="shard_episodes"):
         DatasetWriter(tmp_path / "x", classes=["a"], shard_episodes=-1)
+
+
+@pytest.mark.parametrize("n_frames", [1, 256, 700])
+def test_threaded_gzip_chunks_are_what_h5pys_own_filters_write(tmp_path, monkeypatch, n_frames):
+    import h5py
+
+    from mmhri.data import format as fmt
+
+    rng = np.random.default_rng(1)
+    valid = rng.random((n_frames, 7)) < 0.5
+    points = (rng.normal(size=(n_frames, 7, 5)) * valid[..., None]).astype(np.float32)
+    arrays = {"points": points, "points_valid": valid}
+    monkeypatch.setattr(fmt, "GZIP_THREADS", 3)
+    with h5py.File(tmp_path / "threaded.h5", "w") as f:
+        for k, v in arrays.items():
+            fmt.write_gzip_frames(f, k, v)
+    with h5py.File(tmp_path / "h5py.h5", "w") as f:
+        for k, v in arrays.items():
+            f.create_dataset(k, data=v, chunks=(min(n_frames, fmt.POINT_CHUNK_FRAMES), *v.shape[1:]), **fmt.GZIP)
+    with h5py.File(tmp_path / "threaded.h5") as a, h5py.File(tmp_path / "h5py.h5") as b:
+        for k, v in arrays.items():
+            assert (a[k].compression, a[k].compression_opts, a[k].shuffle) == ("gzip", 1, True)
+            np.testing.assert_array_equal(a[k][:], v)
+            n_chunks = -(-n_frames // a[k].chunks[0])
+            assert a[k].id.get_num_chunks() == n_chunks
+            for i in range(n_chunks):  # the edge chunk too
+                offset = (i * a[k].chunks[0],) + (0,) * (v.ndim - 1)
+                assert a[k].id.read_direct_chunk(offset) == b[k].id.read_direct_chunk(offset)

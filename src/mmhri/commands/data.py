@@ -50,9 +50,9 @@ def generate_cmd(
     import shutil
     import time
 
+    from mmhri.cluster import cpu_count
     from mmhri.data.generate import (
         BACKENDS,
-        cpu_count,
         default_options,
         fingerprint,
         generate,
@@ -209,8 +209,12 @@ def import_cmd(
     stride: Annotated[int, typer.Option(help="keep every n-th frame (e.g. 3: 30 frames/s -> 10)")] = 1,
     max_points: Annotated[int, typer.Option(help="points kept per frame (strongest first); the rest are counted")] = 64,
     shard_episodes: ShardEpisodes = SHARD_EPISODES,
+    workers: Annotated[
+        int, typer.Option(help="processes that parse big CSV files (>= 48 MiB) in pieces (default: all cores)")
+    ] = 0,
 ) -> None:
     """Import point-cloud recordings of any radar (TI visualiser CSV, other CSV/NPZ layouts, RadHAR) as a dataset."""
+    from mmhri.cluster import cpu_count
     from mmhri.data.pointcloud_import import LAYOUTS, ColumnMap, LabelRule, find_files, import_point_clouds, read_frames
     from mmhri.data.radhar import RADHAR_FRAME_RATE_HZ
 
@@ -218,6 +222,8 @@ def import_cmd(
         raise MmhriError(f"-o {out_dir}: exists and is not an empty directory (nothing was overwritten)")
     if shard_episodes < 0:
         raise MmhriError(f"--shard-episodes must be >= 0 (0: a file per episode), got {shard_episodes}")
+    if workers < 0:
+        raise MmhriError(f"--workers must be >= 0 (0: all cores), got {workers}")
     if not source.exists():
         raise MmhriError(f"{source}: no such file or directory")
     if layout not in (*LAYOUTS, "csv", "npz", "radhar"):
@@ -245,7 +251,7 @@ def import_cmd(
     root = source if source.is_dir() else source.parent
     rule = LabelRule(label_from, labels, split_from)
     names = [c.strip() for c in classes.split(",") if c.strip()] or None
-    read_frames(files[0], kind, cmap)  # a wrong column map or unit is one line before anything starts
+    read_frames(files[0], kind, cmap, max_bytes=2**20)  # a wrong column map or unit: one line before anything starts
     rule.labels(files, root)
     out_dir.mkdir(parents=True, exist_ok=True)
     try:
@@ -264,6 +270,7 @@ def import_cmd(
                 names,
                 on_file=lambda: bar.advance(task),
                 shard_episodes=shard_episodes,
+                workers=workers or cpu_count(),
             )
     except BaseException:
         import shutil

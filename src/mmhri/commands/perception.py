@@ -62,8 +62,8 @@ def train_cmd(
 
     import torch
 
+    from mmhri.cluster import cpu_count
     from mmhri.data.format import Dataset
-    from mmhri.data.generate import cpu_count
     from mmhri.perception.distributed import DEVICES
     from mmhri.perception.train import TrainConfig, train
 

@@ -37,12 +37,15 @@ from __future__ import annotations
 
 import json
 import os
+import zlib
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import h5py
 import numpy as np
 
+from mmhri.cluster import cpu_count
 from mmhri.errors import MmhriError
 
 FORMAT_NAME = "mmhri-dataset"
@@ -53,6 +56,7 @@ POINT_CHUNK_FRAMES = 256
 # byte shuffle: the size of level 4 (the padding of unused point rows is what compresses) at 2/3
 # of its write time.
 GZIP = {"compression": "gzip", "compression_opts": 1, "shuffle": True}
+GZIP_THREADS = min(4, cpu_count())  # chunks compressed at once by `write_gzip_frames`
 OPTIONAL = ("rd", "root_m", "joints_m", "frame_complete", "timestamp_s")
 _DTYPES = {
     "rd": np.float16,
@@ -116,6 +120,40 @@ def _checked_arrays(where: str, arrays: dict[str, np.ndarray]) -> int:
     return n
 
 
+def _shuffled_deflate(chunk: np.ndarray) -> bytes:
+    """One chunk as HDF5's shuffle + deflate filters store it: byte k of every element together
+    (k = 0 .. itemsize − 1), then zlib at `GZIP`'s level."""
+    planes = chunk.reshape(-1).view(np.uint8).reshape(-1, chunk.itemsize).T
+    return zlib.compress(np.ascontiguousarray(planes).tobytes(), GZIP["compression_opts"])
+
+
+def write_gzip_frames(f: h5py.File, key: str, v: np.ndarray) -> None:
+    """`v` [frames, ...] as a gzip + shuffle dataset in chunks of `POINT_CHUNK_FRAMES` frames.
+
+    The chunks are compressed on `GZIP_THREADS` threads (zlib releases the GIL) and stored as they
+    are (`write_direct_chunk`): the file is byte for byte what h5py's own single-threaded filter
+    pipeline writes, any HDF5 reader opens it, and a long import spends less time compressing.
+    """
+    frames = min(max(len(v), 1), POINT_CHUNK_FRAMES)
+    chunk_shape = (frames, *v.shape[1:])
+    n_chunks = -(-len(v) // frames)
+    if n_chunks < 2 or GZIP_THREADS < 2:
+        f.create_dataset(key, data=v, chunks=chunk_shape, **GZIP)
+        return
+    dset = f.create_dataset(key, shape=v.shape, dtype=v.dtype, chunks=chunk_shape, **GZIP)
+
+    def chunk(i: int) -> np.ndarray:
+        c = np.ascontiguousarray(v[i * frames : (i + 1) * frames])
+        if len(c) < frames:  # HDF5 stores the edge chunk whole, the rows past the end as zeros
+            c = np.concatenate([c, np.zeros((frames - len(c), *c.shape[1:]), c.dtype)])
+        return c
+
+    with ThreadPoolExecutor(GZIP_THREADS) as pool:
+        blobs = pool.map(lambda i: _shuffled_deflate(chunk(i)), range(n_chunks))
+        for i, blob in enumerate(blobs):
+            dset.id.write_direct_chunk((i * frames,) + (0,) * (v.ndim - 1), blob)
+
+
 def write_episode(
     path: str | Path, arrays: dict[str, np.ndarray], subject: str = "", scene: str = "", seed: int = 0
 ) -> int:
@@ -128,14 +166,12 @@ def write_episode(
             v = np.asarray(v, dtype=_DTYPES[k])
             # RD maps: a frame per chunk (23 KB, uncompressed); points: blocks of frames (gzip works on
             # blocks, and per-frame chunks made writing a long recording 10x slower)
-            frames_per_chunk = 1 if k == "rd" else min(max(n, 1), POINT_CHUNK_FRAMES)
-            chunks = (frames_per_chunk, *v.shape[1:]) if v.ndim > 1 and k in ("rd", "points", "points_valid") else True
-            f.create_dataset(
-                k,
-                data=v,
-                chunks=chunks,
-                **(GZIP if k != "rd" else {}),
-            )
+            if k == "rd":
+                f.create_dataset(k, data=v, chunks=(1, *v.shape[1:]) if v.ndim > 1 else True)
+            elif k in ("points", "points_valid"):
+                write_gzip_frames(f, k, v)
+            else:
+                f.create_dataset(k, data=v, chunks=True, **GZIP)
         f.attrs["subject"], f.attrs["scene"], f.attrs["seed"] = subject, scene, int(seed)
     os.replace(tmp, path)
     return n
@@ -169,9 +205,10 @@ def write_shard(path: str | Path, episodes: list[tuple[str, dict[str, np.ndarray
                 raise MmhriError(f"shard {path.name}: the episodes' {k} arrays differ in shape") from None
             if k == "rd":  # contiguous, uncompressed: memory-mapped by readers
                 f.create_dataset(k, data=v)
+            elif v.ndim > 1:
+                write_gzip_frames(f, k, v)
             else:
-                chunks = (min(max(len(v), 1), POINT_CHUNK_FRAMES), *v.shape[1:]) if v.ndim > 1 else True
-                f.create_dataset(k, data=v, chunks=chunks, **GZIP)
+                f.create_dataset(k, data=v, chunks=True, **GZIP)
         f.create_dataset("episode_start", data=np.concatenate([[0], np.cumsum(counts)]).astype(np.int64))
         f.create_dataset("episode_points", data=np.array([np.shape(a["points"])[1] for _, a in episodes], np.int32))
         f.attrs["episode_ids"] = json.dumps([ep_id for ep_id, _ in episodes])

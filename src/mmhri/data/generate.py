@@ -7,7 +7,6 @@ episode is seeded from its spec alone, so a dataset is identical whatever the wo
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from concurrent.futures import as_completed
 from dataclasses import asdict, dataclass
@@ -381,10 +380,6 @@ def scene_specs(
 
 def default_options() -> GenerationOptions:
     return GenerationOptions(cfg_text=profile_text())
-
-
-def cpu_count() -> int:
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
 def camera_visible(ds, episode_id: str) -> bool:

@@ -21,7 +21,10 @@ label file, or one name for all. The frame rate is declared and stored in the ma
 
 from __future__ import annotations
 
+import concurrent.futures
+import contextlib
 import csv
+import io
 import re
 import warnings
 from collections.abc import Callable, Iterator
@@ -86,7 +89,8 @@ def energy_db(values: np.ndarray, unit: str) -> np.ndarray:
     return np.nan_to_num(out, nan=-np.inf)
 
 
-def _table_to_frames(cols: dict[str, np.ndarray], cmap: ColumnMap, source: str) -> list[np.ndarray]:
+def _table_to_points(cols: dict[str, np.ndarray], cmap: ColumnMap, source: str) -> tuple[np.ndarray, np.ndarray]:
+    """Mapped columns (float64, one entry per point) -> (frame numbers int64 [n], points float32 [n, 5])."""
     n = len(cols[cmap.frame])
     for name in (cmap.x, cmap.y, cmap.z, cmap.velocity, cmap.energy):
         if name and not np.isfinite(cols[name]).all():
@@ -100,25 +104,37 @@ def _table_to_frames(cols: dict[str, np.ndarray], cmap: ColumnMap, source: str) 
         pts[:, 3] = cols[cmap.velocity]
     if cmap.energy:
         pts[:, 4] = energy_db(cols[cmap.energy], cmap.energy_unit)
-    frame = frame.astype(np.int64)
-    if n == 0:
+    return frame.astype(np.int64), pts
+
+
+def _points_to_frames(frame: np.ndarray, pts: np.ndarray) -> list[np.ndarray]:
+    """Points grouped by frame number, every number from the first to the last (a number with no
+    row is a frame with no points); rows of one frame keep their file order."""
+    if len(frame) == 0:
         return []
     order = np.argsort(frame, kind="stable")
     frame, pts = frame[order], pts[order]
-    ids = np.arange(frame[0], frame[-1] + 1)  # a frame number with no row is a frame with no points
+    ids = np.arange(frame[0], frame[-1] + 1)
     bounds = np.searchsorted(frame, np.append(ids, ids[-1] + 1))
     return [pts[bounds[i] : bounds[i + 1]] for i in range(len(ids))]
 
 
-def read_csv_frames(path: str | Path, cmap: ColumnMap) -> list[np.ndarray]:
-    """Frames of one CSV file (header row, one point per row), each float32 [n_points, 5].
+def _table_to_frames(cols: dict[str, np.ndarray], cmap: ColumnMap, source: str) -> list[np.ndarray]:
+    return _points_to_frames(*_table_to_points(cols, cmap, source))
 
-    The header is read with the csv module, the body with numpy's C parser (`np.loadtxt`, only
-    the mapped columns; blank lines skipped, quoted numbers accepted): `benchmarks/import_csv.py`."""
-    path = Path(path)
+
+CSV_PIECE_BYTES = 16 * 2**20  # the body of a CSV is parsed in pieces of about this size (bounded memory)
+CSV_PARALLEL_MIN_BYTES = 48 * 2**20  # a body this big is parsed by worker processes, a piece each
+
+
+def _csv_layout(path: Path, cmap: ColumnMap) -> tuple[list[str], list[int], int]:
+    """(mapped column names, their indices, the byte offset where the body starts) of a CSV file."""
     try:
         with open(path, newline="", encoding="utf-8-sig") as f:
             header = [h.strip() for h in next(csv.reader(f), [])]
+        with open(path, "rb") as f:
+            f.readline()
+            body = f.tell()
     except FileNotFoundError:
         raise MmhriError(f"{path}: no such file") from None
     except (OSError, UnicodeDecodeError) as e:
@@ -129,29 +145,85 @@ def read_csv_frames(path: str | Path, cmap: ColumnMap) -> list[np.ndarray]:
     missing = [c for c in wanted if c not in header]
     if missing:
         raise MmhriError(f"{path}: no column {', '.join(map(repr, missing))} (columns: {', '.join(header)})")
-    usecols = [header.index(c) for c in wanted]
+    return wanted, [header.index(c) for c in wanted], body
+
+
+def _csv_pieces(path: Path, body: int, end: int, piece_bytes: int) -> list[tuple[int, int]]:
+    """Byte ranges [start, stop) that cover the body [body, end), each ending after a newline."""
+    cuts = [body]
+    with open(path, "rb") as f:
+        while cuts[-1] + piece_bytes < end:
+            f.seek(cuts[-1] + piece_bytes)
+            f.readline()
+            if f.tell() >= end:
+                break
+            cuts.append(f.tell())
+    return list(zip(cuts, [*cuts[1:], end], strict=True))
+
+
+def _parse_csv_piece(
+    path: Path, start: int, stop: int, usecols: list[int], wanted: list[str], cmap: ColumnMap
+) -> tuple[np.ndarray, np.ndarray]:
+    """(frame numbers, points) of the rows in bytes [start, stop) of a CSV file, by numpy's C parser
+    (`np.loadtxt`: only the mapped columns; blank lines skipped, quoted numbers accepted)."""
     try:
+        with open(path, "rb") as f:
+            f.seek(start)
+            text = f.read(stop - start).decode("utf-8")
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # a header-only file: "input contained no data"
             table = np.loadtxt(
-                path,
+                io.StringIO(text, newline=None),
                 delimiter=",",
-                skiprows=1,
                 usecols=usecols,
                 quotechar='"',
                 comments=None,
-                encoding="utf-8-sig",
                 ndmin=2,
                 dtype=np.float64,
             )
     except (ValueError, IndexError) as e:
-        raise MmhriError(
-            f"{path}: a row that is not numbers in the mapped columns ({str(e).splitlines()[0]})"
-        ) from None
+        message = str(e).splitlines()[0]
+        row = re.search(r"at row (\d+)", message)
+        if row:  # numpy counts rows from 0 within the piece; say the file's line
+            with open(path, "rb") as f:
+                line = f.read(start).count(b"\n") + int(row.group(1)) + 1
+            message = message.replace(row.group(0), f"on line {line}")
+        raise MmhriError(f"{path}: a row that is not numbers in the mapped columns ({message})") from None
     except (OSError, UnicodeDecodeError) as e:
         raise MmhriError(f"{path}: cannot read as CSV text ({e})") from None
     table = table.reshape(-1, len(wanted))
-    return _table_to_frames({c: table[:, i] for i, c in enumerate(wanted)}, cmap, str(path))
+    return _table_to_points({c: table[:, i] for i, c in enumerate(wanted)}, cmap, str(path))
+
+
+def read_csv_frames(
+    path: str | Path,
+    cmap: ColumnMap,
+    pool: concurrent.futures.Executor | None = None,
+    max_bytes: int | None = None,
+) -> list[np.ndarray]:
+    """Frames of one CSV file (header row, one point per row), each float32 [n_points, 5].
+
+    The header is read with the csv module, the body in pieces of `CSV_PIECE_BYTES` cut at line
+    ends (a quoted field may not hold a newline), each by `_parse_csv_piece`. With a process
+    `pool`, a body of `CSV_PARALLEL_MIN_BYTES` or more is parsed a piece per worker
+    (`benchmarks/import_csv.py`). `max_bytes`: only the rows in about the first that many bytes (a
+    quick check of the column map)."""
+    path = Path(path)
+    wanted, usecols, body = _csv_layout(path, cmap)
+    end = path.stat().st_size
+    if max_bytes is not None and body + max_bytes < end:
+        with open(path, "rb") as f:  # to the end of the line that byte is on
+            f.seek(body + max_bytes)
+            f.readline()
+            end = f.tell()
+    pieces = _csv_pieces(path, body, end, CSV_PIECE_BYTES)
+    args = (usecols, wanted, cmap)
+    if pool is not None and end - body >= CSV_PARALLEL_MIN_BYTES:
+        futures = [pool.submit(_parse_csv_piece, path, a, b, *args) for a, b in pieces]
+        parts = [fut.result() for fut in futures]
+    else:
+        parts = [_parse_csv_piece(path, a, b, *args) for a, b in pieces]
+    return _points_to_frames(np.concatenate([f for f, _ in parts]), np.concatenate([p for _, p in parts]))
 
 
 def read_npz_frames(path: str | Path, cmap: ColumnMap) -> list[np.ndarray]:
@@ -225,29 +297,43 @@ class LabelRule:
         return {r[0].strip(): (r[1].strip(), r[2].strip() if len(r) > 2 else "") for r in rows}
 
 
-def read_frames(path: Path, layout: str, cmap: ColumnMap | None) -> list[np.ndarray]:
-    """Frames of one file in `layout` ('radhar', 'csv' or 'npz'; 'ti-visualiser' is a CSV)."""
+def read_frames(
+    path: Path,
+    layout: str,
+    cmap: ColumnMap | None,
+    pool: concurrent.futures.Executor | None = None,
+    max_bytes: int | None = None,
+) -> list[np.ndarray]:
+    """Frames of one file in `layout` ('radhar', 'csv' or 'npz'; 'ti-visualiser' is a CSV); `pool`
+    and `max_bytes` as for `read_csv_frames` (CSV only)."""
     if layout == "radhar":
         from mmhri.data.radhar import read_frames as read_radhar
 
         return read_radhar(path)
     if cmap is None:
         raise MmhriError(f"layout {layout!r} needs a column map (--columns)")
-    return read_npz_frames(path, cmap) if layout == "npz" else read_csv_frames(path, cmap)
+    if layout == "npz":
+        return read_npz_frames(path, cmap)
+    return read_csv_frames(path, cmap, pool=pool, max_bytes=max_bytes)
 
 
 def frames_to_arrays(frames: list[np.ndarray], max_points: int) -> tuple[np.ndarray, np.ndarray, int]:
     """Frames -> (points [F, max_points, 5], valid [F, max_points], points dropped); a frame with
     more points keeps the strongest."""
     pts = np.zeros((len(frames), max_points, len(POINT_COLUMNS)), np.float32)
-    valid = np.zeros((len(frames), max_points), bool)
-    dropped = 0
-    for i, f in enumerate(frames):
-        if len(f) > max_points:
-            dropped += len(f) - max_points
-            f = f[np.argsort(-f[:, 4], kind="stable")[:max_points]]
-        pts[i, : len(f)], valid[i, : len(f)] = f, True
-    return pts, valid, dropped
+    if not frames:
+        return pts, np.zeros((0, max_points), bool), 0
+    counts = np.fromiter((len(f) for f in frames), np.int64, len(frames))
+    flat = np.concatenate(frames)
+    over = counts > max_points
+    if over.any():  # those frames' points strongest first (ties in file order), the others as they are
+        frame_of = np.repeat(np.arange(len(frames)), counts)
+        flat = flat[np.lexsort((np.where(over[frame_of], -flat[:, 4], 0.0), frame_of))]
+        slot = np.arange(len(flat)) - np.repeat(np.cumsum(counts) - counts, counts)  # place within its frame
+        flat = flat[slot < max_points]
+    valid = np.arange(max_points) < np.minimum(counts, max_points)[:, None]
+    pts[valid] = flat  # the mask's rows in C order are the kept points, frame by frame
+    return pts, valid, int(counts.sum() - len(flat))
 
 
 def import_point_clouds(
@@ -263,9 +349,12 @@ def import_point_clouds(
     classes: list[str] | None = None,
     on_file: Callable[[], None] | None = None,
     shard_episodes: int = 0,
+    workers: int = 1,
 ) -> dict:
     """Write one episode per file into a new dataset at `out_dir`; returns a summary (episodes,
-    frames, points dropped over `max_points`, classes, splits)."""
+    frames, points dropped over `max_points`, classes, splits). `workers` > 1: big CSV files are
+    parsed by that many processes (started at the first such file)."""
+    from mmhri.cluster import process_pool
     from mmhri.data.format import DatasetWriter
 
     if not (np.isfinite(frame_rate_hz) and frame_rate_hz > 0):
@@ -288,29 +377,44 @@ def import_point_clouds(
         out_dir, classes=names, info=info, frame_rate_hz=frame_rate_hz / stride, shard_episodes=shard_episodes
     )
     summary: dict = {"episodes": 0, "frames": 0, "points_dropped": 0, "empty_files": 0}
-    for k, (path, (label, split)) in enumerate(zip(files, labels, strict=True)):
-        frames = read_frames(path, layout, cmap)[::stride]
-        if not frames:
-            summary["empty_files"] += 1
-        else:
-            pts, valid, dropped = frames_to_arrays(frames, max_points)
-            action = np.full(len(frames), names.index(label), np.int8)
-            stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", path.name.split(".")[0]).strip("_") or "file"
-            w.add_episode(
-                f"{split}_{label}_{k:05d}_{stem}",
-                {"points": pts, "points_valid": valid, "action": action},
-                split=split,
-                subject=stem,
-                scene=layout,
-            )
-            summary["episodes"] += 1
-            summary["frames"] += len(frames)
-            summary["points_dropped"] += dropped
-        if on_file:
-            on_file()
+    with contextlib.ExitStack() as stack:
+        pool = None
+        for k, (path, (label, split)) in enumerate(zip(files, labels, strict=True)):
+            if pool is None and workers > 1 and layout == "csv" and path.stat().st_size >= CSV_PARALLEL_MIN_BYTES:
+                pool = stack.enter_context(process_pool(workers))
+            frames = read_frames(path, layout, cmap, pool=pool)[::stride]
+            _add_file(w, summary, frames, path, k, label, split, names, layout, max_points)
+            if on_file:
+                on_file()
     w.close()
     summary.update(classes=names, splits={s: len(v) for s, v in w.manifest["splits"].items()})
     return summary
+
+
+def _add_file(
+    w,
+    summary: dict,
+    frames: list[np.ndarray],
+    path: Path,
+    k: int,
+    label: str,
+    split: str,
+    names: list[str],
+    layout: str,
+    max_points: int,
+) -> None:
+    """One imported file as an episode of writer `w` (an empty file is only counted in `summary`)."""
+    if not frames:
+        summary["empty_files"] += 1
+        return
+    pts, valid, dropped = frames_to_arrays(frames, max_points)
+    action = np.full(len(frames), names.index(label), np.int8)
+    stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", path.name.split(".")[0]).strip("_") or "file"
+    episode = {"points": pts, "points_valid": valid, "action": action}
+    w.add_episode(f"{split}_{label}_{k:05d}_{stem}", episode, split=split, subject=stem, scene=layout)
+    summary["episodes"] += 1
+    summary["frames"] += len(frames)
+    summary["points_dropped"] += dropped
 
 
 def find_files(root: Path, layout: str) -> Iterator[Path]:
