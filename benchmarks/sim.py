@@ -84,9 +84,9 @@ def main() -> None:
     captured = {}
 
     class Capturing(SynthesisEngine):
-        def synthesize(self, q: np.ndarray, amplitudes: np.ndarray) -> np.ndarray:
+        def synthesize(self, q: np.ndarray, amplitudes: np.ndarray, channel_gain=None) -> np.ndarray:
             captured["q"], captured["a"] = q, amplitudes
-            return super().synthesize(q, amplitudes)
+            return super().synthesize(q, amplitudes, channel_gain)
 
     sim.engine = Capturing(cfg, sim.engine.blocks)
     sim.frame(episode, surface, 5)

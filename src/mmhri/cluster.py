@@ -6,9 +6,12 @@ optional dependency (`pip install 'mmhri[ray]'`)."""
 from __future__ import annotations
 
 import concurrent.futures
+import ctypes
+import functools
 import logging
 import multiprocessing
 import os
+import platform
 from collections.abc import Iterator
 from contextlib import contextmanager
 from types import ModuleType
@@ -16,6 +19,30 @@ from types import ModuleType
 from mmhri.errors import MmhriError
 
 WORKER_BLAS_THREADS = {"OPENBLAS_NUM_THREADS": "1"}
+
+
+# glibc mallopt parameters (malloc.h)
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+HEAP_MMAP_THRESHOLD_BYTES = 64 << 20
+HEAP_TRIM_THRESHOLD_BYTES = 256 << 20
+
+
+@functools.cache
+def keep_freed_memory() -> bool:
+    """Let glibc's malloc keep freed blocks (up to `HEAP_MMAP_THRESHOLD_BYTES` each, up to
+    `HEAP_TRIM_THRESHOLD_BYTES` unused) on its heap for the next allocation, instead of giving each
+    big block back to the kernel and faulting its pages in again. A loop that makes megabytes of
+    numpy temporaries per step spends a large share of its time in those page faults: the
+    simulator, ~25 MB a frame, ran 1.3x faster (`benchmarks/sim.py`). Process-wide, once; returns
+    whether it took effect (False where the C library is not glibc)."""
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+        return False
+    try:
+        libc = ctypes.CDLL(None)
+        ok = libc.mallopt(_M_MMAP_THRESHOLD, HEAP_MMAP_THRESHOLD_BYTES) == 1
+        return libc.mallopt(_M_TRIM_THRESHOLD, HEAP_TRIM_THRESHOLD_BYTES) == 1 and ok
+    except (OSError, AttributeError):
+        return False
 
 
 def cpu_count() -> int:

@@ -70,13 +70,20 @@ def arm_base_m(arms: RobotArms, radar_world_m: Float[np.ndarray, 3], arm: str) -
 
 
 def arm_chain_m(
-    arms: RobotArms, radar_world_m: Float[np.ndarray, 3], arm: str, yaw: float, pitch1: float, pitch2: float
+    arms: RobotArms,
+    radar_world_m: Float[np.ndarray, 3],
+    arm: str,
+    yaw: float | np.ndarray,
+    pitch1: float | np.ndarray,
+    pitch2: float | np.ndarray,
 ) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
     """Forward kinematics of one arm: the joints [base, elbow, wrist, tool tip] (world) and the
-    unit directions of the upper arm and of the forearm (the gripper link continues the forearm)."""
-    d1 = np.array([np.sin(yaw) * np.cos(pitch1), np.cos(yaw) * np.cos(pitch1), np.sin(pitch1)])
-    p2 = pitch1 + pitch2
-    d2 = np.array([np.sin(yaw) * np.cos(p2), np.cos(yaw) * np.cos(p2), np.sin(p2)])
+    unit directions of the upper arm and of the forearm (the gripper link continues the forearm).
+    Angles may be arrays (several instants at once): the joints but the base and the directions
+    then have their shape plus a last axis of 3."""
+    d1 = np.stack([np.sin(yaw) * np.cos(pitch1), np.cos(yaw) * np.cos(pitch1), np.sin(pitch1)], axis=-1)
+    p2 = np.add(pitch1, pitch2)
+    d2 = np.stack([np.sin(yaw) * np.cos(p2), np.cos(yaw) * np.cos(p2), np.sin(p2)], axis=-1)
     l1, l2, l3 = arms.link_lengths_m
     base = arm_base_m(arms, radar_world_m, arm)
     elbow = base + l1 * d1

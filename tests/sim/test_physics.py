@@ -56,6 +56,22 @@ def test_nufft_sums_tones_as_the_direct_sum_does(reference_cfg, rng):
     np.testing.assert_allclose(one[0, 0], np.exp(2j * np.pi * 17 * np.arange(n) / n), atol=2e-5)
 
 
+def test_nufft_with_separable_values_equals_the_formed_product(reference_cfg, rng):
+    n = reference_cfg.n_samples
+    nudft = NonUniformDFT(n)
+    theta = rng.uniform(0, 2 * np.pi, (2, 30))
+    outer = (rng.standard_normal((2, 30, 4)) + 1j * rng.standard_normal((2, 30, 4))).astype(np.complex64)
+    values = (rng.standard_normal((2, 30, 6)) + 1j * rng.standard_normal((2, 30, 6))).astype(np.complex64)
+    formed = (outer[..., None] * values[:, :, None, :]).reshape(2, 30, 24)  # (r, c) order
+    want = np.zeros((2, n, 24), np.complex64)
+    nudft.accumulate(theta, formed, (n - 1) / 2, want)
+    got = np.full((2, n, 24), np.nan, np.complex64)  # written, not added
+    nudft.accumulate(theta, values, (n - 1) / 2, got, outer=outer, add=False)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-5 * np.abs(want).max())
+    nudft.accumulate(theta, values, (n - 1) / 2, got, outer=outer)  # and added
+    np.testing.assert_allclose(got, 2 * want, rtol=0, atol=2e-5 * np.abs(want).max())
+
+
 def test_nufft_engine_equals_the_direct_product(reference_cfg, rng):
     p0 = rng.uniform([-2, 0.5, -1], [2, 6, 1], (300, 3))
     q = np.stack([p0, rng.uniform(-3, 3, (300, 3)), rng.uniform(-5, 5, (300, 3))], axis=1)
@@ -209,3 +225,16 @@ def test_thermal_noise_is_circular_gaussian_of_its_std(reference_cfg):
     assert abs(np.corrcoef(z.real.ravel(), z.imag.ravel())[0, 1]) < 0.01
     again = add_noise(np.zeros(reference_cfg.frame_shape, np.complex64), 5.0, np.random.default_rng(5))
     assert abs(np.corrcoef(z.real.ravel(), again.real.ravel())[0, 1]) < 0.01  # seeds give independent draws
+
+
+def test_the_blockwise_receiver_equals_noise_then_quantisation(reference_cfg, rng):
+    from mmhri.sim.fmcw import add_noise, noisy_adc_frame, quantize_adc
+
+    shape = reference_cfg.frame_shape
+    signal = (rng.normal(0, 300, shape) + 1j * rng.normal(0, 300, shape)).astype(np.complex64)
+    signal.flat[:50] = 40000  # saturates
+    static = (rng.normal(0, 50, shape) + 1j * rng.normal(0, 50, shape)).astype(np.complex64)
+    want = quantize_adc(add_noise(signal + static, 4.0, np.random.default_rng(9)))
+    got = noisy_adc_frame(signal.copy(), 4.0, np.random.default_rng(9), offset=static)
+    np.testing.assert_array_equal(got, want)
+    assert got.real.max() == np.iinfo(np.int16).max

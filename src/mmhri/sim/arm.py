@@ -40,17 +40,18 @@ def still_motion() -> ArmJoints:
 
 
 def link_points(arms: RobotArms, radar_world_m: np.ndarray, joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Sample points [2 arms * 3 links * POINTS_PER_LINK, 3] (world) and the link index of each."""
+    """Sample points [..., 2 arms * 3 links * POINTS_PER_LINK, 3] (world) of the arms at joint
+    angles `joints` [..., 2, 3] (any leading instants), and the link index of each point."""
     pts, link_id = [], []
+    f = (np.arange(POINTS_PER_LINK) + 0.5) / POINTS_PER_LINK
     for arm, name in enumerate(SIM_ARM_ORDER):
-        chain, d1, d2 = arm_chain_m(arms, radar_world_m, name, *joints[arm])
+        chain, d1, d2 = arm_chain_m(arms, radar_world_m, name, *np.moveaxis(joints[..., arm, :], -1, 0))
         starts = chain[:3]
         dirs = [d1, d2, d2]
         for li, (s, d, length) in enumerate(zip(starts, dirs, arms.link_lengths_m, strict=False)):
-            f = (np.arange(POINTS_PER_LINK) + 0.5) / POINTS_PER_LINK
-            pts.append(s + f[:, None] * length * d)
+            pts.append(np.asarray(s)[..., None, :] + f[:, None] * length * d[..., None, :])
             link_id.append(np.full(POINTS_PER_LINK, arm * 3 + li))
-    return np.concatenate(pts), np.concatenate(link_id)
+    return np.concatenate(pts, axis=-2), np.concatenate(link_id)
 
 
 def link_rcs_m2(

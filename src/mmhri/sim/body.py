@@ -15,6 +15,7 @@ sampled on the half of its surface that faces the radar.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -110,6 +111,16 @@ class SurfaceModel:
     radii_m: np.ndarray  # [segments, 2] (across-x, across-y) semi-axes
     seg_joints: np.ndarray  # [segments, 2] joint indices
 
+    @functools.cached_property
+    def points(self) -> np.ndarray:
+        """All sample points [N, 3], segment after segment."""
+        return np.concatenate(self.sphere)
+
+    @functools.cached_property
+    def segment(self) -> np.ndarray:
+        """The segment index of each point [N]."""
+        return np.concatenate([np.full(len(p), s) for s, p in enumerate(self.sphere)])
+
     @classmethod
     def build(cls, shape: BodyShape, rng: np.random.Generator, scatterers_per_m2: float = 110.0) -> SurfaceModel:
         sphere, radii, joints = [], [], []
@@ -128,18 +139,20 @@ class SurfaceModel:
 def segment_frames(
     joints_m: np.ndarray, seg_joints: np.ndarray, forward: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Centres [S, 3], half lengths [S] and rotation matrices [S, 3, 3] (columns x, y, z=axis)."""
-    a, b = joints_m[seg_joints[:, 0]], joints_m[seg_joints[:, 1]]
+    """Centres [..., S, 3], half lengths [..., S] and rotation matrices [..., S, 3, 3] (columns x, y,
+    z = axis) of a pose `joints_m` [..., J, 3] facing `forward` [..., 3] (any leading instants)."""
+    a, b = joints_m[..., seg_joints[:, 0], :], joints_m[..., seg_joints[:, 1], :]
     centre = (a + b) / 2
     axis = b - a
-    half = np.linalg.norm(axis, axis=1) / 2
-    z = axis / np.maximum(2 * half, 1e-9)[:, None]
-    y = forward - (z @ forward)[:, None] * z  # segment depth axis close to the body's forward
-    bad = np.linalg.norm(y, axis=1) < 1e-6
+    half = np.linalg.norm(axis, axis=-1) / 2
+    z = axis / np.maximum(2 * half, 1e-9)[..., None]
+    fwd = forward[..., None, :]
+    y = fwd - (z * fwd).sum(-1, keepdims=True) * z  # segment depth axis close to the body's forward
+    bad = np.linalg.norm(y, axis=-1) < 1e-6
     y[bad] = np.cross(z[bad], [1.0, 0.0, 0.0])
-    y /= np.linalg.norm(y, axis=1, keepdims=True)
+    y /= np.linalg.norm(y, axis=-1, keepdims=True)
     x = np.cross(y, z)
-    return centre, half, np.stack([x, y, z], axis=2)
+    return centre, half, np.stack([x, y, z], axis=-1)
 
 
 @dataclass
@@ -152,20 +165,29 @@ class PosedSurface:
     segment_rcs_m2: np.ndarray  # [segments], RCS of each whole segment toward the radar
 
 
+def posed_points(
+    model: SurfaceModel, joints_m: np.ndarray, forward: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every surface point of `model` on the body posed as `joints_m` [..., len(SKELETON), 3] facing
+    `forward` [..., 3], all instants at once: (positions [..., N, 3], outward normals [..., N, 3] (not
+    normalised), each segment's RCS toward the radar [..., segments])."""
+    centre, half, rot = segment_frames(joints_m, model.seg_joints, forward)
+    a, b = model.radii_m[:, 0], model.radii_m[:, 1]
+    axes = np.stack([np.broadcast_to(a, half.shape), np.broadcast_to(b, half.shape), np.maximum(half, a)], -1)
+    seg, pts = model.segment, model.points
+    rot_n = rot[..., seg, :, :]  # [..., N, 3, 3]
+    pos = centre[..., seg, :] + np.einsum("...ij,...j->...i", rot_n, pts * axes[..., seg, :])
+    nrm = np.einsum("...ij,...j->...i", rot_n, pts / axes[..., seg, :])
+    to_radar = -centre / np.linalg.norm(centre, axis=-1, keepdims=True)
+    d = np.einsum("...ji,...j->...i", rot, to_radar)  # radar direction in each segment's frame
+    rcs = ellipsoid_rcs_m2(axes[..., 0], axes[..., 1], axes[..., 2], d[..., 2], d[..., 0], d[..., 1])
+    return pos, nrm, rcs
+
+
 def pose_surface(model: SurfaceModel, joints_m: np.ndarray, forward: np.ndarray) -> PosedSurface:
     """Place every surface point of `model` on the body posed as `joints_m` ([len(SKELETON), 3])."""
-    centre, half, rot = segment_frames(joints_m, model.seg_joints, forward)
-    pos, nrm, seg, rcs = [], [], [], []
-    for s, pts in enumerate(model.sphere):
-        a, b = model.radii_m[s]
-        c = max(half[s], a)
-        axes = np.array([a, b, c])
-        pos.append(centre[s] + (pts * axes) @ rot[s].T)
-        nrm.append((pts / axes) @ rot[s].T)
-        seg.append(np.full(len(pts), s))
-        d = rot[s].T @ (-centre[s] / np.linalg.norm(centre[s]))  # radar direction, segment frame
-        rcs.append(ellipsoid_rcs_m2(a, b, c, d[2], d[0], d[1]))
-    return PosedSurface(np.concatenate(pos), np.concatenate(nrm), np.concatenate(seg), np.asarray(rcs))
+    pos, nrm, rcs = posed_points(model, joints_m, forward)
+    return PosedSurface(pos, nrm, model.segment, rcs)
 
 
 def facing_rcs_m2(surface: PosedSurface) -> np.ndarray:

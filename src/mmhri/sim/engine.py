@@ -14,7 +14,7 @@ receiver offsets use the block's mean position, an error of 2πβ·ΔR·(n − n
 distance moved within a block (at 8 blocks and 2 m/s: ≤ 0.11 rad at the first and last samples,
 where the range window is ≈ 0).
 
-The sum over scatterers of a block, Σ_p lhs[p, chirp·rx] · exp(j·θ_p·(n − n_c)), is a type-1
+The sum over scatterers of a block, Σ_p rx[p, b, r]·slow[p, c] · exp(j·θ_p·(n − n_c)), is a type-1
 non-uniform DFT (each scatterer a tone of θ_p = 2πβR_pb radians per sample). It is evaluated by
 gridding (`NonUniformDFT`, as NUFFT libraries do): every tone is spread onto a twice-oversampled
 frequency grid by an "exponential of semicircle" kernel of width 7, one inverse FFT, and the
@@ -72,19 +72,21 @@ class SynthesisEngine:
         self.n_lo = int(np.ceil(np.sqrt(n)))
         self._lo = np.arange(self.n_lo, dtype=np.float32)
         self._hi = (np.arange(self.n_lo) * self.n_lo).astype(np.float32)
+        self._powers = np.stack([np.ones_like(self.tau), self.tau, self.tau**2]).astype(np.float32)  # [3, C]
 
     def chirp_positions(self, q: np.ndarray) -> np.ndarray:
         """[P, 3, 3] quadratic coefficients -> positions float32 [3, P, C] (x, y, z rows) at every chirp."""
-        t = self.tau.astype(np.float32)[None, :]
-        qf = q.astype(np.float32)
-        return np.stack([qf[:, 0, i, None] + t * (qf[:, 1, i, None] + t * qf[:, 2, i, None]) for i in range(3)])
+        return q.astype(np.float32).transpose(2, 0, 1) @ self._powers  # q0·1 + q1·τ + q2·τ², one product
 
-    def synthesize(self, q: np.ndarray, amplitudes: np.ndarray) -> np.ndarray:
-        """Noise-free frame complex64 [loops, tx, rx, samples] of scatterers with trajectories `q`."""
+    def synthesize(self, q: np.ndarray, amplitudes: np.ndarray, channel_gain: np.ndarray | None = None) -> np.ndarray:
+        """Noise-free frame complex64 [loops, tx, rx, samples] of scatterers with trajectories `q`,
+        times `channel_gain` [tx, rx] (the receivers' mismatch) where given."""
         cfg = self.cfg
         n_chirps, n_rx, n = cfg.n_loops * cfg.n_tx, cfg.n_rx, cfg.n_samples
-        out = np.zeros((n_chirps, n_rx, n), dtype=np.complex64)
         per_block = n_chirps // self.blocks
+        # the sums, sample-major [B, n, rx, C_b] (each product and the NUDFT run along long rows),
+        # turned into the frame's [chirp, rx, sample] order once at the end
+        acc = np.zeros((self.blocks, n, n_rx * per_block), dtype=np.complex64)
         for lo in range(0, q.shape[0], self.chunk):
             qc, ac = q[lo : lo + self.chunk], np.asarray(amplitudes[lo : lo + self.chunk], dtype=np.complex64)
             x, y, z = self.chirp_positions(qc)  # [P, C] each
@@ -98,24 +100,27 @@ class SynthesisEngine:
             ub = u.reshape(-1, self.blocks, per_block).mean(axis=2)
             wb = w.reshape(-1, self.blocks, per_block).mean(axis=2)
             rx = _cis(np.float32(np.pi) * (ub[..., None] * self.rx_dx - wb[..., None] * self.rx_dz))  # [P, B, rx]
-            # lhs [B, P, C_b, rx]: everything but the fast-time factor, block-major for the NUDFT
+            # everything but the fast-time factor, block-major: rx[b, p, r] · slow[b, p, c]
             n_p = qc.shape[0]
-            lhs = np.empty((self.blocks, n_p, per_block, n_rx), np.complex64)
-            np.multiply(
-                slow.reshape(n_p, self.blocks, per_block).transpose(1, 0, 2)[..., None],
-                rx.transpose(1, 0, 2)[:, :, None, :],
-                out=lhs,
-            )
-            lhs = lhs.reshape(self.blocks, n_p, per_block * n_rx)
+            rx_b = rx.transpose(1, 0, 2)  # [B, P, rx]
+            slow_b = np.ascontiguousarray(slow.reshape(n_p, self.blocks, per_block).transpose(1, 0, 2))  # [B, P, C_b]
             if self.method == "nufft":
                 theta = (2 * np.pi * self.beta) * rb.T.astype(np.float64)  # [B, P] radians per sample
-                self.nudft.accumulate(theta, lhs, self.n_c, out.reshape(self.blocks, per_block * n_rx, n))
+                self.nudft.accumulate(theta, slow_b, self.n_c, acc, outer=rx_b, add=lo > 0)
                 continue
             fast = self._fast_time(rb)  # [P, B, n]
+            lhs = (rx_b[..., None] * slow_b[:, :, None, :]).reshape(self.blocks, n_p, n_rx * per_block)
             for b in range(self.blocks):
-                cs = slice(b * per_block, (b + 1) * per_block)
-                out[cs] += (lhs[b].T @ fast[:, b, :]).reshape(per_block, n_rx, n)
-        return out.reshape(cfg.n_loops, cfg.n_tx, n_rx, n)
+                acc[b] += fast[:, b, :].T @ lhs[b]
+        # [B, n, rx, C_b] -> [B, loops of a block, tx, rx, n]: the frame's order, in one pass
+        sums = acc.reshape(self.blocks, n, n_rx, per_block // cfg.n_tx, cfg.n_tx).transpose(0, 3, 4, 2, 1)
+        frame = np.empty((cfg.n_loops, cfg.n_tx, n_rx, n), np.complex64)
+        out = frame.reshape(sums.shape)
+        if channel_gain is None:
+            np.copyto(out, sums)
+        else:
+            np.multiply(sums, np.asarray(channel_gain, np.complex64)[:, :, None], out=out)
+        return frame
 
     def _fast_time(self, r_m: np.ndarray) -> np.ndarray:
         """exp(j 2π β R (n − n_c)) for all samples, [P, B, n], from 2·sqrt(n) exponentials per scatterer."""
@@ -157,35 +162,53 @@ class NonUniformDFT:
         f = (np.arange(n) - n // 2) / self.m
         phi_hat = (wq * self._kernel(z) * np.cos(2 * np.pi * np.outer(f, z))).sum(1)
         self.deconvolve = (1.0 / phi_hat).astype(np.float32)
-        self.rows = (np.arange(n) - n // 2) % self.m  # grid rows of the inverse FFT that hold the samples
 
     def _kernel(self, z: np.ndarray) -> np.ndarray:
         u = np.clip(1.0 - (2.0 * z / self.w) ** 2, 0.0, None)
         return np.where(np.abs(z) <= self.w / 2, np.exp(self.beta * (np.sqrt(u) - 1.0)), 0.0)
 
-    def accumulate(self, theta: np.ndarray, values: np.ndarray, centre: float, out: np.ndarray) -> None:
-        """theta [B, P] (rad/sample), values complex64 [B, P, K]; adds the sums to `out` [B, K, n]."""
+    def accumulate(
+        self,
+        theta: np.ndarray,
+        values: np.ndarray,
+        centre: float,
+        out: np.ndarray,
+        outer: np.ndarray | None = None,
+        add: bool = True,
+    ) -> None:
+        """theta [B, P] (rad/sample), values complex64 [B, P, K]; adds the sums to `out` [B, n, K]
+        (sample-major: the inverse FFT's own layout, no transpose), or writes them (`add=False`).
+
+        `outer` [B, P, R]: the values are the products outer[b, p, r]·values[b, p, c], K = R·C in
+        (r, c) order — never formed: the R factors go into the spreading weights instead."""
         b, p, k = values.shape
+        r = 1 if outer is None else outer.shape[2]
         # exp(jθ(i − centre)) = exp(jθ(n/2 − centre)) · exp(jθ·(i − n/2)), the second 2π-periodic in θ
         shift = np.exp(1j * theta * (self.n // 2 - centre))  # [B, P]
         x = np.mod(theta, 2 * np.pi) * (self.m / (2 * np.pi))  # position on the grid, in cells
         base = np.rint(x) if self.w % 2 else np.floor(x) + 0.5
         taps = base[..., None] + self.offsets  # [B, P, w] grid cells
         weights = (self._kernel(x[..., None] - taps) * shift[..., None]).astype(np.complex64)
-        rows = np.arange(b)[:, None, None] * self.m + np.mod(taps, self.m).astype(np.int32)
-        # one column per (block, scatterer) with its `w` taps: compressed-column form, no sorting
+        cells = np.arange(b)[:, None, None] * self.m + np.mod(taps, self.m).astype(np.int32)  # [B, P, w]
+        if outer is not None:  # grid row (cell, r) of each tap and factor: [B, P, w, R]
+            weights = weights[..., None] * outer[:, :, None, :]
+            cells = cells[..., None] * r + np.arange(r, dtype=np.int32)
+        # one column per (block, scatterer) with its w·R taps: compressed-column form, no sorting
         spread = scipy.sparse.csc_matrix(
-            (weights.ravel(), rows.ravel(), np.arange(0, b * p * self.w + 1, self.w, dtype=np.int32)),
-            shape=(b * self.m, b * p),
+            (weights.ravel(), cells.ravel(), np.arange(0, b * p * self.w * r + 1, self.w * r, dtype=np.int32)),
+            shape=(b * self.m * r, b * p),
         )
-        grid = (spread @ values.reshape(b * p, k)).reshape(b, self.m, k)
+        grid = (spread @ values.reshape(b * p, k)).reshape(b, self.m, r * k)
         tones = np.asarray(scipy.fft.ifft(grid, axis=1, norm="forward", overwrite_x=True))  # unscaled sums
-        samples = np.take(tones, self.rows, axis=1)  # [B, n, K]
-        samples *= self.deconvolve[None, :, None]
-        out += samples.transpose(0, 2, 1)
+        # sample i sits on grid row (i − n/2) mod m: the last n/2 rows, then the first n − n/2
+        h = self.n // 2
+        for lo, hi, rows in ((0, h, tones[:, self.m - h :]), (h, self.n, tones[:, : self.n - h])):
+            scaled = np.multiply(rows, self.deconvolve[lo:hi, None], out=None if add else out[:, lo:hi])
+            if add:
+                out[:, lo:hi] += scaled
 
     def __call__(self, theta: np.ndarray, values: np.ndarray, centre: float) -> np.ndarray:
         """theta [B, P] (rad/sample), values complex64 [B, P, K] -> complex64 [B, K, n]."""
-        out = np.zeros((values.shape[0], values.shape[2], self.n), np.complex64)
+        out = np.zeros((values.shape[0], self.n, values.shape[2]), np.complex64)
         self.accumulate(theta, values, centre, out)
-        return out
+        return out.transpose(0, 2, 1)

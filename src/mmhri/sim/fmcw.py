@@ -94,14 +94,45 @@ def add_noise(frame: np.ndarray, noise_std: float, rng: np.random.Generator) -> 
     """Add circular complex Gaussian noise with `noise_std` per real component (a new array).
 
     Each real part is one of the 65,536 equiprobable quantiles of the normal (`NORMAL_QUANTILES`),
-    picked by 16 random bits: 3x faster here than numpy's ziggurat normals, the same as a normal
+    picked by 16 raw bits of the generator: 3x faster here than numpy's ziggurat normals, the same as a normal
     to 1/65,536 in probability except the tail beyond 4.32σ (which the ADC's rounding and the
     FFTs' sums over thousands of samples make invisible in every map the DSP makes).
     """
-    picks = rng.integers(0, 2**16, 2 * frame.size, dtype=np.uint16)
-    noise = np.take(NORMAL_QUANTILES * np.float32(noise_std), picks).view(np.complex64).reshape(frame.shape)
+    noise = np.take(NORMAL_QUANTILES * np.float32(noise_std), _noise_picks(frame.size, rng), mode="clip")
+    noise = noise.view(np.complex64).reshape(frame.shape)
     noise += frame
     return noise
+
+
+def _noise_picks(n_complex: int, rng: np.random.Generator) -> np.ndarray:
+    """16 raw random bits per real component: uint16 [2·n_complex] (4 picks a 64-bit draw)."""
+    return rng.bit_generator.random_raw(-(-n_complex // 2)).view(np.uint16)[: 2 * n_complex]
+
+
+NOISE_BLOCK_VALUES = 1 << 16  # real values a block of `noisy_adc_frame` (256 KB: stays in cache)
+
+
+def noisy_adc_frame(
+    frame: np.ndarray, noise_std: float, rng: np.random.Generator, offset: np.ndarray | None = None
+) -> np.ndarray:
+    """`quantize_adc(add_noise(frame + offset, noise_std, rng))`, the same draws and values, done in
+    place on `frame` (complex64, contiguous) a cache-sized block at a time: 1.2x faster here."""
+    values = frame.reshape(-1).view(np.float32)
+    base = None if offset is None else np.ascontiguousarray(offset, np.complex64).reshape(-1).view(np.float32)
+    table = NORMAL_QUANTILES * np.float32(noise_std)
+    picks = _noise_picks(frame.size, rng)
+    noise = np.empty(min(NOISE_BLOCK_VALUES, values.size), np.float32)
+    lo_hi = np.iinfo(np.int16).min, np.iinfo(np.int16).max
+    for lo in range(0, values.size, NOISE_BLOCK_VALUES):
+        block = values[lo : lo + NOISE_BLOCK_VALUES]
+        if base is not None:
+            block += base[lo : lo + NOISE_BLOCK_VALUES]
+        drawn = noise[: len(block)]
+        np.take(table, picks[lo : lo + NOISE_BLOCK_VALUES], mode="clip", out=drawn)
+        block += drawn
+        np.rint(block, out=block)
+        np.clip(block, *lo_hi, out=block)
+    return frame
 
 
 def quantize_adc(frame: np.ndarray) -> np.ndarray:

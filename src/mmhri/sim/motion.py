@@ -71,14 +71,14 @@ def two_link_ik(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Elbow and wrist reaching toward `target`, elbow bent toward `pole` (all [..., 3])."""
     d_vec = target - shoulder
-    d = np.linalg.norm(d_vec, axis=-1, keepdims=True)
-    d_clip = np.clip(d, abs(l1 - l2) + 1e-3, l1 + l2 - 1e-3)
+    d = np.sqrt((d_vec * d_vec).sum(-1, keepdims=True))
+    d_clip = np.minimum(np.maximum(d, abs(l1 - l2) + 1e-3), l1 + l2 - 1e-3)
     u = d_vec / np.maximum(d, 1e-9)
     wrist = shoulder + u * d_clip
     a = (l1**2 - l2**2 + d_clip**2) / (2 * d_clip)
     h = np.sqrt(np.maximum(l1**2 - a**2, 0))
-    p = pole - np.sum(pole * u, axis=-1, keepdims=True) * u
-    p = p / np.maximum(np.linalg.norm(p, axis=-1, keepdims=True), 1e-9)
+    p = pole - (pole * u).sum(-1, keepdims=True) * u
+    p = p / np.maximum(np.sqrt((p * p).sum(-1, keepdims=True)), 1e-9)
     return shoulder + u * a + p * h, wrist
 
 
@@ -189,7 +189,7 @@ class Episode:
         to_radar = -xy / max(np.linalg.norm(xy), 1e-6)
         heading = np.arctan2(to_radar[1], to_radar[0]) + self.heading_rad + yaw
         fwd = np.array([np.cos(heading), np.sin(heading), 0.0])
-        right = np.cross(fwd, [0.0, 0.0, 1.0])
+        right = np.array([fwd[1], -fwd[0], 0.0])  # fwd × z
         rot = np.stack([right, fwd, [0.0, 0.0, 1.0]], axis=1)  # body -> radar
         sway = 0.012 * np.sin(2 * np.pi * np.array([0.17, 0.23]) * t + self._sway_phase[:2])
         origin = np.array([xy[0] + sway[0], xy[1] + sway[1], self.floor_z_m + L["pelvis_height"]])
@@ -219,7 +219,10 @@ class Episode:
                 ankle = knee + L["shank"] * np.array([0, np.sin(swing - lift), -np.cos(swing - lift)])
             p[J[f"{side}_knee"]], p[J[f"{side}_ankle"]] = knee, ankle
 
-        for side, sx, ph in (("left", -1.0, np.pi), ("right", 1.0, 0.0)):
+        sides = (("left", -1.0, np.pi), ("right", 1.0, 0.0))
+        targets, poles = [], []
+        fidget = self._fidget(t)
+        for side, sx, ph in sides:
             sh = p[J[f"{side}_shoulder"]]
             reach = L["upper_arm"] + L["forearm"]
             active = side == sub.hand
@@ -242,11 +245,16 @@ class Episode:
             else:
                 target = sh + [sx * 0.06, 0.06, -reach * 0.93]
             if seg.action == STATIC or not active:
-                target = target + self._fidget(t)
-            elbow, wrist = two_link_ik(sh, target, L["upper_arm"], L["forearm"], pole)
-            hand_dir = (wrist - elbow) / max(np.linalg.norm(wrist - elbow), 1e-9)
-            p[J[f"{side}_elbow"]], p[J[f"{side}_wrist"]] = elbow, wrist
-            p[J[f"{side}_hand"]] = wrist + hand_dir * L["hand"]
+                target = target + fidget
+            targets.append(target)
+            poles.append(pole)
+        shoulders = [J[f"{side}_shoulder"] for side, _, _ in sides]
+        elbow, wrist = two_link_ik(p[shoulders], np.array(targets), L["upper_arm"], L["forearm"], np.array(poles))
+        hand_dir = wrist - elbow
+        hand_dir /= np.maximum(np.sqrt((hand_dir * hand_dir).sum(-1, keepdims=True)), 1e-9)
+        for i, (side, _, _) in enumerate(sides):
+            p[J[f"{side}_elbow"]], p[J[f"{side}_wrist"]] = elbow[i], wrist[i]
+            p[J[f"{side}_hand"]] = wrist[i] + hand_dir[i] * L["hand"]
         if sub.sits and seg.action != BODY_MOVE:  # on a chair: pelvis at seat height
             p[:, 2] -= L["pelvis_height"] - (L["shank"] + 0.08)
         return p

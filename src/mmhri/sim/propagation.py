@@ -73,26 +73,6 @@ def occluders(scene: Scene) -> list[Occluder]:
     return out
 
 
-def mirror(points: np.ndarray, k: Reflector) -> np.ndarray:
-    out = points.copy()
-    out[..., k.axis] = 2 * k.coord_m - points[..., k.axis]
-    return out
-
-
-def specular_ok(origin: np.ndarray, image: np.ndarray, k: Reflector) -> np.ndarray:
-    """Whether the line origin -> image crosses reflector k inside its bounds, [M]."""
-    d = image - origin
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = (k.coord_m - origin[k.axis]) / d[..., k.axis]
-    ok = (t > 0) & (t < 1)
-    if k.bounds is not None:
-        s = origin + t[..., None] * d
-        others = [a for a in range(3) if a != k.axis]
-        for (lo, hi), a in zip(k.bounds, others, strict=False):
-            ok &= (s[..., a] >= lo) & (s[..., a] <= hi)
-    return ok
-
-
 def crossings_loss_db(origin: np.ndarray, points: np.ndarray, occ: list[Occluder]) -> np.ndarray:
     """One-way loss (dB) of the straight legs origin -> points [M, 3] through the occluders (slab test)."""
     loss = np.zeros(points.shape[:-1])
@@ -106,6 +86,30 @@ def crossings_loss_db(origin: np.ndarray, points: np.ndarray, occ: list[Occluder
         hit = (t_near <= t_far) & (t_far > 0) & (t_near < 1)
         loss += np.where(hit, o.one_pass_loss_db, 0.0)
     return loss
+
+
+def _images(origin: np.ndarray, points: np.ndarray, refl: list[Reflector]) -> tuple[np.ndarray, np.ndarray]:
+    """Mirror images of `points` [S, 3 times, 3] in every reflector, [K, S, 3, 3], and whether each
+    has its specular point on the reflector, [K, S] (the line origin -> image at the middle time
+    crosses the plane inside the reflector's bounds)."""
+    axis = np.array([k.axis for k in refl])
+    coord = np.array([k.coord_m for k in refl])
+    onehot = np.eye(3, dtype=bool)[axis][:, None, None, :]  # [K, 1, 1, 3]
+    img = np.where(onehot, 2 * coord[:, None, None, None] - points[None], points[None])
+    d = img[:, :, 1] - origin  # [K, S, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (coord - origin[axis])[:, None] / np.take_along_axis(d, axis[:, None, None], axis=2)[..., 0]
+    ok = (t > 0) & (t < 1)
+    # bounds [K, 3, 2]: unbounded reflectors and each reflector's own axis take any value
+    lo_hi = np.tile([-np.inf, np.inf], (len(refl), 3, 1))
+    for i, k in enumerate(refl):
+        if k.bounds is not None:
+            others = [a for a in range(3) if a != k.axis]
+            lo_hi[i, others] = k.bounds
+    s = origin + t[..., None] * d
+    with np.errstate(invalid="ignore"):
+        ok &= ((s >= lo_hi[:, None, :, 0]) & (s <= lo_hi[:, None, :, 1])).all(-1)
+    return img, ok
 
 
 @dataclass
@@ -126,51 +130,53 @@ class PathSet:
 
 
 def trace_paths(scene: Scene, origin: np.ndarray, points: np.ndarray, with_ghosts: np.ndarray | None = None) -> PathSet:
-    """Direct paths of `points` [P, 3 times, 3] plus ghosts of those selected by `with_ghosts` [P]."""
+    """Direct paths of `points` [P, 3 times, 3] plus ghosts of those selected by `with_ghosts` [P].
+
+    Order: the direct paths, then for each reflector its second-order ghosts and its first-order
+    ones (sources in index order). Every reflector and every occluder test runs on all points at
+    once."""
     occ = occluders(scene)
+    refl = reflectors(scene)
+    n = len(points)
     mid = points[:, 1]
+    sel = np.arange(n) if with_ghosts is None else np.flatnonzero(with_ghosts)
+    if sel.size and refl:
+        img, ok = _images(origin, points[sel], refl)
+        kk, ss = np.nonzero(ok)  # reflector-major, then source
+    else:
+        img, kk, ss = np.zeros((0, 0, 3, 3)), np.zeros(0, int), np.zeros(0, int)
+    p_ok, img_ok, src = points[sel[ss]], img[kk, ss], sel[ss]
+    gamma = np.array([k.gamma for k in refl])[kk] if refl else np.zeros(0)
+    # every leg's occlusion loss in one pass: direct, radar -> image, radar -> source (first order)
+    m = len(ss)
+    loss = crossings_loss_db(origin, np.concatenate([mid, img_ok[:, 1], p_ok[:, 1]]), occ)
+    loss_direct, loss_img, loss_src = loss[:n], loss[n : n + m], loss[n + m :]
     r_direct = np.linalg.norm(mid - origin, axis=-1)
-    loss_direct = crossings_loss_db(origin, mid, occ)
-    pos = [points]
-    coef = [10 ** (-2 * loss_direct / 20)]
-    r_out, r_back = [r_direct], [r_direct]
-    source = [np.arange(len(points))]
-    order = [np.zeros(len(points), dtype=np.int8)]
-    sel = np.arange(len(points)) if with_ghosts is None else np.flatnonzero(with_ghosts)
-    if sel.size:
-        p = points[sel]
-        for k in reflectors(scene):
-            img = mirror(p, k)
-            ok = specular_ok(origin, img[:, 1], k)
-            if not ok.any():
-                continue
-            p_ok, img_ok, src = p[ok], img[ok], sel[ok]
-            r1 = np.linalg.norm(p_ok[:, 1] - origin, axis=-1)
-            r2 = np.linalg.norm(img_ok[:, 1] - origin, axis=-1)
-            loss_img = crossings_loss_db(origin, img_ok[:, 1], occ)
-            # second order: an echo from the image point
-            pos.append(img_ok)
-            coef.append(k.gamma**2 * 10 ** (-2 * loss_img / 20))
-            r_out.append(r2)
-            r_back.append(r2)
-            source.append(src)
-            order.append(np.full(len(src), 2, np.int8))
-            # first order: along the bisector of the two directions, at the mean path length
-            u1 = (p_ok - origin) / np.linalg.norm(p_ok - origin, axis=-1, keepdims=True)
-            u2 = (img_ok - origin) / np.linalg.norm(img_ok - origin, axis=-1, keepdims=True)
-            bis = (u1 + u2) / np.maximum(np.linalg.norm(u1 + u2, axis=-1, keepdims=True), 1e-9)
-            r_eq = (np.linalg.norm(p_ok - origin, axis=-1) + np.linalg.norm(img_ok - origin, axis=-1)) / 2
-            pos.append(origin + bis * r_eq[..., None])
-            coef.append(2 * k.gamma * 10 ** (-(crossings_loss_db(origin, p_ok[:, 1], occ) + loss_img) / 20))
-            r_out.append(r1)
-            r_back.append(r2)
-            source.append(src)
-            order.append(np.full(len(src), 1, np.int8))
+    r1 = np.linalg.norm(p_ok[:, 1] - origin, axis=-1)
+    r2 = np.linalg.norm(img_ok[:, 1] - origin, axis=-1)
+    # first order: along the bisector of the two directions, at the mean path length
+    u1 = (p_ok - origin) / np.linalg.norm(p_ok - origin, axis=-1, keepdims=True)
+    u2 = (img_ok - origin) / np.linalg.norm(img_ok - origin, axis=-1, keepdims=True)
+    bis = (u1 + u2) / np.maximum(np.linalg.norm(u1 + u2, axis=-1, keepdims=True), 1e-9)
+    r_eq = (np.linalg.norm(p_ok - origin, axis=-1) + np.linalg.norm(img_ok - origin, axis=-1)) / 2
+    first = origin + bis * r_eq[..., None]
+    # per reflector: its second-order ghosts (an echo from the image point), then its first-order ones
+    order = np.argsort(np.concatenate([2 * kk, 2 * kk + 1]), kind="stable")
+    ghost = {
+        "pos": np.concatenate([img_ok, first])[order],
+        "coef": np.concatenate(
+            [gamma**2 * 10 ** (-2 * loss_img / 20), 2 * gamma * 10 ** (-(loss_src + loss_img) / 20)]
+        )[order],
+        "r_out": np.concatenate([r2, r1])[order],
+        "r_back": np.concatenate([r2, r2])[order],
+        "source": np.concatenate([src, src])[order],
+        "order": np.concatenate([np.full(m, 2, np.int8), np.full(m, 1, np.int8)])[order],
+    }
     return PathSet(
-        positions_m=np.concatenate(pos),
-        coefficient=np.concatenate(coef),
-        r_out_m=np.concatenate(r_out),
-        r_back_m=np.concatenate(r_back),
-        source=np.concatenate(source),
-        order=np.concatenate(order),
+        positions_m=np.concatenate([points, ghost["pos"]]),
+        coefficient=np.concatenate([10 ** (-2 * loss_direct / 20), ghost["coef"]]),
+        r_out_m=np.concatenate([r_direct, ghost["r_out"]]),
+        r_back_m=np.concatenate([r_direct, ghost["r_back"]]),
+        source=np.concatenate([np.arange(n), ghost["source"]]),
+        order=np.concatenate([np.zeros(n, np.int8), ghost["order"]]),
     )

@@ -22,11 +22,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mmhri.cluster import keep_freed_memory
 from mmhri.radar.config import RadarConfig
 from mmhri.sim.arm import ArmJoints, link_axes, link_points, link_rcs_m2, reach_motion, still_motion
-from mmhri.sim.body import LABEL_INDEX, SurfaceModel, facing_rcs_m2, pose_surface
+from mmhri.sim.body import LABEL_INDEX, PosedSurface, SurfaceModel, facing_rcs_m2, posed_points
 from mmhri.sim.engine import SynthesisEngine, quadratic_fit
-from mmhri.sim.fmcw import add_noise, quantize_adc
+from mmhri.sim.fmcw import noisy_adc_frame
 from mmhri.sim.frontend import FrontEnd
 from mmhri.sim.motion import Episode
 from mmhri.sim.propagation import trace_paths
@@ -62,6 +63,7 @@ class SceneSimulator:
         fast_time_blocks: int = 8,
         arm_joints: ArmJoints | None = None,
     ):
+        keep_freed_memory()  # a frame's ~25 MB of temporaries reuse the heap instead of faulting pages in
         rx = scene.receiver  # the scene's receiver unless a front end is given explicitly
         self.frontend = frontend or FrontEnd(
             noise_figure_db=rx.noise_figure_db,
@@ -84,7 +86,7 @@ class SceneSimulator:
         self._curtain = self._curtain_grid()
         self._curtain_gain = self._complex_gauss(len(self._curtain[0]))
         self._body_gain: np.ndarray | None = None
-        self.static_cube = self._static_cube()
+        self.static_cube = self._static_cube() * self.mismatch  # what the receivers get of it
 
     # ---------------------------------------------------------------- frames
     def to_radar(self, p_world: np.ndarray) -> np.ndarray:
@@ -117,9 +119,9 @@ class SceneSimulator:
 
         if episode is not None and surface is not None:
             poses = [episode.pose(t) for t in times]
-            surfs = [pose_surface(surface, j, fwd) for j, fwd in poses]
-            body_pts = np.stack([s.positions_m for s in surfs], axis=1)  # [N, 3, 3] world
-            body_rcs = facing_rcs_m2(surfs[1])
+            pos, nrm, seg_rcs = posed_points(surface, np.stack([j for j, _ in poses]), np.stack([f for _, f in poses]))
+            body_pts = pos.transpose(1, 0, 2)  # [N, 3 instants, 3] world
+            body_rcs = facing_rcs_m2(PosedSurface(pos[1], nrm[1], surface.segment, seg_rcs[1]))
             if self._body_gain is None:
                 self._body_gain = self._complex_gauss(len(body_rcs))
             else:
@@ -134,22 +136,20 @@ class SceneSimulator:
                 joints_m=joints_mid[LABEL_INDEX],
             )
         if self.scene.arms.enabled:
-            arm = np.stack([link_points(self.scene.arms, self.origin, self.arm_joints(t))[0] for t in times], axis=1)
+            joints = np.stack([self.arm_joints(t) for t in times])  # [3 instants, 2 arms, 3]
+            arm = link_points(self.scene.arms, self.origin, joints)[0].transpose(1, 0, 2)  # [points, 3 instants, 3]
             arm_rcs = link_rcs_m2(self.scene.arms, arm[:, 1], self.origin, link_axes(arm[:, 1]), self.cfg.wavelength_m)
             add(arm, arm_rcs, np.ones(len(arm), bool), np.ones(len(arm), np.complex64))
         if len(self._curtain[0]):
             self._curtain_gain = self._ar1(self._curtain_gain, CURTAIN_FLUCTUATION_CORR)
             cur = np.stack([self._curtain_at(t) for t in times], axis=1)
             add(cur, self._curtain[1], np.zeros(len(cur), bool), self._curtain_gain)
-        if pts:  # a new array (the engine's), the static scene added in place
-            frame = self._synthesize(
-                np.concatenate(pts), np.concatenate(rcs), np.concatenate(ghost), np.concatenate(fluct)
-            )
-            frame += self.static_cube
-        else:
-            frame = self.static_cube.copy()
-        frame *= self.mismatch
-        return quantize_adc(add_noise(frame, self.noise_std, self.rng)), labels
+        if not pts:
+            return noisy_adc_frame(self.static_cube.copy(), self.noise_std, self.rng), labels
+        frame = self._synthesize(  # a new array (the engine's, through the receivers' mismatch)
+            np.concatenate(pts), np.concatenate(rcs), np.concatenate(ghost), np.concatenate(fluct)
+        )
+        return noisy_adc_frame(frame, self.noise_std, self.rng, offset=self.static_cube), labels
 
     def _synthesize(
         self, pts_world: np.ndarray, rcs: np.ndarray, ghost_src: np.ndarray, fluct: np.ndarray
@@ -172,7 +172,7 @@ class SceneSimulator:
         # a scatterer's ghosts share its fluctuation; each path gets its own carrier phase offset
         a = amp[keep] * fluct[paths.source[keep]]
         q = quadratic_fit(pos_r[keep, 0], pos_r[keep, 1], pos_r[keep, 2], self.engine.active_s)
-        return self.engine.synthesize(q, a)
+        return self.engine.synthesize(q, a, channel_gain=self.mismatch[0, :, :, 0])
 
     # ---------------------------------------------------------------- scene parts
     def _complex_gauss(self, n: int) -> np.ndarray:
