@@ -73,3 +73,21 @@ def test_worker_pools_start_fresh_interpreters_with_one_blas_thread():
     assert os.environ.get("OPENBLAS_NUM_THREADS") == before
     src = "\n".join(p.read_text() for p in SRC.rglob("*.py"))
     assert src.count("ProcessPoolExecutor(") == 1  # the one in `process_pool`
+
+
+def test_a_simulator_process_keeps_freed_memory_on_glibc():
+    """`keep_freed_memory` (glibc's mallopt) takes effect where the C library is glibc, and the
+    simulator and training ask for it; elsewhere it is a no-op that says so."""
+    import platform
+    import subprocess
+    import sys
+
+    code = (
+        "from mmhri.cluster import keep_freed_memory as k; from mmhri.radar.profiles import load_profile;"
+        "from mmhri.sim.scene import load_scene; from mmhri.sim.simulator import SceneSimulator;"
+        "SceneSimulator(load_profile(), load_scene('office')); print(k.cache_info().misses, k())"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    calls, took = out.stdout.split()
+    assert calls == "1"  # the simulator asked for it
+    assert took == str(platform.system() == "Linux" and platform.libc_ver()[0] == "glibc")

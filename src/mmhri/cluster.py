@@ -33,7 +33,8 @@ def keep_freed_memory() -> bool:
     `HEAP_TRIM_THRESHOLD_BYTES` unused) on its heap for the next allocation, instead of giving each
     big block back to the kernel and faulting its pages in again. A loop that makes megabytes of
     numpy temporaries per step spends a large share of its time in those page faults: the
-    simulator, ~25 MB a frame, ran 1.3x faster (`benchmarks/sim.py`). Process-wide, once; returns
+    simulator (~25 MB a frame) ran 1.3x faster (`benchmarks/sim.py`), DRP training on the CPU
+    1.09x (`benchmarks/train.py`). Process-wide, once; returns
     whether it took effect (False where the C library is not glibc)."""
     if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
         return False

@@ -31,6 +31,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from mmhri.cluster import keep_freed_memory
 from mmhri.data.format import Dataset
 from mmhri.perception.baselines import AGCN, RadHARNet, WaveManNet, camera_joints, window_inputs
 from mmhri.perception.checkpoint import load_checkpoint
@@ -73,6 +74,7 @@ def train_window_classifier(
     """Train a window classifier. `state_path`: after every epoch the weights, the optimiser and
     both random generators are saved there, and a run that finds the file continues after its
     last finished epoch (with the same weights an uninterrupted run would have)."""
+    keep_freed_memory()
     torch.manual_seed(tc.seed)
     rng = np.random.default_rng(tc.seed)
     opt = torch.optim.AdamW(net.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
