@@ -76,9 +76,16 @@ def test_nufft_engine_equals_the_direct_product(reference_cfg, rng):
     p0 = rng.uniform([-2, 0.5, -1], [2, 6, 1], (300, 3))
     q = np.stack([p0, rng.uniform(-3, 3, (300, 3)), rng.uniform(-5, 5, (300, 3))], axis=1)
     amp = rng.standard_normal(300) + 1j * rng.standard_normal(300)
-    direct = SynthesisEngine(reference_cfg, method="direct").synthesize(q, amp)
-    fast = SynthesisEngine(reference_cfg).synthesize(q, amp)
+    gain = (rng.normal(1, 0.1, (reference_cfg.n_tx, reference_cfg.n_rx)) * np.exp(1j * rng.uniform(-0.3, 0.3))).astype(
+        np.complex64
+    )
+    direct = SynthesisEngine(reference_cfg, method="direct").synthesize(q, amp, channel_gain=gain)
+    fast = SynthesisEngine(reference_cfg).synthesize(q, amp, channel_gain=gain)  # one pass, grid to frame
     assert np.linalg.norm(fast - direct) / np.linalg.norm(direct) < 2e-5
+    chunked = SynthesisEngine(reference_cfg, chunk=64).synthesize(q, amp, channel_gain=gain)  # sums over 5 chunks
+    assert np.linalg.norm(chunked - fast) / np.linalg.norm(fast) < 1e-6
+    plain = SynthesisEngine(reference_cfg).synthesize(q, amp)
+    np.testing.assert_allclose(fast, plain * gain[None, :, :, None], rtol=0, atol=1e-5 * np.abs(plain).max())
 
 
 def test_single_scatterer_lands_at_its_range_velocity_and_angle(reference_cfg, anechoic):

@@ -84,43 +84,58 @@ class SynthesisEngine:
         cfg = self.cfg
         n_chirps, n_rx, n = cfg.n_loops * cfg.n_tx, cfg.n_rx, cfg.n_samples
         per_block = n_chirps // self.blocks
-        # the sums, sample-major [B, n, rx, C_b] (each product and the NUDFT run along long rows),
-        # turned into the frame's [chirp, rx, sample] order once at the end
+        gain = np.ones((cfg.n_tx, n_rx), np.complex64) if channel_gain is None else channel_gain.astype(np.complex64)
+        frame = np.empty((cfg.n_loops, cfg.n_tx, n_rx, n), np.complex64)
+        if q.shape[0] <= self.chunk and self.method == "nufft":  # one pass: grid rows -> the frame
+            theta, slow_b, rx_b = self._block_factors(q, amplitudes)
+            tones = self.nudft.tones(theta, slow_b, self.n_c, outer=rx_b)  # [B, m, rx·C_b]
+            for samples, rows in self.nudft.sample_rows:
+                factor = gain[:, :, None] * self.nudft.deconvolve[samples]
+                self._to_frame(tones[:, rows], factor, frame, samples)
+            return frame
+        # the sums, sample-major [B, n, rx·C_b] (each product and the NUDFT run along long rows)
         acc = np.zeros((self.blocks, n, n_rx * per_block), dtype=np.complex64)
         for lo in range(0, q.shape[0], self.chunk):
-            qc, ac = q[lo : lo + self.chunk], np.asarray(amplitudes[lo : lo + self.chunk], dtype=np.complex64)
-            x, y, z = self.chirp_positions(qc)  # [P, C] each
-            r = np.sqrt(x * x + y * y + z * z)
-            u, w = x / r, z / r
-            slow_phase = np.float32(self.k + 2 * np.pi * self.beta * self.n_c) * r + np.float32(np.pi) * (
-                self.tx_ax * u - self.tx_az * w
-            )
-            slow = ac[:, None] * _cis(slow_phase)  # [P, C]
-            rb = r.reshape(-1, self.blocks, per_block).mean(axis=2)  # [P, B]
-            ub = u.reshape(-1, self.blocks, per_block).mean(axis=2)
-            wb = w.reshape(-1, self.blocks, per_block).mean(axis=2)
-            rx = _cis(np.float32(np.pi) * (ub[..., None] * self.rx_dx - wb[..., None] * self.rx_dz))  # [P, B, rx]
-            # everything but the fast-time factor, block-major: rx[b, p, r] · slow[b, p, c]
-            n_p = qc.shape[0]
-            rx_b = rx.transpose(1, 0, 2)  # [B, P, rx]
-            slow_b = np.ascontiguousarray(slow.reshape(n_p, self.blocks, per_block).transpose(1, 0, 2))  # [B, P, C_b]
+            theta, slow_b, rx_b = self._block_factors(q[lo : lo + self.chunk], amplitudes[lo : lo + self.chunk])
             if self.method == "nufft":
-                theta = (2 * np.pi * self.beta) * rb.T.astype(np.float64)  # [B, P] radians per sample
                 self.nudft.accumulate(theta, slow_b, self.n_c, acc, outer=rx_b, add=lo > 0)
                 continue
-            fast = self._fast_time(rb)  # [P, B, n]
+            n_p = slow_b.shape[1]
+            fast = self._fast_time(theta.T / (2 * np.pi * self.beta))  # [P, B, n]
             lhs = (rx_b[..., None] * slow_b[:, :, None, :]).reshape(self.blocks, n_p, n_rx * per_block)
             for b in range(self.blocks):
                 acc[b] += fast[:, b, :].T @ lhs[b]
-        # [B, n, rx, C_b] -> [B, loops of a block, tx, rx, n]: the frame's order, in one pass
-        sums = acc.reshape(self.blocks, n, n_rx, per_block // cfg.n_tx, cfg.n_tx).transpose(0, 3, 4, 2, 1)
-        frame = np.empty((cfg.n_loops, cfg.n_tx, n_rx, n), np.complex64)
-        out = frame.reshape(sums.shape)
-        if channel_gain is None:
-            np.copyto(out, sums)
-        else:
-            np.multiply(sums, np.asarray(channel_gain, np.complex64)[:, :, None], out=out)
+        self._to_frame(acc, gain[:, :, None], frame, slice(0, n))
         return frame
+
+    def _block_factors(self, q: np.ndarray, amplitudes: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per loop block b: each scatterer's tone θ [B, P] (rad/sample, from its mean range), its
+        per-chirp factor slow [B, P, C_b] and its receiver factor rx [B, P, R]."""
+        per_block = self.cfg.n_loops * self.cfg.n_tx // self.blocks
+        ac = np.asarray(amplitudes, dtype=np.complex64)
+        x, y, z = self.chirp_positions(q)  # [P, C] each
+        r = np.sqrt(x * x + y * y + z * z)
+        u, w = x / r, z / r
+        slow_phase = np.float32(self.k + 2 * np.pi * self.beta * self.n_c) * r + np.float32(np.pi) * (
+            self.tx_ax * u - self.tx_az * w
+        )
+        slow = ac[:, None] * _cis(slow_phase)  # [P, C]
+        rb = r.reshape(-1, self.blocks, per_block).mean(axis=2)  # [P, B]
+        ub = u.reshape(-1, self.blocks, per_block).mean(axis=2)
+        wb = w.reshape(-1, self.blocks, per_block).mean(axis=2)
+        rx = _cis(np.float32(np.pi) * (ub[..., None] * self.rx_dx - wb[..., None] * self.rx_dz))  # [P, B, rx]
+        theta = (2 * np.pi * self.beta) * rb.T.astype(np.float64)  # [B, P] radians per sample
+        slow_b = np.ascontiguousarray(slow.reshape(len(q), self.blocks, per_block).transpose(1, 0, 2))
+        return theta, slow_b, rx.transpose(1, 0, 2)
+
+    def _to_frame(self, sums: np.ndarray, factor: np.ndarray, frame: np.ndarray, samples: slice) -> None:
+        """frame[..., samples] = sums · factor: `sums` [B, samples, rx·C_b] in the NUDFT's order,
+        `factor` [tx, rx, samples or 1]; one pass into the frame's [loop, tx, rx, sample] order."""
+        cfg = self.cfg
+        lpb = cfg.n_loops // self.blocks  # loops of a block (its chirps: loop-major, then TX)
+        src = sums.reshape(self.blocks, sums.shape[1], cfg.n_rx, lpb, cfg.n_tx).transpose(0, 3, 4, 2, 1)
+        out = frame.reshape(self.blocks, lpb, cfg.n_tx, cfg.n_rx, cfg.n_samples)[..., samples]
+        np.multiply(src, factor, out=out)
 
     def _fast_time(self, r_m: np.ndarray) -> np.ndarray:
         """exp(j 2π β R (n − n_c)) for all samples, [P, B, n], from 2·sqrt(n) exponentials per scatterer."""
@@ -167,20 +182,21 @@ class NonUniformDFT:
         u = np.clip(1.0 - (2.0 * z / self.w) ** 2, 0.0, None)
         return np.where(np.abs(z) <= self.w / 2, np.exp(self.beta * (np.sqrt(u) - 1.0)), 0.0)
 
-    def accumulate(
-        self,
-        theta: np.ndarray,
-        values: np.ndarray,
-        centre: float,
-        out: np.ndarray,
-        outer: np.ndarray | None = None,
-        add: bool = True,
-    ) -> None:
-        """theta [B, P] (rad/sample), values complex64 [B, P, K]; adds the sums to `out` [B, n, K]
-        (sample-major: the inverse FFT's own layout, no transpose), or writes them (`add=False`).
+    @property
+    def sample_rows(self) -> tuple[tuple[slice, slice], ...]:
+        """(output samples, the grid rows that hold them): sample i sits on row (i − n/2) mod m —
+        the first n/2 samples on the last rows, the others on the first."""
+        h = self.n // 2
+        return (slice(0, h), slice(self.m - h, self.m)), (slice(h, self.n), slice(0, self.n - h))
 
-        `outer` [B, P, R]: the values are the products outer[b, p, r]·values[b, p, c], K = R·C in
-        (r, c) order — never formed: the R factors go into the spreading weights instead."""
+    def tones(
+        self, theta: np.ndarray, values: np.ndarray, centre: float, outer: np.ndarray | None = None
+    ) -> np.ndarray:
+        """The sums on the whole grid, [B, m, K] (K = R·C with `outer`): the samples are its
+        `sample_rows`, still to be multiplied by `deconvolve` (as `accumulate` does).
+
+        `outer` [B, P, R]: the values are the products outer[b, p, r]·values[b, p, c], in (r, c)
+        order — never formed: the R factors go into the spreading weights instead."""
         b, p, k = values.shape
         r = 1 if outer is None else outer.shape[2]
         # exp(jθ(i − centre)) = exp(jθ(n/2 − centre)) · exp(jθ·(i − n/2)), the second 2π-periodic in θ
@@ -199,13 +215,25 @@ class NonUniformDFT:
             shape=(b * self.m * r, b * p),
         )
         grid = (spread @ values.reshape(b * p, k)).reshape(b, self.m, r * k)
-        tones = np.asarray(scipy.fft.ifft(grid, axis=1, norm="forward", overwrite_x=True))  # unscaled sums
-        # sample i sits on grid row (i − n/2) mod m: the last n/2 rows, then the first n − n/2
-        h = self.n // 2
-        for lo, hi, rows in ((0, h, tones[:, self.m - h :]), (h, self.n, tones[:, : self.n - h])):
-            scaled = np.multiply(rows, self.deconvolve[lo:hi, None], out=None if add else out[:, lo:hi])
+        return np.asarray(scipy.fft.ifft(grid, axis=1, norm="forward", overwrite_x=True))  # unscaled sums
+
+    def accumulate(
+        self,
+        theta: np.ndarray,
+        values: np.ndarray,
+        centre: float,
+        out: np.ndarray,
+        outer: np.ndarray | None = None,
+        add: bool = True,
+    ) -> None:
+        """theta [B, P] (rad/sample), values complex64 [B, P, K]; adds the sums to `out` [B, n, K]
+        (sample-major: the inverse FFT's own layout, no transpose), or writes them (`add=False`);
+        `outer` as for `tones`."""
+        tones = self.tones(theta, values, centre, outer)
+        for samples, rows in self.sample_rows:
+            scaled = np.multiply(tones[:, rows], self.deconvolve[samples, None], out=None if add else out[:, samples])
             if add:
-                out[:, lo:hi] += scaled
+                out[:, samples] += scaled
 
     def __call__(self, theta: np.ndarray, values: np.ndarray, centre: float) -> np.ndarray:
         """theta [B, P] (rad/sample), values complex64 [B, P, K] -> complex64 [B, K, n]."""
