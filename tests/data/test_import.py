@@ -3,6 +3,7 @@ layouts), labels from folders, names or a label file, units converted, frame rat
 
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -204,7 +205,7 @@ def test_a_csv_read_in_pieces_by_worker_processes_equals_one_read(tmp_path, rng,
     whole = pci.read_csv_frames(path, _ti_map())
     monkeypatch.setattr(pci, "CSV_PIECE_BYTES", 300)  # ~5 rows a piece, cut mid-row then moved to a line end
     monkeypatch.setattr(pci, "CSV_PARALLEL_MIN_BYTES", 0)
-    assert len(pci._csv_pieces(path, pci._csv_layout(path, _ti_map())[2], path.stat().st_size, 300)) > 20
+    assert len(pci._csv_pieces(path, pci._csv_layout(path, _ti_map())[2], path.stat().st_size)) > 20
     with process_pool(2) as pool:
         pieces = pci.read_csv_frames(path, _ti_map(), pool=pool)
     assert len(whole) == len(pieces) == 60 and len(whole[7]) == 0
@@ -224,6 +225,9 @@ def test_a_bad_row_in_a_later_piece_names_its_line_in_the_file(tmp_path, rng, mo
     lines = path.read_text().splitlines(keepends=True)
     lines[100] = "33,0,0.1,abc,0.2,0.0,10.0\n"  # line 101 of the file
     path.write_text("".join(lines))
-    monkeypatch.setattr(pci, "CSV_PIECE_BYTES", 500)
-    with pytest.raises(MmhriError, match="on line 101"):
+    with pytest.raises(MmhriError, match="on line 101"):  # read whole
         pci.read_csv_frames(path, _ti_map())
+    monkeypatch.setattr(pci, "CSV_PIECE_BYTES", 500)
+    monkeypatch.setattr(pci, "CSV_PARALLEL_MIN_BYTES", 0)
+    with pytest.raises(MmhriError, match="on line 101"), ThreadPoolExecutor(2) as pool:  # in pieces
+        pci.read_csv_frames(path, _ti_map(), pool=pool)

@@ -210,11 +210,13 @@ def import_cmd(
     max_points: Annotated[int, typer.Option(help="points kept per frame (strongest first); the rest are counted")] = 64,
     shard_episodes: ShardEpisodes = SHARD_EPISODES,
     workers: Annotated[
-        int, typer.Option(help="processes that parse big CSV files (>= 48 MiB) in pieces (default: all cores)")
-    ] = 0,
+        int,
+        typer.Option(
+            help="processes that parse a big CSV file (>= 48 MiB) in pieces: pays on 4+ cores, not 2 (docs/dataset.md)"
+        ),
+    ] = 1,
 ) -> None:
     """Import point-cloud recordings of any radar (TI visualiser CSV, other CSV/NPZ layouts, RadHAR) as a dataset."""
-    from mmhri.cluster import cpu_count
     from mmhri.data.pointcloud_import import LAYOUTS, ColumnMap, LabelRule, find_files, import_point_clouds, read_frames
     from mmhri.data.radhar import RADHAR_FRAME_RATE_HZ
 
@@ -222,8 +224,8 @@ def import_cmd(
         raise MmhriError(f"-o {out_dir}: exists and is not an empty directory (nothing was overwritten)")
     if shard_episodes < 0:
         raise MmhriError(f"--shard-episodes must be >= 0 (0: a file per episode), got {shard_episodes}")
-    if workers < 0:
-        raise MmhriError(f"--workers must be >= 0 (0: all cores), got {workers}")
+    if workers < 1:
+        raise MmhriError(f"--workers must be >= 1, got {workers}")
     if not source.exists():
         raise MmhriError(f"{source}: no such file or directory")
     if layout not in (*LAYOUTS, "csv", "npz", "radhar"):
@@ -270,7 +272,7 @@ def import_cmd(
                 names,
                 on_file=lambda: bar.advance(task),
                 shard_episodes=shard_episodes,
-                workers=workers or cpu_count(),
+                workers=workers,
             )
     except BaseException:
         import shutil

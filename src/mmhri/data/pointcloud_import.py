@@ -123,8 +123,8 @@ def _table_to_frames(cols: dict[str, np.ndarray], cmap: ColumnMap, source: str) 
     return _points_to_frames(*_table_to_points(cols, cmap, source))
 
 
-CSV_PIECE_BYTES = 16 * 2**20  # the body of a CSV is parsed in pieces of about this size (bounded memory)
-CSV_PARALLEL_MIN_BYTES = 48 * 2**20  # a body this big is parsed by worker processes, a piece each
+CSV_PIECE_BYTES = 16 * 2**20  # a big CSV body is parsed by worker processes in pieces of about this size
+CSV_PARALLEL_MIN_BYTES = 48 * 2**20  # ... when it is at least this big
 
 
 def _csv_layout(path: Path, cmap: ColumnMap) -> tuple[list[str], list[int], int]:
@@ -148,8 +148,10 @@ def _csv_layout(path: Path, cmap: ColumnMap) -> tuple[list[str], list[int], int]
     return wanted, [header.index(c) for c in wanted], body
 
 
-def _csv_pieces(path: Path, body: int, end: int, piece_bytes: int) -> list[tuple[int, int]]:
-    """Byte ranges [start, stop) that cover the body [body, end), each ending after a newline."""
+def _csv_pieces(path: Path, body: int, end: int) -> list[tuple[int, int]]:
+    """Byte ranges [start, stop) of about `CSV_PIECE_BYTES` that cover the body [body, end), each
+    ending after a newline."""
+    piece_bytes = CSV_PIECE_BYTES
     cuts = [body]
     with open(path, "rb") as f:
         while cuts[-1] + piece_bytes < end:
@@ -162,22 +164,29 @@ def _csv_pieces(path: Path, body: int, end: int, piece_bytes: int) -> list[tuple
 
 
 def _parse_csv_piece(
-    path: Path, start: int, stop: int, usecols: list[int], wanted: list[str], cmap: ColumnMap
+    path: Path, start: int, stop: int, usecols: list[int], wanted: list[str], cmap: ColumnMap, body: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
     """(frame numbers, points) of the rows in bytes [start, stop) of a CSV file, by numpy's C parser
-    (`np.loadtxt`: only the mapped columns; blank lines skipped, quoted numbers accepted)."""
+    (`np.loadtxt`: only the mapped columns; blank lines skipped, quoted numbers accepted). `body`:
+    the range is the whole body after the header row, read by numpy from the file itself (1.3x
+    faster than from a string)."""
     try:
-        with open(path, "rb") as f:
-            f.seek(start)
-            text = f.read(stop - start).decode("utf-8")
+        if body:
+            source = path
+        else:
+            with open(path, "rb") as f:
+                f.seek(start)
+                source = io.StringIO(f.read(stop - start).decode("utf-8"), newline=None)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # a header-only file: "input contained no data"
             table = np.loadtxt(
-                io.StringIO(text, newline=None),
+                source,
                 delimiter=",",
+                skiprows=1 if body else 0,
                 usecols=usecols,
                 quotechar='"',
                 comments=None,
+                encoding="utf-8-sig",
                 ndmin=2,
                 dtype=np.float64,
             )
@@ -203,9 +212,9 @@ def read_csv_frames(
 ) -> list[np.ndarray]:
     """Frames of one CSV file (header row, one point per row), each float32 [n_points, 5].
 
-    The header is read with the csv module, the body in pieces of `CSV_PIECE_BYTES` cut at line
-    ends (a quoted field may not hold a newline), each by `_parse_csv_piece`. With a process
-    `pool`, a body of `CSV_PARALLEL_MIN_BYTES` or more is parsed a piece per worker
+    The header is read with the csv module, the body by `_parse_csv_piece`. With a process
+    `pool`, a body of `CSV_PARALLEL_MIN_BYTES` or more is cut at line ends into pieces of
+    `CSV_PIECE_BYTES` (a quoted field may not hold a newline there), a piece per worker
     (`benchmarks/import_csv.py`). `max_bytes`: only the rows in about the first that many bytes (a
     quick check of the column map)."""
     path = Path(path)
@@ -216,14 +225,12 @@ def read_csv_frames(
             f.seek(body + max_bytes)
             f.readline()
             end = f.tell()
-    pieces = _csv_pieces(path, body, end, CSV_PIECE_BYTES)
     args = (usecols, wanted, cmap)
     if pool is not None and end - body >= CSV_PARALLEL_MIN_BYTES:
-        futures = [pool.submit(_parse_csv_piece, path, a, b, *args) for a, b in pieces]
+        futures = [pool.submit(_parse_csv_piece, path, a, b, *args) for a, b in _csv_pieces(path, body, end)]
         parts = [fut.result() for fut in futures]
-    else:
-        parts = [_parse_csv_piece(path, a, b, *args) for a, b in pieces]
-    return _points_to_frames(np.concatenate([f for f, _ in parts]), np.concatenate([p for _, p in parts]))
+        return _points_to_frames(np.concatenate([f for f, _ in parts]), np.concatenate([p for _, p in parts]))
+    return _points_to_frames(*_parse_csv_piece(path, body, end, *args, body=end == path.stat().st_size))
 
 
 def read_npz_frames(path: str | Path, cmap: ColumnMap) -> list[np.ndarray]:
