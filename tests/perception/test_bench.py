@@ -177,3 +177,46 @@ def test_a_window_classifier_continues_after_its_last_epoch_as_if_never_stopped(
     resumed = train_window_classifier("radhar", net(), data, tc, log=lambda s: None, state_path=state)
     for (name, a), (_, b) in zip(whole.state_dict().items(), resumed.state_dict().items(), strict=True):
         assert torch.equal(a, b), name
+
+
+def test_a_bench_never_reuses_a_model_trained_with_other_settings(tiny_dataset, tmp_path):
+    """A rerun with another learning rate (or batch, seed, steps) into the same directory is one
+    clear error, for a finished checkpoint and for a window classifier stopped part-way; more
+    epochs continue a run."""
+    from dataclasses import replace
+
+    from mmhri.data.format import Dataset
+    from mmhri.errors import MmhriError
+    from mmhri.perception.baselines import RadHARNet
+    from mmhri.perception.bench import train_window_classifier
+    from mmhri.perception.data import SplitTensors
+    from mmhri.perception.split_bench import RECIPE_LR, run_bench
+    from mmhri.perception.train import TrainConfig
+
+    tc = TrainConfig(epochs=1, lr=1e-3, batch_frames=8, seed=0, max_steps_per_epoch=2)
+    out = tmp_path / "bench"
+    res = run_bench(tiny_dataset, out, "train", ["test"], ["radhar"], tc, log=lambda s: None, lr_by_method=RECIPE_LR)
+    assert res["config"]["recipes"]["radhar"]["lr"] == RECIPE_LR["radhar"]
+    with pytest.raises(MmhriError, match="trained with other settings.*lr 0.001 \\(now 0.0005\\)"):
+        run_bench(tiny_dataset, out, "train", ["test"], ["radhar"], replace(tc, lr=5e-4), log=lambda s: None)
+    data = SplitTensors(Dataset(tiny_dataset), "train", need_rd=False)
+    state = tmp_path / "train_state.pt"
+    train_window_classifier("radhar", RadHARNet(4), data, tc, log=lambda s: None, state_path=state)
+    with pytest.raises(MmhriError, match="other settings"):
+        train_window_classifier("radhar", RadHARNet(4), data, replace(tc, seed=1), log=lambda s: None, state_path=state)
+    train_window_classifier("radhar", RadHARNet(4), data, replace(tc, epochs=2), log=lambda s: None, state_path=state)
+
+
+def test_bench_radhar_trains_each_method_at_its_own_recipe(tiny_dataset, tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    out = tmp_path / "rh"
+    cmd = [sys.executable, "-m", "mmhri.cli", "bench", "radhar", "--data", str(tiny_dataset), "-o", str(out)]
+    res = subprocess.run([*cmd, "--epochs", "1", "--max-steps", "2"], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    recipes = json.loads((out / "bench.json").read_text())["config"]["recipes"]
+    assert (recipes["radhar"]["lr"], recipes["rpc-mssm"]["lr"]) == (1e-3, 1e-4)
+    assert "radhar: 1 epochs, lr 0.001" in (out / "bench.md").read_text()
+    assert "published RadHAR" in res.stderr

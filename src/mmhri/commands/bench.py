@@ -81,7 +81,9 @@ BenchLr = Annotated[float, typer.Option(help="AdamW learning rate (the recipe: 1
 BenchMaxSteps = Annotated[int | None, typer.Option(help="cap on steps per epoch (quick runs)")]
 
 
-def _run_bench(data: Path, out_dir: Path, train: str, test: str, methods: str, tc_kw: dict) -> dict:
+def _run_bench(
+    data: Path, out_dir: Path, train: str, test: str, methods: str, tc_kw: dict, lr_by_method: dict | None = None
+) -> dict:
     from mmhri.perception.split_bench import run_bench
     from mmhri.perception.train import TrainConfig
 
@@ -92,7 +94,14 @@ def _run_bench(data: Path, out_dir: Path, train: str, test: str, methods: str, t
     if tc_kw["epochs"] < 1 or tc_kw["lr"] <= 0 or tc_kw["batch_frames"] < 2:
         raise MmhriError("--epochs >= 1, --lr > 0 and --batch >= 2 are required")
     res = run_bench(
-        data, out_dir, train, tests, chosen, TrainConfig(**tc_kw), log=lambda s: err.print(s, highlight=False)
+        data,
+        out_dir,
+        train,
+        tests,
+        chosen,
+        TrainConfig(**tc_kw),
+        log=lambda s: err.print(s, highlight=False),
+        lr_by_method=lr_by_method,
     )
     err.print(f"wrote {out_dir / 'bench.md'} and {out_dir / 'bench.json'}")
     return res
@@ -126,17 +135,20 @@ def radhar(
     data: Annotated[Path, typer.Option(help="RadHAR converted by `mmhri data import-radhar`")],
     out_dir: Annotated[Path, typer.Option("-o", "--out-dir")] = Path("radhar-bench"),
     epochs: BenchEpochs = 10,
-    lr: BenchLr = 1e-4,
+    lr: Annotated[
+        float | None, typer.Option(help="one learning rate for every method (default: each its own recipe's)")
+    ] = None,
     seed: Annotated[int, typer.Option(help="seed")] = 0,
     max_steps: BenchMaxSteps = None,
     train: Annotated[str, typer.Option(help="training split")] = "train",
     test: Annotated[str, typer.Option(help="comma-separated test splits")] = "test",
 ) -> None:
-    """Real radar data: RadHAR's network and the RPC stream + MSSM on RadHAR (the preset of `bench run`)."""
-    from mmhri.perception.split_bench import RADHAR_PRESET, RADHAR_PUBLISHED_ACC
+    """Real radar data: RadHAR's network and the RPC stream + MSSM on RadHAR (the preset of `bench run`),
+    each at its own recipe: RadHAR's network at lr 1e-3 (its authors' code), mmHRI's at 1e-4 (the paper)."""
+    from mmhri.perception.split_bench import RADHAR_PRESET, RADHAR_PUBLISHED_ACC, RECIPE_LR
 
-    tc_kw = {"epochs": epochs, "lr": lr, "batch_frames": 64, "seed": seed, "max_steps_per_epoch": max_steps}
-    res = _run_bench(data, out_dir, train, test, ",".join(RADHAR_PRESET["methods"]), tc_kw)
+    tc_kw = {"epochs": epochs, "lr": lr or 1e-4, "batch_frames": 64, "seed": seed, "max_steps_per_epoch": max_steps}
+    res = _run_bench(data, out_dir, train, test, ",".join(RADHAR_PRESET["methods"]), tc_kw, None if lr else RECIPE_LR)
     for name, r in res["methods"].items():
         for split in test.split(","):
             if split in r:

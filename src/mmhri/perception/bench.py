@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +34,7 @@ import torch.nn.functional as F
 
 from mmhri.cluster import keep_freed_memory
 from mmhri.data.format import Dataset
+from mmhri.errors import MmhriError
 from mmhri.perception.baselines import AGCN, RadHARNet, WaveManNet, camera_joints, window_inputs
 from mmhri.perception.checkpoint import load_checkpoint
 from mmhri.perception.data import SplitTensors
@@ -82,6 +84,9 @@ def train_window_classifier(
     start = 0
     if state_path is not None and state_path.exists():
         state = torch.load(state_path, weights_only=True)
+        kept = {**asdict(tc), **state.get("train", {}), "epochs": tc.epochs}  # more epochs: a run extended
+        if kept != asdict(tc):  # (a state from before the settings were kept is taken as it is)
+            raise MmhriError(f"{state_path}: a run with other settings stopped here; rerun with them or use another -o")
         net.load_state_dict(state["net"])
         opt.load_state_dict(state["opt"])
         rng.bit_generator.state = state["rng"]
@@ -110,6 +115,7 @@ def train_window_classifier(
                 "rng": rng.bit_generator.state,
                 "torch_rng": torch.get_rng_state(),
                 "epochs_done": epoch + 1,
+                "train": asdict(tc),
             }
             tmp = state_path.with_suffix(".tmp")
             torch.save(state, tmp)

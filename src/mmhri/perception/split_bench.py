@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 from mmhri.data.format import Dataset
@@ -28,10 +28,39 @@ from mmhri.perception.window_methods import WINDOW_METHODS, train_window_method
 BENCH_METHODS = (*WINDOW_METHODS, *DRP_METHODS, PT_AGCN)
 RADHAR_PUBLISHED_ACC = 0.9047  # Singh et al., mmNets 2019, their TD-CNN + BiLSTM, 60-frame windows
 RADHAR_PRESET = {"train_split": "train", "test_splits": ["test"], "methods": ["radhar", "rpc-mssm"]}
+# Each method's own recipe (learning rate; `bench radhar` without --lr). RadHAR's network: Adam at
+# 1e-3 (Singh et al.'s code; 30 epochs over windows that slide by 10 frames at 30 frames/s, about
+# as many windows as 10 epochs over a window per frame at 10 frames/s). mmHRI's models: the paper's
+# 1e-4 (10 epochs, batch 64).
+RECIPE_LR = {"radhar": 1e-3, "waveman": 1e-4, PT_AGCN: 1e-4, **dict.fromkeys(DRP_METHODS, 1e-4)}
+
+
+def trained_with(ck: Path) -> dict | None:
+    """The training settings (`TrainConfig` fields) a checkpoint directory was made with, finished
+    or part-way; None when it holds nothing yet (or only a state from before the settings were kept)."""
+    if (ck / "config.json").exists():
+        train = json.loads((ck / "config.json").read_text()).get("train", {})
+        return {k: v for k, v in train.items() if k in TrainConfig.__dataclass_fields__}
+    return None
+
+
+def check_same_training(ck: Path, tc: TrainConfig, extendable: bool = False) -> None:
+    """One clear error when `ck` was trained with other settings than `tc` (never reused or
+    overwritten silently). `extendable`: a model that continues to more epochs (DRP) may differ in
+    `epochs`."""
+    old = trained_with(ck)
+    if old is None:
+        return
+    want = asdict(tc)
+    diff = {k: (old[k], v) for k, v in want.items() if k in old and old[k] != v and not (extendable and k == "epochs")}
+    if diff:
+        said = ", ".join(f"{k} {a} (now {b})" for k, (a, b) in diff.items())
+        raise MmhriError(f"{ck}: trained with other settings ({said}); rerun with them or use another -o")
 
 
 def train_method(ds: Dataset, split: str, ck: Path, method: str, tc: TrainConfig, log: Callable[[str], None]) -> None:
     """Train `method` into `ck` as `mmhri train` does, continuing where an earlier run stopped."""
+    check_same_training(ck, tc, extendable=method in DRP_METHODS)
     done = json.loads((ck / "config.json").read_text()) if (ck / "config.json").exists() else None
     if method in WINDOW_METHODS:
         if done is None:  # continues after its last finished epoch when interrupted
@@ -57,9 +86,11 @@ def run_bench(
     methods: list[str],
     tc: TrainConfig,
     log: Callable[[str], None] = print,
+    lr_by_method: dict[str, float] | None = None,
 ) -> dict:
     """Train each of `methods` on `train_split`, score it on every test split; bench.json and
-    bench.md in `out_dir` (the checkpoints in `out_dir/METHOD`)."""
+    bench.md in `out_dir` (the checkpoints in `out_dir/METHOD`). `lr_by_method`: a method's own
+    learning rate in place of `tc.lr` (e.g. `RECIPE_LR`)."""
     ds = Dataset(data_dir)
     unknown = [m for m in methods if m not in BENCH_METHODS]
     if unknown:
@@ -72,7 +103,8 @@ def run_bench(
             raise MmhriError(f"{ds.root}: point clouds only (no RD maps); {', '.join(needs_rd)} need RD maps")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    config = {"data": ds.root.name, "train_split": train_split, **asdict(tc)}
+    recipes = {m: replace(tc, lr=(lr_by_method or {}).get(m, tc.lr)) for m in methods}
+    config = {"data": ds.root.name, "train_split": train_split, "recipes": {m: asdict(r) for m, r in recipes.items()}}
     results: dict = {"config": config, "classes": ds.classes, "methods": {}}
     path = out_dir / "bench.json"
     if path.exists():
@@ -80,13 +112,16 @@ def run_bench(
             old = json.loads(path.read_text())
         except json.JSONDecodeError:
             old = {}
-        if old.get("config") == config:  # the same training: keep what was scored
-            results["methods"] = old.get("methods", {})
+        old_cfg = old.get("config", {})
+        if {k: old_cfg.get(k) for k in ("data", "train_split")} == {"data": ds.root.name, "train_split": train_split}:
+            for m, r in old.get("methods", {}).items():  # the same training: keep what was scored
+                if m in recipes and old_cfg.get("recipes", {}).get(m) == asdict(recipes[m]):
+                    results["methods"][m] = r
     for method in methods:
         res = results["methods"].setdefault(method, {})
         ck = out_dir / method
         t0 = time.perf_counter()
-        train_method(ds, train_split, ck, method, tc, log)
+        train_method(ds, train_split, ck, method, recipes[method], log)
         res["train_seconds"] = res.get("train_seconds", 0.0) + round(time.perf_counter() - t0, 1)
         for split in test_splits:
             if split in res:
@@ -104,9 +139,12 @@ def markdown(results: dict, methods: list[str], test_splits: list[str]) -> str:
     """ACC and per-class recall per method and test split (%), then each confusion matrix."""
     classes = results["classes"]
     cfg = results["config"]
+    recipes = ", ".join(
+        f"{m}: {r['epochs']} epochs, lr {r['lr']:g}, batch {r['batch_frames']}, seed {r['seed']}"
+        for m, r in cfg["recipes"].items()
+    )
     lines = [
-        f"Trained on `{cfg['train_split']}` of `{cfg['data']}` ({cfg['epochs']} epochs, lr {cfg['lr']:g}, "
-        f"batch {cfg['batch_frames']}, seed {cfg['seed']}).",
+        f"Trained on `{cfg['train_split']}` of `{cfg['data']}` ({recipes}).",
         "",
         "| method | test split | ACC | " + " | ".join(f"recall {c}" for c in classes) + " |",
         "|---|---|---|" + "---|" * len(classes),
