@@ -2,10 +2,9 @@
 TI mmWave demo visualiser export (Frame#, #Obj, X, Y, Z, Doppler, Intensity) written here, against
 the straightforward reader (Python's csv module and float() per cell) in the same run; then
 the whole import of that file (`import_point_clouds`: read, frames to arrays, the dataset
-written), the figure the issue's goal (>= 50 MB/s) is about, with one worker and with a worker
-per core (the body parsed in pieces by processes, the chunks compressed on threads).
+written), the figure the issue's goal (>= 50 MB/s) is about.
 
-    python benchmarks/import_csv.py [--mb 200]
+    python benchmarks/import_csv.py [--mb 200] [--keep /tmp/export_1gb.csv --no-baseline]
 """
 
 from __future__ import annotations
@@ -19,8 +18,6 @@ from pathlib import Path
 
 import numpy as np
 
-from mmhri.cluster import cpu_count
-from mmhri.data.format import Dataset
 from mmhri.data.pointcloud_import import LAYOUTS, LabelRule, _table_to_frames, import_point_clouds, read_csv_frames
 
 
@@ -59,39 +56,46 @@ def straightforward(path: Path) -> list[np.ndarray]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--mb", type=float, default=200.0)
+    ap.add_argument(
+        "--keep", type=Path, help="write the export here (or reuse it when it exists) instead of a temp dir"
+    )
+    ap.add_argument("--no-baseline", action="store_true", help="skip the straightforward reader (7 MB/s)")
     args = ap.parse_args()
     print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())} on {os.cpu_count()} cores")
     with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "rec" / "train" / "wave" / "export.csv"
-        path.parent.mkdir(parents=True)
-        n = write_export(path, args.mb)
+        path = args.keep or Path(tmp) / "export.csv"
+        if not path.exists():
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write_export(path, args.mb)
+        rec = Path(tmp) / "rec" / "train" / "wave"  # the layout's labels: split / class folders
+        rec.mkdir(parents=True)
+        (rec / "export.csv").symlink_to(path.resolve())
         size_mb = path.stat().st_size / 1e6
         t0 = time.perf_counter()
         frames = read_csv_frames(path, LAYOUTS["ti-visualiser"])
         fast = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        ref = straightforward(path)
-        slow = time.perf_counter() - t0
-        rule = LabelRule("folder", None, "folder")
-        whole = {}
-        for workers in sorted({1, cpu_count()}):
+        n = sum(len(f) for f in frames)
+        if not args.no_baseline:
             t0 = time.perf_counter()
-            out = Path(tmp) / f"ds{workers}"
-            import_point_clouds(
-                [path], Path(tmp) / "rec", out, "csv", rule, 30.0, LAYOUTS["ti-visualiser"], workers=workers
-            )
-            whole[workers] = time.perf_counter() - t0
-        a, b = (Dataset(Path(tmp) / f"ds{w}") for w in sorted(whole))
-        ep = a.manifest["episodes"][0]["id"]
-        same = all(np.array_equal(x, y) for x, y in zip(a.load(ep).values(), b.load(ep).values(), strict=True))
-    assert len(frames) == len(ref) and all(np.array_equal(a, b) for a, b in zip(frames, ref, strict=True))
-    print(f"{size_mb:.0f} MB, {n} points in {len(frames)} frames (the two readers agree)")
+            ref = straightforward(path)
+            slow = time.perf_counter() - t0
+            assert len(frames) == len(ref) and all(np.array_equal(a, b) for a, b in zip(frames, ref, strict=True))
+        del frames
+        rule = LabelRule("folder", None, "folder")
+        t0 = time.perf_counter()
+        summary = import_point_clouds(
+            [rec / "export.csv"], Path(tmp) / "rec", Path(tmp) / "ds", "csv", rule, 30.0, LAYOUTS["ti-visualiser"]
+        )
+        whole = time.perf_counter() - t0
+    print(
+        f"{size_mb:.0f} MB, {n} points in {summary['frames']} frames"
+        + ("" if args.no_baseline else " (the two readers agree)")
+    )
     print(f"  read_csv_frames     : {size_mb / fast:7.1f} MB/s")
-    print(f"  csv module + float(): {size_mb / slow:7.1f} MB/s   ratio {slow / fast:.1f}x")
-    print("whole import (read, arrays, dataset written; goal 50 MB/s):")
-    for workers, seconds in whole.items():
-        print(f"  {workers} worker(s): {size_mb / seconds:7.1f} MB/s   ratio {whole[1] / seconds:.2f}x")
-    print(f"  the datasets are equal: {same}")
+    if not args.no_baseline:
+        print(f"  csv module + float(): {size_mb / slow:7.1f} MB/s   ratio {slow / fast:.1f}x")
+    print(f"whole import (read, arrays, dataset written): {size_mb / whole:.1f} MB/s (goal 50 MB/s)")
+    print(f"load average after {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 
 if __name__ == "__main__":

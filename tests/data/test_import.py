@@ -3,7 +3,6 @@ layouts), labels from folders, names or a label file, units converted, frame rat
 
 import subprocess
 import sys
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -195,29 +194,30 @@ def _ti_map():
 
 
 @pytest.mark.parametrize("line_end", ["\n", "\r\n"])
-def test_a_csv_read_in_pieces_by_worker_processes_equals_one_read(tmp_path, rng, monkeypatch, line_end):
-    from mmhri.cluster import process_pool
+def test_a_csv_reads_the_same_as_numpy_parses_it_and_its_first_mib_alone(tmp_path, rng, line_end):
     from mmhri.data import pointcloud_import as pci
 
     path = tmp_path / "a.csv"
-    _write_ti_csv(path, _points(rng, 60, skip={7}))
-    path.write_bytes(path.read_bytes().replace(b"\n", line_end.encode()))
-    whole = pci.read_csv_frames(path, _ti_map())
-    monkeypatch.setattr(pci, "CSV_PIECE_BYTES", 300)  # ~5 rows a piece, cut mid-row then moved to a line end
-    monkeypatch.setattr(pci, "CSV_PARALLEL_MIN_BYTES", 0)
-    assert len(pci._csv_pieces(path, pci._csv_layout(path, _ti_map())[2], path.stat().st_size)) > 20
-    with process_pool(2) as pool:
-        pieces = pci.read_csv_frames(path, _ti_map(), pool=pool)
-    assert len(whole) == len(pieces) == 60 and len(whole[7]) == 0
-    for a, b in zip(whole, pieces, strict=True):
+    rows = _points(rng, 60, skip={7})
+    _write_ti_csv(path, rows)
+    path.write_bytes(b"\xef\xbb\xbf" + path.read_bytes().replace(b"\n", line_end.encode()))  # a BOM too
+    frames = pci.read_csv_frames(path, _ti_map())
+    assert len(frames) == 60 and len(frames[7]) == 0
+    table = np.loadtxt(path, delimiter=",", skiprows=1, encoding="utf-8-sig")  # the file's own numbers
+    want = pci._table_to_frames(
+        {c: table[:, i] for i, c in enumerate(["Frame#", "#Obj", "X", "Y", "Z", "Doppler", "Intensity"])},
+        _ti_map(),
+        str(path),
+    )
+    for a, b in zip(frames, want, strict=True):
         np.testing.assert_array_equal(a, b)
     head = pci.read_csv_frames(path, _ti_map(), max_bytes=1000)  # the column-map check before an import
     assert 0 < len(head) < 60
-    for a, b in zip(head[:-1], whole, strict=False):  # whole frames but the last, which may be cut
+    for a, b in zip(head[:-1], frames, strict=False):  # whole frames but the last, which may be cut
         np.testing.assert_array_equal(a, b)
 
 
-def test_a_bad_row_in_a_later_piece_names_its_line_in_the_file(tmp_path, rng, monkeypatch):
+def test_a_bad_row_names_its_line_in_the_file(tmp_path, rng):
     from mmhri.data import pointcloud_import as pci
 
     path = tmp_path / "a.csv"
@@ -225,9 +225,20 @@ def test_a_bad_row_in_a_later_piece_names_its_line_in_the_file(tmp_path, rng, mo
     lines = path.read_text().splitlines(keepends=True)
     lines[100] = "33,0,0.1,abc,0.2,0.0,10.0\n"  # line 101 of the file
     path.write_text("".join(lines))
-    with pytest.raises(MmhriError, match="on line 101"):  # read whole
+    with pytest.raises(MmhriError, match="on line 101"):
         pci.read_csv_frames(path, _ti_map())
-    monkeypatch.setattr(pci, "CSV_PIECE_BYTES", 500)
-    monkeypatch.setattr(pci, "CSV_PARALLEL_MIN_BYTES", 0)
-    with pytest.raises(MmhriError, match="on line 101"), ThreadPoolExecutor(2) as pool:  # in pieces
-        pci.read_csv_frames(path, _ti_map(), pool=pool)
+
+
+@pytest.mark.parametrize("stride", [1, 3])
+def test_the_ragged_import_path_equals_the_frame_lists(tmp_path, rng, stride):
+    from mmhri.data import pointcloud_import as pci
+
+    path = tmp_path / "a.csv"
+    _write_ti_csv(path, _points(rng, 50, skip={4, 5}))
+    frames = pci.read_frames(path, "csv", _ti_map())[::stride]
+    counts, flat = pci.every_nth_frame(*pci.read_ragged(path, "csv", _ti_map()), stride)
+    want = pci.frames_to_arrays(frames, 4)  # 3-6 points a frame: some cut to the strongest 4
+    got = pci.ragged_to_arrays(counts, flat, 4)
+    assert want[2] > 0 and got[2] == want[2]
+    np.testing.assert_array_equal(got[0], want[0])
+    np.testing.assert_array_equal(got[1], want[1])

@@ -209,23 +209,23 @@ def import_cmd(
     stride: Annotated[int, typer.Option(help="keep every n-th frame (e.g. 3: 30 frames/s -> 10)")] = 1,
     max_points: Annotated[int, typer.Option(help="points kept per frame (strongest first); the rest are counted")] = 64,
     shard_episodes: ShardEpisodes = SHARD_EPISODES,
-    workers: Annotated[
-        int,
-        typer.Option(
-            help="processes that parse a big CSV file (>= 48 MiB) in pieces: pays on 4+ cores, not 2 (docs/dataset.md)"
-        ),
-    ] = 1,
 ) -> None:
     """Import point-cloud recordings of any radar (TI visualiser CSV, other CSV/NPZ layouts, RadHAR) as a dataset."""
-    from mmhri.data.pointcloud_import import LAYOUTS, ColumnMap, LabelRule, find_files, import_point_clouds, read_frames
+    from mmhri.data.pointcloud_import import (
+        CSV_CHECK_BYTES,
+        LAYOUTS,
+        ColumnMap,
+        LabelRule,
+        find_files,
+        import_point_clouds,
+        read_frames,
+    )
     from mmhri.data.radhar import RADHAR_FRAME_RATE_HZ
 
     if out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())):
         raise MmhriError(f"-o {out_dir}: exists and is not an empty directory (nothing was overwritten)")
     if shard_episodes < 0:
         raise MmhriError(f"--shard-episodes must be >= 0 (0: a file per episode), got {shard_episodes}")
-    if workers < 1:
-        raise MmhriError(f"--workers must be >= 1, got {workers}")
     if not source.exists():
         raise MmhriError(f"{source}: no such file or directory")
     if layout not in (*LAYOUTS, "csv", "npz", "radhar"):
@@ -253,7 +253,9 @@ def import_cmd(
     root = source if source.is_dir() else source.parent
     rule = LabelRule(label_from, labels, split_from)
     names = [c.strip() for c in classes.split(",") if c.strip()] or None
-    read_frames(files[0], kind, cmap, max_bytes=2**20)  # a wrong column map or unit: one line before anything starts
+    read_frames(
+        files[0], kind, cmap, max_bytes=CSV_CHECK_BYTES
+    )  # a wrong column map or unit: one line before anything starts
     rule.labels(files, root)
     out_dir.mkdir(parents=True, exist_ok=True)
     try:
@@ -272,7 +274,6 @@ def import_cmd(
                 names,
                 on_file=lambda: bar.advance(task),
                 shard_episodes=shard_episodes,
-                workers=workers,
             )
     except BaseException:
         import shutil

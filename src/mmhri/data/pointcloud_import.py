@@ -21,12 +21,9 @@ label file, or one name for all. The frame rate is declared and stored in the ma
 
 from __future__ import annotations
 
-import concurrent.futures
-import contextlib
 import csv
 import io
 import re
-import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -107,34 +104,34 @@ def _table_to_points(cols: dict[str, np.ndarray], cmap: ColumnMap, source: str) 
     return frame.astype(np.int64), pts
 
 
-def _points_to_frames(frame: np.ndarray, pts: np.ndarray) -> list[np.ndarray]:
-    """Points grouped by frame number, every number from the first to the last (a number with no
-    row is a frame with no points); rows of one frame keep their file order."""
+def _points_to_ragged(frame: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Points grouped by frame number as (points per frame [F], the points frame after frame
+    [N, 5]): every number from the first to the last (a number with no row is a frame with no
+    points); rows of one frame keep their file order."""
     if len(frame) == 0:
-        return []
+        return np.zeros(0, np.int64), pts
     order = np.argsort(frame, kind="stable")
-    frame, pts = frame[order], pts[order]
-    ids = np.arange(frame[0], frame[-1] + 1)
-    bounds = np.searchsorted(frame, np.append(ids, ids[-1] + 1))
-    return [pts[bounds[i] : bounds[i + 1]] for i in range(len(ids))]
+    frame = frame[order]
+    return np.bincount(frame - frame[0]), pts[order]
+
+
+def _points_to_frames(frame: np.ndarray, pts: np.ndarray) -> list[np.ndarray]:
+    counts, flat = _points_to_ragged(frame, pts)
+    return np.split(flat, np.cumsum(counts)[:-1]) if len(counts) else []
 
 
 def _table_to_frames(cols: dict[str, np.ndarray], cmap: ColumnMap, source: str) -> list[np.ndarray]:
     return _points_to_frames(*_table_to_points(cols, cmap, source))
 
 
-CSV_PIECE_BYTES = 16 * 2**20  # a big CSV body is parsed by worker processes in pieces of about this size
-CSV_PARALLEL_MIN_BYTES = 48 * 2**20  # ... when it is at least this big
+CSV_CHECK_BYTES = 2**20  # `read_csv_frames(..., max_bytes=...)`: what the CLI reads to check a column map
 
 
-def _csv_layout(path: Path, cmap: ColumnMap) -> tuple[list[str], list[int], int]:
-    """(mapped column names, their indices, the byte offset where the body starts) of a CSV file."""
+def _csv_layout(path: Path, cmap: ColumnMap) -> tuple[list[str], list[str]]:
+    """(the header's column names, stripped; the mapped ones among them) of a CSV file."""
     try:
         with open(path, newline="", encoding="utf-8-sig") as f:
             header = [h.strip() for h in next(csv.reader(f), [])]
-        with open(path, "rb") as f:
-            f.readline()
-            body = f.tell()
     except FileNotFoundError:
         raise MmhriError(f"{path}: no such file") from None
     except (OSError, UnicodeDecodeError) as e:
@@ -145,96 +142,75 @@ def _csv_layout(path: Path, cmap: ColumnMap) -> tuple[list[str], list[int], int]
     missing = [c for c in wanted if c not in header]
     if missing:
         raise MmhriError(f"{path}: no column {', '.join(map(repr, missing))} (columns: {', '.join(header)})")
-    return wanted, [header.index(c) for c in wanted], body
+    if len(set(header)) < len(header):
+        header = [h if header.index(h) == i else f"{h} ({i + 1})" for i, h in enumerate(header)]  # unique names
+    return header, wanted
 
 
-def _csv_pieces(path: Path, body: int, end: int) -> list[tuple[int, int]]:
-    """Byte ranges [start, stop) of about `CSV_PIECE_BYTES` that cover the body [body, end), each
-    ending after a newline."""
-    piece_bytes = CSV_PIECE_BYTES
-    cuts = [body]
-    with open(path, "rb") as f:
-        while cuts[-1] + piece_bytes < end:
-            f.seek(cuts[-1] + piece_bytes)
-            f.readline()
-            if f.tell() >= end:
-                break
-            cuts.append(f.tell())
-    return list(zip(cuts, [*cuts[1:], end], strict=True))
-
-
-def _parse_csv_piece(
-    path: Path, start: int, stop: int, usecols: list[int], wanted: list[str], cmap: ColumnMap, body: bool = False
-) -> tuple[np.ndarray, np.ndarray]:
-    """(frame numbers, points) of the rows in bytes [start, stop) of a CSV file, by numpy's C parser
-    (`np.loadtxt`: only the mapped columns; blank lines skipped, quoted numbers accepted). `body`:
-    the range is the whole body after the header row, read by numpy from the file itself (1.3x
-    faster than from a string)."""
+def _bad_row(path: Path, header: list[str], wanted: list[str]) -> str:
+    """Where the first row that is not numbers in the mapped columns is (numpy's parser names the
+    row; only called once Arrow has refused the file)."""
     try:
-        if body:
-            source = path
-        else:
-            with open(path, "rb") as f:
-                f.seek(start)
-                source = io.StringIO(f.read(stop - start).decode("utf-8"), newline=None)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)  # a header-only file: "input contained no data"
-            table = np.loadtxt(
-                source,
-                delimiter=",",
-                skiprows=1 if body else 0,
-                usecols=usecols,
-                quotechar='"',
-                comments=None,
-                encoding="utf-8-sig",
-                ndmin=2,
-                dtype=np.float64,
-            )
+        np.loadtxt(
+            path,
+            delimiter=",",
+            skiprows=1,
+            usecols=[header.index(c) for c in wanted],
+            quotechar='"',
+            comments=None,
+            encoding="utf-8-sig",
+        )
     except (ValueError, IndexError) as e:
         message = str(e).splitlines()[0]
-        row = re.search(r"at row (\d+)", message)
-        if row:  # numpy counts rows from 0 within the piece; say the file's line
-            with open(path, "rb") as f:
-                line = f.read(start).count(b"\n") + int(row.group(1)) + 1
-            message = message.replace(row.group(0), f"on line {line}")
-        raise MmhriError(f"{path}: a row that is not numbers in the mapped columns ({message})") from None
+        row = re.search(r"at row (\d+)", message)  # counted from 0 after the header
+        return message.replace(row.group(0), f"on line {int(row.group(1)) + 2}") if row else message
+    return ""
+
+
+def read_csv_frames(path: str | Path, cmap: ColumnMap, max_bytes: int | None = None) -> list[np.ndarray]:
+    """Frames of one CSV file (header row, one point per row), each float32 [n_points, 5]
+    (`read_csv_points`, grouped by frame)."""
+    return _points_to_frames(*read_csv_points(path, cmap, max_bytes))
+
+
+def read_csv_points(path: str | Path, cmap: ColumnMap, max_bytes: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """(frame number int64 [n], point float32 [n, 5]) of every row of one CSV file.
+
+    The header is read with the csv module, the body by Apache Arrow's CSV reader (C++, on all
+    cores; only the mapped columns; blank lines skipped, quoted numbers and CRLF line ends
+    accepted): `benchmarks/import_csv.py`. `max_bytes`: only the rows in about the first that many
+    bytes (a quick check of the column map)."""
+    import pyarrow as pa
+    import pyarrow.csv as pa_csv
+
+    path = Path(path)
+    header, wanted = _csv_layout(path, cmap)
+    source: Path | io.BytesIO = path
+    if max_bytes is not None and path.stat().st_size > max_bytes:
+        with open(path, "rb") as f:  # up to the end of the line that byte is on
+            source = io.BytesIO(f.read(max_bytes) + f.readline())
+    read = pa_csv.ReadOptions(column_names=header, skip_rows=1, block_size=8 << 20)
+    convert = pa_csv.ConvertOptions(column_types=dict.fromkeys(wanted, pa.float64()), include_columns=wanted)
+    try:
+        table = pa_csv.read_csv(source, read_options=read, convert_options=convert)
+    except pa.ArrowInvalid as e:
+        where = _bad_row(path, header, wanted) if max_bytes is None else ""
+        raise MmhriError(
+            f"{path}: a row that is not numbers in the mapped columns ({where or str(e).splitlines()[0]})"
+        ) from None
     except (OSError, UnicodeDecodeError) as e:
         raise MmhriError(f"{path}: cannot read as CSV text ({e})") from None
-    table = table.reshape(-1, len(wanted))
-    return _table_to_points({c: table[:, i] for i, c in enumerate(wanted)}, cmap, str(path))
-
-
-def read_csv_frames(
-    path: str | Path,
-    cmap: ColumnMap,
-    pool: concurrent.futures.Executor | None = None,
-    max_bytes: int | None = None,
-) -> list[np.ndarray]:
-    """Frames of one CSV file (header row, one point per row), each float32 [n_points, 5].
-
-    The header is read with the csv module, the body by `_parse_csv_piece`. With a process
-    `pool`, a body of `CSV_PARALLEL_MIN_BYTES` or more is cut at line ends into pieces of
-    `CSV_PIECE_BYTES` (a quoted field may not hold a newline there), a piece per worker
-    (`benchmarks/import_csv.py`). `max_bytes`: only the rows in about the first that many bytes (a
-    quick check of the column map)."""
-    path = Path(path)
-    wanted, usecols, body = _csv_layout(path, cmap)
-    end = path.stat().st_size
-    if max_bytes is not None and body + max_bytes < end:
-        with open(path, "rb") as f:  # to the end of the line that byte is on
-            f.seek(body + max_bytes)
-            f.readline()
-            end = f.tell()
-    args = (usecols, wanted, cmap)
-    if pool is not None and end - body >= CSV_PARALLEL_MIN_BYTES:
-        futures = [pool.submit(_parse_csv_piece, path, a, b, *args) for a, b in _csv_pieces(path, body, end)]
-        parts = [fut.result() for fut in futures]
-        return _points_to_frames(np.concatenate([f for f, _ in parts]), np.concatenate([p for _, p in parts]))
-    return _points_to_frames(*_parse_csv_piece(path, body, end, *args, body=end == path.stat().st_size))
+    cols = {c: table.column(c).to_numpy() for c in wanted}
+    return _table_to_points(cols, cmap, str(path))
 
 
 def read_npz_frames(path: str | Path, cmap: ColumnMap) -> list[np.ndarray]:
     """Frames of one `.npz` whose arrays are the mapped columns (1-D, one entry per point)."""
+    return _points_to_frames(*read_npz_points(path, cmap))
+
+
+def read_npz_points(path: str | Path, cmap: ColumnMap) -> tuple[np.ndarray, np.ndarray]:
+    """(frame number, point) of every entry of one `.npz` of mapped columns."""
     path = Path(path)
     try:
         with np.load(path, allow_pickle=False) as z:
@@ -247,7 +223,7 @@ def read_npz_frames(path: str | Path, cmap: ColumnMap) -> list[np.ndarray]:
         raise MmhriError(f"{path}: not a readable .npz ({e})") from None
     if len({len(v) for v in cols.values()}) > 1:
         raise MmhriError(f"{path}: the mapped arrays differ in length")
-    return _table_to_frames(cols, cmap, str(path))
+    return _table_to_points(cols, cmap, str(path))
 
 
 @dataclass(frozen=True)
@@ -304,15 +280,9 @@ class LabelRule:
         return {r[0].strip(): (r[1].strip(), r[2].strip() if len(r) > 2 else "") for r in rows}
 
 
-def read_frames(
-    path: Path,
-    layout: str,
-    cmap: ColumnMap | None,
-    pool: concurrent.futures.Executor | None = None,
-    max_bytes: int | None = None,
-) -> list[np.ndarray]:
-    """Frames of one file in `layout` ('radhar', 'csv' or 'npz'; 'ti-visualiser' is a CSV); `pool`
-    and `max_bytes` as for `read_csv_frames` (CSV only)."""
+def read_frames(path: Path, layout: str, cmap: ColumnMap | None, max_bytes: int | None = None) -> list[np.ndarray]:
+    """Frames of one file in `layout` ('radhar', 'csv' or 'npz'; 'ti-visualiser' is a CSV);
+    `max_bytes` as for `read_csv_frames` (CSV only)."""
     if layout == "radhar":
         from mmhri.data.radhar import read_frames as read_radhar
 
@@ -321,20 +291,41 @@ def read_frames(
         raise MmhriError(f"layout {layout!r} needs a column map (--columns)")
     if layout == "npz":
         return read_npz_frames(path, cmap)
-    return read_csv_frames(path, cmap, pool=pool, max_bytes=max_bytes)
+    return read_csv_frames(path, cmap, max_bytes=max_bytes)
+
+
+def read_ragged(path: Path, layout: str, cmap: ColumnMap | None) -> tuple[np.ndarray, np.ndarray]:
+    """`read_frames` without a list: (points per frame [F], the points frame after frame [N, 5])."""
+    if layout in ("csv", "npz") and cmap is not None:
+        return _points_to_ragged(*(read_npz_points(path, cmap) if layout == "npz" else read_csv_points(path, cmap)))
+    frames = read_frames(path, layout, cmap)
+    counts = np.fromiter((len(f) for f in frames), np.int64, len(frames))
+    return counts, np.concatenate(frames) if frames else np.zeros((0, len(POINT_COLUMNS)), np.float32)
+
+
+def every_nth_frame(counts: np.ndarray, flat: np.ndarray, stride: int) -> tuple[np.ndarray, np.ndarray]:
+    """Frames 0, stride, 2·stride, … of a ragged (counts, points) pair."""
+    if stride == 1:
+        return counts, flat
+    kept = np.arange(len(counts)) % stride == 0
+    return counts[kept], flat[np.repeat(kept, counts)]
 
 
 def frames_to_arrays(frames: list[np.ndarray], max_points: int) -> tuple[np.ndarray, np.ndarray, int]:
     """Frames -> (points [F, max_points, 5], valid [F, max_points], points dropped); a frame with
     more points keeps the strongest."""
-    pts = np.zeros((len(frames), max_points, len(POINT_COLUMNS)), np.float32)
     if not frames:
-        return pts, np.zeros((0, max_points), bool), 0
+        return np.zeros((0, max_points, len(POINT_COLUMNS)), np.float32), np.zeros((0, max_points), bool), 0
     counts = np.fromiter((len(f) for f in frames), np.int64, len(frames))
-    flat = np.concatenate(frames)
+    return ragged_to_arrays(counts, np.concatenate(frames), max_points)
+
+
+def ragged_to_arrays(counts: np.ndarray, flat: np.ndarray, max_points: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """(points per frame [F], the points frame after frame [N, 5]) -> `frames_to_arrays`' result."""
+    pts = np.zeros((len(counts), max_points, len(POINT_COLUMNS)), np.float32)
     over = counts > max_points
     if over.any():  # those frames' points strongest first (ties in file order), the others as they are
-        frame_of = np.repeat(np.arange(len(frames)), counts)
+        frame_of = np.repeat(np.arange(len(counts)), counts)
         flat = flat[np.lexsort((np.where(over[frame_of], -flat[:, 4], 0.0), frame_of))]
         slot = np.arange(len(flat)) - np.repeat(np.cumsum(counts) - counts, counts)  # place within its frame
         flat = flat[slot < max_points]
@@ -356,12 +347,9 @@ def import_point_clouds(
     classes: list[str] | None = None,
     on_file: Callable[[], None] | None = None,
     shard_episodes: int = 0,
-    workers: int = 1,
 ) -> dict:
     """Write one episode per file into a new dataset at `out_dir`; returns a summary (episodes,
-    frames, points dropped over `max_points`, classes, splits). `workers` > 1: big CSV files are
-    parsed by that many processes (started at the first such file)."""
-    from mmhri.cluster import process_pool
+    frames, points dropped over `max_points`, classes, splits)."""
     from mmhri.data.format import DatasetWriter
 
     if not (np.isfinite(frame_rate_hz) and frame_rate_hz > 0):
@@ -384,15 +372,11 @@ def import_point_clouds(
         out_dir, classes=names, info=info, frame_rate_hz=frame_rate_hz / stride, shard_episodes=shard_episodes
     )
     summary: dict = {"episodes": 0, "frames": 0, "points_dropped": 0, "empty_files": 0}
-    with contextlib.ExitStack() as stack:
-        pool = None
-        for k, (path, (label, split)) in enumerate(zip(files, labels, strict=True)):
-            if pool is None and workers > 1 and layout == "csv" and path.stat().st_size >= CSV_PARALLEL_MIN_BYTES:
-                pool = stack.enter_context(process_pool(workers))
-            frames = read_frames(path, layout, cmap, pool=pool)[::stride]
-            _add_file(w, summary, frames, path, k, label, split, names, layout, max_points)
-            if on_file:
-                on_file()
+    for k, (path, (label, split)) in enumerate(zip(files, labels, strict=True)):
+        counts, flat = every_nth_frame(*read_ragged(path, layout, cmap), stride)
+        _add_file(w, summary, counts, flat, path, k, label, split, names, layout, max_points)
+        if on_file:
+            on_file()
     w.close()
     summary.update(classes=names, splits={s: len(v) for s, v in w.manifest["splits"].items()})
     return summary
@@ -401,7 +385,8 @@ def import_point_clouds(
 def _add_file(
     w,
     summary: dict,
-    frames: list[np.ndarray],
+    counts: np.ndarray,
+    flat: np.ndarray,
     path: Path,
     k: int,
     label: str,
@@ -411,16 +396,16 @@ def _add_file(
     max_points: int,
 ) -> None:
     """One imported file as an episode of writer `w` (an empty file is only counted in `summary`)."""
-    if not frames:
+    if not len(counts):
         summary["empty_files"] += 1
         return
-    pts, valid, dropped = frames_to_arrays(frames, max_points)
-    action = np.full(len(frames), names.index(label), np.int8)
+    pts, valid, dropped = ragged_to_arrays(counts, flat, max_points)
+    action = np.full(len(counts), names.index(label), np.int8)
     stem = re.sub(r"[^A-Za-z0-9_.-]+", "_", path.name.split(".")[0]).strip("_") or "file"
     episode = {"points": pts, "points_valid": valid, "action": action}
     w.add_episode(f"{split}_{label}_{k:05d}_{stem}", episode, split=split, subject=stem, scene=layout)
     summary["episodes"] += 1
-    summary["frames"] += len(frames)
+    summary["frames"] += len(counts)
     summary["points_dropped"] += dropped
 
 
