@@ -225,7 +225,11 @@ def test_a_bad_row_names_its_line_in_the_file(tmp_path, rng):
     lines = path.read_text().splitlines(keepends=True)
     lines[100] = "33,0,0.1,abc,0.2,0.0,10.0\n"  # line 101 of the file
     path.write_text("".join(lines))
-    with pytest.raises(MmhriError, match="on line 101"):
+    with pytest.raises(MmhriError, match="line 101, column 'Y': 'abc'"):
+        pci.read_csv_frames(path, _ti_map())
+    lines[100] = "33,0,0.1,0.2\n"
+    path.write_text("".join(lines))
+    with pytest.raises(MmhriError, match="line 101 has 4 columns, the header 7"):
         pci.read_csv_frames(path, _ti_map())
 
 

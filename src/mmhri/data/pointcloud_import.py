@@ -148,22 +148,20 @@ def _csv_layout(path: Path, cmap: ColumnMap) -> tuple[list[str], list[str]]:
 
 
 def _bad_row(path: Path, header: list[str], wanted: list[str]) -> str:
-    """Where the first row that is not numbers in the mapped columns is (numpy's parser names the
-    row; only called once Arrow has refused the file)."""
-    try:
-        np.loadtxt(
-            path,
-            delimiter=",",
-            skiprows=1,
-            usecols=[header.index(c) for c in wanted],
-            quotechar='"',
-            comments=None,
-            encoding="utf-8-sig",
-        )
-    except (ValueError, IndexError) as e:
-        message = str(e).splitlines()[0]
-        row = re.search(r"at row (\d+)", message)  # counted from 0 after the header
-        return message.replace(row.group(0), f"on line {int(row.group(1)) + 2}") if row else message
+    """Where the first row that is not numbers in the mapped columns is, and why (a scan with the
+    csv module: only once Arrow has refused the file)."""
+    cols = [header.index(c) for c in wanted]
+    with open(path, newline="", encoding="utf-8-sig") as f:
+        for line, row in enumerate(csv.reader(f), start=1):
+            if line == 1 or not row:
+                continue
+            if len(row) != len(header):
+                return f"line {line} has {len(row)} columns, the header {len(header)}"
+            for c in cols:
+                try:
+                    float(row[c])
+                except ValueError:
+                    return f"line {line}, column {header[c]!r}: {row[c].strip()!r}"
     return ""
 
 
