@@ -36,7 +36,7 @@ from mmhri.cluster import keep_freed_memory
 from mmhri.data.format import Dataset
 from mmhri.errors import MmhriError
 from mmhri.perception.baselines import AGCN, RadHARNet, WaveManNet, camera_joints, window_inputs
-from mmhri.perception.checkpoint import load_checkpoint
+from mmhri.perception.checkpoint import check_same_training, load_checkpoint
 from mmhri.perception.data import SplitTensors
 from mmhri.perception.evaluate import metrics_from_predictions, predict_split
 from mmhri.perception.metrics import classification
@@ -261,6 +261,7 @@ def run_method(
     res: dict = {}
     if method in ("drp-fusion", "drp-mssm"):
         ck = out_dir / method
+        check_same_training(ck, tc, extendable=True)
         train_resumable(ds.root, train_split, ck, method, tc)
         model, _ = load_checkpoint(ck)
         for split in splits:
@@ -270,6 +271,7 @@ def run_method(
         from mmhri.perception.pt_agcn import train_pt_agcn
 
         ck = out_dir / "pt-agcn"
+        check_same_training(ck, tc)
         if not (ck / "config.json").exists():
             train_pt_agcn(ds.root, train_split, ck, tc, log=log)
         for split in splits:

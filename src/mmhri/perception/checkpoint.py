@@ -7,7 +7,7 @@ import json
 import math
 import os
 from collections.abc import Callable
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import torch
@@ -201,3 +201,25 @@ def check_radar_profile(meta: dict, cfg, source: str = "checkpoint") -> None:
                 f"{source} was trained for another radar profile: {key} {value} there, {now[key]} in this radar's .cfg "
                 "(train or fine-tune a model on data of this profile)"
             )
+
+
+def trained_with(ck: Path) -> dict | None:
+    """The training settings a checkpoint directory was made with (its `train` record: the
+    `TrainConfig` fields and progress), finished or part-way; None when it holds no checkpoint."""
+    if (ck / "config.json").exists():
+        return json.loads((ck / "config.json").read_text()).get("train", {})
+    return None
+
+
+def check_same_training(ck: Path, tc, extendable: bool = False) -> None:
+    """One clear error when `ck` was trained with other settings than `tc` (a `TrainConfig`):
+    never reused or continued silently. `extendable`: a model that continues to more epochs (DRP)
+    may differ in `epochs`."""
+    old = trained_with(ck)
+    if old is None:
+        return
+    want = asdict(tc)
+    diff = {k: (old[k], v) for k, v in want.items() if k in old and old[k] != v and not (extendable and k == "epochs")}
+    if diff:
+        said = ", ".join(f"{k} {a} (now {b})" for k, (a, b) in diff.items())
+        raise MmhriError(f"{ck}: trained with other settings ({said}); rerun with them or use another -o")

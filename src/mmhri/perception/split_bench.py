@@ -18,6 +18,7 @@ from pathlib import Path
 from mmhri.data.format import Dataset
 from mmhri.errors import MmhriError
 from mmhri.perception.bench import write_json
+from mmhri.perception.checkpoint import check_same_training
 from mmhri.perception.evaluate import evaluate_checkpoint
 from mmhri.perception.pt_agcn import KIND as PT_AGCN
 from mmhri.perception.pt_agcn import train_pt_agcn
@@ -33,29 +34,6 @@ RADHAR_PRESET = {"train_split": "train", "test_splits": ["test"], "methods": ["r
 # as many windows as 10 epochs over a window per frame at 10 frames/s). mmHRI's models: the paper's
 # 1e-4 (10 epochs, batch 64).
 RECIPE_LR = {"radhar": 1e-3, "waveman": 1e-4, PT_AGCN: 1e-4, **dict.fromkeys(DRP_METHODS, 1e-4)}
-
-
-def trained_with(ck: Path) -> dict | None:
-    """The training settings (`TrainConfig` fields) a checkpoint directory was made with, finished
-    or part-way; None when it holds nothing yet (or only a state from before the settings were kept)."""
-    if (ck / "config.json").exists():
-        train = json.loads((ck / "config.json").read_text()).get("train", {})
-        return {k: v for k, v in train.items() if k in TrainConfig.__dataclass_fields__}
-    return None
-
-
-def check_same_training(ck: Path, tc: TrainConfig, extendable: bool = False) -> None:
-    """One clear error when `ck` was trained with other settings than `tc` (never reused or
-    overwritten silently). `extendable`: a model that continues to more epochs (DRP) may differ in
-    `epochs`."""
-    old = trained_with(ck)
-    if old is None:
-        return
-    want = asdict(tc)
-    diff = {k: (old[k], v) for k, v in want.items() if k in old and old[k] != v and not (extendable and k == "epochs")}
-    if diff:
-        said = ", ".join(f"{k} {a} (now {b})" for k, (a, b) in diff.items())
-        raise MmhriError(f"{ck}: trained with other settings ({said}); rerun with them or use another -o")
 
 
 def train_method(ds: Dataset, split: str, ck: Path, method: str, tc: TrainConfig, log: Callable[[str], None]) -> None:
