@@ -296,7 +296,11 @@ def read_ragged(path: Path, layout: str, cmap: ColumnMap | None) -> tuple[np.nda
     """`read_frames` without a list: (points per frame [F], the points frame after frame [N, 5])."""
     if layout in ("csv", "npz") and cmap is not None:
         return _points_to_ragged(*(read_npz_points(path, cmap) if layout == "npz" else read_csv_points(path, cmap)))
-    frames = read_frames(path, layout, cmap)
+    return _frames_to_ragged(read_frames(path, layout, cmap))
+
+
+def _frames_to_ragged(frames: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """A list of frames [n_i, 5] as (points per frame [F], the points frame after frame [N, 5])."""
     counts = np.fromiter((len(f) for f in frames), np.int64, len(frames))
     return counts, np.concatenate(frames) if frames else np.zeros((0, len(POINT_COLUMNS)), np.float32)
 
@@ -312,10 +316,7 @@ def every_nth_frame(counts: np.ndarray, flat: np.ndarray, stride: int) -> tuple[
 def frames_to_arrays(frames: list[np.ndarray], max_points: int) -> tuple[np.ndarray, np.ndarray, int]:
     """Frames -> (points [F, max_points, 5], valid [F, max_points], points dropped); a frame with
     more points keeps the strongest."""
-    if not frames:
-        return np.zeros((0, max_points, len(POINT_COLUMNS)), np.float32), np.zeros((0, max_points), bool), 0
-    counts = np.fromiter((len(f) for f in frames), np.int64, len(frames))
-    return ragged_to_arrays(counts, np.concatenate(frames), max_points)
+    return ragged_to_arrays(*_frames_to_ragged(frames), max_points)
 
 
 def ragged_to_arrays(counts: np.ndarray, flat: np.ndarray, max_points: int) -> tuple[np.ndarray, np.ndarray, int]:
