@@ -4,10 +4,10 @@
 
 Single thread. The streaming step is measured on simulated frames of the reference profile:
 DSP (RD map + point cloud) and `Perceiver.step` separately and together; the baseline in the same
-run is the frame budget at 10 frames/s (100 ms). The two RDT streams are then compared in the same
-process on the same frames (untrained networks of the checkpoint's shape: the cost does not depend
-on the weights): "window" (the paper's U-Nets over the whole 20-frame view) against "frames"
-(each frame encoded once, a temporal network over the cached window).
+run is the frame budget at 10 frames/s (100 ms). The three RDT streams are then compared in the
+same process on the same frames (untrained networks of the checkpoint's shape: the cost does not
+depend on the weights): "window" (the paper's U-Nets over the whole 20-frame view) against the
+frame-wise "frames" and "profiles" (each frame encoded once, a network over the cached window).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import torch
 
 from mmhri.dsp.pipeline import FrameProcessor
 from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
-from mmhri.perception.drp import DRPConfig, DRPModel
+from mmhri.perception.drp import FRAMEWISE_STREAMS, RDT_STREAMS, DRPConfig, DRPModel
 from mmhri.perception.streaming import Perceiver
 from mmhri.radar.profiles import load_profile
 from mmhri.sim.episodes import EpisodeSpec, build_episode
@@ -58,12 +58,13 @@ def main() -> None:
         f"{np.median(total) / 100:.1%} of the 100 ms frame budget"
     )
     per_stream = {}
-    for stream in ("window", "frames"):
+    for stream in RDT_STREAMS:
         torch.manual_seed(0)
         m = DRPModel(replace(model.cfg, rdt_stream=stream)).eval()
         per_stream[stream] = np.median(step_times(Perceiver(m, *proc.rd.shape), proc, frames)[1])
-        print(f"perceiver step, {stream:6s} RDT stream: median {per_stream[stream]:6.1f} ms")
-    print(f"frame-wise over window stream: {per_stream['window'] / per_stream['frames']:.2f}x faster")
+        print(f"perceiver step, {stream:8s} RDT stream: median {per_stream[stream]:6.1f} ms")
+    for stream in FRAMEWISE_STREAMS:
+        print(f"{stream} over window stream: {per_stream['window'] / per_stream[stream]:.2f}x faster")
 
 
 def step_times(perceiver: Perceiver, proc: FrameProcessor, frames: list) -> tuple[np.ndarray, np.ndarray]:

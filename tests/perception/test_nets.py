@@ -4,7 +4,7 @@ import torch
 
 from mmhri.data.format import Dataset
 from mmhri.perception.data import SplitTensors
-from mmhri.perception.drp import DRPModel
+from mmhri.perception.drp import RDT_STREAMS, DRPModel
 from mmhri.perception.nets.mssm import MSSM
 from mmhri.perception.nets.point_transformer import PointTransformerEncoder
 from mmhri.perception.root_hold import hold_roots
@@ -43,7 +43,7 @@ def test_point_transformer_ignores_invalid_points():
     assert torch.isfinite(empty).all()
 
 
-@pytest.mark.parametrize("rdt_stream", ["frames", "window"])
+@pytest.mark.parametrize("rdt_stream", RDT_STREAMS)
 def test_gradients_reach_every_stream(tiny_dataset, rdt_stream):
     model = DRPModel(tiny_config(rdt_stream=rdt_stream))
     data = SplitTensors.for_model(Dataset(tiny_dataset), "train", model.cfg)
@@ -53,12 +53,14 @@ def test_gradients_reach_every_stream(tiny_dataset, rdt_stream):
     names = ["rt.reduce.0.weight", "dt.reduce.0.weight", "rpc.embed.0.weight", "mssm.g_a.weight"]
     if rdt_stream == "frames":
         names += ["rt_time.convs.0.weight", "dt_time.convs.0.weight"]
+    if rdt_stream == "profiles":
+        names += ["rt_time.level1.0.weight", "dt_time.level2.0.weight", "rt.enc2.3.weight"]
     for name in names:
         g = dict(model.named_parameters())[name].grad
         assert g is not None and g.abs().sum() > 0, name
 
 
-@pytest.mark.parametrize("rdt_stream", ["frames", "window"])
+@pytest.mark.parametrize("rdt_stream", RDT_STREAMS)
 def test_streaming_equals_the_batched_sequence(tiny_dataset, rdt_stream):
     ds = Dataset(tiny_dataset)
     torch.manual_seed(1)

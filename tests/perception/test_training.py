@@ -236,6 +236,9 @@ def test_fine_tuning_into_the_other_rdt_stream_keeps_the_rest(tiny_dataset, tmp_
     for k, v in new.state_dict().items():
         if k.startswith(("rpc.", "mssm.")):
             torch.testing.assert_close(v, olds[k])
+    prof, meta = load_checkpoint(base, warm_start=True, overrides={"rdt_stream": "profiles"})
+    assert {k for k in prof.state_dict() if k.startswith(("rt", "dt"))} <= set(meta["warm_start_fresh"])
+    assert any(k.startswith("rt_time.level1") for k in prof.state_dict())
     tuned = tmp_path / "tuned"
     res = _cli(
         "train", "--data", tiny_dataset, "--split", "train", "-o", tuned, "--epochs", "1", "--max-steps", "1",
@@ -244,7 +247,7 @@ def test_fine_tuning_into_the_other_rdt_stream_keeps_the_rest(tiny_dataset, tmp_
     assert res.returncode == 0, res.stderr
     assert load_checkpoint(tuned)[0].cfg.rdt_stream == "frames"
     bad = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", tmp_path / "x", "--rdt-stream", "video")
-    assert bad.returncode == 2 and "--rdt-stream must be one of window, frames" in bad.stderr
+    assert bad.returncode == 2 and "--rdt-stream must be one of window, frames, profiles" in bad.stderr
 
 
 def test_action_loss_is_the_mean_over_active_frames_and_always_in_the_graph():

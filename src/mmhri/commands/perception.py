@@ -49,8 +49,9 @@ def train_cmd(
     rdt_stream: Annotated[
         str | None,
         typer.Option(
-            help="window (the paper's U-Nets over the whole 20-frame view, the default) | frames (each frame encoded "
-            "once: a faster streaming step); with --init: changes the checkpoint's, its RDT networks start fresh"
+            help="window (the paper's U-Nets over the whole 20-frame view, the default) | frames | profiles (each "
+            "frame encoded once, to a vector or to feature profiles: a faster streaming step); with --init: changes "
+            "the checkpoint's, its RDT networks start fresh"
         ),
     ] = None,
 ) -> None:

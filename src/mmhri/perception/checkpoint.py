@@ -29,13 +29,16 @@ def save_checkpoint(out_dir: Path, model: DRPModel, meta: dict) -> None:
     os.replace(tmp_cfg, out_dir / CONFIG)
 
 
+RDT_STREAM_PARTS = ("rt.", "dt.", "rt_time.", "dt_time.")  # the RDT stream's networks (fresh when it changes)
+
+
 def load_checkpoint(path: str | Path, warm_start: bool = False, overrides: dict | None = None) -> tuple[DRPModel, dict]:
     """A model ready for inference (eval mode) and the checkpoint's config record.
 
     `warm_start` (fine-tuning): tensors whose name or shape no longer match this mmHRI's model
     (a changed head) start fresh instead of being an error; the record lists them. `overrides`
     (warm start only): model-config fields to change, e.g. {"rdt_stream": "frames"} — a changed
-    RDT stream starts its networks (`rt.`, `dt.`) fresh."""
+    RDT stream starts its networks (`rt`, `dt`, `rt_time`, `dt_time`) fresh."""
     if overrides and not warm_start:
         raise ValueError("load_checkpoint: config overrides need warm_start (the weights are for the saved config)")
     path = Path(path)
@@ -69,7 +72,7 @@ def load_checkpoint(path: str | Path, warm_start: bool = False, overrides: dict 
         keep = {
             k: v
             for k, v in state.items()
-            if k in own and own[k].shape == v.shape and not (fresh_streams and k.startswith(("rt.", "dt.")))
+            if k in own and own[k].shape == v.shape and not (fresh_streams and k.startswith(RDT_STREAM_PARTS))
         }
         model.load_state_dict(keep, strict=False)
         meta["warm_start_fresh"] = sorted(set(own) - set(keep))

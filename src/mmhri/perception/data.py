@@ -9,7 +9,6 @@ stream a clip carries each RD map of its windows once (T + 19 maps), not one win
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -19,10 +18,8 @@ from mmhri.data.loader import window_index
 from mmhri.dsp.pointcloud import POINT_STACK_FRAMES, stack_ages
 from mmhri.dsp.rdt import RDT_FRAMES
 from mmhri.errors import MmhriError
+from mmhri.perception.drp import FRAMEWISE_STREAMS, DRPConfig
 from mmhri.perception.inputs import frame_floor_db, frame_maps, point_inputs, rdt_views
-
-if TYPE_CHECKING:
-    from mmhri.perception.drp import DRPConfig
 
 
 class SplitTensors:
@@ -160,7 +157,7 @@ class SplitTensors:
         inputs: dict[str, torch.Tensor] = {}
         tail = frames if scored is None else frames[:, -scored:]
         window = self.windows
-        if self.rd is not None and self.floor is not None and self.rdt_stream == "frames":
+        if self.rd is not None and self.floor is not None and self.rdt_stream in FRAMEWISE_STREAMS:
             # the scored frames are consecutive: their windows together are one window of T + W − 1 maps
             span, _ = window(tail[:, -1], tail.shape[1] + self.rdt_frames - 1)
             inputs["rd_frames"] = frame_maps(self.rd[span], self.floor[span], self.doppler_pool)

@@ -14,10 +14,14 @@ where the person was through frames with no person return (a still person behind
 The root is p_att plus a learned offset (from the fused feature, which holds the memory), and a
 σ head estimates the root's error (metres) for reasoning to threshold.
 
-Two RDT streams (`rdt_stream`): "window", the paper's — each U-Net reads the whole 20-frame view
-(range x time, Doppler x time) and recomputes it every frame; "frames" — each frame's range and
-Doppler profiles are encoded once by 1D U-Nets (`encode_rd_frames`) and a temporal network reads
-the window of cached frame features (`window_rdt`), so a streaming step encodes one frame, not 20.
+Three RDT streams (`rdt_stream`): "window", the paper's — each U-Net reads the whole 20-frame
+view (range x time, Doppler x time) and recomputes it every frame; two frame-wise ones, where each
+frame's range and Doppler profiles are encoded once (`encode_rd_frames`) and a network reads the
+window of cached frame encodings (`window_rdt`), so a streaming step encodes one frame, not 20:
+"frames" — 1D U-Nets pool each profile to a vector, a temporal network reads the 20 vectors;
+"profiles" — each profile becomes a 4x shorter feature profile (`ProfileEncoder`), and a 2D
+network (`WindowMapEncoder`) reads the window's feature profiles as a space x time map, which
+keeps the range-time streak of a wave that a pooled vector loses.
 
 Variants by configuration: `use_rdt=False` (point-cloud only), `use_mssm=False` (Fusion without
 memory), `static_class=None` (datasets without a static class: no active head, the action head
@@ -36,10 +40,16 @@ from mmhri.errors import InvalidConfig, check_fields
 from mmhri.labels import N_JOINTS
 from mmhri.perception.nets.mssm import MSSM
 from mmhri.perception.nets.point_transformer import PointTransformerEncoder, knn
-from mmhri.perception.nets.unet import TemporalEncoder, UNetEncoder, fuse_batch_norms
+from mmhri.perception.nets.unet import (
+    ProfileEncoder,
+    TemporalEncoder,
+    UNetEncoder,
+    WindowMapEncoder,
+)
 
 POINT_FEATURES = 3  # after xyz: velocity, relative energy, age
-RDT_STREAMS = ("window", "frames")
+RDT_STREAMS = ("window", "frames", "profiles")
+FRAMEWISE_STREAMS = ("frames", "profiles")  # the streams fed per-frame RD maps (`inputs.frame_maps`)
 
 
 @dataclass(frozen=True)
@@ -62,7 +72,7 @@ class DRPConfig:
     knn: int = 16
     locate: bool = True  # root = attention-weighted point position + offset, with σ (needs points)
     head_dropout: float = 0.1  # in the fused head, while training
-    rdt_stream: str = "window"  # the paper's 2D U-Nets over the whole window, or "frames" (see above)
+    rdt_stream: str = "window"  # the paper's 2D U-Nets over the whole window, "frames" or "profiles" (see above)
 
     def __post_init__(self) -> None:
         positive = (
@@ -101,14 +111,27 @@ class DRPModel(nn.Module):
             raise ValueError("DRP needs at least one stream")
         self.cfg = cfg
         fused = 0
-        self.framewise = cfg.use_rdt and cfg.rdt_stream == "frames"
-        if cfg.use_rdt:
+        self.framewise = cfg.use_rdt and cfg.rdt_stream in FRAMEWISE_STREAMS
+        self.profiles = cfg.use_rdt and cfg.rdt_stream == "profiles"
+        if self.profiles:
+            self.rt = ProfileEncoder(cfg.doppler_bins, cfg.unet_width)
+            self.dt = ProfileEncoder(cfg.range_bins, cfg.unet_width)
+            c = self.rt.out_channels
+            self.rt_time = WindowMapEncoder(c, cfg.feature_dim)
+            self.dt_time = WindowMapEncoder(c, cfg.feature_dim)
+            # a frame's encoding, flattened: RT [R/4, C] then DT [D'/4, C]
+            self._profile_shapes = (
+                (c, ProfileEncoder.out_length(cfg.range_bins)),
+                (c, ProfileEncoder.out_length(cfg.doppler_bins)),
+            )
+        elif cfg.use_rdt:
             dims = 1 if self.framewise else 2
             self.rt = UNetEncoder(cfg.doppler_bins, cfg.unet_width, cfg.feature_dim, dims)
             self.dt = UNetEncoder(cfg.range_bins, cfg.unet_width, cfg.feature_dim, dims)
             if self.framewise:
                 self.rt_time = TemporalEncoder(cfg.feature_dim, cfg.feature_dim)
                 self.dt_time = TemporalEncoder(cfg.feature_dim, cfg.feature_dim)
+        if cfg.use_rdt:
             fused += 2 * cfg.feature_dim
         if cfg.use_points:
             self.rpc = PointTransformerEncoder(
@@ -148,18 +171,18 @@ class DRPModel(nn.Module):
         )
 
     def for_streaming(self) -> DRPModel:
-        """An inference copy for one frame at a time: batch norms folded into the U-Nets'
-        convolutions (`UNetEncoder.fuse_for_inference`), the point attention's three input layers
-        as one. Same outputs within float rounding."""
+        """An inference copy for one frame at a time: batch norms folded into the RDT networks'
+        convolutions (`fuse_for_inference` of each), the point attention's three input layers as
+        one. Same outputs within float rounding."""
         m = copy.deepcopy(self).eval()
         if self.cfg.use_points:
             m.rpc.fuse_for_inference()
         if self.cfg.use_rdt:
             m.rt.fuse_for_inference()
             m.dt.fuse_for_inference()
-            if self.framewise:
-                fuse_batch_norms(m.rt_time)
-                fuse_batch_norms(m.dt_time)
+        if self.framewise:
+            m.rt_time.fuse_for_inference()
+            m.dt_time.fuse_for_inference()
         return m
 
     def encode_points(self, points: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
@@ -183,22 +206,32 @@ class DRPModel(nn.Module):
         return torch.cat([self.rt(rt.flatten(0, 1)), self.dt(dt.flatten(0, 1))], dim=-1).reshape(b, t, -1)
 
     def encode_rd_frames(self, maps: torch.Tensor) -> torch.Tensor:
-        """The frame-wise stream, first half: normalised RD maps [B, L, R, D'] (`inputs.frame_maps`)
-        -> per-frame features [B, L, 2F] (range profile with Doppler channels; Doppler profile with
-        range channels). Each frame on its own: computed once per frame when streaming."""
+        """A frame-wise stream, first half: normalised RD maps [B, L, R, D'] (`inputs.frame_maps`)
+        -> per-frame encodings [B, L, E] (range profile with Doppler channels; Doppler profile with
+        range channels): E = 2F for "frames", the two flattened feature profiles for "profiles".
+        Each frame on its own: computed once per frame when streaming."""
         b, n = maps.shape[:2]
         x = maps.flatten(0, 1)
-        feats = torch.cat([self.rt(x.transpose(1, 2)), self.dt(x)], dim=-1)
-        return feats.reshape(b, n, -1)
+        parts = [self.rt(x.transpose(1, 2)), self.dt(x)]  # [BL, C, L'] each
+        if self.profiles:  # stored [L', C], channels fastest: a window of them is a channels-last image
+            parts = [p.transpose(1, 2) for p in parts]
+        return torch.cat([p.flatten(1) for p in parts], dim=-1).reshape(b, n, -1)
 
     def window_rdt(self, frame_feats: torch.Tensor) -> torch.Tensor:
-        """The frame-wise stream, second half: per-frame features [B, T + W − 1, 2F] -> x_rdt
+        """A frame-wise stream, second half: per-frame encodings [B, T + W − 1, E] -> x_rdt
         [B, T, 2F], frame t read over the W = `rdt_frames` frames ending at it."""
-        w, f = self.cfg.rdt_frames, self.cfg.feature_dim
-        win = frame_feats.unfold(1, w, 1).transpose(-1, -2)  # [B, T, W, 2F]
+        w = self.cfg.rdt_frames
+        win = frame_feats.unfold(1, w, 1).transpose(-1, -2)  # [B, T, W, E]
         b, t = win.shape[:2]
         flat = win.flatten(0, 1)
-        x = torch.cat([self.rt_time(flat[..., :f]), self.dt_time(flat[..., f:])], dim=-1)
+        if self.profiles:
+            (c, n_range), (_, n_doppler) = self._profile_shapes
+            rt = flat[..., : c * n_range].unflatten(-1, (n_range, c)).permute(0, 3, 1, 2)  # [BT, C, W, R/4]
+            dt = flat[..., c * n_range :].unflatten(-1, (n_doppler, c)).permute(0, 3, 1, 2)  # [BT, C, W, D'/4]
+            x = torch.cat([self.rt_time(rt), self.dt_time(dt)], dim=-1)
+        else:
+            f = self.cfg.feature_dim
+            x = torch.cat([self.rt_time(flat[..., :f]), self.dt_time(flat[..., f:])], dim=-1)
         return x.reshape(b, t, -1)
 
     def heads(self, x_rdt, y_rpc, where=None) -> dict[str, torch.Tensor]:

@@ -36,13 +36,14 @@ class Perceiver:
         self.model = model.for_streaming()
         cfg = model.cfg
         self.cfg = cfg
-        self._rd = (
-            RdtBuffer(range_bins or cfg.range_bins, doppler_bins or cfg.doppler_bins * cfg.doppler_pool, cfg.rdt_frames)
-            if cfg.use_rdt
-            else None
+        self._rd_shape = (
+            (range_bins or cfg.range_bins, doppler_bins or cfg.doppler_bins * cfg.doppler_pool) if cfg.use_rdt else None
         )
-        self._rd_feats: deque[torch.Tensor] = deque(maxlen=cfg.rdt_frames)  # frame-wise stream
-        self._floors: deque[float] = deque(maxlen=cfg.rdt_frames)
+        window_stream = self._rd_shape is not None and not self.model.framewise
+        self._rd = RdtBuffer(*self._rd_shape, cfg.rdt_frames) if self._rd_shape is not None and window_stream else None
+        self._floors: deque[float] = deque(maxlen=cfg.rdt_frames)  # the window stream's
+        self._rd_feats: deque[torch.Tensor] = deque(maxlen=cfg.rdt_frames)  # a frame-wise stream's
+        self._last_rd: np.ndarray | None = None  # the last RD map: what a corrupt or missing one is replaced by
         self._points: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=POINT_STACK_FRAMES)
         self._h: torch.Tensor | None = None
         self._hold = RootHold()
@@ -51,14 +52,12 @@ class Perceiver:
     @property
     def rd_shape(self) -> tuple[int, int] | None:
         """The RD map shape [range, doppler] this perceiver takes (None: a point-cloud-only model)."""
-        if self._rd is None:
-            return None
-        r, d = self._rd.map_shape
-        return r, d
+        return self._rd_shape
 
     def reset(self) -> None:
         if self._rd is not None:
             self._rd.reset()
+        self._last_rd = None
         self._floors.clear()
         self._rd_feats.clear()
         self._points.clear()
@@ -107,14 +106,16 @@ class Perceiver:
         if not finite:
             points, valid = np.zeros_like(points), np.zeros_like(valid)
             reason = "non-finite radar input (frame ignored)"
-        if self._rd is not None:
+        if self._rd_shape is not None:
             if rd_db is None or not finite:
-                rd_db = self._rd.window()[-1] if self._floors else np.zeros(self._rd.map_shape, np.float32)
-            rd16 = torch.from_numpy(np.array(rd_db, np.float32)).half()
-            self._rd.push(rd16.float().numpy())
+                rd_db = self._last_rd if self._last_rd is not None else np.zeros(self._rd_shape, np.float32)
+            rd16 = torch.from_numpy(np.array(rd_db, np.float32)).half()  # the datasets store RD maps as float16
+            self._last_rd = rd16.float().numpy()
             floor = frame_floor_db(rd16)
-            self._floors.append(float(floor))
-            if self.model.framewise:
+            if self._rd is not None:
+                self._rd.push(self._last_rd)
+                self._floors.append(float(floor))
+            else:
                 maps = frame_maps(rd16[None, None], floor[None, None], self.cfg.doppler_pool)
                 self._rd_feats.append(self.model.encode_rd_frames(maps)[:, 0])
         self._points.append((np.asarray(points, np.float32), np.asarray(valid, bool)))

@@ -9,12 +9,19 @@ A 1x1 convolution first reduces the many radar channels, then three encoder leve
 convolutions each, max-pool between), a decoder with skip connections back to the first level,
 and a global average + max pool to a vector [B, out_dim].
 
+The third RDT stream ("profiles") splits the 2D U-Net's work the same way but keeps space:
+`ProfileEncoder` turns one frame's profile into a short feature profile (two 1D levels, 4x
+shorter), cached per frame; `WindowMapEncoder` runs two 2D levels over the window's stacked
+feature profiles (time x space) and pools them to a vector.
+
 `fuse_for_inference()` folds each batch norm into its convolution (and, in 2D, stores the weights
 channels-last, the layout oneDNN's CPU convolutions are fastest in): the same function, ~35 %
 faster for the streaming step (benchmarks/perception.py). Inference only.
 """
 
 from __future__ import annotations
+
+from typing import Self
 
 import torch
 from torch import nn
@@ -49,7 +56,24 @@ def fuse_batch_norms(module: nn.Module) -> None:
                     seq[i], seq[i + 1] = fuse_conv_bn_eval(conv, bn), nn.Identity()
 
 
-class UNetEncoder(nn.Module):
+class _Fusable(nn.Module):
+    """An RDT network that can be made an inference copy: `fuse_for_inference()`."""
+
+    fuse_to_channels_last = False  # 2D networks: weights stored channels-last when fused
+    channels_last = False  # set by the fusion: inputs are then converted on the way in
+
+    def fuse_for_inference(self) -> Self:
+        """Batch norms folded into the convolutions (`fuse_batch_norms`), 2D weights channels-last.
+        In place; the module is put in eval mode and must stay there."""
+        self.eval()
+        fuse_batch_norms(self)
+        if self.fuse_to_channels_last:
+            self.to(memory_format=torch.channels_last)  # pyright: ignore[reportCallIssue] (Module.to takes it)
+            self.channels_last = True
+        return self
+
+
+class UNetEncoder(_Fusable):
     def __init__(self, in_channels: int, width: int = 16, out_dim: int = 64, dims: int = 2):
         super().__init__()
         if dims not in _LAYERS:
@@ -66,17 +90,7 @@ class UNetEncoder(nn.Module):
         self.head = nn.Linear(2 * (w1 + w3), out_dim)
         self.out_dim = out_dim
         self.dims = dims
-        self.channels_last = False
-
-    def fuse_for_inference(self) -> UNetEncoder:
-        """Batch norms folded into the convolutions (`fuse_batch_norms`), 2D weights channels-last.
-        In place; the module is put in eval mode and must stay there."""
-        self.eval()
-        fuse_batch_norms(self)
-        if self.dims == 2:
-            self.to(memory_format=torch.channels_last)  # pyright: ignore[reportCallIssue] (Module.to takes it)
-            self.channels_last = True
-        return self
+        self.fuse_to_channels_last = dims == 2
 
     def _fit(self, x: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
         return x[..., : like.shape[-1]] if self.dims == 1 else x[..., : like.shape[-2], : like.shape[-1]]
@@ -94,7 +108,7 @@ class UNetEncoder(nn.Module):
         return self.head(pooled)
 
 
-class TemporalEncoder(nn.Module):
+class TemporalEncoder(_Fusable):
     """Per-frame feature vectors of a window [B, T, C_in] -> one vector [B, out_dim].
 
     Three size-3 convolutions over time (dilations 1, 2, 4: a 15-frame receptive field), then the
@@ -121,3 +135,63 @@ class TemporalEncoder(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         y = self.convs(x.transpose(1, 2))  # [B, width, T]
         return self.head(torch.cat([y.mean(-1), y.amax(-1), y[..., -1]], dim=1))
+
+
+class ProfileEncoder(_Fusable):
+    """One frame's profile [B, C_in, L] -> a feature profile [B, 2·width, ceil(L / 4)].
+
+    A 1x1 reduction of the radar channels, then two 1D levels (two size-3 convolutions each,
+    max-pool after each): the per-frame half of the "profiles" RDT stream. Spatial, unlike
+    `UNetEncoder`: the range (or Doppler) axis is kept, 4x coarser, for `WindowMapEncoder`.
+    """
+
+    def __init__(self, in_channels: int, width: int = 16):
+        super().__init__()
+        w1, w2 = width, 2 * width
+        self.reduce = nn.Sequential(
+            nn.Conv1d(in_channels, w1, 1, bias=False), nn.BatchNorm1d(w1), nn.ReLU(inplace=True)
+        )
+        self.enc1, self.enc2 = _block(w1, w1, 1), _block(w1, w2, 1)
+        self.pool = nn.MaxPool1d(2, ceil_mode=True)
+        self.out_channels = w2
+
+    @staticmethod
+    def out_length(length: int) -> int:
+        """The feature profile's length for a profile of `length` bins (two ceil-mode pools)."""
+        return (length + 3) // 4
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.pool(self.enc2(self.pool(self.enc1(self.reduce(x)))))
+
+
+class WindowMapEncoder(_Fusable):
+    """A window of feature profiles [B, C_in, T, L] (time x space) -> one vector [B, out_dim].
+
+    Two 2D levels (a size-3 convolution each, max-pool between), then the mean and max over time
+    and space of both levels and the newest frames' row of the second (max over space), mixed by
+    a linear layer. The window half of the "profiles" RDT stream: its input is cached per frame,
+    so a streaming step runs only this over the 20 x 23 (or 20 x 16) map.
+    """
+
+    fuse_to_channels_last = True
+
+    def __init__(self, in_channels: int, out_dim: int = 64, width: int = 64):
+        super().__init__()
+        self.level1 = nn.Sequential(
+            nn.Conv2d(in_channels, width, 3, padding=1, bias=False), nn.BatchNorm2d(width), nn.ReLU(inplace=True)
+        )
+        self.level2 = nn.Sequential(
+            nn.Conv2d(width, width, 3, padding=1, bias=False), nn.BatchNorm2d(width), nn.ReLU(inplace=True)
+        )
+        self.pool = nn.MaxPool2d(2, ceil_mode=True)
+        self.head = nn.Linear(5 * width, out_dim)
+        self.out_dim = out_dim
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        y1 = self.level1(x)
+        y2 = self.level2(self.pool(y1))
+        newest = y2[:, :, -1].amax(-1)  # the newest frames' row, max over space
+        pooled = [y1.mean((2, 3)), y1.amax((2, 3)), y2.mean((2, 3)), y2.amax((2, 3)), newest]
+        return self.head(torch.cat(pooled, dim=1))
