@@ -11,7 +11,7 @@ from mmhri.perception.checkpoint import load_checkpoint
 from mmhri.perception.drp import DRPConfig
 from mmhri.perception.evaluate import evaluate_model
 from mmhri.perception.metrics import classification, pose_errors
-from mmhri.perception.train import TrainConfig, train
+from mmhri.perception.train import TrainConfig, stream_clips, train
 
 
 def test_metrics_on_known_inputs():
@@ -56,6 +56,50 @@ def test_training_learns_resumes_and_reloads(tiny_dataset, tmp_path, monkeypatch
         tiny_dataset, "train", ck, tc=TrainConfig(epochs=16, batch_frames=32, clip_len=8, lr=1e-2, seed=0), resume=True
     )
     assert len(load_checkpoint(ck)[1]["train"]["history"]) == 16
+
+
+def test_stream_clips_walk_whole_episodes_and_mark_where_memory_starts_empty():
+    first, length = np.array([0, 10, 25, 60, 67]), np.array([10, 15, 35, 7, 30])
+    ends, fresh = stream_clips(first, length, n_streams=3, clip=3, rng=np.random.default_rng(0))
+    episode = np.searchsorted(first, ends, side="right") - 1
+    assert ends.shape == fresh.shape and ends.shape[1] == 3 and ends.shape[0] >= 6
+    assert len(np.unique(ends)) == ends.size  # no clip scored twice an epoch
+    assert (ends - 2 >= first[episode]).all() and (ends < first[episode] + length[episode]).all()  # clips inside
+    assert fresh[0].all()
+    for i in range(3):
+        same = episode[1:, i] == episode[:-1, i]
+        np.testing.assert_array_equal(fresh[1:, i], ~same)  # empty memory exactly where a new episode starts
+        assert (np.diff(ends[:, i])[same] == 3).all()  # within an episode: the very next clip
+
+
+def test_carried_state_reaches_the_next_step_and_restarts_at_each_episode(tiny_dataset, tmp_path, monkeypatch):
+    import torch
+
+    from mmhri.perception import train as train_mod
+    from mmhri.perception.drp import DRPModel
+
+    from .conftest import tiny_config
+
+    monkeypatch.setattr(train_mod, "model_config_for", lambda ds, method, split: tiny_config())
+    seen = []
+    forward = DRPModel.forward
+
+    def spy(self, batch, h0=None, head_frames=None):
+        out = forward(self, batch, h0=h0, head_frames=head_frames)
+        seen.append((None if h0 is None else h0.clone(), out["h"].detach().clone()))
+        return out
+
+    monkeypatch.setattr(DRPModel, "forward", spy)
+    tc = TrainConfig(epochs=1, batch_frames=8, clip_len=2, scored_frames=2, lr=1e-3, seed=0, carry_state=True)
+    train(tiny_dataset, "train", tmp_path / "ck", tc=tc)
+    steps = [s for s in seen if s[1].shape[0] == 4]  # the training steps (4 streams of 2 frames)
+    assert len(steps) >= 3 and steps[0][0] is None
+    carried = [(h0, prev_h) for (h0, _), (_, prev_h) in zip(steps[1:], steps[:-1], strict=True)]
+    for h0, prev_h in carried:
+        assert h0 is not None
+        kept = h0.abs().sum(-1) > 0
+        torch.testing.assert_close(h0[kept], prev_h[kept])  # the previous step's state, where not restarted
+    assert any(bool((h0.abs().sum(-1) > 0).all()) for h0, _ in carried)  # carried for whole batches too
 
 
 def test_checkpoint_that_does_not_match_its_config(tiny_dataset, tmp_path, monkeypatch):
@@ -187,6 +231,7 @@ def test_checkpoint_records_its_input_spec_and_refuses_another_radar(tiny_datase
         (lambda: TrainConfig(lr=0.0), "lr"),
         (lambda: TrainConfig(epochs=0), "epochs"),
         (lambda: TrainConfig(max_steps_per_epoch=0), "max_steps_per_epoch"),
+        (lambda: TrainConfig(carry_state=True, clip_len=4, scored_frames=2), "carry_state"),
         (lambda: DRPConfig(knn=0), "knn"),
         (lambda: DRPConfig(static_class=7), "static_class"),
         (lambda: DRPConfig(use_rdt=False, use_points=False), "stream"),

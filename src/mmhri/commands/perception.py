@@ -34,6 +34,13 @@ def train_cmd(
         int,
         typer.Option(help="last frames of each clip that get losses and the U-Nets (--batch / --scored clips a batch)"),
     ] = 2,
+    carry_state: Annotated[
+        bool,
+        typer.Option(
+            help="stateful truncated BPTT: each clip continues its stream's previous clip in the same episode, the "
+            "memory's state carried over, so it learns the states of whole episodes (needs --clip = --scored)"
+        ),
+    ] = False,
     seed: Annotated[int, typer.Option(help="seed")] = 0,
     max_steps: Annotated[int | None, typer.Option(help="cap on steps per epoch (quick runs)")] = None,
     val_split: Annotated[str | None, typer.Option(help="split evaluated after each epoch")] = None,
@@ -75,6 +82,8 @@ def train_cmd(
     local_procs = int(os.environ.get("LOCAL_WORLD_SIZE", "1"))
     torch.set_num_threads(threads or max(1, cpu_count() // local_procs))
     is_main = os.environ.get("RANK", "0") == "0"
+    if carry_state and scored != clip:
+        raise MmhriError(f"--carry-state: a clip is its scored frames (--clip {clip} must equal --scored {scored})")
     if epochs < 1 or clip < 1 or not 1 <= scored <= clip or batch < scored or lr <= 0:
         raise MmhriError(
             "--epochs >= 1, --clip >= 1, 1 <= --scored <= --clip, --batch >= --scored and --lr > 0 are required"
@@ -110,6 +119,7 @@ def train_cmd(
         seed=seed,
         max_steps_per_epoch=max_steps,
         amp=amp,
+        carry_state=carry_state,
     )
     from mmhri.perception.drp import RDT_STREAMS
 

@@ -48,6 +48,10 @@ class TrainConfig:
     cosine: bool = True  # learning rate decays as a half cosine over all epochs, to 5 % of `lr`
     rotate_deg: float = 20.0  # augmentation: the point cloud and labels rotated about the radar's z axis, ±deg per clip
     amp: bool = True  # bfloat16 autocast on CUDA (no effect on the CPU)
+    # stateful truncated BPTT: each of a batch's clips continues its stream's previous clip in the
+    # same episode, the memory's state carried over (detached), so the memory learns on the states
+    # it reaches over whole episodes, not only on states `clip_len` frames old (`stream_clips`)
+    carry_state: bool = False
 
     def __post_init__(self) -> None:
         steps = self.max_steps_per_epoch
@@ -61,8 +65,43 @@ class TrainConfig:
             "position_weight": self.position_weight >= 0,
             "max_steps_per_epoch": steps is None or steps >= 1,
             "rotate_deg": 0 <= self.rotate_deg <= 180,
+            # carried state: a clip is its scored frames (burn-in frames would be seen twice)
+            "carry_state": not self.carry_state or self.scored_frames in (0, self.clip_len),
         }
         check_fields(self, checks)
+
+
+def stream_clips(
+    first: np.ndarray, length: np.ndarray, n_streams: int, clip: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """The schedule of stateful truncated BPTT: `n_streams` streams, each walking whole episodes
+    clip by clip. Episodes (`first` frame, `length` [E]) in a random order, each dealt to the
+    stream with the fewest clips so far, each starting at a random phase in [0, clip).
+
+    Returns (ends [steps, n_streams]: the last frame of each step's clip of each stream,
+    fresh [steps, n_streams]: True where that clip is the first of its episode, so its memory
+    starts empty). Steps: as many as every stream can fill (the longest streams' last clips wait
+    for the next epoch's deal)."""
+    streams: list[list[np.ndarray]] = [[] for _ in range(n_streams)]
+    counts = np.zeros(n_streams, int)
+    for e in rng.permutation(len(first)):
+        phase = int(rng.integers(clip))
+        start, stop = int(first[e]), int(first[e] + length[e])
+        ends = np.arange(start + phase + clip - 1, stop, clip)
+        if ends.size:
+            i = int(counts.argmin())
+            streams[i].append(ends)
+            counts[i] += ends.size
+    steps = int(counts.min())
+    ends = np.zeros((steps, n_streams), np.int64)
+    fresh = np.zeros((steps, n_streams), bool)
+    for i, eps in enumerate(streams):
+        if not steps:
+            break
+        ends[:, i] = np.concatenate(eps)[:steps]
+        starts = np.cumsum([0] + [e.size for e in eps[:-1]])
+        fresh[starts[starts < steps], i] = True
+    return ends, fresh
 
 
 def model_config_for(ds: Dataset, method: str, split: str) -> DRPConfig:
@@ -268,12 +307,21 @@ def _train(
         return {k: v.pin_memory().to(where.device, non_blocking=True) for k, v in d.items()}
 
     ends_all = data.clip_starts(scored) + scored - 1  # last scored frame of each clip
+    episode_first = np.unique(data.first.numpy())  # the global index of each episode's first frame
     for epoch in range(start_epoch, tc.epochs):
         model.train()
         if where.distributed:  # each process its own dropout masks (its share of the batch), resumable
             torch.manual_seed(int(np.random.SeedSequence([tc.seed, epoch, where.rank]).generate_state(1)[0]))
-        phase = int(rng.integers(scored))  # every frame is scored once an epoch
-        ends = rng.permutation(ends_all[(ends_all + phase) % scored == 0])
+        rotate = tc.rotate_deg > 0 and cfg.use_points
+        fresh, stream_angles, h_carry = np.zeros((0, clips_per_batch), bool), np.zeros(clips_per_batch), None
+        if tc.carry_state:  # streams through whole episodes, each its own rotation while in one
+            stream_ends, fresh = stream_clips(
+                episode_first, data.length.numpy()[episode_first], clips_per_batch, scored, rng
+            )
+            ends = stream_ends.reshape(-1)
+        else:
+            phase = int(rng.integers(scored))  # every frame is scored once an epoch
+            ends = rng.permutation(ends_all[(ends_all + phase) % scored == 0])
         n_steps = len(ends) // clips_per_batch
         if tc.max_steps_per_epoch:
             n_steps = min(n_steps, tc.max_steps_per_epoch)
@@ -281,8 +329,15 @@ def _train(
         t0 = time.perf_counter()
         for step in range(n_steps):
             e = torch.as_tensor(ends[step * clips_per_batch : (step + 1) * clips_per_batch])
-            rotate = tc.rotate_deg > 0 and cfg.use_points
-            angles = rng.uniform(-tc.rotate_deg, tc.rotate_deg, len(e)) if rotate else None
+            h0 = None
+            if tc.carry_state:
+                new_episode = fresh[step]
+                stream_angles[new_episode] = rng.uniform(-tc.rotate_deg, tc.rotate_deg, int(new_episode.sum()))
+                angles = stream_angles.copy() if rotate else None
+                if h_carry is not None:
+                    h0 = h_carry.masked_fill(torch.from_numpy(new_episode[mine])[:, None], 0.0).to(where.device)
+            else:
+                angles = rng.uniform(-tc.rotate_deg, tc.rotate_deg, len(e)) if rotate else None
             e = e[mine]
             frames = torch.maximum(
                 e[:, None] - tc.clip_len + 1 + torch.arange(tc.clip_len), data.first[e][:, None]
@@ -298,7 +353,9 @@ def _train(
                         tc.lr * (0.05 + 0.95 * 0.5 * (1 + np.cos(np.pi * done)))
                     )  # a Python float: the train state loads weights-only
             with autocast:
-                out = net(inputs, head_frames=scored)
+                out = net(inputs, h0=h0, head_frames=scored)
+            if tc.carry_state and "h" in out:
+                h_carry = out["h"].detach().float().cpu()
             out = {k: v.float() if torch.is_tensor(v) else v for k, v in out.items()}  # the losses in float32
             parts = losses(out, targets, cfg, tc.position_weight, active_frames(targets["action"]))
             loss = torch.stack(list(parts.values())).sum()
