@@ -20,7 +20,7 @@ frame's range and Doppler profiles are encoded once (`encode_rd_frames`) and a n
 window of cached frame encodings (`window_rdt`), so a streaming step encodes one frame, not 20:
 "frames" — 1D U-Nets pool each profile to a vector, a temporal network reads the 20 vectors;
 "profiles" — each profile becomes a 4x shorter feature profile (`ProfileEncoder`), and a 2D
-network (`WindowMapEncoder`) reads the window's feature profiles as a space x time map, which
+network (`WindowMapEncoder`) reads the window's feature profiles as a time x space map, which
 keeps the range-time streak of a wave that a pooled vector loses.
 
 Variants by configuration: `use_rdt=False` (point-cloud only), `use_mssm=False` (Fusion without
@@ -116,14 +116,9 @@ class DRPModel(nn.Module):
         if self.profiles:
             self.rt = ProfileEncoder(cfg.doppler_bins, cfg.unet_width)
             self.dt = ProfileEncoder(cfg.range_bins, cfg.unet_width)
-            c = self.rt.out_channels
+            self._profile_channels = c = self.rt.out_channels  # both encoders': their width
             self.rt_time = WindowMapEncoder(c, cfg.feature_dim)
             self.dt_time = WindowMapEncoder(c, cfg.feature_dim)
-            # a frame's encoding, flattened: RT [R/4, C] then DT [D'/4, C]
-            self._profile_shapes = (
-                (c, ProfileEncoder.out_length(cfg.range_bins)),
-                (c, ProfileEncoder.out_length(cfg.doppler_bins)),
-            )
         elif cfg.use_rdt:
             dims = 1 if self.framewise else 2
             self.rt = UNetEncoder(cfg.doppler_bins, cfg.unet_width, cfg.feature_dim, dims)
@@ -224,11 +219,12 @@ class DRPModel(nn.Module):
         win = frame_feats.unfold(1, w, 1).transpose(-1, -2)  # [B, T, W, E]
         b, t = win.shape[:2]
         flat = win.flatten(0, 1)
-        if self.profiles:
-            (c, n_range), (_, n_doppler) = self._profile_shapes
-            rt = flat[..., : c * n_range].unflatten(-1, (n_range, c)).permute(0, 3, 1, 2)  # [BT, C, W, R/4]
-            dt = flat[..., c * n_range :].unflatten(-1, (n_doppler, c)).permute(0, 3, 1, 2)  # [BT, C, W, D'/4]
-            x = torch.cat([self.rt_time(rt), self.dt_time(dt)], dim=-1)
+        if self.profiles:  # a frame's encoding: RT [R/4, C] then DT [D'/4, C], flattened
+            c = self._profile_channels
+            n_range = ProfileEncoder.out_length(self.cfg.range_bins) * c
+            rt = flat[..., :n_range].unflatten(-1, (-1, c))  # [BT, W, R/4, C]
+            dt = flat[..., n_range:].unflatten(-1, (-1, c))  # [BT, W, D'/4, C]
+            x = torch.cat([self.rt_time(rt.permute(0, 3, 1, 2)), self.dt_time(dt.permute(0, 3, 1, 2))], dim=-1)
         else:
             f = self.cfg.feature_dim
             x = torch.cat([self.rt_time(flat[..., :f]), self.dt_time(flat[..., f:])], dim=-1)

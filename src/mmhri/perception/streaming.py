@@ -39,8 +39,12 @@ class Perceiver:
         self._rd_shape = (
             (range_bins or cfg.range_bins, doppler_bins or cfg.doppler_bins * cfg.doppler_pool) if cfg.use_rdt else None
         )
-        window_stream = self._rd_shape is not None and not self.model.framewise
-        self._rd = RdtBuffer(*self._rd_shape, cfg.rdt_frames) if self._rd_shape is not None and window_stream else None
+        # the window stream reads the last 20 maps; a frame-wise one keeps each frame's encoding instead
+        self._rd = (
+            RdtBuffer(*self._rd_shape, cfg.rdt_frames)
+            if self._rd_shape is not None and not self.model.framewise
+            else None
+        )
         self._floors: deque[float] = deque(maxlen=cfg.rdt_frames)  # the window stream's
         self._rd_feats: deque[torch.Tensor] = deque(maxlen=cfg.rdt_frames)  # a frame-wise stream's
         self._last_rd: np.ndarray | None = None  # the last RD map: what a corrupt or missing one is replaced by
