@@ -207,6 +207,26 @@ def test_a_bench_never_reuses_a_model_trained_with_other_settings(tiny_dataset, 
     train_window_classifier("radhar", RadHARNet(4), data, replace(tc, epochs=2), log=lambda s: None, state_path=state)
 
 
+def test_a_bench_trains_the_drp_methods_with_the_memory_it_is_given(tiny_dataset, tmp_path):
+    """`--memory bounded` shapes the DRP methods (not the window classifiers), is part of their
+    recipe in bench.json and bench.md, and a rerun with the other memory is one clear error."""
+    from mmhri.errors import MmhriError
+    from mmhri.perception.checkpoint import load_checkpoint
+    from mmhri.perception.split_bench import run_bench
+    from mmhri.perception.train import TrainConfig
+
+    tc = TrainConfig(epochs=1, lr=1e-3, batch_frames=8, seed=0, max_steps_per_epoch=2)
+    out = tmp_path / "bench"
+    bounded = {"memory": "bounded"}
+    res = run_bench(tiny_dataset, out, "train", ["test"], ["radhar", "rpc-mssm"], tc, lambda s: None, None, bounded)
+    assert res["config"]["recipes"]["rpc-mssm"]["model"] == bounded
+    assert "model" not in res["config"]["recipes"]["radhar"]
+    assert load_checkpoint(out / "rpc-mssm")[0].cfg.memory == "bounded"
+    assert "rpc-mssm: 1 epochs, lr 0.001, batch 8, seed 0, memory bounded" in (out / "bench.md").read_text()
+    with pytest.raises(MmhriError, match="trained with another model \\(memory bounded \\(now paper\\)\\)"):
+        run_bench(tiny_dataset, out, "train", ["test"], ["rpc-mssm"], tc, log=lambda s: None)
+
+
 def test_bench_radhar_trains_each_method_at_its_own_recipe(tiny_dataset, tmp_path):
     import json
     import subprocess

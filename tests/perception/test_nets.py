@@ -5,7 +5,7 @@ import torch
 from mmhri.data.format import Dataset
 from mmhri.perception.data import SplitTensors
 from mmhri.perception.drp import RDT_STREAMS, DRPModel
-from mmhri.perception.nets.mssm import MSSM
+from mmhri.perception.nets.mssm import MEMORY_FORMS, MSSM
 from mmhri.perception.nets.point_transformer import PointTransformerEncoder
 from mmhri.perception.root_hold import hold_roots
 from mmhri.perception.streaming import Perceiver
@@ -13,9 +13,10 @@ from mmhri.perception.streaming import Perceiver
 from .conftest import tiny_config
 
 
-def test_mssm_loop_equals_stepping_and_follows_its_equations():
+@pytest.mark.parametrize("form", MEMORY_FORMS)
+def test_mssm_loop_equals_stepping_and_follows_its_equations(form):
     torch.manual_seed(0)
-    m = MSSM(6)
+    m = MSSM(6, form)
     x = torch.randn(2, 5, 6)
     y, h = m(x)
     hs, ys = None, []
@@ -26,7 +27,36 @@ def test_mssm_loop_equals_stepping_and_follows_its_equations():
     torch.testing.assert_close(hs, h)
     a, b, c, d = torch.sigmoid(m.g_a(x[:, 1])), m.g_b(x[:, 1]), m.g_c(x[:, 1]), m.g_d(x[:, 1])
     h0 = m.g_b(x[:, 0]) * x[:, 0]
-    torch.testing.assert_close(y[:, 1], c * (a * h0 + b * x[:, 1]) + d * x[:, 1])
+    gain = 1 - a if form == "bounded" else 1
+    torch.testing.assert_close(y[:, 1], c * (a * h0 + gain * b * x[:, 1]) + d * x[:, 1])
+
+
+def test_bounded_memory_cannot_drift_where_the_papers_does():
+    """A memory that learned a ≈ 1 over a long stream: the paper's state grows as 1 / (1 − a), the
+    bounded one stays within max |b x|, and a constant input keeps it at b x from the first frame."""
+    torch.manual_seed(0)
+    x = torch.rand(1, 1, 6).expand(1, 3000, 6) + 0.05 * torch.randn(1, 3000, 6)
+    sizes = {}
+    for form in MEMORY_FORMS:
+        m = MSSM(6, form)
+        with torch.no_grad():
+            m.g_a.weight.zero_()
+            m.g_a.bias.fill_(6.0)  # a = 0.9975: a time constant of 400 frames
+            _, h = m(x)
+            bx = m.g_b(x) * x
+        sizes[form] = (h.abs().max() / bx.abs().max()).item()
+    assert sizes["bounded"] <= 1.0
+    assert sizes["paper"] > 50  # hundreds of frames of input summed
+    m = MSSM(6, "bounded")
+    steady = x[:, :1].expand(1, 40, 6)
+    with torch.no_grad():
+        _, h = m(steady)
+        torch.testing.assert_close(h, (m.g_b(steady) * steady)[:, -1])
+
+
+def test_mssm_rejects_an_unknown_form():
+    with pytest.raises(ValueError, match="form"):
+        MSSM(6, "lstm")
 
 
 def test_point_transformer_ignores_invalid_points():

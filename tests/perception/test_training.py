@@ -295,6 +295,29 @@ def test_fine_tuning_into_the_other_rdt_stream_keeps_the_rest(tiny_dataset, tmp_
     assert bad.returncode == 2 and "--rdt-stream must be one of window, frames, profiles" in bad.stderr
 
 
+def test_memory_form_is_chosen_at_training_and_recorded(tiny_dataset, tmp_path):
+    """`--memory bounded` trains the running-mean MSSM and the checkpoint says so; a checkpoint from
+    before the option (the shipped one) keeps the paper's update; wrong uses are one line, exit 2."""
+    from mmhri.perception.checkpoint import shipped_checkpoint
+
+    ck = tmp_path / "bounded"
+    res = _cli(
+        "train", "--data", tiny_dataset, "--split", "train", "-o", ck, "--epochs", "1", "--max-steps", "1",
+        "--batch", "16", "--memory", "bounded",
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    model, _ = load_checkpoint(ck)
+    assert model.cfg.memory == "bounded" and model.mssm is not None and model.mssm.form == "bounded"
+    shipped, _ = load_checkpoint(shipped_checkpoint())
+    assert shipped.cfg.memory == "paper" and shipped.mssm is not None and shipped.mssm.form == "paper"
+    bad = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", tmp_path / "x", "--memory", "lstm")
+    assert bad.returncode == 2 and "--memory must be one of paper, bounded" in bad.stderr
+    bad = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", tmp_path / "y", "--method", "radhar",
+               "--memory", "bounded")  # fmt: skip
+    assert bad.returncode == 2 and "configure DRP models" in bad.stderr
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+
+
 def test_action_loss_is_the_mean_over_active_frames_and_always_in_the_graph():
     """Whatever index the static class has; a share of a batch without an active frame gives 0
     but still reaches the action head (DDP runs without find_unused_parameters)."""

@@ -79,13 +79,27 @@ def table1(
 BenchEpochs = Annotated[int, typer.Option(help="epochs per method (the recipe: 10)")]
 BenchLr = Annotated[float, typer.Option(help="AdamW learning rate (the recipe: 1e-4)")]
 BenchMaxSteps = Annotated[int | None, typer.Option(help="cap on steps per epoch (quick runs)")]
+BenchMemory = Annotated[
+    str, typer.Option(help="the DRP methods' MSSM update: paper | bounded (a running mean; docs/perception.md)")
+]
 
 
 def _run_bench(
-    data: Path, out_dir: Path, train: str, test: str, methods: str, tc_kw: dict, lr_by_method: dict | None = None
+    data: Path,
+    out_dir: Path,
+    train: str,
+    test: str,
+    methods: str,
+    tc_kw: dict,
+    lr_by_method: dict | None = None,
+    memory: str = "paper",
 ) -> dict:
+    from mmhri.perception.nets.mssm import MEMORY_FORMS
     from mmhri.perception.split_bench import run_bench
     from mmhri.perception.train import TrainConfig
+
+    if memory not in MEMORY_FORMS:
+        raise MmhriError(f"--memory must be one of {', '.join(MEMORY_FORMS)}, got {memory!r}")
 
     tests = [s.strip() for s in test.split(",") if s.strip()]
     chosen = [m.strip() for m in methods.split(",") if m.strip()]
@@ -102,6 +116,7 @@ def _run_bench(
         TrainConfig(**tc_kw),
         log=lambda s: err.print(s, highlight=False),
         lr_by_method=lr_by_method,
+        model_overrides={"memory": memory} if memory != "paper" else None,
     )
     err.print(f"wrote {out_dir / 'bench.md'} and {out_dir / 'bench.json'}")
     return res
@@ -123,11 +138,12 @@ def run(
     batch: Annotated[int, typer.Option(help="frames per batch")] = 64,
     seed: Annotated[int, typer.Option(help="seed")] = 0,
     max_steps: BenchMaxSteps = None,
+    memory: BenchMemory = "paper",
 ) -> None:
     """Train methods on one split of any dataset and score them on others: ACC, per-class recall and
     confusion per method and split. Resumable: rerun the same command to continue."""
     tc_kw = {"epochs": epochs, "lr": lr, "batch_frames": batch, "seed": seed, "max_steps_per_epoch": max_steps}
-    _run_bench(data, out_dir, train, test, methods, tc_kw)
+    _run_bench(data, out_dir, train, test, methods, tc_kw, memory=memory)
 
 
 @app.command("radhar")
@@ -142,13 +158,15 @@ def radhar(
     max_steps: BenchMaxSteps = None,
     train: Annotated[str, typer.Option(help="training split")] = "train",
     test: Annotated[str, typer.Option(help="comma-separated test splits")] = "test",
+    memory: BenchMemory = "paper",
 ) -> None:
     """Real radar data: RadHAR's network and the RPC stream + MSSM on RadHAR (the preset of `bench run`),
     each at its own recipe: RadHAR's network at lr 1e-3 (its authors' code), mmHRI's at 1e-4 (the paper)."""
     from mmhri.perception.split_bench import RADHAR_PRESET, RADHAR_PUBLISHED_ACC, RECIPE_LR
 
     tc_kw = {"epochs": epochs, "lr": lr or 1e-4, "batch_frames": 64, "seed": seed, "max_steps_per_epoch": max_steps}
-    res = _run_bench(data, out_dir, train, test, ",".join(RADHAR_PRESET["methods"]), tc_kw, None if lr else RECIPE_LR)
+    methods = ",".join(RADHAR_PRESET["methods"])
+    res = _run_bench(data, out_dir, train, test, methods, tc_kw, None if lr else RECIPE_LR, memory)
     for name, r in res["methods"].items():
         for split in test.split(","):
             if split in r:

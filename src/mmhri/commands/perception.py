@@ -61,6 +61,13 @@ def train_cmd(
             "the checkpoint's, its RDT networks start fresh"
         ),
     ] = None,
+    memory: Annotated[
+        str | None,
+        typer.Option(
+            help="the MSSM's state update: paper (h = a h + b x) | bounded (h = a h + (1 - a) b x, a running mean "
+            "that cannot drift over a long stream; docs/perception.md); new models: paper"
+        ),
+    ] = None,
 ) -> None:
     """Train a perception model; checkpoints (safetensors + config.json) after every epoch.
 
@@ -122,12 +129,17 @@ def train_cmd(
         carry_state=carry_state,
     )
     from mmhri.perception.drp import RDT_STREAMS
+    from mmhri.perception.nets.mssm import MEMORY_FORMS
 
     if rdt_stream is not None and rdt_stream not in RDT_STREAMS:
         raise MmhriError(f"--rdt-stream must be one of {', '.join(RDT_STREAMS)}, got {rdt_stream!r}")
-    if rdt_stream is not None and resume:
-        raise MmhriError("--rdt-stream cannot change a checkpoint being resumed")
-    overrides = {"rdt_stream": rdt_stream} if rdt_stream else None
+    if memory is not None and memory not in MEMORY_FORMS:
+        raise MmhriError(f"--memory must be one of {', '.join(MEMORY_FORMS)}, got {memory!r}")
+    if (rdt_stream is not None or memory is not None) and resume:
+        raise MmhriError("--rdt-stream and --memory cannot change a checkpoint being resumed")
+    overrides = {k: v for k, v in (("rdt_stream", rdt_stream), ("memory", memory)) if v is not None} or None
+    if overrides and method in ("radhar", "waveman", "pt-agcn", "rgb-agcn"):
+        raise MmhriError(f"--rdt-stream and --memory configure DRP models; --method {method} has neither")
     if method in ("radhar", "waveman"):  # Table I's window classifiers, as checkpoints
         from mmhri.perception.window_methods import train_window_method
 

@@ -30,6 +30,9 @@ def save_checkpoint(out_dir: Path, model: DRPModel, meta: dict) -> None:
 
 
 RDT_STREAM_PARTS = ("rt.", "dt.", "rt_time.", "dt_time.")  # the RDT stream's networks (fresh when it changes)
+# what a model config written before a field existed was trained with (before localisation, the
+# frame-wise RDT streams, the bounded memory)
+LEGACY_MODEL_FIELDS = {"locate": False, "rdt_stream": "window", "memory": "paper"}
 
 
 def load_checkpoint(path: str | Path, warm_start: bool = False, overrides: dict | None = None) -> tuple[DRPModel, dict]:
@@ -51,8 +54,7 @@ def load_checkpoint(path: str | Path, warm_start: bool = False, overrides: dict 
     if not isinstance(meta, dict) or not isinstance(meta.get("model"), dict):
         raise MmhriError(f"{path / CONFIG}: not a checkpoint config (no 'model' table)")
     try:
-        # checkpoints from before localisation and before the frame-wise RDT stream
-        cfg = DRPConfig(**{"locate": False, "rdt_stream": "window", **meta["model"]})
+        cfg = DRPConfig(**{**LEGACY_MODEL_FIELDS, **meta["model"]})
         fresh_streams = bool(overrides) and overrides.get("rdt_stream", cfg.rdt_stream) != cfg.rdt_stream
         cfg = replace(cfg, **(overrides or {}))
         model = DRPModel(cfg)

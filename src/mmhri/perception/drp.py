@@ -38,7 +38,7 @@ from torch import nn
 
 from mmhri.errors import InvalidConfig, check_fields
 from mmhri.labels import N_JOINTS
-from mmhri.perception.nets.mssm import MSSM
+from mmhri.perception.nets.mssm import MEMORY_FORMS, MSSM
 from mmhri.perception.nets.point_transformer import PointTransformerEncoder, knn
 from mmhri.perception.nets.unet import (
     ProfileEncoder,
@@ -73,6 +73,7 @@ class DRPConfig:
     locate: bool = True  # root = attention-weighted point position + offset, with σ (needs points)
     head_dropout: float = 0.1  # in the fused head, while training
     rdt_stream: str = "window"  # the paper's 2D U-Nets over the whole window, "frames" or "profiles" (see above)
+    memory: str = "paper"  # the MSSM's state update, "paper" or "bounded" (a running mean: `nets.mssm`)
 
     def __post_init__(self) -> None:
         positive = (
@@ -92,6 +93,7 @@ class DRPConfig:
         checks["static_class"] = self.static_class is None or 0 <= self.static_class < self.n_classes
         checks["head_dropout"] = 0 <= self.head_dropout < 1
         checks["rdt_stream"] = self.rdt_stream in RDT_STREAMS
+        checks["memory"] = self.memory in MEMORY_FORMS
         check_fields(self, checks)
         if not (self.use_rdt or self.use_points):
             raise InvalidConfig("DRPConfig: needs at least one stream (use_rdt or use_points)")
@@ -132,7 +134,7 @@ class DRPModel(nn.Module):
             self.rpc = PointTransformerEncoder(
                 POINT_FEATURES, cfg.point_dim, cfg.feature_dim, cfg.knn, n_down=min(64, cfg.max_points)
             )
-            self.mssm = MSSM(cfg.feature_dim) if cfg.use_mssm else None
+            self.mssm = MSSM(cfg.feature_dim, cfg.memory) if cfg.use_mssm else None
             fused += cfg.feature_dim
         self.locating = cfg.locate and cfg.use_points
         if self.locating:

@@ -18,7 +18,8 @@ from pathlib import Path
 from mmhri.data.format import Dataset
 from mmhri.errors import MmhriError
 from mmhri.perception.bench import write_json
-from mmhri.perception.checkpoint import check_same_training
+from mmhri.perception.checkpoint import LEGACY_MODEL_FIELDS, check_same_training
+from mmhri.perception.drp import DRPConfig
 from mmhri.perception.evaluate import evaluate_checkpoint
 from mmhri.perception.pt_agcn import KIND as PT_AGCN
 from mmhri.perception.pt_agcn import train_pt_agcn
@@ -36,10 +37,26 @@ RADHAR_PRESET = {"train_split": "train", "test_splits": ["test"], "methods": ["r
 RECIPE_LR = {"radhar": 1e-3, "waveman": 1e-4, PT_AGCN: 1e-4, **dict.fromkeys(DRP_METHODS, 1e-4)}
 
 
-def train_method(ds: Dataset, split: str, ck: Path, method: str, tc: TrainConfig, log: Callable[[str], None]) -> None:
-    """Train `method` into `ck` as `mmhri train` does, continuing where an earlier run stopped."""
+def train_method(
+    ds: Dataset,
+    split: str,
+    ck: Path,
+    method: str,
+    tc: TrainConfig,
+    log: Callable[[str], None],
+    model_overrides: dict | None = None,
+) -> None:
+    """Train `method` into `ck` as `mmhri train` does, continuing where an earlier run stopped.
+    `model_overrides`: DRP model-config fields (e.g. {"memory": "bounded"}), checked on a rerun."""
     check_same_training(ck, tc, extendable=method in DRP_METHODS)
     done = json.loads((ck / "config.json").read_text()) if (ck / "config.json").exists() else None
+    if done is not None and method in DRP_METHODS:
+        model = {**LEGACY_MODEL_FIELDS, **done.get("model", {})}
+        want = {"memory": DRPConfig.memory, **(model_overrides or {})}  # a new model's, but for the overrides
+        diff = {k: (model.get(k), v) for k, v in want.items() if model.get(k) != v}
+        if diff:
+            said = ", ".join(f"{k} {a} (now {b})" for k, (a, b) in diff.items())
+            raise MmhriError(f"{ck}: trained with another model ({said}); rerun with it or use another -o")
     if method in WINDOW_METHODS:
         if done is None:  # continues after its last finished epoch when interrupted
             train_window_method(ds.root, split, ck, method, tc, log=log)
@@ -53,7 +70,7 @@ def train_method(ds: Dataset, split: str, ck: Path, method: str, tc: TrainConfig
         if step + 1 == stats["n_steps"]:
             log(f"{method}: epoch {epoch + 1}/{tc.epochs} " + " ".join(f"{k} {v:.3f}" for k, v in stats.items()))
 
-    train_resumable(ds.root, split, ck, method, tc, on_step=on_step)
+    train_resumable(ds.root, split, ck, method, tc, on_step=on_step, model_overrides=model_overrides)
 
 
 def run_bench(
@@ -65,10 +82,12 @@ def run_bench(
     tc: TrainConfig,
     log: Callable[[str], None] = print,
     lr_by_method: dict[str, float] | None = None,
+    model_overrides: dict | None = None,
 ) -> dict:
     """Train each of `methods` on `train_split`, score it on every test split; bench.json and
     bench.md in `out_dir` (the checkpoints in `out_dir/METHOD`). `lr_by_method`: a method's own
-    learning rate in place of `tc.lr` (e.g. `RECIPE_LR`)."""
+    learning rate in place of `tc.lr` (e.g. `RECIPE_LR`). `model_overrides`: model-config fields
+    for the DRP methods (e.g. {"memory": "bounded"}), part of their recipe."""
     ds = Dataset(data_dir)
     unknown = [m for m in methods if m not in BENCH_METHODS]
     if unknown:
@@ -82,7 +101,9 @@ def run_bench(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     recipes = {m: replace(tc, lr=(lr_by_method or {}).get(m, tc.lr)) for m in methods}
-    config = {"data": ds.root.name, "train_split": train_split, "recipes": {m: asdict(r) for m, r in recipes.items()}}
+    overrides = {m: model_overrides if m in DRP_METHODS and model_overrides else None for m in methods}
+    recorded = {m: {**asdict(r), **({"model": overrides[m]} if overrides[m] else {})} for m, r in recipes.items()}
+    config = {"data": ds.root.name, "train_split": train_split, "recipes": recorded}
     results: dict = {"config": config, "classes": ds.classes, "methods": {}}
     path = out_dir / "bench.json"
     if path.exists():
@@ -93,13 +114,13 @@ def run_bench(
         old_cfg = old.get("config", {})
         if {k: old_cfg.get(k) for k in ("data", "train_split")} == {"data": ds.root.name, "train_split": train_split}:
             for m, r in old.get("methods", {}).items():  # the same training: keep what was scored
-                if m in recipes and old_cfg.get("recipes", {}).get(m) == asdict(recipes[m]):
+                if m in recipes and old_cfg.get("recipes", {}).get(m) == recorded[m]:
                     results["methods"][m] = r
     for method in methods:
         res = results["methods"].setdefault(method, {})
         ck = out_dir / method
         t0 = time.perf_counter()
-        train_method(ds, train_split, ck, method, recipes[method], log)
+        train_method(ds, train_split, ck, method, recipes[method], log, overrides[method])
         res["train_seconds"] = res.get("train_seconds", 0.0) + round(time.perf_counter() - t0, 1)
         for split in test_splits:
             if split in res:
@@ -119,6 +140,7 @@ def markdown(results: dict, methods: list[str], test_splits: list[str]) -> str:
     cfg = results["config"]
     recipes = ", ".join(
         f"{m}: {r['epochs']} epochs, lr {r['lr']:g}, batch {r['batch_frames']}, seed {r['seed']}"
+        + "".join(f", {k} {v}" for k, v in r.get("model", {}).items())
         for m, r in cfg["recipes"].items()
     )
     lines = [

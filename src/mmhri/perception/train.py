@@ -214,13 +214,19 @@ def train_resumable(
     method: str,
     tc: TrainConfig,
     on_step: Callable[[int, int, dict], None] | None = None,
+    model_overrides: dict | None = None,
 ) -> int:
     """`train` into `out_dir`, continuing after its last finished epoch when it holds a checkpoint;
-    nothing when all `tc.epochs` are done. Returns the epochs that were already done."""
+    nothing when all `tc.epochs` are done. Returns the epochs that were already done.
+    `model_overrides` shape a model that starts here (a resumed one keeps its own config)."""
     config = Path(out_dir) / "config.json"
     done = json.loads(config.read_text()).get("train", {}).get("epochs_done", 0) if config.exists() else 0
     if not config.exists() or done < tc.epochs:
-        train(data_dir, split, out_dir, method, tc, resume=config.exists(), on_step=on_step)
+        resume = config.exists()
+        train(
+            data_dir, split, out_dir, method, tc, resume=resume, on_step=on_step,
+            model_overrides=None if resume else model_overrides,
+        )  # fmt: skip
     return done
 
 
