@@ -90,11 +90,11 @@ def test_gradients_reach_every_stream(tiny_dataset, rdt_stream):
         assert g is not None and g.abs().sum() > 0, name
 
 
-@pytest.mark.parametrize("rdt_stream", RDT_STREAMS)
-def test_streaming_equals_the_batched_sequence(tiny_dataset, rdt_stream):
+@pytest.mark.parametrize(("rdt_stream", "memory"), [*((s, "paper") for s in RDT_STREAMS), ("window", "bounded")])
+def test_streaming_equals_the_batched_sequence(tiny_dataset, rdt_stream, memory):
     ds = Dataset(tiny_dataset)
     torch.manual_seed(1)
-    model = DRPModel(tiny_config(rdt_stream=rdt_stream))
+    model = DRPModel(tiny_config(rdt_stream=rdt_stream, memory=memory))
     for p in model.modules():  # batch statistics that differ from 0 / 1, so folding them is tested
         if isinstance(p, torch.nn.BatchNorm1d | torch.nn.BatchNorm2d):
             torch.nn.init.uniform_(p.running_mean, -0.5, 0.5)

@@ -104,6 +104,50 @@ def stream_clips(
     return ends, fresh
 
 
+class ClipSchedule:
+    """Which clips each step of an epoch trains on, and their rotation.
+
+    Plain: every frame scored once an epoch, clips in a random order, each its own rotation.
+    `carry_state`: the batch's clips are streams through whole episodes (`stream_clips`), each
+    stream keeping one rotation while in an episode; `fresh` marks the clips whose memory starts
+    empty (the first of an episode)."""
+
+    def __init__(
+        self, scorable_ends: np.ndarray, first: np.ndarray, length: np.ndarray, clips: int, scored: int, tc: TrainConfig
+    ):
+        """`scorable_ends`: the last scored frame of every possible clip; `first`, `length` [frames]:
+        each frame's episode start and length (global frame indices)."""
+        self.scorable_ends, self.clips, self.scored, self.tc = scorable_ends, clips, scored, tc
+        self.episode_first = np.unique(first)
+        self.episode_length = length[self.episode_first]
+        self.ends = np.zeros(0, np.int64)
+        self.fresh = np.zeros((0, clips), bool)
+        self.angles_deg = np.zeros(clips)
+
+    def deal(self, rng: np.random.Generator) -> int:
+        """A new epoch's clips; returns its number of steps."""
+        if self.tc.carry_state:
+            ends, self.fresh = stream_clips(self.episode_first, self.episode_length, self.clips, self.scored, rng)
+            self.ends = ends.reshape(-1)
+        else:
+            phase = int(rng.integers(self.scored))  # every frame is scored once an epoch
+            self.ends = rng.permutation(self.scorable_ends[(self.scorable_ends + phase) % self.scored == 0])
+        return len(self.ends) // self.clips
+
+    def step(
+        self, step: int, rng: np.random.Generator, rotate: bool
+    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+        """(clip ends [clips], rotations in degrees [clips] or None, fresh [clips] or None: where a
+        carried state restarts; None when no state is carried)."""
+        ends = self.ends[step * self.clips : (step + 1) * self.clips]
+        deg = self.tc.rotate_deg
+        if not self.tc.carry_state:
+            return ends, rng.uniform(-deg, deg, len(ends)) if rotate else None, None
+        fresh = self.fresh[step]
+        self.angles_deg[fresh] = rng.uniform(-deg, deg, int(fresh.sum()))
+        return ends, self.angles_deg.copy() if rotate else None, fresh
+
+
 def model_config_for(ds: Dataset, method: str, split: str) -> DRPConfig:
     if method not in METHODS:
         raise MmhriError(f"unknown method {method!r} (known: {', '.join(METHODS)})")
@@ -312,39 +356,26 @@ def _train(
             return d
         return {k: v.pin_memory().to(where.device, non_blocking=True) for k, v in d.items()}
 
-    ends_all = data.clip_starts(scored) + scored - 1  # last scored frame of each clip
-    episode_first = np.unique(data.first.numpy())  # the global index of each episode's first frame
+    schedule = ClipSchedule(
+        data.clip_starts(scored) + scored - 1, data.first.numpy(), data.length.numpy(), clips_per_batch, scored, tc
+    )
     for epoch in range(start_epoch, tc.epochs):
         model.train()
         if where.distributed:  # each process its own dropout masks (its share of the batch), resumable
             torch.manual_seed(int(np.random.SeedSequence([tc.seed, epoch, where.rank]).generate_state(1)[0]))
         rotate = tc.rotate_deg > 0 and cfg.use_points
-        fresh, stream_angles, h_carry = np.zeros((0, clips_per_batch), bool), np.zeros(clips_per_batch), None
-        if tc.carry_state:  # streams through whole episodes, each its own rotation while in one
-            stream_ends, fresh = stream_clips(
-                episode_first, data.length.numpy()[episode_first], clips_per_batch, scored, rng
-            )
-            ends = stream_ends.reshape(-1)
-        else:
-            phase = int(rng.integers(scored))  # every frame is scored once an epoch
-            ends = rng.permutation(ends_all[(ends_all + phase) % scored == 0])
-        n_steps = len(ends) // clips_per_batch
+        n_steps = schedule.deal(rng)
         if tc.max_steps_per_epoch:
             n_steps = min(n_steps, tc.max_steps_per_epoch)
         run: dict[str, float] = {}
         t0 = time.perf_counter()
+        h_carry = None  # the memory's state at the end of the last step (`carry_state`)
         for step in range(n_steps):
-            e = torch.as_tensor(ends[step * clips_per_batch : (step + 1) * clips_per_batch])
+            ends, angles, fresh = schedule.step(step, rng, rotate)
             h0 = None
-            if tc.carry_state:
-                new_episode = fresh[step]
-                stream_angles[new_episode] = rng.uniform(-tc.rotate_deg, tc.rotate_deg, int(new_episode.sum()))
-                angles = stream_angles.copy() if rotate else None
-                if h_carry is not None:
-                    h0 = h_carry.masked_fill(torch.from_numpy(new_episode[mine])[:, None], 0.0).to(where.device)
-            else:
-                angles = rng.uniform(-tc.rotate_deg, tc.rotate_deg, len(e)) if rotate else None
-            e = e[mine]
+            if fresh is not None and h_carry is not None:
+                h0 = h_carry.masked_fill(torch.from_numpy(fresh[mine])[:, None], 0.0).to(where.device)
+            e = torch.as_tensor(ends)[mine]
             frames = torch.maximum(
                 e[:, None] - tc.clip_len + 1 + torch.arange(tc.clip_len), data.first[e][:, None]
             )  # burn-in stops at the episode start
