@@ -65,6 +65,13 @@ class PacketRecords(str, Enum):
     no = "no"
 
 
+def one_of(option: str, value: str, choices: tuple[str, ...]) -> str:
+    """`value` when it is one of `choices`, else one clear line naming them."""
+    if value not in choices:
+        raise MmhriError(f"{option} must be one of {', '.join(choices)}, got {value!r}")
+    return value
+
+
 def scene_list(text: str, option: str = "--scenes") -> list[str]:
     """Comma-separated scene presets or files, each loaded once so a bad one is one error before any work."""
     from mmhri.sim.scene import load_scene

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from mmhri.commands._common import err
+from mmhri.commands._common import err, one_of
 from mmhri.errors import MmhriError
 
 app = typer.Typer(
@@ -98,9 +98,7 @@ def _run_bench(
     from mmhri.perception.split_bench import run_bench
     from mmhri.perception.train import TrainConfig
 
-    if memory not in MEMORY_FORMS:
-        raise MmhriError(f"--memory must be one of {', '.join(MEMORY_FORMS)}, got {memory!r}")
-
+    one_of("--memory", memory, MEMORY_FORMS)
     tests = [s.strip() for s in test.split(",") if s.strip()]
     chosen = [m.strip() for m in methods.split(",") if m.strip()]
     if not tests or not chosen:

@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from mmhri.commands._common import err, out, progress
+from mmhri.commands._common import err, one_of, out, progress
 from mmhri.errors import MmhriError
 
 
@@ -130,15 +130,16 @@ def train_cmd(
     )
     from mmhri.perception.drp import RDT_STREAMS
     from mmhri.perception.nets.mssm import MEMORY_FORMS
+    from mmhri.perception.train import METHODS as DRP_METHODS
 
-    if rdt_stream is not None and rdt_stream not in RDT_STREAMS:
-        raise MmhriError(f"--rdt-stream must be one of {', '.join(RDT_STREAMS)}, got {rdt_stream!r}")
-    if memory is not None and memory not in MEMORY_FORMS:
-        raise MmhriError(f"--memory must be one of {', '.join(MEMORY_FORMS)}, got {memory!r}")
+    if rdt_stream is not None:
+        one_of("--rdt-stream", rdt_stream, RDT_STREAMS)
+    if memory is not None:
+        one_of("--memory", memory, MEMORY_FORMS)
     if (rdt_stream is not None or memory is not None) and resume:
         raise MmhriError("--rdt-stream and --memory cannot change a checkpoint being resumed")
     overrides = {k: v for k, v in (("rdt_stream", rdt_stream), ("memory", memory)) if v is not None} or None
-    if overrides and method in ("radhar", "waveman", "pt-agcn", "rgb-agcn"):
+    if overrides and method not in DRP_METHODS:
         raise MmhriError(f"--rdt-stream and --memory configure DRP models; --method {method} has neither")
     if method in ("radhar", "waveman"):  # Table I's window classifiers, as checkpoints
         from mmhri.perception.window_methods import train_window_method
