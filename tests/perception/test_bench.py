@@ -190,13 +190,15 @@ def test_a_bench_never_reuses_a_model_trained_with_other_settings(tiny_dataset, 
     from mmhri.perception.baselines import RadHARNet
     from mmhri.perception.bench import train_window_classifier
     from mmhri.perception.data import SplitTensors
-    from mmhri.perception.split_bench import RECIPE_LR, run_bench
+    from mmhri.perception.split_bench import RADHAR_PRESET, run_bench
     from mmhri.perception.train import TrainConfig
 
     tc = TrainConfig(epochs=1, lr=1e-3, batch_frames=8, seed=0, max_steps_per_epoch=2)
     out = tmp_path / "bench"
-    res = run_bench(tiny_dataset, out, "train", ["test"], ["radhar"], tc, log=lambda s: None, lr_by_method=RECIPE_LR)
-    assert res["config"]["recipes"]["radhar"]["lr"] == RECIPE_LR["radhar"]
+    res = run_bench(
+        tiny_dataset, out, "train", ["test"], ["radhar"], tc, log=lambda s: None, lr_by_method=RADHAR_PRESET["lr"]
+    )
+    assert res["config"]["recipes"]["radhar"]["lr"] == RADHAR_PRESET["lr"]["radhar"]
     with pytest.raises(MmhriError, match="trained with other settings.*lr 0.001 \\(now 0.0005\\)"):
         run_bench(tiny_dataset, out, "train", ["test"], ["radhar"], replace(tc, lr=5e-4), log=lambda s: None)
     data = SplitTensors(Dataset(tiny_dataset), "train", need_rd=False)
@@ -227,7 +229,7 @@ def test_a_bench_trains_the_drp_methods_with_the_memory_it_is_given(tiny_dataset
         run_bench(tiny_dataset, out, "train", ["test"], ["rpc-mssm"], tc, log=lambda s: None)
 
 
-def test_bench_radhar_trains_each_method_at_its_own_recipe(tiny_dataset, tmp_path):
+def test_bench_radhar_trains_each_method_at_the_presets_rate(tiny_dataset, tmp_path):
     import json
     import subprocess
     import sys
@@ -237,6 +239,6 @@ def test_bench_radhar_trains_each_method_at_its_own_recipe(tiny_dataset, tmp_pat
     res = subprocess.run([*cmd, "--epochs", "1", "--max-steps", "2"], capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr
     recipes = json.loads((out / "bench.json").read_text())["config"]["recipes"]
-    assert (recipes["radhar"]["lr"], recipes["rpc-mssm"]["lr"]) == (1e-3, 1e-4)
+    assert (recipes["radhar"]["lr"], recipes["rpc-mssm"]["lr"]) == (1e-3, 1e-3)  # not the CLI's 1e-4
     assert "radhar: 1 epochs, lr 0.001" in (out / "bench.md").read_text()
     assert "published RadHAR" in res.stderr

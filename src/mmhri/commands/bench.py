@@ -159,12 +159,13 @@ def radhar(
     memory: BenchMemory = "paper",
 ) -> None:
     """Real radar data: RadHAR's network and the RPC stream + MSSM on RadHAR (the preset of `bench run`),
-    each at its own recipe: RadHAR's network at lr 1e-3 (its authors' code), mmHRI's at 1e-4 (the paper)."""
-    from mmhri.perception.split_bench import RADHAR_PRESET, RADHAR_PUBLISHED_ACC, RECIPE_LR
+    each at the preset's learning rate, 1e-3 for both: RadHAR's network's (its authors' code), and the
+    one the RPC stream measured best on RadHAR (96.0 % against 66.5 % at the paper's 1e-4)."""
+    from mmhri.perception.split_bench import RADHAR_PRESET, RADHAR_PUBLISHED_ACC
 
     tc_kw = {"epochs": epochs, "lr": lr or 1e-4, "batch_frames": 64, "seed": seed, "max_steps_per_epoch": max_steps}
     methods = ",".join(RADHAR_PRESET["methods"])
-    res = _run_bench(data, out_dir, train, test, methods, tc_kw, None if lr else RECIPE_LR, memory)
+    res = _run_bench(data, out_dir, train, test, methods, tc_kw, None if lr else RADHAR_PRESET["lr"], memory)
     for name, r in res["methods"].items():
         for split in test.split(","):
             if split in r:

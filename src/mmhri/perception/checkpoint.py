@@ -216,10 +216,11 @@ def trained_with(ck: Path) -> dict | None:
     return None
 
 
-def check_same_training(ck: Path, tc, extendable: bool = False) -> None:
+def check_same_training(ck: Path, tc, extendable: bool = False, model: dict | None = None) -> None:
     """One clear error when `ck` was trained with other settings than `tc` (a `TrainConfig`):
     never reused or continued silently. `extendable`: a model that continues to more epochs (DRP)
-    may differ in `epochs`."""
+    may differ in `epochs`. `model`: model-config fields it must have too (e.g. {"memory":
+    "bounded"}; a field the checkpoint predates reads as in `LEGACY_MODEL_FIELDS`)."""
     old = trained_with(ck)
     if old is None:
         return
@@ -228,3 +229,8 @@ def check_same_training(ck: Path, tc, extendable: bool = False) -> None:
     if diff:
         said = ", ".join(f"{k} {a} (now {b})" for k, (a, b) in diff.items())
         raise MmhriError(f"{ck}: trained with other settings ({said}); rerun with them or use another -o")
+    done = {**LEGACY_MODEL_FIELDS, **json.loads((ck / "config.json").read_text()).get("model", {})}
+    diff = {k: (done.get(k), v) for k, v in (model or {}).items() if done.get(k) != v}
+    if diff:
+        said = ", ".join(f"{k} {a} (now {b})" for k, (a, b) in diff.items())
+        raise MmhriError(f"{ck}: trained with another model ({said}); rerun with it or use another -o")
