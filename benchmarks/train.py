@@ -1,7 +1,8 @@
 """Training throughput of DRP + MSSM (the shipped recipe's batch, clip and scored frames) on the CPU:
 one process with all cores, one process with one thread, and DDP with one process per core (gloo),
-in one run, for the paper's window RDT stream (the default); then the frame-wise stream (each
-frame encoded once) in the same run, one process with all cores, against that baseline. The
+in one run, for the paper's window RDT stream (the default); then, in the same run against that
+baseline, bfloat16 autocast on the CPU (`--cpu-bf16`), and the frame-wise streams (each frame
+encoded once: "frames", "profiles") in float32 and bfloat16, one process with all cores. The
 figure is scored frames/s of `mmhri.perception.train.train` itself (the epoch's record: batch
 building, forward, backward, AdamW), over `--steps` steps after one warm-up epoch.
 
@@ -23,8 +24,8 @@ from torch.multiprocessing.spawn import start_processes
 from mmhri.perception.train import TrainConfig, train
 
 
-def _config(steps: int) -> TrainConfig:
-    return TrainConfig(epochs=2, max_steps_per_epoch=steps, seed=0)
+def _config(steps: int, cpu_bf16: bool = False) -> TrainConfig:
+    return TrainConfig(epochs=2, max_steps_per_epoch=steps, seed=0, cpu_bf16=cpu_bf16)
 
 
 def _frames_per_s(out: Path) -> float:
@@ -65,13 +66,16 @@ def main() -> None:
         )
         rates[f"DDP, {cores} processes x 1 thread"] = _frames_per_s(out)
         torch.set_num_threads(cores)
-        out = Path(tmp) / "frames"
-        frames = {"rdt_stream": "frames"}
-        train(args.data, args.split, out, tc=_config(args.steps), device="cpu", model_overrides=frames)
-        rates[f"frame-wise stream, 1 process, {cores} threads"] = _frames_per_s(out)
+        for stream in ("window", "frames", "profiles"):
+            for bf16 in (False, True) if stream != "window" else (True,):
+                out = Path(tmp) / f"{stream}_{bf16}"
+                tc = _config(args.steps, cpu_bf16=bf16)
+                train(args.data, args.split, out, tc=tc, device="cpu", model_overrides={"rdt_stream": stream})
+                kind = "bfloat16" if bf16 else "float32"
+                rates[f"{stream} stream, {kind}, 1 process, {cores} threads"] = _frames_per_s(out)
     base = rates[f"1 process, {cores} threads"]
     for name, r in rates.items():
-        print(f"  {name:32s} {r:7.1f} scored frames/s   {r / base:5.2f}x")
+        print(f"  {name:48s} {r:7.1f} scored frames/s   {r / base:5.2f}x")
     print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 

@@ -58,6 +58,38 @@ def test_training_learns_resumes_and_reloads(tiny_dataset, tmp_path, monkeypatch
     assert len(load_checkpoint(ck)[1]["train"]["history"]) == 16
 
 
+def test_bfloat16_on_the_cpu_trains_like_float32_and_keeps_float32_weights(tiny_dataset, tmp_path, monkeypatch):
+    import torch
+
+    from mmhri.perception import train as train_mod
+    from mmhri.perception.drp import DRPModel
+
+    from .conftest import tiny_config
+
+    monkeypatch.setattr(train_mod, "model_config_for", lambda ds, method, split: tiny_config())
+    dtypes = set()
+    forward = DRPModel.forward
+
+    def spy(self, batch, h0=None, head_frames=None):
+        out = forward(self, batch, h0=h0, head_frames=head_frames)
+        dtypes.add(out["z"].dtype if "z" in out else next(v.dtype for v in out.values() if torch.is_tensor(v)))
+        return out
+
+    monkeypatch.setattr(DRPModel, "forward", spy)
+    final = {}
+    for bf16 in (False, True):
+        dtypes.clear()
+        ck = tmp_path / f"bf16_{bf16}"
+        train(tiny_dataset, "train", ck, tc=TrainConfig(epochs=15, batch_frames=32, clip_len=8, lr=1e-2, cpu_bf16=bf16))
+        model, meta = load_checkpoint(ck)
+        hist = meta["train"]["history"]
+        assert hist[-1]["action"] < 0.8 * hist[0]["action"]  # it learns either way
+        assert all(p.dtype == torch.float32 for p in model.parameters())
+        assert (torch.bfloat16 in dtypes) == bf16  # the forward ran in bfloat16 only when asked
+        final[bf16] = evaluate_model(model, Dataset(tiny_dataset), "test")["ACC"]
+    assert final[True] > 0.6 and abs(final[True] - final[False]) < 0.15
+
+
 def test_stream_clips_walk_whole_episodes_and_mark_where_memory_starts_empty():
     first, length = np.array([0, 10, 25, 60, 67]), np.array([10, 15, 35, 7, 30])
     ends, fresh = stream_clips(first, length, n_streams=3, clip=3, rng=np.random.default_rng(0))

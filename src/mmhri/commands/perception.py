@@ -53,6 +53,13 @@ def train_cmd(
     ] = 0,
     device: Annotated[str, typer.Option(help="auto (CUDA when present) | cpu | cuda")] = "auto",
     amp: Annotated[bool, typer.Option(help="bfloat16 mixed precision on CUDA")] = True,
+    cpu_bf16: Annotated[
+        bool,
+        typer.Option(
+            help="bfloat16 mixed precision on the CPU too: ~1.4x faster where it has AVX512-BF16 or AMX "
+            "(benchmarks/train.py); off: CPU training is float32"
+        ),
+    ] = False,
     rdt_stream: Annotated[
         str | None,
         typer.Option(
@@ -126,6 +133,7 @@ def train_cmd(
         seed=seed,
         max_steps_per_epoch=max_steps,
         amp=amp,
+        cpu_bf16=cpu_bf16,
         carry_state=carry_state,
     )
     from mmhri.perception.drp import RDT_STREAMS

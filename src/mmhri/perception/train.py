@@ -48,6 +48,9 @@ class TrainConfig:
     cosine: bool = True  # learning rate decays as a half cosine over all epochs, to 5 % of `lr`
     rotate_deg: float = 20.0  # augmentation: the point cloud and labels rotated about the radar's z axis, ±deg per clip
     amp: bool = True  # bfloat16 autocast on CUDA (no effect on the CPU)
+    # bfloat16 autocast on the CPU (weights, optimiser and losses stay float32): 1.3-1.5x faster
+    # training where the CPU has AVX512-BF16 or AMX (benchmarks/train.py); off, CPU runs are float32
+    cpu_bf16: bool = False
     # stateful truncated BPTT: each of a batch's clips continues its stream's previous clip in the
     # same episode, the memory's state carried over (detached), so the memory learns on the states
     # it reaches over whole episodes, not only on states `clip_len` frames old (`stream_clips`)
@@ -349,7 +352,7 @@ def _train(
         torch.distributed.all_reduce(n)
         return float(n) / where.world_size
 
-    autocast = torch.autocast("cuda", dtype=torch.bfloat16, enabled=where.cuda and tc.amp)
+    autocast = torch.autocast(where.device.type, dtype=torch.bfloat16, enabled=tc.amp if where.cuda else tc.cpu_bf16)
 
     def to_device(d: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         if not where.cuda:
