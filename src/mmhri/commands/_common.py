@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from enum import Enum
 from typing import Annotated
 
@@ -65,7 +66,7 @@ class PacketRecords(str, Enum):
     no = "no"
 
 
-def one_of(option: str, value: str, choices: tuple[str, ...]) -> str:
+def one_of(option: str, value: str, choices: Collection[str]) -> str:
     """`value` when it is one of `choices`, else one clear line naming them."""
     if value not in choices:
         raise MmhriError(f"{option} must be one of {', '.join(choices)}, got {value!r}")

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from mmhri.commands._common import err, progress
+from mmhri.commands._common import err, one_of, progress
 from mmhri.errors import MmhriError
 
 app = typer.Typer(help="Datasets: generate (simulator), report.", no_args_is_help=True, rich_markup_mode=None)
@@ -70,8 +70,7 @@ def generate_cmd(
         raise MmhriError(f"unknown preset {preset!r} (known: mmhri-paper, randomised)")
     if extend and preset != "randomised":
         raise MmhriError("--extend goes with --preset randomised (it adds randomised training worlds to a dataset)")
-    if backend not in BACKENDS:
-        raise MmhriError(f"--backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    one_of("--backend", backend, BACKENDS)
     if address is not None and backend != "ray":
         raise MmhriError("--address goes with --backend ray")
     if workers < 0:
@@ -228,8 +227,7 @@ def import_cmd(
         raise MmhriError(f"--shard-episodes must be >= 0 (0: a file per episode), got {shard_episodes}")
     if not source.exists():
         raise MmhriError(f"{source}: no such file or directory")
-    if layout not in (*LAYOUTS, "csv", "npz", "radhar"):
-        raise MmhriError(f"--layout must be one of {', '.join((*LAYOUTS, 'csv', 'npz', 'radhar'))}, got {layout!r}")
+    one_of("--layout", layout, (*LAYOUTS, "csv", "npz", "radhar"))
     if layout in LAYOUTS:
         preset = LAYOUTS[layout]
         cmap = (

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from mmhri.commands._common import VideoCodec, err, progress, scene_list
+from mmhri.commands._common import VideoCodec, err, one_of, progress, scene_list
 from mmhri.data.lerobot import DEFAULT_VIDEO_CODEC
 from mmhri.errors import MmhriError
 
@@ -35,10 +35,8 @@ def record_cmd(
     names = scene_list(scenes)
     if episodes < 1:
         raise MmhriError(f"--episodes must be >= 1, got {episodes}")
-    if human not in HUMAN_SOURCES:
-        raise MmhriError(f"--human must be one of {', '.join(HUMAN_SOURCES)}, got {human!r}")
-    if video_codec not in VIDEO_CODECS:
-        raise MmhriError(f"--video-codec must be one of {', '.join(VIDEO_CODECS)}, got {video_codec!r}")
+    one_of("--human", human, HUMAN_SOURCES)
+    one_of("--video-codec", video_codec, VIDEO_CODECS)
     if out_dir.exists() and (not out_dir.is_dir() or any(out_dir.iterdir())):
         raise MmhriError(f"-o {out_dir}: exists and is not an empty directory (nothing was overwritten)")
     with progress() as bar:

@@ -89,8 +89,7 @@ def train_cmd(
     from mmhri.perception.distributed import DEVICES
     from mmhri.perception.train import TrainConfig, train
 
-    if device not in DEVICES:
-        raise MmhriError(f"--device must be one of {', '.join(DEVICES)}, got {device!r}")
+    one_of("--device", device, DEVICES)
     if threads < 0:
         raise MmhriError(f"--threads must be >= 0, got {threads}")
     local_procs = int(os.environ.get("LOCAL_WORLD_SIZE", "1"))

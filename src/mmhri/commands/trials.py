@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from mmhri.commands._common import PolicySpec, err, out, progress
+from mmhri.commands._common import PolicySpec, err, one_of, out, progress
 from mmhri.errors import MmhriError
 
 
@@ -50,12 +50,10 @@ def trials(
     from mmhri.sim.scene import load_scene
 
     scenes = {**CONDITIONS, **GENERALISATION}
-    if condition not in scenes:
-        raise MmhriError(f"--condition must be one of {', '.join(scenes)}, got {condition!r}")
+    one_of("--condition", condition, scenes)
     if episodes < 1:
         raise MmhriError("--episodes must be at least 1")
-    if fault not in FAULTS:
-        raise MmhriError(f"--fault must be one of {', '.join(FAULTS)}, got {fault!r}")
+    one_of("--fault", fault, FAULTS)
     chosen = tuple(m.strip() for m in modes.split(",") if m.strip())
     if not chosen or any(m not in MODES for m in chosen):
         raise MmhriError(f"--modes: a comma-separated subset of {','.join(MODES)}, got {modes!r}")
