@@ -151,7 +151,7 @@ def test_localisation_attends_to_every_input_point_and_finds_a_planted_person():
     pts[0, 0, :24, 4] = torch.cat([torch.zeros(16), torch.full((8,), -1.0)])
     mask[0, 0, :24] = True
     with torch.no_grad():
-        _, where = m.encode_points(pts, mask)
+        _, where, _ = m.encode_points(pts, mask)
         w_all = where[0, 0, :3]
         lo, hi = pts[0, 0, :24, :3].min(0).values, pts[0, 0, :24, :3].max(0).values
         assert torch.all(w_all >= lo - 1e-5) and torch.all(w_all <= hi + 1e-5) and where[0, 0, 3] == 1
@@ -160,8 +160,34 @@ def test_localisation_attends_to_every_input_point_and_finds_a_planted_person():
         sep = x1[0, 16] - x1[0, 0]
         m.where[0].weight.copy_(torch.eye(8)), m.where[0].bias.zero_()
         last.weight.copy_(50 * sep[None] / sep.norm() ** 2), last.bias.zero_()
-        _, where = m.encode_points(pts, mask)
+        _, where, _ = m.encode_points(pts, mask)
     assert torch.allclose(where[0, 0, :3], torch.tensor([-0.8, 2.6, 0.1]), atol=0.05)
+
+
+def test_person_pool_reads_valid_points_relative_to_the_person():
+    """Each head is a convex combination of phi(feature, position relative to the person) over the
+    valid points: masked points never count, one valid point gives phi of it, none gives zeros."""
+    import torch
+
+    from mmhri.perception.drp import PersonPool
+
+    torch.manual_seed(0)
+    pool = PersonPool(point_dim=4, heads=2, dim=3).eval()
+    feat, rel = torch.randn(1, 6, 4), torch.randn(1, 6, 3)
+    mask = torch.tensor([[True, True, True, False, False, False]])
+    with torch.no_grad():
+        out = pool(feat, rel, mask)
+        assert out.shape == (1, 6)
+        junk_f, junk_r = feat.clone(), rel.clone()
+        junk_f[:, 3:], junk_r[:, 3:] = 1e3, -1e3
+        torch.testing.assert_close(pool(junk_f, junk_r, mask), out)
+        one = torch.tensor([[False, True, False, False, False, False]])
+        phi = pool.phi(torch.cat([feat[:, 1], rel[:, 1]], -1))  # [1, dim]
+        torch.testing.assert_close(pool(feat, rel, one), phi.repeat(1, 2))
+        moved = rel.clone()
+        moved[:, 1] += torch.tensor([0.0, 0.0, 0.5])  # the arm raised 50 cm: the pose input changes
+        assert not torch.allclose(pool(feat, moved, one), phi.repeat(1, 2))
+        assert torch.equal(pool(feat, rel, torch.zeros_like(mask)), torch.zeros(1, 6))
 
 
 def test_training_batches_cut_windows_as_the_numpy_window_reader_does(tiny_dataset):

@@ -327,6 +327,45 @@ def test_fine_tuning_into_the_other_rdt_stream_keeps_the_rest(tiny_dataset, tmp_
     assert bad.returncode == 2 and "--rdt-stream must be one of window, frames, profiles" in bad.stderr
 
 
+def test_person_pool_is_added_by_fine_tuning_and_old_checkpoints_load_without_it(tiny_dataset, tmp_path, monkeypatch):
+    """`--init CK --pose-points` on a checkpoint without the person-centred pose pooling: its
+    layers and the pose head's first layer start fresh, everything else is CK's; a config that
+    predates the field loads as trained (no pool)."""
+    import json
+
+    import torch
+
+    from mmhri.perception import train as train_mod
+
+    from .conftest import tiny_config
+
+    monkeypatch.setattr(train_mod, "model_config_for", lambda ds, method, split: tiny_config(pose_points=False))
+    base = tmp_path / "base"
+    train(tiny_dataset, "train", base, tc=TrainConfig(epochs=1, batch_frames=16, clip_len=4, max_steps_per_epoch=2))
+    cfg = json.loads((base / "config.json").read_text())
+    del cfg["model"]["pose_points"]  # as written before the field existed
+    (base / "config.json").write_text(json.dumps(cfg))
+    old, _ = load_checkpoint(base)
+    assert old.person_pool is None
+    tuned = tmp_path / "tuned"
+    res = _cli(
+        "train", "--data", tiny_dataset, "--split", "train", "-o", tuned, "--epochs", "1", "--max-steps", "1",
+        "--batch", "16", "--init", base, "--pose-points",
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    new, meta = load_checkpoint(base, warm_start=True, overrides={"pose_points": True})
+    fresh = set(meta["warm_start_fresh"])
+    assert {k for k in new.state_dict() if k.startswith("person_pool.")} <= fresh
+    assert "pose_head.0.weight" in fresh and not any(k.startswith(("rpc.", "mssm.", "fuse.", "where.")) for k in fresh)
+    olds = old.state_dict()
+    for k in ("rpc.embed.weight", "where.0.weight", "root_head.0.weight"):
+        if k in olds:
+            torch.testing.assert_close(new.state_dict()[k], olds[k])
+    assert load_checkpoint(tuned)[0].person_pool is not None
+    bad = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", tuned, "--resume", "--no-pose-points")
+    assert bad.returncode == 2 and "cannot change a checkpoint being resumed" in bad.stderr
+
+
 def test_memory_form_is_chosen_at_training_and_recorded(tiny_dataset, tmp_path):
     """`--memory bounded` trains the running-mean MSSM and the checkpoint says so; a checkpoint from
     before the option (the shipped one) keeps the paper's update; wrong uses are one line, exit 2."""

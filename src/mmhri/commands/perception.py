@@ -75,6 +75,14 @@ def train_cmd(
             "that cannot drift over a long stream; docs/perception.md); new models: paper"
         ),
     ] = None,
+    pose_points: Annotated[
+        bool | None,
+        typer.Option(
+            "--pose-points/--no-pose-points",
+            help="the pose also from the points around the person (attention pooling of point features and positions "
+            "relative to the located person); new models: on; with --init: adds or drops it (its layers start fresh)",
+        ),
+    ] = None,
 ) -> None:
     """Train a perception model; checkpoints (safetensors + config.json) after every epoch.
 
@@ -143,11 +151,12 @@ def train_cmd(
         one_of("--rdt-stream", rdt_stream, RDT_STREAMS)
     if memory is not None:
         one_of("--memory", memory, MEMORY_FORMS)
-    if (rdt_stream is not None or memory is not None) and resume:
-        raise MmhriError("--rdt-stream and --memory cannot change a checkpoint being resumed")
-    overrides = {k: v for k, v in (("rdt_stream", rdt_stream), ("memory", memory)) if v is not None} or None
+    model_options = {"rdt_stream": rdt_stream, "memory": memory, "pose_points": pose_points}
+    overrides = {k: v for k, v in model_options.items() if v is not None} or None
+    if overrides and resume:
+        raise MmhriError("--rdt-stream, --memory and --pose-points cannot change a checkpoint being resumed")
     if overrides and method not in DRP_METHODS:
-        raise MmhriError(f"--rdt-stream and --memory configure DRP models; --method {method} has neither")
+        raise MmhriError(f"--rdt-stream, --memory and --pose-points configure DRP models; --method {method} has none")
     if method in ("radhar", "waveman"):  # Table I's window classifiers, as checkpoints
         from mmhri.perception.window_methods import train_window_method
 

@@ -31,8 +31,8 @@ def save_checkpoint(out_dir: Path, model: DRPModel, meta: dict) -> None:
 
 RDT_STREAM_PARTS = ("rt.", "dt.", "rt_time.", "dt_time.")  # the RDT stream's networks (fresh when it changes)
 # what a model config written before a field existed was trained with (before localisation, the
-# frame-wise RDT streams, the bounded memory)
-LEGACY_MODEL_FIELDS = {"locate": False, "rdt_stream": "window", "memory": "paper"}
+# frame-wise RDT streams, the bounded memory, the person-centred pose pooling)
+LEGACY_MODEL_FIELDS = {"locate": False, "rdt_stream": "window", "memory": "paper", "pose_points": False}
 
 
 def load_checkpoint(path: str | Path, warm_start: bool = False, overrides: dict | None = None) -> tuple[DRPModel, dict]:

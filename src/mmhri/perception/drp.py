@@ -14,6 +14,11 @@ where the person was through frames with no person return (a still person behind
 The root is p_att plus a learned offset (from the fused feature, which holds the memory), and a
 σ head estimates the root's error (metres) for reasoning to threshold.
 
+The pose (`pose_points=True`) also reads the points around the person (`PersonPool`): a few
+attention heads over the per-point features pool each point's feature together with its position
+relative to p_att, so the arms' returns enter the pose as offsets from the person rather than as
+positions in the room, diluted by a pool over walls, curtain and ghosts.
+
 Three RDT streams (`rdt_stream`): "window", the paper's — each U-Net reads the whole 20-frame
 view (range x time, Doppler x time) and recomputes it every frame; two frame-wise ones, where each
 frame's range and Doppler profiles are encoded once (`encode_rd_frames`) and a network reads the
@@ -74,6 +79,7 @@ class DRPConfig:
     head_dropout: float = 0.1  # in the fused head, while training
     rdt_stream: str = "window"  # the paper's 2D U-Nets over the whole window, "frames" or "profiles" (see above)
     memory: str = "paper"  # the MSSM's state update, "paper" or "bounded" (a running mean: `nets.mssm`)
+    pose_points: bool = True  # the pose also from the points around the person (`PersonPool`; needs locate)
 
     def __post_init__(self) -> None:
         positive = (
@@ -104,6 +110,23 @@ class DRPConfig:
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+
+class PersonPool(nn.Module):
+    """Per-point features [N, C] and positions relative to the person [N, 3] -> [heads · dim]:
+    each head a softmax over the valid points of its own score, pooling an MLP of (feature,
+    relative position). An empty cloud gives zeros."""
+
+    def __init__(self, point_dim: int, heads: int = 4, dim: int = 32):
+        super().__init__()
+        self.score = nn.Linear(point_dim, heads)
+        self.phi = nn.Sequential(nn.Linear(point_dim + 3, 64), nn.ReLU(inplace=True), nn.Linear(64, dim))
+        self.out_dim = heads * dim
+
+    def forward(self, feat: torch.Tensor, rel_m: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """feat [B, N, C], rel_m [B, N, 3], mask [B, N] -> [B, heads · dim]."""
+        w = torch.softmax(self.score(feat).masked_fill(~mask[..., None], -1e9), dim=1) * mask[..., None]
+        return torch.einsum("bnh,bnd->bhd", w, self.phi(torch.cat([feat, rel_m], -1))).flatten(1)
 
 
 class DRPModel(nn.Module):
@@ -142,6 +165,7 @@ class DRPModel(nn.Module):
                 nn.Linear(cfg.point_dim, cfg.point_dim), nn.ReLU(inplace=True), nn.Linear(cfg.point_dim, 1)
             )
             self.mem_in = nn.Linear(cfg.feature_dim + 4, cfg.feature_dim) if cfg.use_mssm else None
+        self.person_pool = PersonPool(cfg.point_dim) if self.locating and cfg.with_pose and cfg.pose_points else None
         self.fuse = nn.Sequential(
             nn.Linear(fused, 128),
             nn.ReLU(inplace=True),
@@ -160,7 +184,7 @@ class DRPModel(nn.Module):
             (cfg.feature_dim if cfg.use_points else 0) + 128
             if self.locating
             else (cfg.feature_dim if cfg.use_points else 128)
-        )
+        ) + (self.person_pool.out_dim if self.person_pool is not None else 0)
         self.pose_head = (
             nn.Sequential(nn.Linear(pose_in, 128), nn.ReLU(inplace=True), nn.Linear(128, cfg.n_joints * 3))
             if cfg.with_pose
@@ -182,8 +206,11 @@ class DRPModel(nn.Module):
             m.dt_time.fuse_for_inference()
         return m
 
-    def encode_points(self, points: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """Point stacks [B, T, N, 6] -> (x_rpc [B, T, F], where [B, T, 4]: p_att xyz + has-points, or None)."""
+    def encode_points(
+        self, points: torch.Tensor, mask: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
+        """Point stacks [B, T, N, 6] -> (x_rpc [B, T, F], where [B, T, 4]: p_att xyz + has-points,
+        x_person [B, T, P]: the points around the person (`PersonPool`); None where not built)."""
         b, t = mask.shape[:2]
         pts, msk = points.flatten(0, 1), mask.flatten(0, 1)
         idx = knn(pts[..., :3], msk, self.cfg.knn)
@@ -191,11 +218,14 @@ class DRPModel(nn.Module):
         x, _, m = self.rpc.centres(pts, msk, x1, idx)
         x_rpc = self.rpc.pool(x, m).reshape(b, t, -1)
         if not self.locating:
-            return x_rpc, None
+            return x_rpc, None, None
         w = torch.softmax(self.where(x1)[..., 0].masked_fill(~msk, -1e9), dim=-1) * msk  # [BT, N]
         has = msk.any(-1, keepdim=True).float()
         p_att = (w[..., None] * pts[..., :3]).sum(1) * has
-        return x_rpc, torch.cat([p_att, has], dim=-1).reshape(b, t, 4)
+        x_person = None
+        if self.person_pool is not None:
+            x_person = (self.person_pool(x1, pts[..., :3] - p_att[:, None], msk) * has).reshape(b, t, -1)
+        return x_rpc, torch.cat([p_att, has], dim=-1).reshape(b, t, 4), x_person
 
     def encode_rdt(self, rt: torch.Tensor, dt: torch.Tensor) -> torch.Tensor:
         """The window stream: RT/DT views [B, T, ...] -> x_rdt [B, T, 2F]."""
@@ -232,7 +262,7 @@ class DRPModel(nn.Module):
             x = torch.cat([self.rt_time(flat[..., :f]), self.dt_time(flat[..., f:])], dim=-1)
         return x.reshape(b, t, -1)
 
-    def heads(self, x_rdt, y_rpc, where=None) -> dict[str, torch.Tensor]:
+    def heads(self, x_rdt, y_rpc, where=None, x_person=None) -> dict[str, torch.Tensor]:
         parts = [p for p in (x_rdt, y_rpc) if p is not None]
         z = self.fuse(torch.cat(parts, dim=-1))
         out = {"action_logits": self.action_head(z)}
@@ -248,7 +278,8 @@ class DRPModel(nn.Module):
         if self.pose_head is not None:
             pose_in = y_rpc if y_rpc is not None else z
             if self.locating:
-                pose_in = torch.cat([z] + ([y_rpc] if y_rpc is not None else []), dim=-1)
+                extra = [p for p in (y_rpc, x_person) if p is not None]
+                pose_in = torch.cat([z, *extra], dim=-1)
             out["pose_m"] = self.pose_head(pose_in).reshape(*pose_in.shape[:-1], self.cfg.n_joints, 3)
         return out
 
@@ -262,18 +293,18 @@ class DRPModel(nn.Module):
         memory sees a long clip, the expensive U-Nets only the frames that are scored, and the
         batch's RT/DT views may hold just those frames.
         """
-        x_rpc = where = h = None
+        x_rpc = where = x_person = h = None
         if self.cfg.use_points:
             pts, mask = batch["points"], batch["points_mask"]
             burn = pts.shape[1] - head_frames if head_frames is not None and self.training else 0
             if burn > 0:  # truncated BPTT: the encoder learns on scored frames, the memory on all
                 with torch.no_grad():
-                    xb, wb = self.encode_points(pts[:, :burn], mask[:, :burn])
-                xs, ws = self.encode_points(pts[:, burn:], mask[:, burn:])
+                    xb, wb, _ = self.encode_points(pts[:, :burn], mask[:, :burn])
+                xs, ws, x_person = self.encode_points(pts[:, burn:], mask[:, burn:])  # the heads' frames
                 x_rpc = torch.cat([xb, xs], 1)
                 where = None if ws is None or wb is None else torch.cat([wb, ws], 1)
             else:
-                x_rpc, where = self.encode_points(pts, mask)
+                x_rpc, where, x_person = self.encode_points(pts, mask)
         y_rpc = x_rpc
         if x_rpc is not None and self.mssm is not None:
             if self.locating:
@@ -285,6 +316,7 @@ class DRPModel(nn.Module):
         if head_frames is not None:
             y_rpc = None if y_rpc is None else y_rpc[:, -head_frames:]
             where = None if where is None else where[:, -head_frames:]
+            x_person = None if x_person is None else x_person[:, -head_frames:]
         x_rdt = None
         if self.framewise:
             if "rd_frame_features" in batch:  # streaming: the window's frames, each encoded when it arrived
@@ -301,7 +333,7 @@ class DRPModel(nn.Module):
             if head_frames is not None and rt.shape[1] > head_frames:
                 rt, dt = rt[:, -head_frames:], dt[:, -head_frames:]
             x_rdt = self.encode_rdt(rt, dt)
-        out = self.heads(x_rdt, y_rpc, where)
+        out = self.heads(x_rdt, y_rpc, where, x_person)
         if h is not None:
             out["h"] = h
         return out
