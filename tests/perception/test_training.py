@@ -76,18 +76,27 @@ def test_bfloat16_on_the_cpu_trains_like_float32_and_keeps_float32_weights(tiny_
         return out
 
     monkeypatch.setattr(DRPModel, "forward", spy)
-    final = {}
+    hist, acc = {}, {}
     for bf16 in (False, True):
         dtypes.clear()
         ck = tmp_path / f"bf16_{bf16}"
         train(tiny_dataset, "train", ck, tc=TrainConfig(epochs=15, batch_frames=32, clip_len=8, lr=1e-2, cpu_bf16=bf16))
         model, meta = load_checkpoint(ck)
-        hist = meta["train"]["history"]
-        assert hist[-1]["action"] < 0.8 * hist[0]["action"]  # it learns either way
+        hist[bf16] = h = meta["train"]["history"]
+        assert h[-1]["action"] < 0.5 * h[0]["action"]  # it learns either way
         assert all(p.dtype == torch.float32 for p in model.parameters())
         assert (torch.bfloat16 in dtypes) == bf16  # the forward ran in bfloat16 only when asked
-        final[bf16] = evaluate_model(model, Dataset(tiny_dataset), "test")["ACC"]
-    assert final[True] > 0.6 and abs(final[True] - final[False]) < 0.15
+        acc[bf16] = evaluate_model(model, Dataset(tiny_dataset), "test")["ACC"]
+
+    def late(k: str, bf16: bool) -> float:  # the mean training loss over the last 4 epochs
+        return float(np.mean([h[k] for h in hist[bf16][-4:]]))
+
+    # the same optimisation: the losses end where float32's do (the 80 test frames are too few to
+    # tell the two apart by accuracy: both must just be well above chance, 0.25)
+    assert late("action", True) < 1.5 * late("action", False) + 0.05
+    for k in ("root", "pose"):
+        assert late(k, True) == pytest.approx(late(k, False), rel=0.15)
+    assert min(acc.values()) > 0.4
 
 
 def test_stream_clips_walk_whole_episodes_and_mark_where_memory_starts_empty():
