@@ -227,6 +227,13 @@ def test_a_bench_trains_the_drp_methods_with_the_memory_it_is_given(tiny_dataset
     assert "rpc-mssm: 1 epochs, lr 0.001, batch 8, seed 0, memory bounded" in (out / "bench.md").read_text()
     with pytest.raises(MmhriError, match="trained with another model \\(memory bounded \\(now paper\\)\\)"):
         run_bench(tiny_dataset, out, "train", ["test"], ["rpc-mssm"], tc, log=lambda s: None)
+    import json
+
+    cfg = json.loads((out / "rpc-mssm" / "config.json").read_text())
+    del cfg["model"]["pose_points"]  # a model from before the person pooling: not what a new run would train
+    (out / "rpc-mssm" / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(MmhriError, match="trained with another model \\(pose_points False \\(now True\\)\\)"):
+        run_bench(tiny_dataset, out, "train", ["test"], ["rpc-mssm"], tc, lambda s: None, None, bounded)
 
 
 def test_bench_radhar_trains_each_method_at_the_presets_rate(tiny_dataset, tmp_path):

@@ -208,28 +208,21 @@ def check_radar_profile(meta: dict, cfg, source: str = "checkpoint") -> None:
             )
 
 
-def trained_with(ck: Path) -> dict | None:
-    """The training settings a checkpoint directory was made with (its `train` record: the
-    `TrainConfig` fields and progress), finished or part-way; None when it holds no checkpoint."""
-    if (ck / "config.json").exists():
-        return json.loads((ck / "config.json").read_text()).get("train", {})
-    return None
-
-
 def check_same_training(ck: Path, tc, extendable: bool = False, model: dict | None = None) -> None:
     """One clear error when `ck` was trained with other settings than `tc` (a `TrainConfig`):
     never reused or continued silently. `extendable`: a model that continues to more epochs (DRP)
     may differ in `epochs`. `model`: model-config fields it must have too (e.g. {"memory":
     "bounded"}; a field the checkpoint predates reads as in `LEGACY_MODEL_FIELDS`)."""
-    old = trained_with(ck)
-    if old is None:
+    if not (ck / CONFIG).exists():
         return
+    meta = json.loads((ck / CONFIG).read_text())
+    old = meta.get("train", {})  # the `TrainConfig` fields and progress, finished or part-way
     want = asdict(tc)
     diff = {k: (old[k], v) for k, v in want.items() if k in old and old[k] != v and not (extendable and k == "epochs")}
     if diff:
         said = ", ".join(f"{k} {a} (now {b})" for k, (a, b) in diff.items())
         raise MmhriError(f"{ck}: trained with other settings ({said}); rerun with them or use another -o")
-    done = {**LEGACY_MODEL_FIELDS, **json.loads((ck / "config.json").read_text()).get("model", {})}
+    done = {**LEGACY_MODEL_FIELDS, **meta.get("model", {})}
     diff = {k: (done.get(k), v) for k, v in (model or {}).items() if done.get(k) != v}
     if diff:
         said = ", ".join(f"{k} {a} (now {b})" for k, (a, b) in diff.items())
