@@ -36,7 +36,7 @@ from mmhri.cluster import keep_freed_memory
 from mmhri.data.format import Dataset
 from mmhri.errors import MmhriError
 from mmhri.perception.baselines import AGCN, RadHARNet, WaveManNet, camera_joints, window_inputs
-from mmhri.perception.checkpoint import check_same_training, load_checkpoint
+from mmhri.perception.checkpoint import NEW_MODEL_FIELDS, check_same_training, load_checkpoint
 from mmhri.perception.data import SplitTensors
 from mmhri.perception.evaluate import metrics_from_predictions, predict_split
 from mmhri.perception.metrics import classification
@@ -261,7 +261,7 @@ def run_method(
     res: dict = {}
     if method in ("drp-fusion", "drp-mssm"):
         ck = out_dir / method
-        check_same_training(ck, tc, extendable=True)
+        check_same_training(ck, tc, extendable=True, model=NEW_MODEL_FIELDS)
         train_resumable(ds.root, train_split, ck, method, tc)
         model, _ = load_checkpoint(ck)
         for split in splits:

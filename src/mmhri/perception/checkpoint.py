@@ -33,6 +33,8 @@ RDT_STREAM_PARTS = ("rt.", "dt.", "rt_time.", "dt_time.")  # the RDT stream's ne
 # what a model config written before a field existed was trained with (before localisation, the
 # frame-wise RDT streams, the bounded memory, the person-centred pose pooling)
 LEGACY_MODEL_FIELDS = {"locate": False, "rdt_stream": "window", "memory": "paper", "pose_points": False}
+# the same fields as a model made now has them (what a rerun must find in a checkpoint it continues)
+NEW_MODEL_FIELDS = {k: getattr(DRPConfig, k) for k in LEGACY_MODEL_FIELDS}
 
 
 def load_checkpoint(path: str | Path, warm_start: bool = False, overrides: dict | None = None) -> tuple[DRPModel, dict]:

@@ -18,8 +18,7 @@ from pathlib import Path
 from mmhri.data.format import Dataset
 from mmhri.errors import MmhriError
 from mmhri.perception.bench import write_json
-from mmhri.perception.checkpoint import LEGACY_MODEL_FIELDS, check_same_training
-from mmhri.perception.drp import DRPConfig
+from mmhri.perception.checkpoint import NEW_MODEL_FIELDS, check_same_training
 from mmhri.perception.evaluate import evaluate_checkpoint
 from mmhri.perception.pt_agcn import KIND as PT_AGCN
 from mmhri.perception.pt_agcn import train_pt_agcn
@@ -53,8 +52,7 @@ def train_method(
 ) -> None:
     """Train `method` into `ck` as `mmhri train` does, continuing where an earlier run stopped.
     `model_overrides`: DRP model-config fields (e.g. {"memory": "bounded"}), checked on a rerun."""
-    # every model field whose default has changed, as a new model has it, but for the overrides
-    want = {**{k: getattr(DRPConfig, k) for k in LEGACY_MODEL_FIELDS}, **(model_overrides or {})}
+    want = {**NEW_MODEL_FIELDS, **(model_overrides or {})}  # a new model's, but for the overrides
     check_same_training(ck, tc, extendable=method in DRP_METHODS, model=want if method in DRP_METHODS else None)
     done = (ck / "config.json").exists()
     if method in WINDOW_METHODS:
