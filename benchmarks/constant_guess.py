@@ -1,7 +1,15 @@
 """The constant guess: the mean training root and root-normalised pose, scored on other splits.
 
 What any learned localisation and pose must beat. TE and MPJPE as `mmhri evaluate` reports them
-(`mmhri.perception.metrics.pose_errors`), and MPJPE per joint.
+(`mmhri.perception.metrics.pose_errors`), and MPJPE per joint, for three constant poses:
+
+- `radar`: the mean pose in the radar frame (what a head that ignores the person's place gives);
+- `radial`: the mean pose in the person's radial frame (`mmhri.perception.person_frame`), turned
+  by the *true* root's azimuth — what the frame alone buys a head that knows where the person is;
+- `radial+action`: the same, one mean per *true* action class — what knowing the action adds.
+
+The last two use labels no model has (the true root, the true action): bounds to read the
+learned pose against, not methods.
 
     python benchmarks/constant_guess.py --data DATASET [--train clear_train+random_train] \
         [--splits clear_test,occlusion_test,cross_env_test,unseen_subject_test,unseen_clutter_test,random_val]
@@ -12,22 +20,28 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
+import torch
 
 from mmhri.data.format import Dataset
+from mmhri.labels import ACTIONS
 from mmhri.perception.metrics import pose_errors
+from mmhri.perception.person_frame import from_radial, to_radial
 
 SPLITS = "clear_test,occlusion_test,cross_env_test,unseen_subject_test,unseen_clutter_test,random_val"
 
 
-def root_and_pose(ds: Dataset, split: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(root [N, 3], pose [N, J, 3] = joints − root, episode index [N]) over the split's frames."""
-    roots, poses, episode = [], [], []
+def load_split(ds: Dataset, split: str) -> dict[str, np.ndarray]:
+    """root [N, 3], pose [N, J, 3] = joints − root, radial pose [N, J, 3], action [N], episode [N]."""
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("root", "pose", "action", "episode")}
     for i, ep in enumerate(ds.episodes(split)):
-        a = ds.load(ep, ("joints_m", "root_m"))
-        roots.append(a["root_m"])
-        poses.append(a["joints_m"] - a["root_m"][:, None])
-        episode.append(np.full(len(a["root_m"]), i))
-    return np.concatenate(roots), np.concatenate(poses), np.concatenate(episode)
+        a = ds.load(ep, ("joints_m", "root_m", "action"))
+        parts["root"].append(a["root_m"])
+        parts["pose"].append(a["joints_m"] - a["root_m"][:, None])
+        parts["action"].append(a["action"].astype(np.int64))
+        parts["episode"].append(np.full(len(a["root_m"]), i))
+    out = {k: np.concatenate(v) for k, v in parts.items()}
+    out["radial"] = to_radial(torch.from_numpy(out["pose"]), torch.from_numpy(out["root"])).numpy()
+    return out
 
 
 def main() -> None:
@@ -37,19 +51,29 @@ def main() -> None:
     ap.add_argument("--splits", default=SPLITS)
     args = ap.parse_args()
     ds = Dataset(args.data)
-    parts = [root_and_pose(ds, s) for s in args.train.split("+")]
-    mean_root = np.concatenate([p[0] for p in parts]).mean(0)
-    mean_pose = np.concatenate([p[1] for p in parts]).mean(0)
+    parts = [load_split(ds, s) for s in args.train.split("+")]
+    train = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    mean_root = train["root"].mean(0)
+    mean_pose = train["pose"].mean(0)
+    mean_radial = train["radial"].mean(0)
+    radial_by_action = np.stack([train["radial"][train["action"] == k].mean(0) for k in range(len(ACTIONS))])
     print(f"constant guess from {args.train}: root {np.round(mean_root, 2)} m")
     joints = ", ".join(ds.manifest["joints"])
-    print(f"{'split':22s} {'TE (cm)':>8s} {'MPJPE (cm)':>11s}   MPJPE per joint (cm): {joints}")
+    print(f"{'split':22s} {'TE (cm)':>8s} {'pose guess':>14s} {'MPJPE (cm)':>11s}   MPJPE per joint (cm): {joints}")
     for split in args.splits.split(","):
-        root, pose, episode = root_and_pose(ds, split)
-        guess_root = np.broadcast_to(mean_root, root.shape)
-        guess_pose = np.broadcast_to(mean_pose, pose.shape)
-        e = pose_errors(root, guess_root, pose, guess_pose, episode)
-        per_joint = 100 * np.linalg.norm(guess_pose - pose, axis=-1).mean(0)
-        print(f"{split:22s} {e['TE_cm']:8.1f} {e['MPJPE_cm']:11.1f}   {' '.join(f'{v:5.1f}' for v in per_joint)}")
+        s = load_split(ds, split)
+        root = torch.from_numpy(s["root"])
+        guesses = {
+            "radar": np.broadcast_to(mean_pose, s["pose"].shape),
+            "radial": from_radial(torch.from_numpy(np.broadcast_to(mean_radial, s["pose"].shape).copy()), root).numpy(),
+            "radial+action": from_radial(torch.from_numpy(radial_by_action[s["action"]]), root).numpy(),
+        }
+        guess_root = np.broadcast_to(mean_root, s["root"].shape)
+        for name, guess in guesses.items():
+            e = pose_errors(s["root"], guess_root, s["pose"], guess, s["episode"])
+            per_joint = 100 * np.linalg.norm(guess - s["pose"], axis=-1).mean(0)
+            cells = " ".join(f"{v:5.1f}" for v in per_joint)
+            print(f"{split:22s} {e['TE_cm']:8.1f} {name:>14s} {e['MPJPE_cm']:11.1f}   {cells}")
 
 
 if __name__ == "__main__":

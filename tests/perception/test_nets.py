@@ -217,3 +217,53 @@ def test_training_batches_cut_windows_as_the_numpy_window_reader_does(tiny_datas
         )
         torch.testing.assert_close(inputs["points"], pts)
         assert torch.equal(inputs["points_mask"], mask)
+
+
+def test_radial_frame_turns_a_facing_pose_to_the_same_one_wherever_the_person_stands():
+    """A person facing the radar at azimuth φ has their right shoulder at +x' in the radial frame,
+    whatever φ; the frame round-trips, leaves z alone, and a root at the radar reads as on +y."""
+    import math
+
+    import torch
+
+    from mmhri.perception.person_frame import from_radial, to_radial
+
+    for phi_deg in (-60.0, -15.0, 0.0, 30.0, 80.0):
+        phi = math.radians(phi_deg)
+        root = torch.tensor([2.0 * math.sin(phi), 2.0 * math.cos(phi), -0.3])
+        # facing the radar: forward = −(sin φ, cos φ); the person's right = forward × z
+        right = torch.tensor([-math.cos(phi), math.sin(phi), 0.0])
+        pose = torch.stack([0.2 * right + torch.tensor([0.0, 0.0, 0.45]), torch.tensor([0.0, 0.0, 0.6])])
+        radial = to_radial(pose, root)
+        # seen from the radar the person's right is to the left (−x')
+        torch.testing.assert_close(radial, torch.tensor([[-0.2, 0.0, 0.45], [0.0, 0.0, 0.6]]), atol=1e-6, rtol=0)
+        torch.testing.assert_close(from_radial(radial, root), pose, atol=1e-6, rtol=0)
+    v = torch.tensor([[0.1, 0.2, 0.3]])
+    torch.testing.assert_close(to_radial(v, torch.tensor([0.05, 0.0, 0.0])), v)  # under MIN_RANGE_M: identity
+
+
+def test_radial_pose_is_the_heads_output_turned_by_the_estimated_root():
+    """With the same weights, a radial-frame model's pose is the radar-frame model's (the head's raw
+    output) turned from the radial frame of the model's own root; the root is unchanged. (Without
+    the person pooling, which in a radial model also reads the points' offsets in that frame.)"""
+    import torch
+
+    from mmhri.perception.drp import DRPConfig, DRPModel
+    from mmhri.perception.person_frame import from_radial
+
+    torch.manual_seed(0)
+    cfg = DRPConfig(
+        use_rdt=False, max_points=32, point_dim=8, feature_dim=8, knn=4, pose_frame="radial", pose_points=False
+    )
+    radial = DRPModel(cfg).eval()
+    raw = DRPModel(DRPConfig(**{**cfg.as_dict(), "pose_frame": "radar"})).eval()
+    raw.load_state_dict(radial.state_dict())
+    pts = torch.zeros(1, 2, 32, 6)
+    pts[..., :3] = torch.randn(1, 2, 32, 3) * 0.3 + torch.tensor([1.5, 2.0, 0.0])  # ~37° to the right
+    pts[..., 3:] = torch.randn(1, 2, 32, 3)
+    batch = {"points": pts, "points_mask": torch.ones(1, 2, 32, dtype=torch.bool)}
+    with torch.no_grad():
+        out, out_raw = radial(batch), raw(batch)
+    torch.testing.assert_close(out["root_m"], out_raw["root_m"])
+    torch.testing.assert_close(out["pose_m"], from_radial(out_raw["pose_m"], out["root_m"]))
+    assert (out["pose_m"] - out_raw["pose_m"]).abs().max() > 1e-3  # the turn is not the identity here

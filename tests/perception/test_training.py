@@ -451,3 +451,37 @@ def test_cli_trains_pt_agcn_as_one_checkpoint_and_resumes_its_pose_stage(tiny_da
     w.close()
     res = _cli("train", "--data", tmp_path / "no_pose", "--split", "train", "-o", tmp_path / "x", *args)
     assert res.returncode == 2 and "needs pose labels" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_train_only_pose_changes_the_pose_alone(tiny_dataset, tmp_path, monkeypatch):
+    """`--train-only pose` from a checkpoint: only the pose head and person pooling move; every other
+    weight and buffer (batch-norm statistics included) stays the checkpoint's, so the class and the
+    root it serves are unchanged; the pose head learns (its weights change); resuming it with the
+    whole model is one clear error, and without --init it is refused."""
+    import torch
+
+    from mmhri.perception import train as train_mod
+
+    from .conftest import tiny_config
+
+    monkeypatch.setattr(train_mod, "model_config_for", lambda ds, method, split: tiny_config(pose_frame="radar"))
+    base = tmp_path / "base"
+    train(tiny_dataset, "train", base, tc=TrainConfig(epochs=1, batch_frames=16, clip_len=4, max_steps_per_epoch=2))
+    tuned = tmp_path / "tuned"
+    res = _cli(
+        "train", "--data", tiny_dataset, "--split", "train", "-o", tuned, "--epochs", "1", "--max-steps", "3",
+        "--batch", "16", "--lr", "1e-2", "--init", base, "--train-only", "pose", "--pose-frame", "radial",
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    old, new = load_checkpoint(base)[0], load_checkpoint(tuned)[0]
+    assert new.cfg.pose_frame == "radial"
+    olds, news = old.state_dict(), new.state_dict()
+    moved = {k for k in news if not torch.equal(news[k], olds[k])}
+    assert moved and all(k.startswith(("pose_head.", "person_pool.")) for k in moved), moved
+    assert any(k.startswith("pose_head.") for k in moved)
+    bad = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", tuned, "--resume", "--epochs", "2")
+    assert bad.returncode == 2 and "trained --train-only pose, resumed with the whole model" in bad.stderr
+    bad = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", tmp_path / "x", "--train-only", "pose")
+    assert bad.returncode == 2 and "--train-only fine-tunes a trained model" in bad.stderr
+    bad = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", tmp_path / "x", "--train-only", "rdt")
+    assert bad.returncode == 2 and "--train-only must be one of pose, root, pose+root" in bad.stderr

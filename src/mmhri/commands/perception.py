@@ -83,6 +83,21 @@ def train_cmd(
             "relative to the located person); new models: on; with --init: adds or drops it (its layers start fresh)",
         ),
     ] = None,
+    pose_frame: Annotated[
+        str | None,
+        typer.Option(
+            help="the pose head's frame: radial (the person's, turned into the radar frame by the estimated root's "
+            "azimuth; new models) | radar; with --init: changes the checkpoint's (its pose head fine-tunes)",
+        ),
+    ] = None,
+    train_only: Annotated[
+        str | None,
+        typer.Option(
+            help="fine-tune one part alone, the rest frozen as served: pose (the pose head and the person pooling) | "
+            "root (the root's offset and σ heads) | pose+root; the classification stays the checkpoint's; needs "
+            "--init or --resume",
+        ),
+    ] = None,
 ) -> None:
     """Train a perception model; checkpoints (safetensors + config.json) after every epoch.
 
@@ -103,6 +118,12 @@ def train_cmd(
     local_procs = int(os.environ.get("LOCAL_WORLD_SIZE", "1"))
     torch.set_num_threads(threads or max(1, cpu_count() // local_procs))
     is_main = os.environ.get("RANK", "0") == "0"
+    if train_only is not None:
+        from mmhri.perception.train import PARTS
+
+        one_of("--train-only", train_only, PARTS)
+        if init is None and not resume:
+            raise MmhriError("--train-only fine-tunes a trained model: give --init CK (or --resume)")
     if carry_state and scored != clip:
         raise MmhriError(f"--carry-state: a clip is its scored frames (--clip {clip} must equal --scored {scored})")
     if epochs < 1 or clip < 1 or not 1 <= scored <= clip or batch < scored or lr <= 0:
@@ -142,8 +163,9 @@ def train_cmd(
         amp=amp,
         cpu_bf16=cpu_bf16,
         carry_state=carry_state,
+        train_only=train_only,
     )
-    from mmhri.perception.drp import RDT_STREAMS
+    from mmhri.perception.drp import POSE_FRAMES, RDT_STREAMS
     from mmhri.perception.nets.mssm import MEMORY_FORMS
     from mmhri.perception.train import METHODS as DRP_METHODS
 
@@ -151,12 +173,15 @@ def train_cmd(
         one_of("--rdt-stream", rdt_stream, RDT_STREAMS)
     if memory is not None:
         one_of("--memory", memory, MEMORY_FORMS)
-    model_options = {"rdt_stream": rdt_stream, "memory": memory, "pose_points": pose_points}
+    if pose_frame is not None:
+        one_of("--pose-frame", pose_frame, POSE_FRAMES)
+    model_options = {"rdt_stream": rdt_stream, "memory": memory, "pose_points": pose_points, "pose_frame": pose_frame}
     overrides = {k: v for k, v in model_options.items() if v is not None} or None
+    named = "--rdt-stream, --memory, --pose-points and --pose-frame"
     if overrides and resume:
-        raise MmhriError("--rdt-stream, --memory and --pose-points cannot change a checkpoint being resumed")
+        raise MmhriError(f"{named} cannot change a checkpoint being resumed")
     if overrides and method not in DRP_METHODS:
-        raise MmhriError(f"--rdt-stream, --memory and --pose-points configure DRP models; --method {method} has none")
+        raise MmhriError(f"{named} configure DRP models; --method {method} has none")
     if method in ("radhar", "waveman"):  # Table I's window classifiers, as checkpoints
         from mmhri.perception.window_methods import train_window_method
 

@@ -31,8 +31,14 @@ def save_checkpoint(out_dir: Path, model: DRPModel, meta: dict) -> None:
 
 RDT_STREAM_PARTS = ("rt.", "dt.", "rt_time.", "dt_time.")  # the RDT stream's networks (fresh when it changes)
 # what a model config written before a field existed was trained with (before localisation, the
-# frame-wise RDT streams, the bounded memory, the person-centred pose pooling)
-LEGACY_MODEL_FIELDS = {"locate": False, "rdt_stream": "window", "memory": "paper", "pose_points": False}
+# frame-wise RDT streams, the bounded memory, the person-centred pose pooling, the radial pose frame)
+LEGACY_MODEL_FIELDS = {
+    "locate": False,
+    "rdt_stream": "window",
+    "memory": "paper",
+    "pose_points": False,
+    "pose_frame": "radar",
+}
 # the same fields as a model made now has them (what a rerun must find in a checkpoint it continues)
 NEW_MODEL_FIELDS = {k: getattr(DRPConfig, k) for k in LEGACY_MODEL_FIELDS}
 

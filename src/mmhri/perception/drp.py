@@ -17,7 +17,10 @@ The root is p_att plus a learned offset (from the fused feature, which holds the
 The pose (`pose_points=True`) also reads the points around the person (`PersonPool`): a few
 attention heads over the per-point features pool each point's feature together with its position
 relative to p_att, so the arms' returns enter the pose as offsets from the person rather than as
-positions in the room, diluted by a pool over walls, curtain and ghosts.
+positions in the room, diluted by a pool over walls, curtain and ghosts. The pose head predicts in
+the person's radial frame (`pose_frame="radial"`, `mmhri.perception.person_frame`) and is turned
+into the radar frame by the estimated root's azimuth: a person who faces the robot has the same
+pose there wherever they stand. The person pooling then reads the points' offsets in that frame too.
 
 Three RDT streams (`rdt_stream`): "window", the paper's — each U-Net reads the whole 20-frame
 view (range x time, Doppler x time) and recomputes it every frame; two frame-wise ones, where each
@@ -51,10 +54,12 @@ from mmhri.perception.nets.unet import (
     UNetEncoder,
     WindowMapEncoder,
 )
+from mmhri.perception.person_frame import from_radial, to_radial
 
 POINT_FEATURES = 3  # after xyz: velocity, relative energy, age
 RDT_STREAMS = ("window", "frames", "profiles")
 FRAMEWISE_STREAMS = ("frames", "profiles")  # the streams fed per-frame RD maps (`inputs.frame_maps`)
+POSE_FRAMES = ("radar", "radial")
 
 
 @dataclass(frozen=True)
@@ -80,6 +85,9 @@ class DRPConfig:
     rdt_stream: str = "window"  # the paper's 2D U-Nets over the whole window, "frames" or "profiles" (see above)
     memory: str = "paper"  # the MSSM's state update, "paper" or "bounded" (a running mean: `nets.mssm`)
     pose_points: bool = True  # the pose also from the points around the person (`PersonPool`; needs locate)
+    pose_frame: str = (
+        "radial"  # the pose head's frame: "radar", or "radial" (turned by the root's azimuth: `person_frame`)
+    )
 
     def __post_init__(self) -> None:
         positive = (
@@ -100,6 +108,7 @@ class DRPConfig:
         checks["head_dropout"] = 0 <= self.head_dropout < 1
         checks["rdt_stream"] = self.rdt_stream in RDT_STREAMS
         checks["memory"] = self.memory in MEMORY_FORMS
+        checks["pose_frame"] = self.pose_frame in POSE_FRAMES
         check_fields(self, checks)
         if not (self.use_rdt or self.use_points):
             raise InvalidConfig("DRPConfig: needs at least one stream (use_rdt or use_points)")
@@ -224,7 +233,10 @@ class DRPModel(nn.Module):
         p_att = (w[..., None] * pts[..., :3]).sum(1) * has
         x_person = None
         if self.person_pool is not None:
-            x_person = (self.person_pool(x1, pts[..., :3] - p_att[:, None], msk) * has).reshape(b, t, -1)
+            rel = pts[..., :3] - p_att[:, None]
+            if self.cfg.pose_frame == "radial":  # the points as the pose head sees the person: in their frame
+                rel = to_radial(rel, p_att)
+            x_person = (self.person_pool(x1, rel, msk) * has).reshape(b, t, -1)
         return x_rpc, torch.cat([p_att, has], dim=-1).reshape(b, t, 4), x_person
 
     def encode_rdt(self, rt: torch.Tensor, dt: torch.Tensor) -> torch.Tensor:
@@ -280,7 +292,10 @@ class DRPModel(nn.Module):
             if self.locating:
                 extra = [p for p in (y_rpc, x_person) if p is not None]
                 pose_in = torch.cat([z, *extra], dim=-1)
-            out["pose_m"] = self.pose_head(pose_in).reshape(*pose_in.shape[:-1], self.cfg.n_joints, 3)
+            pose = self.pose_head(pose_in).reshape(*pose_in.shape[:-1], self.cfg.n_joints, 3)
+            if self.cfg.pose_frame == "radial":  # turned by the estimated root's azimuth; no gradient into the root
+                pose = from_radial(pose, out["root_m"].detach())
+            out["pose_m"] = pose
         return out
 
     def forward(

@@ -33,6 +33,33 @@ METHODS = {
 }
 
 
+# parts of a DRP model that can be fine-tuned alone (`TrainConfig.train_only`): its top-level modules.
+# "root" is the offset and σ heads only: the point attention (`where`) also feeds the memory, so the
+# classification, and stays frozen
+PARTS = {
+    "pose": ("pose_head", "person_pool"),
+    "root": ("root_head", "sigma_head"),
+    "pose+root": ("pose_head", "person_pool", "root_head", "sigma_head"),
+}
+
+
+def set_trainable(model: DRPModel, part: str | None) -> list[torch.nn.Parameter]:
+    """Train mode for the model, or for `part` alone with every other module frozen (no gradient,
+    eval mode: its batch norms and dropout as when served). Returns the parameters to optimise."""
+    model.train()
+    if part is None:
+        return list(model.parameters())
+    names = PARTS[part]
+    for name, child in model.named_children():
+        keep = name in names
+        child.train(keep)
+        child.requires_grad_(keep)
+    params = [p for n, p in model.named_parameters() if n.split(".", 1)[0] in names]
+    if not params:
+        raise MmhriError(f"--train-only {part}: this model has no {', '.join(names)}")
+    return params
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     epochs: int = 10
@@ -55,6 +82,10 @@ class TrainConfig:
     # same episode, the memory's state carried over (detached), so the memory learns on the states
     # it reaches over whole episodes, not only on states `clip_len` frames old (`stream_clips`)
     carry_state: bool = False
+    # fine-tune only these parts of the model (a name of `PARTS`), the rest frozen and in eval mode:
+    # a new pose head learns on exactly the features the model serves, leaving what it classifies
+    # and locates as it was
+    train_only: str | None = None
 
     def __post_init__(self) -> None:
         steps = self.max_steps_per_epoch
@@ -70,6 +101,7 @@ class TrainConfig:
             "rotate_deg": 0 <= self.rotate_deg <= 180,
             # carried state: a clip is its scored frames (burn-in frames would be seen twice)
             "carry_state": not self.carry_state or self.scored_frames in (0, self.clip_len),
+            "train_only": self.train_only is None or self.train_only in PARTS,
         }
         check_fields(self, checks)
 
@@ -303,6 +335,15 @@ def _train(
         cfg = model.cfg
         state = torch.load(out_dir / TRAIN_STATE, weights_only=True)  # tensors, numbers and strings only
         start_epoch = meta["train"]["epochs_done"]
+        if meta["train"].get("train_only") != tc.train_only:  # the optimiser holds that part's parameters
+
+            def said(part: str | None) -> str:
+                return f"--train-only {part}" if part else "the whole model"
+
+            raise MmhriError(
+                f"{out_dir}: trained {said(meta['train'].get('train_only'))}, resumed with "
+                f"{said(tc.train_only)}; resume with the same"
+            )
         history = meta["train"]["history"]
         rng.bit_generator.state = state["rng"]
         torch.set_rng_state(state["torch_rng"])
@@ -324,6 +365,7 @@ def _train(
         with torch.no_grad():  # start the root head at the mean position of the training people
             head.bias.copy_(data.root.mean(0))
     model.to(where.device)
+    set_trainable(model, tc.train_only)  # before DDP, which registers the parameters that need gradients
     net = model
     if where.distributed:
         model = synchronise_batch_norms(model, where.cuda)
@@ -333,7 +375,7 @@ def _train(
             device_ids=[where.device.index] if where.cuda else None,
             find_unused_parameters=data.root is None or not cfg.with_pose,
         )
-    opt = torch.optim.AdamW(model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+    opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=tc.lr, weight_decay=tc.weight_decay)
     if state is not None:
         opt.load_state_dict(state["optimizer"])
     scored = min(tc.scored_frames, tc.clip_len) if tc.scored_frames else tc.clip_len
@@ -363,7 +405,7 @@ def _train(
         data.clip_starts(scored) + scored - 1, data.first.numpy(), data.length.numpy(), clips_per_batch, scored, tc
     )
     for epoch in range(start_epoch, tc.epochs):
-        model.train()
+        set_trainable(model, tc.train_only)
         if where.distributed:  # each process its own dropout masks (its share of the batch), resumable
             torch.manual_seed(int(np.random.SeedSequence([tc.seed, epoch, where.rank]).generate_state(1)[0]))
         rotate = tc.rotate_deg > 0 and cfg.use_points
@@ -401,7 +443,7 @@ def _train(
             loss = torch.stack(list(parts.values())).sum()
             opt.zero_grad(set_to_none=True)
             loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)
+            torch.nn.utils.clip_grad_norm_([p for p in model.parameters() if p.requires_grad], 5.0)
             opt.step()
             for k, v in parts.items():
                 run[k] = 0.9 * run.get(k, float(v.detach())) + 0.1 * float(v.detach())
