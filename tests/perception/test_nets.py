@@ -240,6 +240,11 @@ def test_radial_frame_turns_a_facing_pose_to_the_same_one_wherever_the_person_st
         torch.testing.assert_close(from_radial(radial, root), pose, atol=1e-6, rtol=0)
     v = torch.tensor([[0.1, 0.2, 0.3]])
     torch.testing.assert_close(to_radial(v, torch.tensor([0.05, 0.0, 0.0])), v)  # under MIN_RANGE_M: identity
+    # bfloat16 inputs (autocast) are turned in float32: the answer is the float32 one of the same inputs
+    root16, pose16 = torch.tensor([1.7, 2.3, -0.3], dtype=torch.bfloat16), pose.to(torch.bfloat16)
+    turned = to_radial(pose16, root16)
+    assert turned.dtype == torch.float32 and from_radial(pose16, root16).dtype == torch.float32
+    torch.testing.assert_close(turned, to_radial(pose16.float(), root16.float()), atol=1e-7, rtol=0)
 
 
 def test_radial_pose_is_the_heads_output_turned_by_the_estimated_root():

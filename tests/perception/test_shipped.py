@@ -13,11 +13,12 @@ from mmhri.sim.scene import load_scene
 from mmhri.sim.simulator import SceneSimulator
 
 # stated floors on 150 fresh frames (one person, seed below) of each test world; what the shipped
-# model measured on them is in the comment, its full evaluation in docs/results.md
+# model measured on them (at this code, held root) is in the comment, its full evaluation in
+# docs/results.md ("The pose in the person's frame, trained alone", "... and the root's heads")
 FLOORS = {
-    "office-curtain": {"acc": 0.65, "root_cm": 35.0},  # measured: ACC 0.733, root error 23.7 cm (held root)
-    "ward-curtain": {"acc": 0.75, "root_cm": 55.0},
-}  # measured: ACC 0.847, root error 43.6 cm
+    "office-curtain": {"acc": 0.75, "root_cm": 35.0, "mpjpe_cm": 13.5},  # measured: ACC 0.853, 27.8 cm, MPJPE 11.9
+    "ward-curtain": {"acc": 0.75, "root_cm": 55.0, "mpjpe_cm": 14.0},  # measured: ACC 0.820, 45.4 cm, MPJPE 12.8
+}
 FRESH_SEED = 987_654  # no dataset of the project uses it
 
 
@@ -30,7 +31,7 @@ def fresh_run(request):
     spec = EpisodeSpec("fresh", "fresh", scene, "F01", FRESH_SEED + 10, seed=FRESH_SEED, duration_s=15.0)
     episode, surface = build_episode(spec)
     perceiver = Perceiver(model, *proc.rd.shape)
-    true, pred, valid, root_err = [], [], [], []
+    true, pred, valid, root_err, pose_err = [], [], [], [], []
     for i, (frame, lab) in enumerate(
         SceneSimulator(cfg, load_scene(scene), seed=FRESH_SEED).run(episode, surface, 150)
     ):
@@ -38,7 +39,9 @@ def fresh_run(request):
         s = perceiver.step(res.rd_db, res.cloud.points, res.cloud.valid, i * 0.1)
         true.append(lab.action), pred.append(s.action), valid.append(s.valid)
         root_err.append(float(np.linalg.norm(s.root_m - lab.root_m)))
-    return np.array(true), np.array(pred), np.array(valid), np.array(root_err), scene
+        pose_true = lab.joints_m - lab.root_m[None]  # root-normalised, as MPJPE is scored
+        pose_err.append(float(np.linalg.norm(s.joints_m - s.root_m - pose_true, axis=-1).mean()))
+    return np.array(true), np.array(pred), np.array(valid), np.array(root_err), np.array(pose_err), scene
 
 
 def test_shipped_checkpoint_is_small_and_never_trained_in_a_test_world():
@@ -55,10 +58,12 @@ def test_shipped_checkpoint_is_small_and_never_trained_in_a_test_world():
 
 @pytest.mark.slow
 def test_shipped_checkpoint_on_fresh_episodes_of_unseen_test_worlds(fresh_run):
-    true, pred, valid, root_err, scene = fresh_run
+    true, pred, valid, root_err, pose_err, scene = fresh_run
     acc = float((true == pred).mean())
     te_cm = 100 * float(root_err.mean())
-    print(f"shipped model on a fresh {scene} episode: ACC {acc:.3f}, root error {te_cm:.1f} cm")
+    mpjpe_cm = 100 * float(pose_err.mean())
+    print(f"shipped model on a fresh {scene} episode: ACC {acc:.3f}, root error {te_cm:.1f} cm, MPJPE {mpjpe_cm:.1f}")
     assert acc >= FLOORS[scene]["acc"], f"accuracy {acc:.3f} below the stated floor in {scene}"
     assert te_cm <= FLOORS[scene]["root_cm"], f"root error {te_cm:.1f} cm above the stated floor in {scene}"
+    assert mpjpe_cm <= FLOORS[scene]["mpjpe_cm"], f"MPJPE {mpjpe_cm:.1f} cm above the stated floor in {scene}"
     assert valid.mean() > 0.8
