@@ -90,11 +90,14 @@ def test_gradients_reach_every_stream(tiny_dataset, rdt_stream):
         assert g is not None and g.abs().sum() > 0, name
 
 
-@pytest.mark.parametrize(("rdt_stream", "memory"), [*((s, "paper") for s in RDT_STREAMS), ("window", "bounded")])
-def test_streaming_equals_the_batched_sequence(tiny_dataset, rdt_stream, memory):
+@pytest.mark.parametrize(
+    ("rdt_stream", "memory", "root_points"),
+    [*((s, "paper", False) for s in RDT_STREAMS), ("window", "bounded", False), ("profiles", "paper", True)],
+)
+def test_streaming_equals_the_batched_sequence(tiny_dataset, rdt_stream, memory, root_points):
     ds = Dataset(tiny_dataset)
     torch.manual_seed(1)
-    model = DRPModel(tiny_config(rdt_stream=rdt_stream, memory=memory))
+    model = DRPModel(tiny_config(rdt_stream=rdt_stream, memory=memory, root_points=root_points))
     for p in model.modules():  # batch statistics that differ from 0 / 1, so folding them is tested
         if isinstance(p, torch.nn.BatchNorm1d | torch.nn.BatchNorm2d):
             torch.nn.init.uniform_(p.running_mean, -0.5, 0.5)
@@ -151,7 +154,7 @@ def test_localisation_attends_to_every_input_point_and_finds_a_planted_person():
     pts[0, 0, :24, 4] = torch.cat([torch.zeros(16), torch.full((8,), -1.0)])
     mask[0, 0, :24] = True
     with torch.no_grad():
-        _, where, _ = m.encode_points(pts, mask)
+        where = m.encode_points(pts, mask).where
         w_all = where[0, 0, :3]
         lo, hi = pts[0, 0, :24, :3].min(0).values, pts[0, 0, :24, :3].max(0).values
         assert torch.all(w_all >= lo - 1e-5) and torch.all(w_all <= hi + 1e-5) and where[0, 0, 3] == 1
@@ -160,7 +163,7 @@ def test_localisation_attends_to_every_input_point_and_finds_a_planted_person():
         sep = x1[0, 16] - x1[0, 0]
         m.where[0].weight.copy_(torch.eye(8)), m.where[0].bias.zero_()
         last.weight.copy_(50 * sep[None] / sep.norm() ** 2), last.bias.zero_()
-        _, where, _ = m.encode_points(pts, mask)
+        where = m.encode_points(pts, mask).where
     assert torch.allclose(where[0, 0, :3], torch.tensor([-0.8, 2.6, 0.1]), atol=0.05)
 
 
@@ -272,3 +275,30 @@ def test_radial_pose_is_the_heads_output_turned_by_the_estimated_root():
     torch.testing.assert_close(out["root_m"], out_raw["root_m"])
     torch.testing.assert_close(out["pose_m"], from_radial(out_raw["pose_m"], out["root_m"]))
     assert (out["pose_m"] - out_raw["pose_m"]).abs().max() > 1e-3  # the turn is not the identity here
+
+
+def test_root_offset_from_the_points_is_turned_by_the_attentions_azimuth():
+    """`root_points`: the root is p_att plus the root head's output read in p_att's radial frame —
+    a head that always says "0.2 m further out" puts the root 0.2 m beyond p_att along the
+    radar-to-p_att direction, wherever p_att is; the pooling of the points around p_att reaches it."""
+    import torch
+
+    from mmhri.perception.drp import DRPConfig, DRPModel
+
+    torch.manual_seed(0)
+    m = DRPModel(DRPConfig(use_rdt=False, max_points=32, point_dim=8, feature_dim=8, knn=4, root_points=True)).eval()
+    last = m.root_head[-1]
+    with torch.no_grad():
+        last.weight.zero_(), last.bias.copy_(torch.tensor([0.0, 0.2, 0.05]))
+    for centre in ([1.5, 2.0, 0.0], [-2.0, 0.7, 0.3]):
+        pts = torch.zeros(1, 1, 32, 6)
+        pts[..., :3] = torch.randn(1, 1, 32, 3) * 0.2 + torch.tensor(centre)
+        batch = {"points": pts, "points_mask": torch.ones(1, 1, 32, dtype=torch.bool)}
+        with torch.no_grad():
+            out, codes = m(batch), m.encode_points(pts, batch["points_mask"])
+        assert codes.where is not None and codes.around_root is not None
+        p_att = codes.where[0, 0, :3]
+        radial = torch.cat([p_att[:2] / p_att[:2].norm(), torch.zeros(1)])
+        torch.testing.assert_close(out["root_m"][0, 0], p_att + 0.2 * radial + torch.tensor([0, 0, 0.05]))
+    x = m.encode_points(pts, batch["points_mask"]).around_root
+    assert x is not None and x.shape == (1, 1, m.root_pool.out_dim) and x.abs().sum() > 0

@@ -14,10 +14,10 @@ from mmhri.sim.simulator import SceneSimulator
 
 # stated floors on 150 fresh frames (one person, seed below) of each test world; what the shipped
 # model measured on them (at this code, held root) is in the comment, its full evaluation in
-# docs/results.md ("The pose in the person's frame, trained alone", "... and the root's heads")
+# docs/results.md ("The pose in the person's frame, trained alone" and the two sections after it)
 FLOORS = {
-    "office-curtain": {"acc": 0.75, "root_cm": 35.0, "mpjpe_cm": 13.5},  # measured: ACC 0.853, 27.8 cm, MPJPE 11.9
-    "ward-curtain": {"acc": 0.75, "root_cm": 55.0, "mpjpe_cm": 14.0},  # measured: ACC 0.820, 45.4 cm, MPJPE 12.8
+    "office-curtain": {"acc": 0.75, "root_cm": 35.0, "mpjpe_cm": 13.5},  # measured: ACC 0.853, 30.3 cm, MPJPE 11.2
+    "ward-curtain": {"acc": 0.75, "root_cm": 55.0, "mpjpe_cm": 14.0},  # measured: ACC 0.820, 39.2 cm, MPJPE 12.1
 }
 FRESH_SEED = 987_654  # no dataset of the project uses it
 

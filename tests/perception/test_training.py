@@ -336,24 +336,31 @@ def test_fine_tuning_into_the_other_rdt_stream_keeps_the_rest(tiny_dataset, tmp_
     assert bad.returncode == 2 and "--rdt-stream must be one of window, frames, profiles" in bad.stderr
 
 
-def test_person_pool_is_added_by_fine_tuning_and_old_checkpoints_load_without_it(tiny_dataset, tmp_path, monkeypatch):
-    """`--init CK --pose-points` on a checkpoint without the person-centred pose pooling: its
-    layers and the pose head's first layer start fresh, everything else is CK's; a config that
-    predates the field loads as trained (no pool)."""
+def _checkpoint_predating(field, tiny_dataset, tmp_path, monkeypatch, **model):
+    """A tiny trained DRP checkpoint (model config `tiny_config(**model)`) whose config.json lacks
+    `field`, as written before the field existed."""
     import json
-
-    import torch
 
     from mmhri.perception import train as train_mod
 
     from .conftest import tiny_config
 
-    monkeypatch.setattr(train_mod, "model_config_for", lambda ds, method, split: tiny_config(pose_points=False))
+    monkeypatch.setattr(train_mod, "model_config_for", lambda ds, method, split: tiny_config(**model))
     base = tmp_path / "base"
     train(tiny_dataset, "train", base, tc=TrainConfig(epochs=1, batch_frames=16, clip_len=4, max_steps_per_epoch=2))
     cfg = json.loads((base / "config.json").read_text())
-    del cfg["model"]["pose_points"]  # as written before the field existed
+    del cfg["model"][field]
     (base / "config.json").write_text(json.dumps(cfg))
+    return base
+
+
+def test_person_pool_is_added_by_fine_tuning_and_old_checkpoints_load_without_it(tiny_dataset, tmp_path, monkeypatch):
+    """`--init CK --pose-points` on a checkpoint without the person-centred pose pooling: its
+    layers and the pose head's first layer start fresh, everything else is CK's; a config that
+    predates the field loads as trained (no pool)."""
+    import torch
+
+    base = _checkpoint_predating("pose_points", tiny_dataset, tmp_path, monkeypatch, pose_points=False)
     old, _ = load_checkpoint(base)
     assert old.person_pool is None
     tuned = tmp_path / "tuned"
@@ -485,3 +492,30 @@ def test_train_only_pose_changes_the_pose_alone(tiny_dataset, tmp_path, monkeypa
     assert bad.returncode == 2 and "--train-only fine-tunes a trained model" in bad.stderr
     bad = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", tmp_path / "x", "--train-only", "rdt")
     assert bad.returncode == 2 and "--train-only must be one of pose, root, pose+root" in bad.stderr
+
+
+def test_root_points_added_by_fine_tuning_train_the_root_alone(tiny_dataset, tmp_path, monkeypatch):
+    """`--init CK --root-points --train-only root` on a checkpoint without the root's point pooling:
+    the pooling and the root's heads start fresh (their input and the offset's frame changed) and
+    are all that moves; a config that predates the field loads without the pooling."""
+    import torch
+
+    base = _checkpoint_predating("root_points", tiny_dataset, tmp_path, monkeypatch)
+    old, _ = load_checkpoint(base)
+    assert old.root_pool is None
+    new, meta = load_checkpoint(base, warm_start=True, overrides={"root_points": True})
+    fresh = set(meta["warm_start_fresh"])
+    want = {k for k in new.state_dict() if k.startswith(("root_pool.", "root_head.", "sigma_head."))}
+    assert fresh == want, fresh ^ want
+    tuned = tmp_path / "tuned"
+    res = _cli(
+        "train", "--data", tiny_dataset, "--split", "train", "-o", tuned, "--epochs", "1", "--max-steps", "3",
+        "--batch", "16", "--lr", "1e-2", "--init", base, "--root-points", "--train-only", "root",
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    trained = load_checkpoint(tuned)[0]
+    assert trained.root_pool is not None
+    olds, news = old.state_dict(), trained.state_dict()
+    kept = {k for k in olds if k in news and torch.equal(news[k], olds[k])}
+    assert kept == {k for k in olds if not k.startswith(("root_head.", "sigma_head."))}
+    assert any(k.startswith("root_pool.") for k, v in news.items() if not torch.equal(v, new.state_dict()[k]))

@@ -90,12 +90,20 @@ def train_cmd(
             "azimuth; new models) | radar; with --init: changes the checkpoint's (its pose head fine-tunes)",
         ),
     ] = None,
+    root_points: Annotated[
+        bool | None,
+        typer.Option(
+            "--root-points/--no-root-points",
+            help="the root's offset also from the points around the attention's position (their offsets from it, "
+            "in its radial frame); new models: off; with --init: adds or drops it (the root's heads start fresh)",
+        ),
+    ] = None,
     train_only: Annotated[
         str | None,
         typer.Option(
             help="fine-tune one part alone, the rest frozen as served: pose (the pose head and the person pooling) | "
-            "root (the root's offset and σ heads) | pose+root; the classification stays the checkpoint's; needs "
-            "--init or --resume",
+            "root (the root's offset and σ heads, and their point pooling) | pose+root; the classification stays the "
+            "checkpoint's; needs --init or --resume",
         ),
     ] = None,
 ) -> None:
@@ -175,9 +183,15 @@ def train_cmd(
         one_of("--memory", memory, MEMORY_FORMS)
     if pose_frame is not None:
         one_of("--pose-frame", pose_frame, POSE_FRAMES)
-    model_options = {"rdt_stream": rdt_stream, "memory": memory, "pose_points": pose_points, "pose_frame": pose_frame}
+    model_options = {
+        "rdt_stream": rdt_stream,
+        "memory": memory,
+        "pose_points": pose_points,
+        "pose_frame": pose_frame,
+        "root_points": root_points,
+    }
     overrides = {k: v for k, v in model_options.items() if v is not None} or None
-    named = "--rdt-stream, --memory, --pose-points and --pose-frame"
+    named = "--rdt-stream, --memory, --pose-points, --pose-frame and --root-points"
     if overrides and resume:
         raise MmhriError(f"{named} cannot change a checkpoint being resumed")
     if overrides and method not in DRP_METHODS:

@@ -29,7 +29,11 @@ def save_checkpoint(out_dir: Path, model: DRPModel, meta: dict) -> None:
     os.replace(tmp_cfg, out_dir / CONFIG)
 
 
-RDT_STREAM_PARTS = ("rt.", "dt.", "rt_time.", "dt_time.")  # the RDT stream's networks (fresh when it changes)
+# the networks that start fresh when a warm start changes the field that shapes them
+FRESH_WHEN_CHANGED = {
+    "rdt_stream": ("rt.", "dt.", "rt_time.", "dt_time."),  # the RDT stream's networks
+    "root_points": ("root_head.", "sigma_head."),  # the root's heads: their input and the offset's frame
+}
 # what a model config written before a field existed was trained with (before localisation, the
 # frame-wise RDT streams, the bounded memory, the person-centred pose pooling, the radial pose frame)
 LEGACY_MODEL_FIELDS = {
@@ -38,6 +42,7 @@ LEGACY_MODEL_FIELDS = {
     "memory": "paper",
     "pose_points": False,
     "pose_frame": "radar",
+    "root_points": False,
 }
 # the same fields as a model made now has them (what a rerun must find in a checkpoint it continues)
 NEW_MODEL_FIELDS = {k: getattr(DRPConfig, k) for k in LEGACY_MODEL_FIELDS}
@@ -49,7 +54,8 @@ def load_checkpoint(path: str | Path, warm_start: bool = False, overrides: dict 
     `warm_start` (fine-tuning): tensors whose name or shape no longer match this mmHRI's model
     (a changed head) start fresh instead of being an error; the record lists them. `overrides`
     (warm start only): model-config fields to change, e.g. {"rdt_stream": "frames"} — a changed
-    RDT stream starts its networks (`rt`, `dt`, `rt_time`, `dt_time`) fresh."""
+    RDT stream starts its networks (`rt`, `dt`, `rt_time`, `dt_time`) fresh, a changed `root_points`
+    the root's heads (`FRESH_WHEN_CHANGED`)."""
     if overrides and not warm_start:
         raise ValueError("load_checkpoint: config overrides need warm_start (the weights are for the saved config)")
     path = Path(path)
@@ -63,7 +69,12 @@ def load_checkpoint(path: str | Path, warm_start: bool = False, overrides: dict 
         raise MmhriError(f"{path / CONFIG}: not a checkpoint config (no 'model' table)")
     try:
         cfg = DRPConfig(**{**LEGACY_MODEL_FIELDS, **meta["model"]})
-        fresh_streams = bool(overrides) and overrides.get("rdt_stream", cfg.rdt_stream) != cfg.rdt_stream
+        fresh = tuple(
+            prefix
+            for field, prefixes in FRESH_WHEN_CHANGED.items()
+            if (overrides or {}).get(field, getattr(cfg, field)) != getattr(cfg, field)
+            for prefix in prefixes
+        )
         cfg = replace(cfg, **(overrides or {}))
         model = DRPModel(cfg)
     except (KeyError, TypeError, ValueError, RuntimeError) as e:
@@ -82,7 +93,7 @@ def load_checkpoint(path: str | Path, warm_start: bool = False, overrides: dict 
         keep = {
             k: v
             for k, v in state.items()
-            if k in own and own[k].shape == v.shape and not (fresh_streams and k.startswith(RDT_STREAM_PARTS))
+            if k in own and own[k].shape == v.shape and not (fresh and k.startswith(fresh))
         }
         model.load_state_dict(keep, strict=False)
         meta["warm_start_fresh"] = sorted(set(own) - set(keep))

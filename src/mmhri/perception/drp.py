@@ -22,6 +22,12 @@ the person's radial frame (`pose_frame="radial"`, `mmhri.perception.person_frame
 into the radar frame by the estimated root's azimuth: a person who faces the robot has the same
 pose there wherever they stand. The person pooling then reads the points' offsets in that frame too.
 
+The root's offset (`root_points=True`) also reads the points around p_att through a pooling of its
+own (`root_pool`, the same form as the pose's): the returns of the person's body as offsets from
+p_att in p_att's radial frame, so where the attention lands off the body (a curtain, a wall ghost)
+the head sees by how much and in which direction. The offset is predicted in that radial frame
+and turned back into the radar frame by p_att's azimuth.
+
 Three RDT streams (`rdt_stream`): "window", the paper's — each U-Net reads the whole 20-frame
 view (range x time, Doppler x time) and recomputes it every frame; two frame-wise ones, where each
 frame's range and Doppler profiles are encoded once (`encode_rd_frames`) and a network reads the
@@ -40,6 +46,7 @@ from __future__ import annotations
 
 import copy
 from dataclasses import asdict, dataclass
+from typing import NamedTuple
 
 import torch
 from torch import nn
@@ -88,6 +95,7 @@ class DRPConfig:
     pose_frame: str = (
         "radial"  # the pose head's frame: "radar", or "radial" (turned by the root's azimuth: `person_frame`)
     )
+    root_points: bool = False  # the root's offset also from the points around p_att (`root_pool`; needs locate)
 
     def __post_init__(self) -> None:
         positive = (
@@ -138,6 +146,15 @@ class PersonPool(nn.Module):
         return torch.einsum("bnh,bnd->bhd", w, self.phi(torch.cat([feat, rel_m], -1))).flatten(1)
 
 
+class PointCodes(NamedTuple):
+    """What the point stream gives the rest of the model, per frame [B, T, ...]; None where not built."""
+
+    x_rpc: torch.Tensor  # the Point Transformer's pooled feature [F]
+    where: torch.Tensor | None  # p_att xyz (m, radar frame) + has-points [4]
+    person: torch.Tensor | None  # the points around the person, for the pose (`person_pool`)
+    around_root: torch.Tensor | None  # the points around p_att in its radial frame, for the root (`root_pool`)
+
+
 class DRPModel(nn.Module):
     def __init__(self, cfg: DRPConfig):
         super().__init__()
@@ -175,6 +192,7 @@ class DRPModel(nn.Module):
             )
             self.mem_in = nn.Linear(cfg.feature_dim + 4, cfg.feature_dim) if cfg.use_mssm else None
         self.person_pool = PersonPool(cfg.point_dim) if self.locating and cfg.with_pose and cfg.pose_points else None
+        self.root_pool = PersonPool(cfg.point_dim) if self.locating and cfg.root_points else None
         self.fuse = nn.Sequential(
             nn.Linear(fused, 128),
             nn.ReLU(inplace=True),
@@ -185,8 +203,9 @@ class DRPModel(nn.Module):
         self.active_head = nn.Linear(128, 1) if cfg.static_class is not None else None
         self.action_head = nn.Linear(128, cfg.n_action_logits)
         if self.locating:
-            self.root_head = nn.Sequential(nn.Linear(128 + 4, 64), nn.ReLU(inplace=True), nn.Linear(64, 3))
-            self.sigma_head = nn.Linear(128 + 4, 1)
+            root_in = 128 + 4 + (self.root_pool.out_dim if self.root_pool is not None else 0)
+            self.root_head = nn.Sequential(nn.Linear(root_in, 64), nn.ReLU(inplace=True), nn.Linear(64, 3))
+            self.sigma_head = nn.Linear(root_in, 1)
         else:
             self.root_head = nn.Linear(128, 3)
         pose_in = (
@@ -215,11 +234,8 @@ class DRPModel(nn.Module):
             m.dt_time.fuse_for_inference()
         return m
 
-    def encode_points(
-        self, points: torch.Tensor, mask: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor | None, torch.Tensor | None]:
-        """Point stacks [B, T, N, 6] -> (x_rpc [B, T, F], where [B, T, 4]: p_att xyz + has-points,
-        x_person [B, T, P]: the points around the person (`PersonPool`); None where not built)."""
+    def encode_points(self, points: torch.Tensor, mask: torch.Tensor) -> PointCodes:
+        """Point stacks [B, T, N, 6] -> `PointCodes` [B, T, ...]."""
         b, t = mask.shape[:2]
         pts, msk = points.flatten(0, 1), mask.flatten(0, 1)
         idx = knn(pts[..., :3], msk, self.cfg.knn)
@@ -227,17 +243,20 @@ class DRPModel(nn.Module):
         x, _, m = self.rpc.centres(pts, msk, x1, idx)
         x_rpc = self.rpc.pool(x, m).reshape(b, t, -1)
         if not self.locating:
-            return x_rpc, None, None
+            return PointCodes(x_rpc, None, None, None)
         w = torch.softmax(self.where(x1)[..., 0].masked_fill(~msk, -1e9), dim=-1) * msk  # [BT, N]
         has = msk.any(-1, keepdim=True).float()
         p_att = (w[..., None] * pts[..., :3]).sum(1) * has
-        x_person = None
-        if self.person_pool is not None:
-            rel = pts[..., :3] - p_att[:, None]
-            if self.cfg.pose_frame == "radial":  # the points as the pose head sees the person: in their frame
-                rel = to_radial(rel, p_att)
-            x_person = (self.person_pool(x1, rel, msk) * has).reshape(b, t, -1)
-        return x_rpc, torch.cat([p_att, has], dim=-1).reshape(b, t, 4), x_person
+        rel = pts[..., :3] - p_att[:, None]
+        if self.cfg.pose_frame == "radial" or self.root_pool is not None:
+            rel_radial = to_radial(rel, p_att)
+        x_person = x_root = None
+        if self.person_pool is not None:  # the points as the pose head sees the person: in its frame
+            x_person = self.person_pool(x1, rel_radial if self.cfg.pose_frame == "radial" else rel, msk) * has
+            x_person = x_person.reshape(b, t, -1)
+        if self.root_pool is not None:
+            x_root = (self.root_pool(x1, rel_radial, msk) * has).reshape(b, t, -1)
+        return PointCodes(x_rpc, torch.cat([p_att, has], dim=-1).reshape(b, t, 4), x_person, x_root)
 
     def encode_rdt(self, rt: torch.Tensor, dt: torch.Tensor) -> torch.Tensor:
         """The window stream: RT/DT views [B, T, ...] -> x_rdt [B, T, 2F]."""
@@ -274,14 +293,17 @@ class DRPModel(nn.Module):
             x = torch.cat([self.rt_time(flat[..., :f]), self.dt_time(flat[..., f:])], dim=-1)
         return x.reshape(b, t, -1)
 
-    def heads(self, x_rdt, y_rpc, where=None, x_person=None) -> dict[str, torch.Tensor]:
+    def heads(self, x_rdt, y_rpc, where=None, x_person=None, x_root=None) -> dict[str, torch.Tensor]:
         parts = [p for p in (x_rdt, y_rpc) if p is not None]
         z = self.fuse(torch.cat(parts, dim=-1))
         out = {"action_logits": self.action_head(z)}
         if self.locating:
             assert where is not None  # a locating model encodes points, which give `where`
-            zw = torch.cat([z, where], dim=-1)
-            out["root_m"] = where[..., :3] + self.root_head(zw)
+            zw = torch.cat([z, where] + ([] if x_root is None else [x_root]), dim=-1)
+            offset = self.root_head(zw)
+            if self.root_pool is not None:  # predicted in p_att's radial frame, as its points were read
+                offset = from_radial(offset[..., None, :], where[..., :3])[..., 0, :]
+            out["root_m"] = where[..., :3] + offset
             out["root_sigma_m"] = nn.functional.softplus(self.sigma_head(zw)[..., 0]) + 0.01
         else:
             out["root_m"] = self.root_head(z)
@@ -308,18 +330,18 @@ class DRPModel(nn.Module):
         memory sees a long clip, the expensive U-Nets only the frames that are scored, and the
         batch's RT/DT views may hold just those frames.
         """
-        x_rpc = where = x_person = h = None
+        x_rpc = where = x_person = x_root = h = None
         if self.cfg.use_points:
             pts, mask = batch["points"], batch["points_mask"]
             burn = pts.shape[1] - head_frames if head_frames is not None and self.training else 0
             if burn > 0:  # truncated BPTT: the encoder learns on scored frames, the memory on all
                 with torch.no_grad():
-                    xb, wb, _ = self.encode_points(pts[:, :burn], mask[:, :burn])
-                xs, ws, x_person = self.encode_points(pts[:, burn:], mask[:, burn:])  # the heads' frames
+                    xb, wb, _, _ = self.encode_points(pts[:, :burn], mask[:, :burn])
+                xs, ws, x_person, x_root = self.encode_points(pts[:, burn:], mask[:, burn:])  # the heads' frames
                 x_rpc = torch.cat([xb, xs], 1)
                 where = None if ws is None or wb is None else torch.cat([wb, ws], 1)
             else:
-                x_rpc, where, x_person = self.encode_points(pts, mask)
+                x_rpc, where, x_person, x_root = self.encode_points(pts, mask)
         y_rpc = x_rpc
         if x_rpc is not None and self.mssm is not None:
             if self.locating:
@@ -332,6 +354,7 @@ class DRPModel(nn.Module):
             y_rpc = None if y_rpc is None else y_rpc[:, -head_frames:]
             where = None if where is None else where[:, -head_frames:]
             x_person = None if x_person is None else x_person[:, -head_frames:]
+            x_root = None if x_root is None else x_root[:, -head_frames:]
         x_rdt = None
         if self.framewise:
             if "rd_frame_features" in batch:  # streaming: the window's frames, each encoded when it arrived
@@ -348,7 +371,7 @@ class DRPModel(nn.Module):
             if head_frames is not None and rt.shape[1] > head_frames:
                 rt, dt = rt[:, -head_frames:], dt[:, -head_frames:]
             x_rdt = self.encode_rdt(rt, dt)
-        out = self.heads(x_rdt, y_rpc, where, x_person)
+        out = self.heads(x_rdt, y_rpc, where, x_person, x_root)
         if h is not None:
             out["h"] = h
         return out

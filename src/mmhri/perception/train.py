@@ -34,12 +34,12 @@ METHODS = {
 
 
 # parts of a DRP model that can be fine-tuned alone (`TrainConfig.train_only`): its top-level modules.
-# "root" is the offset and σ heads only: the point attention (`where`) also feeds the memory, so the
-# classification, and stays frozen
+# "root" is the offset and σ heads (and their point pooling) only: the point attention (`where`) also
+# feeds the memory, so the classification, and stays frozen
 PARTS = {
     "pose": ("pose_head", "person_pool"),
-    "root": ("root_head", "sigma_head"),
-    "pose+root": ("pose_head", "person_pool", "root_head", "sigma_head"),
+    "root": ("root_head", "sigma_head", "root_pool"),
+    "pose+root": ("pose_head", "person_pool", "root_head", "sigma_head", "root_pool"),
 }
 
 
