@@ -300,5 +300,5 @@ def test_root_offset_from_the_points_is_turned_by_the_attentions_azimuth():
         p_att = codes.where[0, 0, :3]
         radial = torch.cat([p_att[:2] / p_att[:2].norm(), torch.zeros(1)])
         torch.testing.assert_close(out["root_m"][0, 0], p_att + 0.2 * radial + torch.tensor([0, 0, 0.05]))
-    x = m.encode_points(pts, batch["points_mask"]).around_root
-    assert x is not None and x.shape == (1, 1, m.root_pool.out_dim) and x.abs().sum() > 0
+        x = codes.around_root
+        assert x.shape == (1, 1, m.root_pool.out_dim) and x.abs().sum() > 0

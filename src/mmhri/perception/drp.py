@@ -247,15 +247,15 @@ class DRPModel(nn.Module):
         w = torch.softmax(self.where(x1)[..., 0].masked_fill(~msk, -1e9), dim=-1) * msk  # [BT, N]
         has = msk.any(-1, keepdim=True).float()
         p_att = (w[..., None] * pts[..., :3]).sum(1) * has
-        rel = pts[..., :3] - p_att[:, None]
-        if self.cfg.pose_frame == "radial" or self.root_pool is not None:
-            rel_radial = to_radial(rel, p_att)
         x_person = x_root = None
-        if self.person_pool is not None:  # the points as the pose head sees the person: in its frame
-            x_person = self.person_pool(x1, rel_radial if self.cfg.pose_frame == "radial" else rel, msk) * has
-            x_person = x_person.reshape(b, t, -1)
-        if self.root_pool is not None:
-            x_root = (self.root_pool(x1, rel_radial, msk) * has).reshape(b, t, -1)
+        if self.person_pool is not None or self.root_pool is not None:  # the points' offsets from p_att
+            rel = pts[..., :3] - p_att[:, None]
+            rel_radial = to_radial(rel, p_att)
+            if self.person_pool is not None:  # the points as the pose head sees the person: in its frame
+                rel_pose = rel_radial if self.cfg.pose_frame == "radial" else rel
+                x_person = (self.person_pool(x1, rel_pose, msk) * has).reshape(b, t, -1)
+            if self.root_pool is not None:
+                x_root = (self.root_pool(x1, rel_radial, msk) * has).reshape(b, t, -1)
         return PointCodes(x_rpc, torch.cat([p_att, has], dim=-1).reshape(b, t, 4), x_person, x_root)
 
     def encode_rdt(self, rt: torch.Tensor, dt: torch.Tensor) -> torch.Tensor:

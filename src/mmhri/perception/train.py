@@ -39,8 +39,8 @@ METHODS = {
 PARTS = {
     "pose": ("pose_head", "person_pool"),
     "root": ("root_head", "sigma_head", "root_pool"),
-    "pose+root": ("pose_head", "person_pool", "root_head", "sigma_head", "root_pool"),
 }
+PARTS["pose+root"] = PARTS["pose"] + PARTS["root"]
 
 
 def set_trainable(model: DRPModel, part: str | None) -> list[torch.nn.Parameter]:
