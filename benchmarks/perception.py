@@ -8,6 +8,9 @@ run is the frame budget at 10 frames/s (100 ms). The three RDT streams are then 
 same process on the same frames (untrained networks of the checkpoint's shape: the cost does not
 depend on the weights): "window" (the paper's U-Nets over the whole 20-frame view) against the
 frame-wise "frames" and "profiles" (each frame encoded once, a network over the cached window).
+Last, the window stream's input views, as the step builds them (each map Doppler-pooled once
+when it arrives, the views stored channels-last for the U-Nets) against rebuilding them from the
+window's full maps every frame (what the step did before), same frames, alternated.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import torch
 from mmhri.dsp.pipeline import FrameProcessor
 from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
 from mmhri.perception.drp import FRAMEWISE_STREAMS, RDT_STREAMS, DRPConfig, DRPModel
+from mmhri.perception.inputs import doppler_pooled, frame_floor_db, rdt_views
 from mmhri.perception.streaming import Perceiver
 from mmhri.radar.profiles import load_profile
 from mmhri.sim.episodes import EpisodeSpec, build_episode
@@ -65,6 +69,38 @@ def main() -> None:
         print(f"perceiver step, {stream:8s} RDT stream: median {per_stream[stream]:6.1f} ms")
     for stream in FRAMEWISE_STREAMS:
         print(f"{stream} over window stream: {per_stream['window'] / per_stream[stream]:.2f}x faster")
+    if model.cfg.use_rdt:
+        before, now = view_times([proc(f).rd_db for f in frames[-model.cfg.rdt_frames :]], model.cfg.doppler_pool)
+        print(
+            f"window stream's views per step: {now:.2f} ms pooled on arrival, channels-last, against {before:.2f} ms "
+            f"rebuilt from the full maps: {before / now:.2f}x faster"
+        )
+
+
+def view_times(maps: list[np.ndarray], doppler_pool: int, reps: int = 200) -> tuple[float, float]:
+    """Median ms of building the RT/DT views for the U-Nets from a window of RD maps, (from the
+    full maps, then each converted channels-last; from maps pooled on arrival, channels-last)."""
+    full = torch.from_numpy(np.stack(maps)).half()[None, None]  # as stored: float16 dB
+    floors = frame_floor_db(full)
+    pooled = doppler_pooled(full, doppler_pool)
+
+    # (the U-Net's own conversion: `UNetEncoder.forward`; a no-op on views already channels-last)
+    def as_served(views):
+        return [v.flatten(0, 1).contiguous(memory_format=torch.channels_last) for v in views]
+
+    ways = (
+        lambda: as_served(rdt_views(full, floors, doppler_pool)),
+        lambda: as_served(rdt_views(pooled, floors, doppler_pool=1, channels_last=True)),
+    )
+    a, b = (w() for w in ways)
+    assert all(torch.equal(x, y) for x, y in zip(a, b, strict=True))  # the same numbers
+    ms: tuple[list[float], list[float]] = ([], [])
+    for _ in range(reps):
+        for way, out in zip(ways, ms, strict=True):
+            t0 = time.perf_counter()
+            way()
+            out.append((time.perf_counter() - t0) * 1e3)
+    return float(np.median(ms[0])), float(np.median(ms[1]))
 
 
 def step_times(perceiver: Perceiver, proc: FrameProcessor, frames: list) -> tuple[np.ndarray, np.ndarray]:

@@ -90,3 +90,22 @@ def test_model_views_are_the_numpy_views_normalised():
     np.testing.assert_allclose(rt.numpy(), range_time_view(norm), rtol=1e-6)
     np.testing.assert_allclose(dt.numpy(), doppler_time_view(norm), rtol=1e-6)
     assert rt.shape == (2, 8, 6, 20) and dt.shape == (2, 6, 8, 20)
+
+
+def test_pooled_streams_and_channels_last_views_are_the_same_numbers():
+    """Streaming pools each map once as it arrives and asks for channels-last views: the same
+    values, bit for bit, as pooling and normalising the whole window (max-pooling commutes with
+    the monotone normalisation), and stored so a channels-last convolution needs no copy."""
+    import torch
+
+    from mmhri.perception.inputs import doppler_pooled, rdt_views
+
+    rng = np.random.default_rng(1)
+    rdt = torch.from_numpy(rng.uniform(-20, 120, (1, 20, 6, 8)).astype(np.float16))  # float16 dB, as stored
+    floors = torch.from_numpy(rng.uniform(5, 15, (1, 20)).astype(np.float32))
+    rt, dt = rdt_views(rdt, floors, doppler_pool=2)
+    rt_s, dt_s = rdt_views(doppler_pooled(rdt, 2), floors, doppler_pool=1, channels_last=True)
+    assert torch.equal(rt, rt_s) and torch.equal(dt, dt_s)
+    assert (rt > 3.9).any() and (rt < -0.9).any()  # both clips reached
+    for view in (rt_s, dt_s):
+        assert view.is_contiguous(memory_format=torch.channels_last) and not view.is_contiguous()

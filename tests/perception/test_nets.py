@@ -3,6 +3,7 @@ import pytest
 import torch
 
 from mmhri.data.format import Dataset
+from mmhri.errors import InvalidConfig
 from mmhri.perception.data import SplitTensors
 from mmhri.perception.drp import RDT_STREAMS, DRPModel
 from mmhri.perception.nets.mssm import MEMORY_FORMS, MSSM
@@ -91,13 +92,19 @@ def test_gradients_reach_every_stream(tiny_dataset, rdt_stream):
 
 
 @pytest.mark.parametrize(
-    ("rdt_stream", "memory", "root_points"),
-    [*((s, "paper", False) for s in RDT_STREAMS), ("window", "bounded", False), ("profiles", "paper", True)],
+    ("rdt_stream", "memory", "root_points", "root_attention"),
+    [
+        *((s, "paper", False, False) for s in RDT_STREAMS),
+        ("window", "bounded", False, False),
+        ("profiles", "paper", True, False),
+        ("window", "paper", True, True),
+    ],
 )
-def test_streaming_equals_the_batched_sequence(tiny_dataset, rdt_stream, memory, root_points):
+def test_streaming_equals_the_batched_sequence(tiny_dataset, rdt_stream, memory, root_points, root_attention):
     ds = Dataset(tiny_dataset)
     torch.manual_seed(1)
-    model = DRPModel(tiny_config(rdt_stream=rdt_stream, memory=memory, root_points=root_points))
+    cfg = tiny_config(rdt_stream=rdt_stream, memory=memory, root_points=root_points, root_attention=root_attention)
+    model = DRPModel(cfg)
     for p in model.modules():  # batch statistics that differ from 0 / 1, so folding them is tested
         if isinstance(p, torch.nn.BatchNorm1d | torch.nn.BatchNorm2d):
             torch.nn.init.uniform_(p.running_mean, -0.5, 0.5)
@@ -302,3 +309,43 @@ def test_root_offset_from_the_points_is_turned_by_the_attentions_azimuth():
         torch.testing.assert_close(out["root_m"][0, 0], p_att + 0.2 * radial + torch.tensor([0, 0, 0.05]))
         x = codes.around_root
         assert x.shape == (1, 1, m.root_pool.out_dim) and x.abs().sum() > 0
+
+
+def test_root_attention_anchors_the_root_on_its_own_points():
+    """`root_attention`: the root is offset from its own attention's position, not p_att's — with
+    a flat score the anchor is the mean of the valid points (masked ones never count), the root
+    lies 0.2 m beyond it along the radar-to-anchor direction, and a changed point attention
+    (`where`, which feeds the memory) moves p_att but not the root's anchor."""
+    import torch
+
+    from mmhri.perception.drp import DRPConfig, DRPModel
+
+    torch.manual_seed(0)
+    small = dict(use_rdt=False, max_points=32, point_dim=8, feature_dim=8, knn=4)
+    cfg = DRPConfig(**small, root_points=True, root_attention=True)
+    with pytest.raises(InvalidConfig, match="invalid root_attention = True"):  # it anchors the root's pooling
+        DRPConfig(**small, root_attention=True)
+    m = DRPModel(cfg).eval()
+    assert m.root_where is not None
+    with torch.no_grad():
+        m.root_where[-1].weight.zero_(), m.root_where[-1].bias.zero_()  # every valid point weighs the same
+        m.root_head[-1].weight.zero_(), m.root_head[-1].bias.copy_(torch.tensor([0.0, 0.2, 0.0]))
+    pts = torch.zeros(1, 1, 32, 6)
+    pts[..., :3] = torch.randn(1, 1, 32, 3) * 0.3 + torch.tensor([-1.0, 2.5, 0.2])
+    mask = torch.ones(1, 1, 32, dtype=torch.bool)
+    mask[..., 24:] = False
+    pts[..., 24:, :3] = 50.0  # far away and masked: must not pull the anchor
+    batch = {"points": pts, "points_mask": mask}
+    with torch.no_grad():
+        out, codes = m(batch), m.encode_points(pts, mask)
+        anchor = pts[0, 0, :24, :3].mean(0)
+        assert codes.root_anchor is not None and codes.where is not None
+        torch.testing.assert_close(codes.root_anchor[0, 0], torch.cat([anchor, torch.ones(1)]))
+        radial = torch.cat([anchor[:2] / anchor[:2].norm(), torch.zeros(1)])
+        torch.testing.assert_close(out["root_m"][0, 0], anchor + 0.2 * radial)
+        torch.testing.assert_close(out["root_anchor"], codes.root_anchor)
+        for p in m.where.parameters():
+            p.add_(torch.randn_like(p))
+        moved = m.encode_points(pts, mask)
+        assert moved.where is not None and (moved.where - codes.where).abs().max() > 1e-3
+        torch.testing.assert_close(m(batch)["root_m"], out["root_m"])

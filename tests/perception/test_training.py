@@ -494,6 +494,51 @@ def test_train_only_pose_changes_the_pose_alone(tiny_dataset, tmp_path, monkeypa
     assert bad.returncode == 2 and "--train-only must be one of pose, root, pose+root" in bad.stderr
 
 
+def _root_trained_alone(tiny_dataset, tmp_path, base, option):
+    """`mmhri train --init base OPTION --train-only root` (3 steps): the model it writes."""
+    tuned = tmp_path / "tuned"
+    res = _cli(
+        "train", "--data", tiny_dataset, "--split", "train", "-o", tuned, "--epochs", "1", "--max-steps", "3",
+        "--batch", "16", "--lr", "1e-2", "--init", base, option, "--train-only", "root",
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    return load_checkpoint(tuned)[0]
+
+
+def test_root_attention_added_by_fine_tuning_starts_as_the_point_attention(tiny_dataset, tmp_path, monkeypatch):
+    """`--init CK --root-attention --train-only root`: the root's own attention starts as a copy of
+    the point attention (so the anchor starts at p_att), the root's heads start fresh, the anchor
+    gets a loss of its own, and only the root's parts move — `where`, which feeds the memory, stays."""
+    import torch
+
+    from mmhri.perception.data import SplitTensors
+    from mmhri.perception.train import losses
+
+    base = _checkpoint_predating("root_attention", tiny_dataset, tmp_path, monkeypatch, root_points=True)
+    old, _ = load_checkpoint(base)
+    assert old.root_where is None
+    new, meta = load_checkpoint(base, warm_start=True, overrides={"root_attention": True})
+    assert set(meta["warm_start_fresh"]) == {k for k in new.state_dict() if k.startswith(("root_head.", "sigma_head."))}
+    olds = old.state_dict()
+    for k, v in new.state_dict().items():
+        if k.startswith("root_where."):
+            assert torch.equal(v, olds["where." + k[len("root_where.") :]]), k
+    ds = Dataset(tiny_dataset)
+    data = SplitTensors.for_model(ds, "train", new.cfg)
+    inputs, targets = data.batch(torch.arange(8)[None])
+    out = new(inputs)
+    codes = new.encode_points(inputs["points"], inputs["points_mask"])
+    assert codes.root_anchor is not None and codes.where is not None
+    torch.testing.assert_close(codes.root_anchor, codes.where)
+    parts = losses(out, targets, new.cfg, 1.0)
+    assert parts["anchor"] > 0
+    trained = _root_trained_alone(tiny_dataset, tmp_path, base, "--root-attention")
+    news = trained.state_dict()
+    moved = {k for k in news if k not in olds or not torch.equal(news[k], olds[k])}
+    assert all(k.startswith(("root_where.", "root_pool.", "root_head.", "sigma_head.")) for k in moved), moved
+    assert any(k.startswith("root_where.") and not torch.equal(news[k], new.state_dict()[k]) for k in news)
+
+
 def test_root_points_added_by_fine_tuning_train_the_root_alone(tiny_dataset, tmp_path, monkeypatch):
     """`--init CK --root-points --train-only root` on a checkpoint without the root's point pooling:
     the pooling and the root's heads start fresh (their input and the offset's frame changed) and
@@ -507,13 +552,7 @@ def test_root_points_added_by_fine_tuning_train_the_root_alone(tiny_dataset, tmp
     fresh = set(meta["warm_start_fresh"])
     want = {k for k in new.state_dict() if k.startswith(("root_pool.", "root_head.", "sigma_head."))}
     assert fresh == want, fresh ^ want
-    tuned = tmp_path / "tuned"
-    res = _cli(
-        "train", "--data", tiny_dataset, "--split", "train", "-o", tuned, "--epochs", "1", "--max-steps", "3",
-        "--batch", "16", "--lr", "1e-2", "--init", base, "--root-points", "--train-only", "root",
-    )  # fmt: skip
-    assert res.returncode == 0, res.stderr
-    trained = load_checkpoint(tuned)[0]
+    trained = _root_trained_alone(tiny_dataset, tmp_path, base, "--root-points")
     assert trained.root_pool is not None
     olds, news = old.state_dict(), trained.state_dict()
     kept = {k for k in olds if k in news and torch.equal(news[k], olds[k])}

@@ -98,12 +98,20 @@ def train_cmd(
             "in its radial frame); new models: off; with --init: adds or drops it (the root's heads start fresh)",
         ),
     ] = None,
+    root_attention: Annotated[
+        bool | None,
+        typer.Option(
+            "--root-attention/--no-root-attention",
+            help="the root anchored on its own point attention (learned on the root loss alone; needs --root-points) "
+            "instead of the memory's; new models: off; with --init: adds it as a copy of the point attention",
+        ),
+    ] = None,
     train_only: Annotated[
         str | None,
         typer.Option(
             help="fine-tune one part alone, the rest frozen as served: pose (the pose head and the person pooling) | "
-            "root (the root's offset and σ heads, and their point pooling) | pose+root; the classification stays the "
-            "checkpoint's; needs --init or --resume",
+            "root (the root's offset and σ heads, their point pooling and own attention) | pose+root; the "
+            "classification stays the checkpoint's; needs --init or --resume",
         ),
     ] = None,
 ) -> None:
@@ -189,9 +197,10 @@ def train_cmd(
         "pose_points": pose_points,
         "pose_frame": pose_frame,
         "root_points": root_points,
+        "root_attention": root_attention,
     }
     overrides = {k: v for k, v in model_options.items() if v is not None} or None
-    named = "--rdt-stream, --memory, --pose-points, --pose-frame and --root-points"
+    named = "--rdt-stream, --memory, --pose-points, --pose-frame, --root-points and --root-attention"
     if overrides and resume:
         raise MmhriError(f"{named} cannot change a checkpoint being resumed")
     if overrides and method not in DRP_METHODS:

@@ -33,7 +33,11 @@ def save_checkpoint(out_dir: Path, model: DRPModel, meta: dict) -> None:
 FRESH_WHEN_CHANGED = {
     "rdt_stream": ("rt.", "dt.", "rt_time.", "dt_time."),  # the RDT stream's networks
     "root_points": ("root_head.", "sigma_head."),  # the root's heads: their input and the offset's frame
+    "root_attention": ("root_head.", "sigma_head."),  # the root's heads: the anchor they offset from
 }
+# networks a warm start that adds them begins as a copy of another: the root's own attention starts
+# as the point attention it departs from
+START_AS = {"root_where.": "where."}
 # what a model config written before a field existed was trained with (before localisation, the
 # frame-wise RDT streams, the bounded memory, the person-centred pose pooling, the radial pose frame)
 LEGACY_MODEL_FIELDS = {
@@ -43,6 +47,7 @@ LEGACY_MODEL_FIELDS = {
     "pose_points": False,
     "pose_frame": "radar",
     "root_points": False,
+    "root_attention": False,
 }
 # the same fields as a model made now has them (what a rerun must find in a checkpoint it continues)
 NEW_MODEL_FIELDS = {k: getattr(DRPConfig, k) for k in LEGACY_MODEL_FIELDS}
@@ -55,7 +60,8 @@ def load_checkpoint(path: str | Path, warm_start: bool = False, overrides: dict 
     (a changed head) start fresh instead of being an error; the record lists them. `overrides`
     (warm start only): model-config fields to change, e.g. {"rdt_stream": "frames"} — a changed
     RDT stream starts its networks (`rt`, `dt`, `rt_time`, `dt_time`) fresh, a changed `root_points`
-    the root's heads (`FRESH_WHEN_CHANGED`)."""
+    or `root_attention` the root's heads (`FRESH_WHEN_CHANGED`); an added root attention starts as
+    a copy of the point attention (`START_AS`)."""
     if overrides and not warm_start:
         raise ValueError("load_checkpoint: config overrides need warm_start (the weights are for the saved config)")
     path = Path(path)
@@ -95,6 +101,12 @@ def load_checkpoint(path: str | Path, warm_start: bool = False, overrides: dict 
             for k, v in state.items()
             if k in own and own[k].shape == v.shape and not (fresh and k.startswith(fresh))
         }
+        for new, source in START_AS.items():
+            for k in own:
+                if k.startswith(new) and k not in state and k not in keep:
+                    src = source + k[len(new) :]
+                    if src in state and state[src].shape == own[k].shape:
+                        keep[k] = state[src]
         model.load_state_dict(keep, strict=False)
         meta["warm_start_fresh"] = sorted(set(own) - set(keep))
         model.eval()

@@ -28,6 +28,14 @@ p_att in p_att's radial frame, so where the attention lands off the body (a curt
 the head sees by how much and in which direction. The offset is predicted in that radial frame
 and turned back into the radar frame by p_att's azimuth.
 
+The root's own attention (`root_attention=True`, with `root_points`): a second score per point
+(`root_where`, over the same per-point features) gives the root its own anchor p_root, learned on
+the root loss alone (and on p_root's own distance to the person), so the root can land on the body
+where p_att — trained with the classification, which it feeds through the memory — lands in front
+of it (p_att is 42-117 cm short in range on the test splits, docs/results.md). The root's pooling
+then reads the offsets from p_root, and the root is p_root plus the offset. p_att, the memory and
+the classification are unchanged.
+
 Three RDT streams (`rdt_stream`): "window", the paper's — each U-Net reads the whole 20-frame
 view (range x time, Doppler x time) and recomputes it every frame; two frame-wise ones, where each
 frame's range and Doppler profiles are encoded once (`encode_rd_frames`) and a network reads the
@@ -96,6 +104,7 @@ class DRPConfig:
         "radial"  # the pose head's frame: "radar", or "radial" (turned by the root's azimuth: `person_frame`)
     )
     root_points: bool = False  # the root's offset also from the points around p_att (`root_pool`; needs locate)
+    root_attention: bool = False  # the root anchored on its own point attention (`root_where`; needs root_points)
 
     def __post_init__(self) -> None:
         positive = (
@@ -117,6 +126,7 @@ class DRPConfig:
         checks["rdt_stream"] = self.rdt_stream in RDT_STREAMS
         checks["memory"] = self.memory in MEMORY_FORMS
         checks["pose_frame"] = self.pose_frame in POSE_FRAMES
+        checks["root_attention"] = not self.root_attention or (self.root_points and self.locate and self.use_points)
         check_fields(self, checks)
         if not (self.use_rdt or self.use_points):
             raise InvalidConfig("DRPConfig: needs at least one stream (use_rdt or use_points)")
@@ -127,6 +137,18 @@ class DRPConfig:
 
     def as_dict(self) -> dict:
         return asdict(self)
+
+
+def _point_score(point_dim: int) -> nn.Sequential:
+    """A score per point from its features [.., N, C] -> [.., N, 1] (an attention over the points)."""
+    return nn.Sequential(nn.Linear(point_dim, point_dim), nn.ReLU(inplace=True), nn.Linear(point_dim, 1))
+
+
+def _attended(score: torch.Tensor, pts: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """Scores [B, N], positions [B, N, 3], mask [B, N] -> the softmax-weighted position [B, 3]
+    over the valid points (zeros where there are none)."""
+    w = torch.softmax(score.masked_fill(~mask, -1e9), dim=-1) * mask
+    return (w[..., None] * pts).sum(1)
 
 
 class PersonPool(nn.Module):
@@ -152,7 +174,8 @@ class PointCodes(NamedTuple):
     x_rpc: torch.Tensor  # the Point Transformer's pooled feature [F]
     where: torch.Tensor | None  # p_att xyz (m, radar frame) + has-points [4]
     person: torch.Tensor | None  # the points around the person, for the pose (`person_pool`)
-    around_root: torch.Tensor | None  # the points around p_att in its radial frame, for the root (`root_pool`)
+    around_root: torch.Tensor | None  # the points around the root's anchor in its radial frame (`root_pool`)
+    root_anchor: torch.Tensor | None  # the root's own anchor p_root xyz + has-points [4] (`root_where`)
 
 
 class DRPModel(nn.Module):
@@ -187,12 +210,11 @@ class DRPModel(nn.Module):
             fused += cfg.feature_dim
         self.locating = cfg.locate and cfg.use_points
         if self.locating:
-            self.where = nn.Sequential(
-                nn.Linear(cfg.point_dim, cfg.point_dim), nn.ReLU(inplace=True), nn.Linear(cfg.point_dim, 1)
-            )
+            self.where = _point_score(cfg.point_dim)
             self.mem_in = nn.Linear(cfg.feature_dim + 4, cfg.feature_dim) if cfg.use_mssm else None
         self.person_pool = PersonPool(cfg.point_dim) if self.locating and cfg.with_pose and cfg.pose_points else None
         self.root_pool = PersonPool(cfg.point_dim) if self.locating and cfg.root_points else None
+        self.root_where = _point_score(cfg.point_dim) if self.root_pool is not None and cfg.root_attention else None
         self.fuse = nn.Sequential(
             nn.Linear(fused, 128),
             nn.ReLU(inplace=True),
@@ -234,8 +256,9 @@ class DRPModel(nn.Module):
             m.dt_time.fuse_for_inference()
         return m
 
-    def encode_points(self, points: torch.Tensor, mask: torch.Tensor) -> PointCodes:
-        """Point stacks [B, T, N, 6] -> `PointCodes` [B, T, ...]."""
+    def encode_points(self, points: torch.Tensor, mask: torch.Tensor, poolings: bool = True) -> PointCodes:
+        """Point stacks [B, T, N, 6] -> `PointCodes` [B, T, ...]; `poolings=False`: what the memory
+        reads only (x_rpc and p_att; the person's and the root's poolings not run)."""
         b, t = mask.shape[:2]
         pts, msk = points.flatten(0, 1), mask.flatten(0, 1)
         idx = knn(pts[..., :3], msk, self.cfg.knn)
@@ -243,20 +266,23 @@ class DRPModel(nn.Module):
         x, _, m = self.rpc.centres(pts, msk, x1, idx)
         x_rpc = self.rpc.pool(x, m).reshape(b, t, -1)
         if not self.locating:
-            return PointCodes(x_rpc, None, None, None)
-        w = torch.softmax(self.where(x1)[..., 0].masked_fill(~msk, -1e9), dim=-1) * msk  # [BT, N]
+            return PointCodes(x_rpc, None, None, None, None)
+        xyz = pts[..., :3]
         has = msk.any(-1, keepdim=True).float()
-        p_att = (w[..., None] * pts[..., :3]).sum(1) * has
-        x_person = x_root = None
-        if self.person_pool is not None or self.root_pool is not None:  # the points' offsets from p_att
-            rel = pts[..., :3] - p_att[:, None]
-            rel_radial = to_radial(rel, p_att)
-            if self.person_pool is not None:  # the points as the pose head sees the person: in its frame
-                rel_pose = rel_radial if self.cfg.pose_frame == "radial" else rel
-                x_person = (self.person_pool(x1, rel_pose, msk) * has).reshape(b, t, -1)
-            if self.root_pool is not None:
-                x_root = (self.root_pool(x1, rel_radial, msk) * has).reshape(b, t, -1)
-        return PointCodes(x_rpc, torch.cat([p_att, has], dim=-1).reshape(b, t, 4), x_person, x_root)
+        p_att = _attended(self.where(x1)[..., 0], xyz, msk) * has
+        x_person = x_root = root_anchor = None
+        if poolings and self.person_pool is not None:  # the points as the pose head sees the person: offsets from p_att
+            rel = xyz - p_att[:, None]
+            rel_pose = to_radial(rel, p_att) if self.cfg.pose_frame == "radial" else rel
+            x_person = (self.person_pool(x1, rel_pose, msk) * has).reshape(b, t, -1)
+        if poolings and self.root_pool is not None:  # the points around the root's anchor, in the anchor's radial frame
+            anchor = p_att
+            if self.root_where is not None:
+                anchor = _attended(self.root_where(x1)[..., 0], xyz, msk) * has
+                root_anchor = torch.cat([anchor, has], dim=-1).reshape(b, t, 4)
+            x_root = (self.root_pool(x1, to_radial(xyz - anchor[:, None], anchor), msk) * has).reshape(b, t, -1)
+        where = torch.cat([p_att, has], dim=-1).reshape(b, t, 4)
+        return PointCodes(x_rpc, where, x_person, x_root, root_anchor)
 
     def encode_rdt(self, rt: torch.Tensor, dt: torch.Tensor) -> torch.Tensor:
         """The window stream: RT/DT views [B, T, ...] -> x_rdt [B, T, 2F]."""
@@ -293,17 +319,20 @@ class DRPModel(nn.Module):
             x = torch.cat([self.rt_time(flat[..., :f]), self.dt_time(flat[..., f:])], dim=-1)
         return x.reshape(b, t, -1)
 
-    def heads(self, x_rdt, y_rpc, where=None, x_person=None, x_root=None) -> dict[str, torch.Tensor]:
+    def heads(self, x_rdt, y_rpc, where=None, x_person=None, x_root=None, root_anchor=None) -> dict[str, torch.Tensor]:
         parts = [p for p in (x_rdt, y_rpc) if p is not None]
         z = self.fuse(torch.cat(parts, dim=-1))
         out = {"action_logits": self.action_head(z)}
         if self.locating:
             assert where is not None  # a locating model encodes points, which give `where`
-            zw = torch.cat([z, where] + ([] if x_root is None else [x_root]), dim=-1)
+            anchor = where if root_anchor is None else root_anchor  # p_att, or the root's own (`root_where`)
+            zw = torch.cat([z, anchor] + ([] if x_root is None else [x_root]), dim=-1)
             offset = self.root_head(zw)
-            if self.root_pool is not None:  # predicted in p_att's radial frame, as its points were read
-                offset = from_radial(offset[..., None, :], where[..., :3])[..., 0, :]
-            out["root_m"] = where[..., :3] + offset
+            if self.root_pool is not None:  # predicted in the anchor's radial frame, as its points were read
+                offset = from_radial(offset[..., None, :], anchor[..., :3])[..., 0, :]
+            out["root_m"] = anchor[..., :3] + offset
+            if root_anchor is not None:
+                out["root_anchor"] = root_anchor
             out["root_sigma_m"] = nn.functional.softplus(self.sigma_head(zw)[..., 0]) + 0.01
         else:
             out["root_m"] = self.root_head(z)
@@ -330,18 +359,20 @@ class DRPModel(nn.Module):
         memory sees a long clip, the expensive U-Nets only the frames that are scored, and the
         batch's RT/DT views may hold just those frames.
         """
-        x_rpc = where = x_person = x_root = h = None
+        x_rpc = where = x_person = x_root = root_anchor = h = None
         if self.cfg.use_points:
             pts, mask = batch["points"], batch["points_mask"]
             burn = pts.shape[1] - head_frames if head_frames is not None and self.training else 0
             if burn > 0:  # truncated BPTT: the encoder learns on scored frames, the memory on all
                 with torch.no_grad():
-                    xb, wb, _, _ = self.encode_points(pts[:, :burn], mask[:, :burn])
-                xs, ws, x_person, x_root = self.encode_points(pts[:, burn:], mask[:, burn:])  # the heads' frames
-                x_rpc = torch.cat([xb, xs], 1)
-                where = None if ws is None or wb is None else torch.cat([wb, ws], 1)
+                    early = self.encode_points(pts[:, :burn], mask[:, :burn], poolings=False)
+                codes = self.encode_points(pts[:, burn:], mask[:, burn:])  # the heads' frames
+                x_rpc = torch.cat([early.x_rpc, codes.x_rpc], 1)
+                where = None if codes.where is None or early.where is None else torch.cat([early.where, codes.where], 1)
             else:
-                x_rpc, where, x_person, x_root = self.encode_points(pts, mask)
+                codes = self.encode_points(pts, mask)
+                x_rpc, where = codes.x_rpc, codes.where
+            x_person, x_root, root_anchor = codes.person, codes.around_root, codes.root_anchor
         y_rpc = x_rpc
         if x_rpc is not None and self.mssm is not None:
             if self.locating:
@@ -355,6 +386,7 @@ class DRPModel(nn.Module):
             where = None if where is None else where[:, -head_frames:]
             x_person = None if x_person is None else x_person[:, -head_frames:]
             x_root = None if x_root is None else x_root[:, -head_frames:]
+            root_anchor = None if root_anchor is None else root_anchor[:, -head_frames:]
         x_rdt = None
         if self.framewise:
             if "rd_frame_features" in batch:  # streaming: the window's frames, each encoded when it arrived
@@ -371,7 +403,7 @@ class DRPModel(nn.Module):
             if head_frames is not None and rt.shape[1] > head_frames:
                 rt, dt = rt[:, -head_frames:], dt[:, -head_frames:]
             x_rdt = self.encode_rdt(rt, dt)
-        out = self.heads(x_rdt, y_rpc, where, x_person, x_root)
+        out = self.heads(x_rdt, y_rpc, where, x_person, x_root, root_anchor)
         if h is not None:
             out["h"] = h
         return out

@@ -24,13 +24,21 @@ def frame_floor_db(rd: torch.Tensor) -> torch.Tensor:
     return rd.flatten(-2).float().median(dim=-1).values
 
 
-def rdt_views(rdt: torch.Tensor, floors: torch.Tensor, doppler_pool: int = 2) -> tuple[torch.Tensor, torch.Tensor]:
+def rdt_views(
+    rdt: torch.Tensor, floors: torch.Tensor, doppler_pool: int = 2, channels_last: bool = False
+) -> tuple[torch.Tensor, torch.Tensor]:
     """RDT [..., T, R, D] dB and per-frame floors [..., T] -> contiguous views for the U-Nets.
 
     Normalised as (dB − mean floor of the window) / 20, clipped to [−1, 4]; Doppler max-pooled by
-    `doppler_pool`. Returns RT [..., D', R, T] and DT [..., R, D', T].
+    `doppler_pool`. Returns RT [..., D', R, T] and DT [..., R, D', T]; `channels_last`: stored
+    channels fastest (RT as [..., R, T, D'], DT as [..., D', T, R] in memory), the layout the
+    streaming U-Nets convolve in, so they need no copy of their own.
     """
     x = _normalised(rdt, floors.float().mean(-1)[..., None], doppler_pool)
+    if channels_last:  # [T, R, D'] -> stored [R, T, D'] / [D', T, R], then read as [D', R, T] / [R, D', T]
+        rt = x.permute(view_axes(x.ndim, (1, 0, 2))).contiguous().permute(view_axes(x.ndim, (2, 0, 1)))
+        dt = x.permute(view_axes(x.ndim, (2, 0, 1))).contiguous().permute(view_axes(x.ndim, (2, 0, 1)))
+        return rt, dt
     rt = x.permute(view_axes(x.ndim, RANGE_TIME_AXES)).contiguous()
     dt = x.permute(view_axes(x.ndim, DOPPLER_TIME_AXES)).contiguous()
     return rt, dt
@@ -41,12 +49,18 @@ def frame_maps(rd: torch.Tensor, floors: torch.Tensor, doppler_pool: int = 2) ->
     return _normalised(rd, floors.float(), doppler_pool)
 
 
+def doppler_pooled(rd: torch.Tensor, doppler_pool: int) -> torch.Tensor:
+    """RD maps [..., R, D] dB -> float32 [..., R, D / doppler_pool], each Doppler group's max.
+    Pooling commutes with the normalisation (both monotone), so a stream can pool each map once
+    when it arrives and normalise the pooled window (`rdt_views(..., doppler_pool=1)`): the same
+    numbers, bit for bit."""
+    x = rd.float()
+    return x.unflatten(-1, (-1, doppler_pool)).amax(-1) if doppler_pool > 1 else x
+
+
 def _normalised(rd: torch.Tensor, floor_db: torch.Tensor, doppler_pool: int) -> torch.Tensor:
     """(dB − floor) / 20 clipped to [−1, 4], Doppler max-pooled; `floor_db` broadcasts over the last two axes."""
-    x = ((rd.float() - floor_db[..., None, None]) / RD_SCALE_DB).clamp(-1.0, 4.0)
-    if doppler_pool > 1:
-        x = x.unflatten(-1, (-1, doppler_pool)).amax(-1)
-    return x
+    return ((doppler_pooled(rd, doppler_pool) - floor_db[..., None, None]) / RD_SCALE_DB).clamp(-1.0, 4.0)
 
 
 def point_inputs(

@@ -18,7 +18,7 @@ from jaxtyping import Bool, Float
 from mmhri.dsp.pointcloud import POINT_STACK_FRAMES, stack_frames
 from mmhri.dsp.rdt import RdtBuffer
 from mmhri.perception.drp import DRPModel
-from mmhri.perception.inputs import frame_floor_db, frame_maps, point_inputs, rdt_views
+from mmhri.perception.inputs import doppler_pooled, frame_floor_db, frame_maps, point_inputs, rdt_views
 from mmhri.perception.root_hold import RootHold
 from mmhri.perception.state import HumanState
 
@@ -40,8 +40,9 @@ class Perceiver:
             (range_bins or cfg.range_bins, doppler_bins or cfg.doppler_bins * cfg.doppler_pool) if cfg.use_rdt else None
         )
         # the window stream reads the last 20 maps; a frame-wise one keeps each frame's encoding instead
+        # (its maps Doppler-pooled as they arrive: `inputs.doppler_pooled`)
         self._rd = (
-            RdtBuffer(*self._rd_shape, cfg.rdt_frames)
+            RdtBuffer(self._rd_shape[0], self._rd_shape[1] // cfg.doppler_pool, cfg.rdt_frames)
             if self._rd_shape is not None and not self.model.framewise
             else None
         )
@@ -75,10 +76,12 @@ class Perceiver:
             feats = [feats[0]] * (self.cfg.rdt_frames - len(feats)) + feats  # padded with the first frame
             inputs["rd_frame_features"] = torch.stack(feats, dim=1)  # [1, W, 2F]
         elif self._rd is not None:
-            rdt = torch.from_numpy(self._rd.window())[None, None]  # [1, 1, T, R, D]
+            rdt = torch.from_numpy(self._rd.window())[None, None]  # [1, 1, T, R, D'], already pooled
             floors = list(self._floors)
             floors = [floors[0]] * (self.cfg.rdt_frames - len(floors)) + floors
-            inputs["rt"], inputs["dt"] = rdt_views(rdt.half(), torch.tensor(floors)[None, None], self.cfg.doppler_pool)
+            inputs["rt"], inputs["dt"] = rdt_views(
+                rdt, torch.tensor(floors)[None, None], doppler_pool=1, channels_last=True
+            )
         stack, valid = stack_frames(np.stack([p for p, _ in self._points]), np.stack([v for _, v in self._points]))
         pts, mask = point_inputs(
             torch.from_numpy(stack)[None, None],
@@ -117,7 +120,7 @@ class Perceiver:
             self._last_rd = rd16.float().numpy()
             floor = frame_floor_db(rd16)
             if self._rd is not None:
-                self._rd.push(self._last_rd)
+                self._rd.push(doppler_pooled(rd16, self.cfg.doppler_pool).numpy())
                 self._floors.append(float(floor))
             else:
                 maps = frame_maps(rd16[None, None], floor[None, None], self.cfg.doppler_pool)

@@ -34,11 +34,11 @@ METHODS = {
 
 
 # parts of a DRP model that can be fine-tuned alone (`TrainConfig.train_only`): its top-level modules.
-# "root" is the offset and σ heads (and their point pooling) only: the point attention (`where`) also
-# feeds the memory, so the classification, and stays frozen
+# "root" is the offset and σ heads, their point pooling and the root's own attention only: the point
+# attention (`where`) also feeds the memory, so the classification, and stays frozen
 PARTS = {
     "pose": ("pose_head", "person_pool"),
-    "root": ("root_head", "sigma_head", "root_pool"),
+    "root": ("root_head", "sigma_head", "root_pool", "root_where"),
 }
 PARTS["pose+root"] = PARTS["pose"] + PARTS["root"]
 
@@ -232,6 +232,10 @@ def losses(
         if "root_sigma_m" in out:  # σ learns the expected error (Laplace NLL, the error held fixed)
             e = (out["root_m"] - targets["root_m"]).norm(dim=-1).detach()
             parts["sigma"] = 0.1 * (e / out["root_sigma_m"] + out["root_sigma_m"].log()).mean()
+        if "root_anchor" in out:  # the root's own attention lands on the person (frames with points)
+            anchor, has = out["root_anchor"][..., :3], out["root_anchor"][..., 3]
+            per_frame = F.smooth_l1_loss(anchor * 10, targets["root_m"] * 10, beta=0.5, reduction="none").mean(-1)
+            parts["anchor"] = position_weight * (per_frame * has).sum() / has.sum().clamp(min=1.0)
         parts["pose"] = position_weight * F.smooth_l1_loss(out["pose_m"] * 10, targets["pose_m"] * 10, beta=0.5)
     return parts
 

@@ -1,0 +1,90 @@
+"""Where the person is in the point cloud, and where the model's attention lands.
+
+Per split, over the model's input point stacks (the 4-frame stack, capped to `max_points`):
+how many points lie within 0.5 m of the true root (and how many of those move), the share of
+frames with none, the nearest point's distance to the root (what a perfect point picker could
+reach), and the distance of the point attention p_att — and, for a model with the root's own
+attention, its anchor p_root — to the true root, with the signed range error (negative: short of
+the person, towards the radar); last, the served root's error (held, as `mmhri evaluate`'s TE)
+over the frames with at least 3 points near the person and over the rest.
+
+    python benchmarks/person_in_cloud.py --data DATASET [--checkpoint CK] [--episodes 10] \
+        [--splits clear_test,occlusion_test,cross_env_test,unseen_subject_test,unseen_clutter_test,random_val]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import torch
+
+from mmhri.data.format import Dataset
+from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
+from mmhri.perception.data import SplitTensors
+from mmhri.perception.evaluate import predict_split
+
+SPLITS = "clear_test,occlusion_test,cross_env_test,unseen_subject_test,unseen_clutter_test,random_val"
+NEAR_M = 0.5
+SEEN = 3  # points within NEAR_M: the person is in the cloud
+MOVING_MPS = 0.05
+
+
+def horizontal_range(xyz: np.ndarray) -> np.ndarray:
+    return np.hypot(xyz[..., 0], xyz[..., 1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--checkpoint", default=None)
+    ap.add_argument("--splits", default=SPLITS)
+    ap.add_argument("--episodes", type=int, default=10, help="the first N episodes of each split")
+    args = ap.parse_args()
+    torch.set_num_threads(2)
+    model, _ = load_checkpoint(args.checkpoint or shipped_checkpoint())
+    if not model.locating:
+        raise SystemExit("person_in_cloud: the model has no point attention (locate=False)")
+    ds = Dataset(args.data)
+    print(f"model: {args.checkpoint or 'shipped'}; the first {args.episodes} episodes of each split")
+    head = f"{'split':20s} {'frames':>6s} {'near':>5s} {'moving':>6s} {'none %':>6s} {'nearest':>7s}"
+    head += f" {'p_att':>6s} {'dR':>6s}" + (f" {'p_root':>6s} {'dR':>6s}" if model.root_where is not None else "")
+    head += f" {'TE seen':>7s} {'TE not':>6s}"
+    print(head + "   (points within 0.5 m of the root; distances cm, mean; dR: signed range error cm)")
+    for split in args.splits.split(","):
+        episodes = ds.episodes(split)[: args.episodes]
+        data = SplitTensors.for_model(ds, split, model.cfg, episodes)
+        served = predict_split(model, ds, split, episodes)
+        rows = []
+        for _, sl in data.episode_slices():
+            inputs, _ = data.batch(torch.arange(sl.start, sl.stop)[None])
+            with torch.no_grad():
+                codes = model.encode_points(inputs["points"], inputs["points_mask"])
+            xyz, vel = inputs["points"][0, ..., :3].numpy(), inputs["points"][0, ..., 3].numpy()
+            valid = inputs["points_mask"][0].numpy()
+            assert data.root is not None, f"{split}: no root labels"
+            true = data.root[sl].numpy()
+            dist = np.linalg.norm(xyz - true[:, None], axis=-1)
+            dist[~valid] = np.inf
+            near = dist < NEAR_M
+            anchors = [codes.where] + ([codes.root_anchor] if codes.root_anchor is not None else [])
+            cols = [near.sum(1), (near & (np.abs(vel) > MOVING_MPS)).sum(1), dist.min(1)]
+            for a in anchors:
+                assert a is not None  # a locating model encodes where
+                p = a[0, :, :3].numpy()
+                cols += [np.linalg.norm(p - true, axis=-1), horizontal_range(p) - horizontal_range(true)]
+            rows.append(np.stack(cols, 1))
+        r = np.concatenate(rows)
+        te = np.linalg.norm(served["root_pred"] - served["root_true"], axis=-1)
+        seen_person = r[:, 0] >= SEEN
+        seen = np.isfinite(r[:, 2])
+        line = f"{split:20s} {len(r):6d} {r[:, 0].mean():5.1f} {r[:, 1].mean():6.1f} {100 * (r[:, 0] == 0).mean():6.1f}"
+        line += f" {100 * r[seen, 2].mean():7.1f}"
+        for c in range(3, r.shape[1], 2):
+            line += f" {100 * r[:, c].mean():6.1f} {100 * r[:, c + 1].mean():+6.1f}"
+        line += f" {100 * te[seen_person].mean():7.1f} {100 * te[~seen_person].mean():6.1f}"
+        print(line, flush=True)
+
+
+if __name__ == "__main__":
+    main()
