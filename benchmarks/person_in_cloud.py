@@ -5,8 +5,11 @@ how many points lie within 0.5 m of the true root (and how many of those move), 
 frames with none, the nearest point's distance to the root (what a perfect point picker could
 reach), and the distance of the point attention p_att — and, for a model with the root's own
 attention, its anchor p_root — to the true root, with the signed range error (negative: short of
-the person, towards the radar); last, the served root's error (held, as `mmhri evaluate`'s TE)
-over the frames with at least 3 points near the person and over the rest.
+the person, towards the radar); then the served root's error (held, as `mmhri evaluate`'s TE)
+over the frames with at least 3 points near the person and over the rest; last, a bound no model
+can reach, an oracle: over the frames with at least 3 points near the person, the mean of those
+points (chosen with the true root) plus the split's mean offset from it to the root — what
+perfect point selection would give (optimistic: the selection itself leans on the truth).
 
     python benchmarks/person_in_cloud.py --data DATASET [--checkpoint CK] [--episodes 10] \
         [--splits clear_test,occlusion_test,cross_env_test,unseen_subject_test,unseen_clutter_test,random_val]
@@ -49,13 +52,13 @@ def main() -> None:
     print(f"model: {args.checkpoint or 'shipped'}; the first {args.episodes} episodes of each split")
     head = f"{'split':20s} {'frames':>6s} {'near':>5s} {'moving':>6s} {'none %':>6s} {'nearest':>7s}"
     head += f" {'p_att':>6s} {'dR':>6s}" + (f" {'p_root':>6s} {'dR':>6s}" if model.root_where is not None else "")
-    head += f" {'TE seen':>7s} {'TE not':>6s}"
+    head += f" {'TE seen':>7s} {'TE not':>6s} {'oracle':>6s}"
     print(head + "   (points within 0.5 m of the root; distances cm, mean; dR: signed range error cm)")
     for split in args.splits.split(","):
         episodes = ds.episodes(split)[: args.episodes]
         data = SplitTensors.for_model(ds, split, model.cfg, episodes)
         served = predict_split(model, ds, split, episodes)
-        rows = []
+        rows, centroids = [], []
         for _, sl in data.episode_slices():
             inputs, _ = data.batch(torch.arange(sl.start, sl.stop)[None])
             with torch.no_grad():
@@ -67,6 +70,7 @@ def main() -> None:
             dist = np.linalg.norm(xyz - true[:, None], axis=-1)
             dist[~valid] = np.inf
             near = dist < NEAR_M
+            centroids.append((near[..., None] * xyz).sum(1) / np.maximum(near.sum(1, keepdims=True), 1))
             anchors = [codes.where] + ([codes.root_anchor] if codes.root_anchor is not None else [])
             cols = [near.sum(1), (near & (np.abs(vel) > MOVING_MPS)).sum(1), dist.min(1)]
             for a in anchors:
@@ -77,12 +81,14 @@ def main() -> None:
         r = np.concatenate(rows)
         te = np.linalg.norm(served["root_pred"] - served["root_true"], axis=-1)
         seen_person = r[:, 0] >= SEEN
+        centroid, truth = np.concatenate(centroids)[seen_person], served["root_true"][seen_person]
+        oracle = np.linalg.norm(centroid + (truth - centroid).mean(0) - truth, axis=-1)
         seen = np.isfinite(r[:, 2])
         line = f"{split:20s} {len(r):6d} {r[:, 0].mean():5.1f} {r[:, 1].mean():6.1f} {100 * (r[:, 0] == 0).mean():6.1f}"
         line += f" {100 * r[seen, 2].mean():7.1f}"
         for c in range(3, r.shape[1], 2):
             line += f" {100 * r[:, c].mean():6.1f} {100 * r[:, c + 1].mean():+6.1f}"
-        line += f" {100 * te[seen_person].mean():7.1f} {100 * te[~seen_person].mean():6.1f}"
+        line += f" {100 * te[seen_person].mean():7.1f} {100 * te[~seen_person].mean():6.1f} {100 * oracle.mean():6.1f}"
         print(line, flush=True)
 
 
