@@ -91,19 +91,23 @@ def test_gradients_reach_every_stream(tiny_dataset, rdt_stream):
         assert g is not None and g.abs().sum() > 0, name
 
 
+ROOT_ATTENTION = {"root_points": True, "root_attention": True}
+
+
 @pytest.mark.parametrize(
-    ("rdt_stream", "memory", "root_points", "root_attention"),
+    "model_options",
     [
-        *((s, "paper", False, False) for s in RDT_STREAMS),
-        ("window", "bounded", False, False),
-        ("profiles", "paper", True, False),
-        ("window", "paper", True, True),
+        *({"rdt_stream": s} for s in RDT_STREAMS),
+        {"memory": "bounded"},
+        {"rdt_stream": "profiles", "root_points": True},
+        ROOT_ATTENTION,
+        {**ROOT_ATTENTION, "root_features": True},
     ],
 )
-def test_streaming_equals_the_batched_sequence(tiny_dataset, rdt_stream, memory, root_points, root_attention):
+def test_streaming_equals_the_batched_sequence(tiny_dataset, model_options):
     ds = Dataset(tiny_dataset)
     torch.manual_seed(1)
-    cfg = tiny_config(rdt_stream=rdt_stream, memory=memory, root_points=root_points, root_attention=root_attention)
+    cfg = tiny_config(**model_options)
     model = DRPModel(cfg)
     for p in model.modules():  # batch statistics that differ from 0 / 1, so folding them is tested
         if isinstance(p, torch.nn.BatchNorm1d | torch.nn.BatchNorm2d):

@@ -16,8 +16,8 @@ from mmhri.sim.simulator import SceneSimulator
 # model measured on them (at this code, held root) is in the comment, its full evaluation in
 # docs/results.md ("The pose in the person's frame, trained alone" and the two sections after it)
 FLOORS = {
-    "office-curtain": {"acc": 0.75, "root_cm": 35.0, "mpjpe_cm": 13.5},  # measured: ACC 0.853, 30.3 cm, MPJPE 11.2
-    "ward-curtain": {"acc": 0.75, "root_cm": 55.0, "mpjpe_cm": 14.0},  # measured: ACC 0.820, 39.2 cm, MPJPE 12.1
+    "office-curtain": {"acc": 0.75, "root_cm": 35.0, "mpjpe_cm": 13.5},  # measured: ACC 0.853, 32.0 cm, MPJPE 10.8
+    "ward-curtain": {"acc": 0.75, "root_cm": 55.0, "mpjpe_cm": 14.0},  # measured: ACC 0.820, 38.5 cm, MPJPE 12.1
 }
 FRESH_SEED = 987_654  # no dataset of the project uses it
 

@@ -538,6 +538,22 @@ def test_root_attention_added_by_fine_tuning_starts_as_the_point_attention(tiny_
     assert all(k.startswith(("root_where.", "root_pool.", "root_head.", "sigma_head.")) for k in moved), moved
     assert any(k.startswith("root_where.") and not torch.equal(news[k], new.state_dict()[k]) for k in news)
 
+    # its own point features on top: a copy of the Point Transformer's first stage, the same
+    # outputs until trained, then trained with the root alone
+    own, meta = load_checkpoint(tmp_path / "tuned", warm_start=True, overrides={"root_features": True})
+    assert meta["warm_start_fresh"] == []
+    with torch.no_grad():
+        same, before = own(inputs), trained(inputs)
+    for k in ("root_m", "root_sigma_m", "pose_m", "action_logits"):
+        torch.testing.assert_close(same[k], before[k])
+    tuned = _root_trained_alone(tiny_dataset, tmp_path / "own", tmp_path / "tuned", "--root-features")
+    moved = {k for k, v in tuned.state_dict().items() if not torch.equal(v, own.state_dict()[k])}
+    assert moved and all(
+        k.startswith(("root_where.", "root_pool.", "root_head.", "sigma_head.", "root_embed.", "root_block."))
+        for k in moved
+    ), moved
+    assert any(k.startswith("root_block.") for k in moved)
+
 
 def test_root_points_added_by_fine_tuning_train_the_root_alone(tiny_dataset, tmp_path, monkeypatch):
     """`--init CK --root-points --train-only root` on a checkpoint without the root's point pooling:

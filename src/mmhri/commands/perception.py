@@ -106,6 +106,14 @@ def train_cmd(
             "instead of the memory's; new models: off; with --init: adds it as a copy of the point attention",
         ),
     ] = None,
+    root_features: Annotated[
+        bool | None,
+        typer.Option(
+            "--root-features/--no-root-features",
+            help="the root's attention and pooling read per-point features of their own (a copy of the Point "
+            "Transformer's first stage, trained on the root alone; needs --root-attention); new models: off",
+        ),
+    ] = None,
     train_only: Annotated[
         str | None,
         typer.Option(
@@ -198,9 +206,10 @@ def train_cmd(
         "pose_frame": pose_frame,
         "root_points": root_points,
         "root_attention": root_attention,
+        "root_features": root_features,
     }
     overrides = {k: v for k, v in model_options.items() if v is not None} or None
-    named = "--rdt-stream, --memory, --pose-points, --pose-frame, --root-points and --root-attention"
+    named = "--rdt-stream, --memory, --pose-points, --pose-frame, --root-points, --root-attention, --root-features"
     if overrides and resume:
         raise MmhriError(f"{named} cannot change a checkpoint being resumed")
     if overrides and method not in DRP_METHODS:

@@ -37,7 +37,7 @@ FRESH_WHEN_CHANGED = {
 }
 # networks a warm start that adds them begins as a copy of another: the root's own attention starts
 # as the point attention it departs from
-START_AS = {"root_where.": "where."}
+START_AS = {"root_where.": "where.", "root_embed.": "rpc.embed.", "root_block.": "rpc.block1."}
 # what a model config written before a field existed was trained with (before localisation, the
 # frame-wise RDT streams, the bounded memory, the person-centred pose pooling, the radial pose frame)
 LEGACY_MODEL_FIELDS = {
@@ -48,6 +48,7 @@ LEGACY_MODEL_FIELDS = {
     "pose_frame": "radar",
     "root_points": False,
     "root_attention": False,
+    "root_features": False,
 }
 # the same fields as a model made now has them (what a rerun must find in a checkpoint it continues)
 NEW_MODEL_FIELDS = {k: getattr(DRPConfig, k) for k in LEGACY_MODEL_FIELDS}

@@ -62,7 +62,7 @@ from torch import nn
 from mmhri.errors import InvalidConfig, check_fields
 from mmhri.labels import N_JOINTS
 from mmhri.perception.nets.mssm import MEMORY_FORMS, MSSM
-from mmhri.perception.nets.point_transformer import PointTransformerEncoder, knn
+from mmhri.perception.nets.point_transformer import PointTransformerBlock, PointTransformerEncoder, knn
 from mmhri.perception.nets.unet import (
     ProfileEncoder,
     TemporalEncoder,
@@ -105,6 +105,8 @@ class DRPConfig:
     )
     root_points: bool = False  # the root's offset also from the points around p_att (`root_pool`; needs locate)
     root_attention: bool = False  # the root anchored on its own point attention (`root_where`; needs root_points)
+    root_features: bool = False  # the root's attention and pooling read per-point features of their own (`root_embed`,
+    # `root_block`: the Point Transformer's first stage, a copy trained on the root alone; needs root_attention)
 
     def __post_init__(self) -> None:
         positive = (
@@ -127,6 +129,7 @@ class DRPConfig:
         checks["memory"] = self.memory in MEMORY_FORMS
         checks["pose_frame"] = self.pose_frame in POSE_FRAMES
         checks["root_attention"] = not self.root_attention or (self.root_points and self.locate and self.use_points)
+        checks["root_features"] = not self.root_features or self.root_attention
         check_fields(self, checks)
         if not (self.use_rdt or self.use_points):
             raise InvalidConfig("DRPConfig: needs at least one stream (use_rdt or use_points)")
@@ -215,6 +218,9 @@ class DRPModel(nn.Module):
         self.person_pool = PersonPool(cfg.point_dim) if self.locating and cfg.with_pose and cfg.pose_points else None
         self.root_pool = PersonPool(cfg.point_dim) if self.locating and cfg.root_points else None
         self.root_where = _point_score(cfg.point_dim) if self.root_pool is not None and cfg.root_attention else None
+        own = self.root_where is not None and cfg.root_features
+        self.root_embed = copy.deepcopy(self.rpc.embed) if own else None
+        self.root_block = PointTransformerBlock(cfg.point_dim, cfg.knn) if own else None
         self.fuse = nn.Sequential(
             nn.Linear(fused, 128),
             nn.ReLU(inplace=True),
@@ -248,6 +254,8 @@ class DRPModel(nn.Module):
         m = copy.deepcopy(self).eval()
         if self.cfg.use_points:
             m.rpc.fuse_for_inference()
+        if m.root_block is not None:
+            m.root_block.attn.fuse_for_inference()
         if self.cfg.use_rdt:
             m.rt.fuse_for_inference()
             m.dt.fuse_for_inference()
@@ -276,11 +284,13 @@ class DRPModel(nn.Module):
             rel_pose = to_radial(rel, p_att) if self.cfg.pose_frame == "radial" else rel
             x_person = (self.person_pool(x1, rel_pose, msk) * has).reshape(b, t, -1)
         if poolings and self.root_pool is not None:  # the points around the root's anchor, in the anchor's radial frame
-            anchor = p_att
+            anchor, x1_root = p_att, x1
+            if self.root_embed is not None and self.root_block is not None:  # the root's own point features
+                x1_root = self.root_block(self.root_embed(pts) * msk[..., None], xyz, msk, idx)
             if self.root_where is not None:
-                anchor = _attended(self.root_where(x1)[..., 0], xyz, msk) * has
+                anchor = _attended(self.root_where(x1_root)[..., 0], xyz, msk) * has
                 root_anchor = torch.cat([anchor, has], dim=-1).reshape(b, t, 4)
-            x_root = (self.root_pool(x1, to_radial(xyz - anchor[:, None], anchor), msk) * has).reshape(b, t, -1)
+            x_root = (self.root_pool(x1_root, to_radial(xyz - anchor[:, None], anchor), msk) * has).reshape(b, t, -1)
         where = torch.cat([p_att, has], dim=-1).reshape(b, t, 4)
         return PointCodes(x_rpc, where, x_person, x_root, root_anchor)
 

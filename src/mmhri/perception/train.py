@@ -38,7 +38,7 @@ METHODS = {
 # attention (`where`) also feeds the memory, so the classification, and stays frozen
 PARTS = {
     "pose": ("pose_head", "person_pool"),
-    "root": ("root_head", "sigma_head", "root_pool", "root_where"),
+    "root": ("root_head", "sigma_head", "root_pool", "root_where", "root_embed", "root_block"),
 }
 PARTS["pose+root"] = PARTS["pose"] + PARTS["root"]
 
