@@ -574,3 +574,15 @@ def test_root_points_added_by_fine_tuning_train_the_root_alone(tiny_dataset, tmp
     kept = {k for k in olds if k in news and torch.equal(news[k], olds[k])}
     assert kept == {k for k in olds if not k.startswith(("root_head.", "sigma_head."))}
     assert any(k.startswith("root_pool.") for k, v in news.items() if not torch.equal(v, new.state_dict()[k]))
+
+
+def test_an_override_the_model_cannot_take_is_one_line(tiny_dataset, tmp_path, monkeypatch):
+    """`--root-features` on a checkpoint without the root's own attention: one line naming the
+    change, exit 2, nothing written."""
+    base = _checkpoint_predating("root_attention", tiny_dataset, tmp_path, monkeypatch, root_points=True)
+    out = tmp_path / "x"
+    res = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", out, "--init", base, "--root-features")
+    assert res.returncode == 2, res.stderr
+    assert "cannot be changed to root_features = True" in res.stderr and "invalid root_features" in res.stderr
+    errors = [line for line in res.stderr.splitlines() if "error" in line or "Traceback" in line]
+    assert len(errors) == 1 and not (out / "config.json").exists()

@@ -82,10 +82,16 @@ def load_checkpoint(path: str | Path, warm_start: bool = False, overrides: dict 
             if (overrides or {}).get(field, getattr(cfg, field)) != getattr(cfg, field)
             for prefix in prefixes
         )
+    except (KeyError, TypeError, ValueError, RuntimeError) as e:
+        raise MmhriError(f"{path / CONFIG}: model config does not match this mmHRI ({e})") from None
+    try:
         cfg = replace(cfg, **(overrides or {}))
         model = DRPModel(cfg)
     except (KeyError, TypeError, ValueError, RuntimeError) as e:
-        raise MmhriError(f"{path / CONFIG}: model config does not match this mmHRI ({e})") from None
+        if not overrides:
+            raise MmhriError(f"{path / CONFIG}: model config does not match this mmHRI ({e})") from None
+        changed = ", ".join(f"{k} = {v!r}" for k, v in overrides.items())
+        raise MmhriError(f"{path}: cannot be changed to {changed} ({e})") from None
     try:
         state = load_file(str(path / WEIGHTS))
     except FileNotFoundError:
