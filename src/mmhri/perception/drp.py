@@ -279,18 +279,23 @@ class DRPModel(nn.Module):
         has = msk.any(-1, keepdim=True).float()
         p_att = _attended(self.where(x1)[..., 0], xyz, msk) * has
         x_person = x_root = root_anchor = None
-        if poolings and self.person_pool is not None:  # the points as the pose head sees the person: offsets from p_att
+        rel_radial = None  # the points' offsets from p_att in its radial frame, computed once for both poolings
+        if poolings and (self.person_pool is not None or (self.root_pool is not None and self.root_where is None)):
             rel = xyz - p_att[:, None]
-            rel_pose = to_radial(rel, p_att) if self.cfg.pose_frame == "radial" else rel
-            x_person = (self.person_pool(x1, rel_pose, msk) * has).reshape(b, t, -1)
+            rel_radial = to_radial(rel, p_att)
+            if self.person_pool is not None:  # the points as the pose head sees the person: offsets from p_att
+                rel_pose = rel_radial if self.cfg.pose_frame == "radial" else rel
+                x_person = (self.person_pool(x1, rel_pose, msk) * has).reshape(b, t, -1)
         if poolings and self.root_pool is not None:  # the points around the root's anchor, in the anchor's radial frame
-            anchor, x1_root = p_att, x1
+            x1_root = x1
             if self.root_embed is not None and self.root_block is not None:  # the root's own point features
                 x1_root = self.root_block(self.root_embed(pts) * msk[..., None], xyz, msk, idx)
-            if self.root_where is not None:
+            if self.root_where is not None:  # the root's own anchor
                 anchor = _attended(self.root_where(x1_root)[..., 0], xyz, msk) * has
                 root_anchor = torch.cat([anchor, has], dim=-1).reshape(b, t, 4)
-            x_root = (self.root_pool(x1_root, to_radial(xyz - anchor[:, None], anchor), msk) * has).reshape(b, t, -1)
+                rel_radial = to_radial(xyz - anchor[:, None], anchor)
+            assert rel_radial is not None  # from p_att above, or from the root's anchor
+            x_root = (self.root_pool(x1_root, rel_radial, msk) * has).reshape(b, t, -1)
         where = torch.cat([p_att, has], dim=-1).reshape(b, t, 4)
         return PointCodes(x_rpc, where, x_person, x_root, root_anchor)
 
