@@ -5,7 +5,8 @@ how many points lie within 0.5 m of the true root (and how many of those move), 
 frames with none, the nearest point's distance to the root (what a perfect point picker could
 reach), and the distance of the point attention p_att — and, for a model with the root's own
 attention, its anchor p_root — to the true root, with the signed range error (negative: short of
-the person, towards the radar); then the served root's error (held, as `mmhri evaluate`'s TE)
+the person, towards the radar); for a model with the RT range readout (`root_range`), its slant-range
+error (|dr|); then the served root's error (held, as `mmhri evaluate`'s TE)
 over the frames with at least 3 points near the person and over the rest; last, a bound no model
 can reach, an oracle: over the frames with at least 3 points near the person, the mean of those
 points (chosen with the true root) plus the split's mean offset from it to the root — what
@@ -52,6 +53,8 @@ def main() -> None:
     print(f"model: {args.checkpoint or 'shipped'}; the first {args.episodes} episodes of each split")
     head = f"{'split':20s} {'frames':>6s} {'near':>5s} {'moving':>6s} {'none %':>6s} {'nearest':>7s}"
     head += f" {'p_att':>6s} {'dR':>6s}" + (f" {'p_root':>6s} {'dR':>6s}" if model.root_where is not None else "")
+    if model.range_read is not None:
+        head += f" {'RT |dr|':>7s}"
     head += f" {'TE seen':>7s} {'TE not':>6s} {'oracle':>6s}"
     print(head + "   (points within 0.5 m of the root; distances cm, mean; dR: signed range error cm)")
     for split in args.splits.split(","):
@@ -77,6 +80,10 @@ def main() -> None:
                 assert a is not None  # a locating model encodes where
                 p = a[0, :, :3].numpy()
                 cols += [np.linalg.norm(p - true, axis=-1), horizontal_range(p) - horizontal_range(true)]
+            if model.range_read is not None:  # the RT range readout against the person's slant range
+                with torch.no_grad():
+                    rt_range = model(inputs)["root_range_m"][0].numpy()
+                cols.append(np.abs(rt_range - np.linalg.norm(true, axis=-1)))
             rows.append(np.stack(cols, 1))
         r = np.concatenate(rows)
         te = np.linalg.norm(served["root_pred"] - served["root_true"], axis=-1)
@@ -86,8 +93,10 @@ def main() -> None:
         seen = np.isfinite(r[:, 2])
         line = f"{split:20s} {len(r):6d} {r[:, 0].mean():5.1f} {r[:, 1].mean():6.1f} {100 * (r[:, 0] == 0).mean():6.1f}"
         line += f" {100 * r[seen, 2].mean():7.1f}"
-        for c in range(3, r.shape[1], 2):
+        for c in range(3, 3 + 2 * len(anchors), 2):
             line += f" {100 * r[:, c].mean():6.1f} {100 * r[:, c + 1].mean():+6.1f}"
+        if model.range_read is not None:
+            line += f" {100 * r[:, -1].mean():7.1f}"
         line += f" {100 * te[seen_person].mean():7.1f} {100 * te[~seen_person].mean():6.1f} {100 * oracle.mean():6.1f}"
         print(line, flush=True)
 

@@ -102,6 +102,7 @@ ROOT_ATTENTION = {"root_points": True, "root_attention": True}
         {"rdt_stream": "profiles", "root_points": True},
         ROOT_ATTENTION,
         {**ROOT_ATTENTION, "root_features": True},
+        {**ROOT_ATTENTION, "root_range": True, "range_first_m": 0.5, "range_step_m": 0.4},
     ],
 )
 def test_streaming_equals_the_batched_sequence(tiny_dataset, model_options):
@@ -353,3 +354,53 @@ def test_root_attention_anchors_the_root_on_its_own_points():
         moved = m.encode_points(pts, mask)
         assert moved.where is not None and (moved.where - codes.where).abs().max() > 1e-3
         torch.testing.assert_close(m(batch)["root_m"], out["root_m"])
+
+
+def test_rt_range_readout_finds_the_peak_range_and_keeps_a_stopped_person():
+    """`root_range`: a readout that scores a range bin by the RT map's first channel in the newest
+    frame lands on that bin (range = first + step · bin, how sure ~ 1); one that scores by the
+    window's maximum finds a person who moved only at the window's start; a flat score gives the
+    middle of the axis, sure = 1 / bins. The model reports it and refuses it without the window
+    stream or the range axis."""
+    from mmhri.perception.drp import RangeReadout
+
+    bins, frames, c = 20, 6, 2
+    read = RangeReadout(c, hidden=1).eval()
+    first, second = read.score[0], read.score[2]
+    rt_map = torch.zeros(2, c, bins, frames)
+    rt_map[0, 0, 13, -1] = 1.0  # moving at bin 13 now
+    rt_map[1, 0, 4, 0] = 1.0  # moved at bin 4 two seconds ago, still since
+    with torch.no_grad():
+        for p in read.parameters():
+            p.zero_()
+        second.weight[0, 0, 2] = 60.0  # centre tap: score = 60 x hidden channel 0
+        first.weight[0, 0, 2] = 1.0  # input channel 0: the newest frame's channel 0
+        bin_, sure = read(rt_map)
+        torch.testing.assert_close(bin_[0], torch.tensor(13.0), atol=1e-3, rtol=0)
+        assert sure[0] > 0.99
+        first.weight.zero_()
+        first.weight[0, c, 2] = 1.0  # input channel c: the window's maximum of channel 0
+        bin_, _ = read(rt_map)
+        torch.testing.assert_close(bin_[1], torch.tensor(4.0), atol=1e-3, rtol=0)
+        second.weight.zero_()
+        bin_, sure = read(rt_map)
+        torch.testing.assert_close(bin_, torch.full((2,), (bins - 1) / 2))
+        torch.testing.assert_close(sure, torch.full((2,), 1 / bins))
+    cfg = tiny_config(root_range=True, range_first_m=0.5, range_step_m=0.4)
+    m = DRPModel(cfg).eval()
+    assert m.range_read is not None
+    with torch.no_grad():
+        for p in m.range_read.parameters():
+            p.zero_()
+        batch = {
+            "rt": torch.randn(1, 3, cfg.doppler_bins, cfg.range_bins, cfg.rdt_frames),
+            "dt": torch.randn(1, 3, cfg.range_bins, cfg.doppler_bins, cfg.rdt_frames),
+            "points": torch.randn(1, 3, 16, 6),
+            "points_mask": torch.ones(1, 3, 16, dtype=torch.bool),
+        }
+        out = m(batch)
+    torch.testing.assert_close(out["root_range_m"], torch.full((1, 3), 0.5 + 0.4 * (cfg.range_bins - 1) / 2))
+    with pytest.raises(InvalidConfig, match="invalid root_range = True"):
+        tiny_config(root_range=True, range_step_m=0.4, rdt_stream="frames")
+    with pytest.raises(InvalidConfig, match="invalid range_step_m = 0.0"):
+        tiny_config(root_range=True)

@@ -576,6 +576,40 @@ def test_root_points_added_by_fine_tuning_train_the_root_alone(tiny_dataset, tmp
     assert any(k.startswith("root_pool.") for k, v in news.items() if not torch.equal(v, new.state_dict()[k]))
 
 
+def test_root_range_added_by_fine_tuning_starts_as_the_checkpoint_and_trains_the_root_alone(
+    tiny_dataset, tmp_path, monkeypatch
+):
+    """`--init CK --root-range --train-only root`: the root's heads are widened by the RT range's
+    inputs at zero weight, so the model starts with CK's outputs; the readout, new, learns on a
+    range loss of its own; the dataset's range axis is recorded; only the root's parts move."""
+    import torch
+
+    from mmhri.perception.data import SplitTensors
+    from mmhri.perception.train import losses, range_axis_of
+
+    base = _checkpoint_predating("root_range", tiny_dataset, tmp_path, monkeypatch)
+    old, _ = load_checkpoint(base)
+    assert old.range_read is None
+    ds = Dataset(tiny_dataset)
+    axis = range_axis_of(ds)
+    assert axis == pytest.approx({"range_first_m": 0.5, "range_step_m": 4.5 / 11})
+    new, meta = load_checkpoint(base, warm_start=True, overrides={"root_range": True, **axis})
+    assert set(meta["warm_start_fresh"]) == {k for k in new.state_dict() if k.startswith("range_read.")}
+    data = SplitTensors.for_model(ds, "train", new.cfg)
+    inputs, targets = data.batch(torch.arange(8)[None])
+    with torch.no_grad():
+        same, before = new(inputs), old(inputs)
+    for k in ("root_m", "root_sigma_m", "pose_m", "action_logits"):
+        torch.testing.assert_close(same[k], before[k])
+    assert losses(new(inputs), targets, new.cfg, 1.0)["range"] > 0
+    trained = _root_trained_alone(tiny_dataset, tmp_path, base, "--root-range")
+    assert trained.cfg.root_range and trained.cfg.range_step_m == pytest.approx(axis["range_step_m"])
+    olds, news = old.state_dict(), trained.state_dict()
+    moved = {k for k in news if k not in olds or not torch.equal(news[k], olds[k])}
+    assert any(k.startswith("range_read.") and not torch.equal(news[k], new.state_dict()[k]) for k in news)
+    assert all(k.startswith(("range_read.", "root_head.", "sigma_head.")) for k in moved), moved
+
+
 def test_an_override_the_model_cannot_take_is_one_line(tiny_dataset, tmp_path, monkeypatch):
     """`--root-features` on a checkpoint without the root's own attention: one line naming the
     change, exit 2, nothing written."""

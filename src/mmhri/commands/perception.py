@@ -114,11 +114,19 @@ def train_cmd(
             "Transformer's first stage, trained on the root alone; needs --root-attention); new models: off",
         ),
     ] = None,
+    root_range: Annotated[
+        bool | None,
+        typer.Option(
+            "--root-range/--no-root-range",
+            help="the root's heads also read the person's range off the RT U-Net's map (a readout learned on the "
+            "root's range; needs the window RDT stream); new models: off; with --init: the model starts as it was",
+        ),
+    ] = None,
     train_only: Annotated[
         str | None,
         typer.Option(
             help="fine-tune one part alone, the rest frozen as served: pose (the pose head and the person pooling) | "
-            "root (the root's offset and σ heads, their point pooling and own attention) | pose+root; the "
+            "root (the root's offset and σ heads, their point pooling, own attention and RT range) | pose+root; the "
             "classification stays the checkpoint's; needs --init or --resume",
         ),
     ] = None,
@@ -207,9 +215,10 @@ def train_cmd(
         "root_points": root_points,
         "root_attention": root_attention,
         "root_features": root_features,
+        "root_range": root_range,
     }
     overrides = {k: v for k, v in model_options.items() if v is not None} or None
-    named = "--rdt-stream, --memory, --pose-points, --pose-frame, --root-points, --root-attention, --root-features"
+    named = ", ".join("--" + k.replace("_", "-") for k in model_options)
     if overrides and resume:
         raise MmhriError(f"{named} cannot change a checkpoint being resumed")
     if overrides and method not in DRP_METHODS:

@@ -38,6 +38,9 @@ FRESH_WHEN_CHANGED = {
 # networks a warm start that adds them begins as a copy of another: the root's own attention starts
 # as the point attention it departs from
 START_AS = {"root_where.": "where.", "root_embed.": "rpc.embed.", "root_block.": "rpc.block1."}
+# layers whose input a warm start that turns the field on widens by new trailing inputs: they keep
+# their weights, the new inputs start at zero weight (the model starts as the checkpoint was)
+WIDENED_WHEN_ADDED = {"root_range": ("root_head.0.weight", "sigma_head.weight")}
 # what a model config written before a field existed was trained with (before localisation, the
 # frame-wise RDT streams, the bounded memory, the person-centred pose pooling, the radial pose frame)
 LEGACY_MODEL_FIELDS = {
@@ -49,6 +52,7 @@ LEGACY_MODEL_FIELDS = {
     "root_points": False,
     "root_attention": False,
     "root_features": False,
+    "root_range": False,
 }
 # the same fields as a model made now has them (what a rerun must find in a checkpoint it continues)
 NEW_MODEL_FIELDS = {k: getattr(DRPConfig, k) for k in LEGACY_MODEL_FIELDS}
@@ -62,7 +66,8 @@ def load_checkpoint(path: str | Path, warm_start: bool = False, overrides: dict 
     (warm start only): model-config fields to change, e.g. {"rdt_stream": "frames"} — a changed
     RDT stream starts its networks (`rt`, `dt`, `rt_time`, `dt_time`) fresh, a changed `root_points`
     or `root_attention` the root's heads (`FRESH_WHEN_CHANGED`); an added root attention starts as
-    a copy of the point attention (`START_AS`)."""
+    a copy of the point attention (`START_AS`); an added RT range widens the root's heads with
+    inputs of zero weight (`WIDENED_WHEN_ADDED`)."""
     if overrides and not warm_start:
         raise ValueError("load_checkpoint: config overrides need warm_start (the weights are for the saved config)")
     path = Path(path)
@@ -76,6 +81,12 @@ def load_checkpoint(path: str | Path, warm_start: bool = False, overrides: dict 
         raise MmhriError(f"{path / CONFIG}: not a checkpoint config (no 'model' table)")
     try:
         cfg = DRPConfig(**{**LEGACY_MODEL_FIELDS, **meta["model"]})
+        widened = tuple(
+            name
+            for field, names in WIDENED_WHEN_ADDED.items()
+            if (overrides or {}).get(field, getattr(cfg, field)) and not getattr(cfg, field)
+            for name in names
+        )
         fresh = tuple(
             prefix
             for field, prefixes in FRESH_WHEN_CHANGED.items()
@@ -108,6 +119,10 @@ def load_checkpoint(path: str | Path, warm_start: bool = False, overrides: dict 
             for k, v in state.items()
             if k in own and own[k].shape == v.shape and not (fresh and k.startswith(fresh))
         }
+        for k in widened:
+            old, new = state.get(k), own[k]
+            if old is not None and old.ndim == 2 and old.shape[0] == new.shape[0] and old.shape[1] < new.shape[1]:
+                keep[k] = torch.cat([old, old.new_zeros(old.shape[0], new.shape[1] - old.shape[1])], dim=1)
         for new, source in START_AS.items():
             for k in own:
                 if k.startswith(new) and k not in state and k not in keep:

@@ -36,6 +36,12 @@ of it (p_att is 42-117 cm short in range on the test splits, docs/results.md). T
 then reads the offsets from p_root, and the root is p_root plus the offset. p_att, the memory and
 the classification are unchanged.
 
+The root's range off the RT stream (`root_range=True`): the person's range read off the RT
+U-Net's last decoder map (`RangeReadout`: a softmax over its range bins, learned on the root's
+slant range), given to the root's heads as its excess over the anchor's range and how peaked it
+is: the range-time map sees the person's motion over the whole window, where the anchor is a
+blend of the 4-frame stack's points (and lands short, on clutter in front of the person).
+
 Three RDT streams (`rdt_stream`): "window", the paper's — each U-Net reads the whole 20-frame
 view (range x time, Doppler x time) and recomputes it every frame; two frame-wise ones, where each
 frame's range and Doppler profiles are encoded once (`encode_rd_frames`) and a network reads the
@@ -75,6 +81,7 @@ POINT_FEATURES = 3  # after xyz: velocity, relative energy, age
 RDT_STREAMS = ("window", "frames", "profiles")
 FRAMEWISE_STREAMS = ("frames", "profiles")  # the streams fed per-frame RD maps (`inputs.frame_maps`)
 POSE_FRAMES = ("radar", "radial")
+RANGE_FEATURES = 2  # what the root's heads read of the RT range (`root_range`): its excess over the anchor's, how sure
 
 
 @dataclass(frozen=True)
@@ -107,6 +114,10 @@ class DRPConfig:
     root_attention: bool = False  # the root anchored on its own point attention (`root_where`; needs root_points)
     root_features: bool = False  # the root's attention and pooling read per-point features of their own (`root_embed`,
     # `root_block`: the Point Transformer's first stage, a copy trained on the root alone; needs root_attention)
+    root_range: bool = False  # the root's heads also read the person's range off the RT U-Net's map (`range_read`;
+    # needs locate and the window stream)
+    range_first_m: float = 0.0  # the RD maps' range axis: the first bin's range (m) and the bins' spacing (m)
+    range_step_m: float = 0.0  # (0: not recorded; root_range needs it)
 
     def __post_init__(self) -> None:
         positive = (
@@ -130,6 +141,10 @@ class DRPConfig:
         checks["pose_frame"] = self.pose_frame in POSE_FRAMES
         checks["root_attention"] = not self.root_attention or (self.root_points and self.locate and self.use_points)
         checks["root_features"] = not self.root_features or self.root_attention
+        checks["root_range"] = not self.root_range or (
+            self.locate and self.use_points and self.use_rdt and self.rdt_stream == "window"
+        )
+        checks["range_step_m"] = self.range_step_m > 0 if self.root_range else self.range_step_m >= 0
         check_fields(self, checks)
         if not (self.use_rdt or self.use_points):
             raise InvalidConfig("DRPConfig: needs at least one stream (use_rdt or use_points)")
@@ -169,6 +184,26 @@ class PersonPool(nn.Module):
         """feat [B, N, C], rel_m [B, N, 3], mask [B, N] -> [B, heads · dim]."""
         w = torch.softmax(self.score(feat).masked_fill(~mask[..., None], -1e9), dim=1) * mask[..., None]
         return torch.einsum("bnh,bnd->bhd", w, self.phi(torch.cat([feat, rel_m], -1))).flatten(1)
+
+
+class RangeReadout(nn.Module):
+    """Where along range the person is, read off the RT U-Net's last decoder map [N, C, R, T]:
+    a score per range bin from the map's newest frame, its maximum and its mean over the window
+    (two convolutions along range), a softmax over the bins -> (the expected bin [N], fractional;
+    the largest bin probability [N]: how sure). The window's maximum keeps the range where a
+    person who has stopped was last moving."""
+
+    def __init__(self, channels: int, hidden: int = 32):
+        super().__init__()
+        self.score = nn.Sequential(
+            nn.Conv1d(3 * channels, hidden, 5, padding=2), nn.ReLU(inplace=True), nn.Conv1d(hidden, 1, 5, padding=2)
+        )
+
+    def forward(self, rt_map: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        x = torch.cat([rt_map[..., -1], rt_map.amax(-1), rt_map.mean(-1)], dim=1)
+        p = torch.softmax(self.score(x)[:, 0].float(), dim=-1)
+        bins = torch.arange(p.shape[-1], dtype=p.dtype, device=p.device)
+        return (p * bins).sum(-1), p.amax(-1)
 
 
 class PointCodes(NamedTuple):
@@ -221,6 +256,7 @@ class DRPModel(nn.Module):
         own = self.root_where is not None and cfg.root_features
         self.root_embed = copy.deepcopy(self.rpc.embed) if own else None
         self.root_block = PointTransformerBlock(cfg.point_dim, cfg.knn) if own else None
+        self.range_read = RangeReadout(cfg.unet_width) if cfg.root_range else None
         self.fuse = nn.Sequential(
             nn.Linear(fused, 128),
             nn.ReLU(inplace=True),
@@ -232,6 +268,7 @@ class DRPModel(nn.Module):
         self.action_head = nn.Linear(128, cfg.n_action_logits)
         if self.locating:
             root_in = 128 + 4 + (self.root_pool.out_dim if self.root_pool is not None else 0)
+            root_in += RANGE_FEATURES if self.range_read is not None else 0
             self.root_head = nn.Sequential(nn.Linear(root_in, 64), nn.ReLU(inplace=True), nn.Linear(64, 3))
             self.sigma_head = nn.Linear(root_in, 1)
         else:
@@ -299,10 +336,18 @@ class DRPModel(nn.Module):
         where = torch.cat([p_att, has], dim=-1).reshape(b, t, 4)
         return PointCodes(x_rpc, where, x_person, x_root, root_anchor)
 
-    def encode_rdt(self, rt: torch.Tensor, dt: torch.Tensor) -> torch.Tensor:
-        """The window stream: RT/DT views [B, T, ...] -> x_rdt [B, T, 2F]."""
+    def encode_rdt(self, rt: torch.Tensor, dt: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """The window stream: RT/DT views [B, T, ...] -> (x_rdt [B, T, 2F], the person's range off
+        the RT map [B, T, 2]: metres and how sure (`RangeReadout`), None without `root_range`)."""
         b, t = rt.shape[:2]
-        return torch.cat([self.rt(rt.flatten(0, 1)), self.dt(dt.flatten(0, 1))], dim=-1).reshape(b, t, -1)
+        assert isinstance(self.rt, UNetEncoder)  # the window stream's
+        x_rt, rt_map = self.rt.encode(rt.flatten(0, 1))
+        x_rdt = torch.cat([x_rt, self.dt(dt.flatten(0, 1))], dim=-1).reshape(b, t, -1)
+        if self.range_read is None:
+            return x_rdt, None
+        bin_, sure = self.range_read(rt_map)
+        range_m = self.cfg.range_first_m + self.cfg.range_step_m * bin_
+        return x_rdt, torch.stack([range_m, sure], dim=-1).reshape(b, t, 2)
 
     def encode_rd_frames(self, maps: torch.Tensor) -> torch.Tensor:
         """A frame-wise stream, first half: normalised RD maps [B, L, R, D'] (`inputs.frame_maps`)
@@ -334,14 +379,22 @@ class DRPModel(nn.Module):
             x = torch.cat([self.rt_time(flat[..., :f]), self.dt_time(flat[..., f:])], dim=-1)
         return x.reshape(b, t, -1)
 
-    def heads(self, x_rdt, y_rpc, where=None, x_person=None, x_root=None, root_anchor=None) -> dict[str, torch.Tensor]:
+    def heads(
+        self, x_rdt, y_rpc, where=None, x_person=None, x_root=None, root_anchor=None, rt_range=None
+    ) -> dict[str, torch.Tensor]:
         parts = [p for p in (x_rdt, y_rpc) if p is not None]
         z = self.fuse(torch.cat(parts, dim=-1))
         out = {"action_logits": self.action_head(z)}
         if self.locating:
             assert where is not None  # a locating model encodes points, which give `where`
             anchor = where if root_anchor is None else root_anchor  # p_att, or the root's own (`root_where`)
-            zw = torch.cat([z, anchor] + ([] if x_root is None else [x_root]), dim=-1)
+            read = [z, anchor] + ([] if x_root is None else [x_root])
+            if (
+                rt_range is not None
+            ):  # the RT range beyond the anchor's (its radial offset, were the RT right), how sure
+                read += [rt_range[..., :1] - anchor[..., :3].norm(dim=-1, keepdim=True), rt_range[..., 1:]]
+                out["root_range_m"] = rt_range[..., 0]
+            zw = torch.cat(read, dim=-1)
             offset = self.root_head(zw)
             if self.root_pool is not None:  # predicted in the anchor's radial frame, as its points were read
                 offset = from_radial(offset[..., None, :], anchor[..., :3])[..., 0, :]
@@ -402,7 +455,7 @@ class DRPModel(nn.Module):
             x_person = None if x_person is None else x_person[:, -head_frames:]
             x_root = None if x_root is None else x_root[:, -head_frames:]
             root_anchor = None if root_anchor is None else root_anchor[:, -head_frames:]
-        x_rdt = None
+        x_rdt = rt_range = None
         if self.framewise:
             if "rd_frame_features" in batch:  # streaming: the window's frames, each encoded when it arrived
                 feats = batch["rd_frame_features"]
@@ -417,8 +470,8 @@ class DRPModel(nn.Module):
             rt, dt = batch["rt"], batch["dt"]
             if head_frames is not None and rt.shape[1] > head_frames:
                 rt, dt = rt[:, -head_frames:], dt[:, -head_frames:]
-            x_rdt = self.encode_rdt(rt, dt)
-        out = self.heads(x_rdt, y_rpc, where, x_person, x_root, root_anchor)
+            x_rdt, rt_range = self.encode_rdt(rt, dt)
+        out = self.heads(x_rdt, y_rpc, where, x_person, x_root, root_anchor, rt_range)
         if h is not None:
             out["h"] = h
         return out

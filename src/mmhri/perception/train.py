@@ -38,7 +38,7 @@ METHODS = {
 # attention (`where`) also feeds the memory, so the classification, and stays frozen
 PARTS = {
     "pose": ("pose_head", "person_pool"),
-    "root": ("root_head", "sigma_head", "root_pool", "root_where", "root_embed", "root_block"),
+    "root": ("root_head", "sigma_head", "root_pool", "root_where", "root_embed", "root_block", "range_read"),
 }
 PARTS["pose+root"] = PARTS["pose"] + PARTS["root"]
 
@@ -183,6 +183,17 @@ class ClipSchedule:
         return ends, self.angles_deg.copy() if rotate else None, fresh
 
 
+def range_axis_of(ds: Dataset) -> dict[str, float]:
+    """The dataset's RD range axis as `DRPConfig` records it: the first bin's range and the spacing (m)."""
+    range_m = np.asarray(ds.manifest.get("range_m") or [], np.float64)
+    if len(range_m) < 2:
+        return {}
+    step = np.diff(range_m)
+    if not np.allclose(step, step[0], rtol=1e-4):
+        raise MmhriError(f"{ds.root}: the manifest's range_m is not evenly spaced")
+    return {"range_first_m": float(range_m[0]), "range_step_m": float(step[0])}
+
+
 def model_config_for(ds: Dataset, method: str, split: str) -> DRPConfig:
     if method not in METHODS:
         raise MmhriError(f"unknown method {method!r} (known: {', '.join(METHODS)})")
@@ -204,6 +215,7 @@ def model_config_for(ds: Dataset, method: str, split: str) -> DRPConfig:
         static_class=static,
         with_pose="joints_m" in first,
         max_points=min(256, 4 * first["points"].shape[1]),
+        **range_axis_of(ds),
         **kw,
     )
 
@@ -236,6 +248,9 @@ def losses(
             anchor, has = out["root_anchor"][..., :3], out["root_anchor"][..., 3]
             per_frame = F.smooth_l1_loss(anchor * 10, targets["root_m"] * 10, beta=0.5, reduction="none").mean(-1)
             parts["anchor"] = position_weight * (per_frame * has).sum() / has.sum().clamp(min=1.0)
+        if "root_range_m" in out:  # the RT readout lands on the person's (slant) range
+            slant_m = targets["root_m"].norm(dim=-1)
+            parts["range"] = position_weight * F.smooth_l1_loss(out["root_range_m"] * 10, slant_m * 10, beta=0.5)
         parts["pose"] = position_weight * F.smooth_l1_loss(out["pose_m"] * 10, targets["pose_m"] * 10, beta=0.5)
     return parts
 
@@ -352,6 +367,8 @@ def _train(
         rng.bit_generator.state = state["rng"]
         torch.set_rng_state(state["torch_rng"])
     elif init is not None:
+        if (model_overrides or {}).get("root_range"):  # the RT range needs the maps' range axis
+            model_overrides = {**range_axis_of(ds), **(model_overrides or {})}
         model, init_meta = load_checkpoint(init, warm_start=True, overrides=model_overrides)
         check_frame_rate(init_meta, ds)  # fine-tuning on another frame rate would change what the windows mean
         model.train()

@@ -96,6 +96,10 @@ class UNetEncoder(_Fusable):
         return x[..., : like.shape[-1]] if self.dims == 1 else x[..., : like.shape[-2], : like.shape[-1]]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.encode(x)[0]
+
+    def encode(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """x [N, C, *space] -> (the code [N, out_dim], the last decoder stage's map [N, width, *space])."""
         if self.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
         e1 = self.enc1(self.reduce(x))
@@ -105,7 +109,7 @@ class UNetEncoder(_Fusable):
         d1 = self.dec1(torch.cat([self._fit(self.up2(d2), e1), e1], dim=1))
         space = tuple(range(2, x.ndim))
         pooled = torch.cat([d1.mean(space), d1.amax(space), e3.mean(space), e3.amax(space)], dim=1)
-        return self.head(pooled)
+        return self.head(pooled), d1
 
 
 class TemporalEncoder(_Fusable):
