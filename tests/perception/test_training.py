@@ -620,3 +620,4 @@ def test_an_override_the_model_cannot_take_is_one_line(tiny_dataset, tmp_path, m
     assert "cannot be changed to root_features = True" in res.stderr and "invalid root_features" in res.stderr
     errors = [line for line in res.stderr.splitlines() if "error" in line or "Traceback" in line]
     assert len(errors) == 1 and not (out / "config.json").exists()
+    assert res.stderr.strip().count("\n") == 0, res.stderr  # that line alone: no progress bar before it

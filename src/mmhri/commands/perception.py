@@ -259,6 +259,10 @@ def train_cmd(
     if not is_main:  # another process of a torchrun: the first shows progress and writes the checkpoint
         fit()
         return
+    if init_path is not None and not resume:  # a checkpoint its options do not fit: one line, before any progress bar
+        from mmhri.perception.checkpoint import load_checkpoint
+
+        load_checkpoint(init_path, warm_start=True, overrides=overrides)
     with progress() as bar:
         task = bar.add_task("training", total=None)
 
