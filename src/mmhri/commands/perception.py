@@ -261,8 +261,9 @@ def train_cmd(
         return
     if init_path is not None and not resume:  # a checkpoint its options do not fit: one line, before any progress bar
         from mmhri.perception.checkpoint import load_checkpoint
+        from mmhri.perception.train import init_overrides
 
-        load_checkpoint(init_path, warm_start=True, overrides=overrides)
+        load_checkpoint(init_path, warm_start=True, overrides=init_overrides(ds, overrides))
     with progress() as bar:
         task = bar.add_task("training", total=None)
 

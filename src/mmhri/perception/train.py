@@ -194,6 +194,14 @@ def range_axis_of(ds: Dataset) -> dict[str, float]:
     return {"range_first_m": float(range_m[0]), "range_step_m": float(step[0])}
 
 
+def init_overrides(ds: Dataset, overrides: dict | None) -> dict | None:
+    """A warm start's model overrides as `load_checkpoint` takes them: an added RT range
+    (`root_range`) with the dataset's range axis, which turns its bins into metres."""
+    if not (overrides or {}).get("root_range"):
+        return overrides
+    return {**range_axis_of(ds), **(overrides or {})}
+
+
 def model_config_for(ds: Dataset, method: str, split: str) -> DRPConfig:
     if method not in METHODS:
         raise MmhriError(f"unknown method {method!r} (known: {', '.join(METHODS)})")
@@ -367,9 +375,7 @@ def _train(
         rng.bit_generator.state = state["rng"]
         torch.set_rng_state(state["torch_rng"])
     elif init is not None:
-        if (model_overrides or {}).get("root_range"):  # the RT range needs the maps' range axis
-            model_overrides = {**range_axis_of(ds), **(model_overrides or {})}
-        model, init_meta = load_checkpoint(init, warm_start=True, overrides=model_overrides)
+        model, init_meta = load_checkpoint(init, warm_start=True, overrides=init_overrides(ds, model_overrides))
         check_frame_rate(init_meta, ds)  # fine-tuning on another frame rate would change what the windows mean
         model.train()
         cfg = model.cfg
