@@ -389,9 +389,8 @@ class DRPModel(nn.Module):
             assert where is not None  # a locating model encodes points, which give `where`
             anchor = where if root_anchor is None else root_anchor  # p_att, or the root's own (`root_where`)
             read = [z, anchor] + ([] if x_root is None else [x_root])
-            if (
-                rt_range is not None
-            ):  # the RT range beyond the anchor's (its radial offset, were the RT right), how sure
+            if rt_range is not None:
+                # the RT range beyond the anchor's (the radial offset, were the RT right), and how sure
                 read += [rt_range[..., :1] - anchor[..., :3].norm(dim=-1, keepdim=True), rt_range[..., 1:]]
                 out["root_range_m"] = rt_range[..., 0]
             zw = torch.cat(read, dim=-1)
