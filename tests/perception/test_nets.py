@@ -9,6 +9,7 @@ from mmhri.perception.drp import RDT_STREAMS, DRPModel
 from mmhri.perception.nets.mssm import MEMORY_FORMS, MSSM
 from mmhri.perception.nets.point_transformer import PointTransformerEncoder
 from mmhri.perception.root_hold import hold_roots
+from mmhri.perception.root_track import frame_evidence
 from mmhri.perception.streaming import Perceiver
 
 from .conftest import tiny_config
@@ -103,6 +104,7 @@ ROOT_ATTENTION = {"root_points": True, "root_attention": True}
         ROOT_ATTENTION,
         {**ROOT_ATTENTION, "root_features": True},
         {**ROOT_ATTENTION, "root_range": True, "range_first_m": 0.5, "range_step_m": 0.4},
+        {**ROOT_ATTENTION, "root_range": True, "range_first_m": 0.5, "range_step_m": 0.4, "root_track": True},
     ],
 )
 def test_streaming_equals_the_batched_sequence(tiny_dataset, model_options):
@@ -122,7 +124,13 @@ def test_streaming_equals_the_batched_sequence(tiny_dataset, model_options):
     with torch.no_grad():
         inputs, _ = data.batch(torch.arange(n)[None])
         batched = model(inputs)
-    held, held_sigma = hold_roots(batched["root_m"][0].numpy(), batched["root_sigma_m"][0].numpy(), np.zeros(n, int))
+        if model.track is not None:  # the served root: the learned track, else the hold
+            track_root, track_sigma, _ = model.track(batched["root_m"], frame_evidence(batched))
+            held, held_sigma = track_root[0].numpy(), track_sigma[0].numpy()
+        else:
+            held, held_sigma = hold_roots(
+                batched["root_m"][0].numpy(), batched["root_sigma_m"][0].numpy(), np.zeros(n, int)
+            )
     perceiver = Perceiver(model)
     for t in range(n):
         s = perceiver.step(a["rd"][t], a["points"][t], a["points_valid"][t], timestamp_s=t * 0.1)

@@ -54,6 +54,10 @@ def test_shipped_checkpoint_is_small_and_never_trained_in_a_test_world():
     assert meta["input"]["rdt_frames"] == 20 and meta["input"]["point_stack"] == 4
     check_radar_profile(meta, load_profile())  # trained for the reference profile
     assert "/" not in meta["dataset"]  # no path of the training machine
+    if "track" in meta:  # its learned root track too: trained on training worlds, chosen on a validation split
+        assert set(meta["track"]["split"].split("+")) <= {"clear_train", "random_train"}
+        assert meta["track"]["val_split"] in {"random_val", "clear_train", "random_train"}
+        assert "/" not in meta["track"]["init"]
 
 
 @pytest.mark.slow

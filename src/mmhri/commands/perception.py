@@ -283,6 +283,55 @@ def train_cmd(
     err.print(f"wrote checkpoint {out_dir}")
 
 
+def train_track_cmd(
+    init: Annotated[Path, typer.Option(help="the trained checkpoint to track the root of ('shipped': the shipped)")],
+    data: Annotated[Path, typer.Option(help="dataset directory")],
+    out_dir: Annotated[Path, typer.Option("-o", "--out-dir", help="checkpoint to write: init's, the track added")],
+    split: Annotated[str, typer.Option(help="training split (whole episodes)")] = "clear_train",
+    val_split: Annotated[str, typer.Option(help="split that chooses the epoch (smallest root error)")] = "clear_test",
+    epochs: Annotated[int, typer.Option(help="epochs over the training episodes")] = 60,
+    batch: Annotated[int, typer.Option(help="episodes per batch")] = 16,
+    lr: Annotated[float, typer.Option(help="Adam learning rate")] = 3e-3,
+    hidden: Annotated[int, typer.Option(help="the track's GRU state size")] = 16,
+    seed: Annotated[int, typer.Option(help="seed")] = 0,
+    threads: Annotated[int, typer.Option(help="torch threads (0: torch's default)")] = 0,
+) -> None:
+    """A learned root track for a trained checkpoint: how much of each frame's root to take, trained on
+    the network's frozen outputs over whole episodes (docs/perception.md, "The served root")."""
+    import torch
+
+    from mmhri.data.format import Dataset
+    from mmhri.perception.checkpoint import shipped_checkpoint
+    from mmhri.perception.train_track import TrackTrainConfig, train_track
+
+    if threads < 0:
+        raise MmhriError("--threads must be >= 0")
+    if threads:
+        torch.set_num_threads(threads)
+    tc = TrackTrainConfig(epochs=epochs, batch_episodes=batch, lr=lr, hidden=hidden, seed=seed)  # one line if invalid
+    init_path = shipped_checkpoint() if str(init) == "shipped" else init
+    ds = Dataset(data)
+    n = {s: len(ds.episodes(s)) for s in (split, val_split)}
+    with progress() as bar:
+        task = bar.add_task("network outputs", total=sum(n.values()))
+
+        def on_episode(s: str) -> None:
+            bar.update(task, advance=1, description=f"network outputs: {s}")
+
+        def on_epoch(row: dict) -> None:
+            if bar.tasks[task].total != epochs:
+                bar.update(task, total=epochs, completed=0)
+            bar.update(
+                task,
+                advance=1,
+                description=f"track epoch {row['epoch']}/{epochs} loss {row['loss']:.3f} "
+                f"{val_split} TE {row['val_TE_cm']:.1f} cm",
+            )
+
+        train_track(init_path, data, split, val_split, out_dir, tc, on_episode=on_episode, on_epoch=on_epoch)
+    err.print(f"wrote checkpoint {out_dir} (with the root track; evaluate it with mmhri evaluate)")
+
+
 def evaluate_cmd(
     checkpoint: Annotated[Path, typer.Option(help="checkpoint directory")],
     data: Annotated[Path, typer.Option(help="dataset directory")],

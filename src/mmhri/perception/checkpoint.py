@@ -53,6 +53,7 @@ LEGACY_MODEL_FIELDS = {
     "root_attention": False,
     "root_features": False,
     "root_range": False,
+    "root_track": False,
 }
 # the same fields as a model made now has them (what a rerun must find in a checkpoint it continues)
 NEW_MODEL_FIELDS = {k: getattr(DRPConfig, k) for k in LEGACY_MODEL_FIELDS}
@@ -101,7 +102,7 @@ def load_checkpoint(path: str | Path, warm_start: bool = False, overrides: dict 
     except (KeyError, TypeError, ValueError, RuntimeError) as e:
         if not overrides:
             raise MmhriError(f"{path / CONFIG}: model config does not match this mmHRI ({e})") from None
-        changed = ", ".join(f"{k} = {v!r}" for k, v in overrides.items())
+        changed = ", ".join(f"{k} = {v!r}" for k, v in overrides.items() if getattr(cfg, k, None) != v)
         raise MmhriError(f"{path}: cannot be changed to {changed} ({e})") from None
     try:
         state = load_file(str(path / WEIGHTS))

@@ -42,6 +42,12 @@ slant range), given to the root's heads as its excess over the anchor's range an
 is: the range-time map sees the person's motion over the whole window, where the anchor is a
 blend of the 4-frame stack's points (and lands short, on clutter in front of the person).
 
+The served root (`root_track=True`): a learned track (`root_track.RootTrack`) over the frames
+decides how much of each frame's root to take, from what the frame says of it (σ, p_active, the
+RT range's agreement); the served paths (`streaming.Perceiver`, `evaluate.predict_split`) run it
+after the forward pass, where the root hold runs without it, and it is trained after the network
+on its frozen outputs (`train_track`).
+
 Three RDT streams (`rdt_stream`): "window", the paper's — each U-Net reads the whole 20-frame
 view (range x time, Doppler x time) and recomputes it every frame; two frame-wise ones, where each
 frame's range and Doppler profiles are encoded once (`encode_rd_frames`) and a network reads the
@@ -76,6 +82,7 @@ from mmhri.perception.nets.unet import (
     WindowMapEncoder,
 )
 from mmhri.perception.person_frame import from_radial, to_radial
+from mmhri.perception.root_track import RootTrack, evidence_size
 
 POINT_FEATURES = 3  # after xyz: velocity, relative energy, age
 RDT_STREAMS = ("window", "frames", "profiles")
@@ -118,6 +125,9 @@ class DRPConfig:
     # needs locate and the window stream)
     range_first_m: float = 0.0  # the RD maps' range axis: the first bin's range (m) and the bins' spacing (m)
     range_step_m: float = 0.0  # (0: not recorded; root_range needs it)
+    root_track: bool = False  # the served root from a learned track over the frames (`root_track`; needs locate),
+    # in place of the root hold; trained after the network on its frozen outputs (`train_track`)
+    track_hidden: int = 16  # the track's GRU state size
 
     def __post_init__(self) -> None:
         positive = (
@@ -145,6 +155,8 @@ class DRPConfig:
             self.locate and self.use_points and self.use_rdt and self.rdt_stream == "window"
         )
         checks["range_step_m"] = self.range_step_m > 0 if self.root_range else self.range_step_m >= 0
+        checks["root_track"] = not self.root_track or self.locate
+        checks["track_hidden"] = self.track_hidden >= 1
         check_fields(self, checks)
         if not (self.use_rdt or self.use_points):
             raise InvalidConfig("DRPConfig: needs at least one stream (use_rdt or use_points)")
@@ -257,6 +269,7 @@ class DRPModel(nn.Module):
         self.root_embed = copy.deepcopy(self.rpc.embed) if own else None
         self.root_block = PointTransformerBlock(cfg.point_dim, cfg.knn) if own else None
         self.range_read = RangeReadout(cfg.unet_width) if cfg.root_range else None
+        self.track = RootTrack(evidence_size(cfg.root_range), cfg.track_hidden) if cfg.root_track else None
         self.fuse = nn.Sequential(
             nn.Linear(fused, 128),
             nn.ReLU(inplace=True),
@@ -392,7 +405,7 @@ class DRPModel(nn.Module):
             if rt_range is not None:
                 # the RT range beyond the anchor's (the radial offset, were the RT right), and how sure
                 read += [rt_range[..., :1] - anchor[..., :3].norm(dim=-1, keepdim=True), rt_range[..., 1:]]
-                out["root_range_m"] = rt_range[..., 0]
+                out["root_range_m"], out["root_range_sure"] = rt_range[..., 0], rt_range[..., 1]
             zw = torch.cat(read, dim=-1)
             offset = self.root_head(zw)
             if self.root_pool is not None:  # predicted in the anchor's radial frame, as its points were read

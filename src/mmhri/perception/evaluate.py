@@ -1,5 +1,5 @@
 """Evaluation of a checkpoint on a split: whole episodes, frame by frame in order (the MSSM state
-and the root hold run through each episode as they would on a robot)."""
+and the served root's track or hold run through each episode as they would on a robot)."""
 
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ from mmhri.perception.data import SplitTensors
 from mmhri.perception.drp import DRPModel, predicted_class
 from mmhri.perception.metrics import classification, confusion, pose_errors
 from mmhri.perception.root_hold import hold_roots
+from mmhri.perception.root_track import frame_evidence
 
 CHUNK = 100  # frames per forward pass; the MSSM state is carried between chunks
 
@@ -33,8 +34,10 @@ def predict_split(
     model.eval()
     data = SplitTensors.for_model(ds, split, cfg, episode_ids)
     out = {k: [] for k in ("true", "pred", "p_active", "root_pred", "root_sigma", "pose_pred", "episode")}
+    out.update(evidence=[], root_track=[], sigma_track=[])
+    tracker = model.track
     for e, (_, sl) in enumerate(data.episode_slices()):
-        h = None
+        h = track = None
         for lo in range(sl.start, sl.stop, CHUNK):
             frames = torch.arange(lo, min(lo + CHUNK, sl.stop))[None]
             inputs, _ = data.batch(frames)
@@ -45,8 +48,13 @@ def predict_split(
                 torch.sigmoid(o["active_logit"])[0].numpy() if "active_logit" in o else np.ones(frames.shape[1])
             )
             out["root_pred"].append(o["root_m"][0].numpy())
-            if "root_sigma_m" in o:
+            if "root_sigma_m" in o:  # with what a track reads of each frame (`root_track.frame_evidence`)
                 out["root_sigma"].append(o["root_sigma_m"][0].numpy())
+                out["evidence"].append(frame_evidence(o)[0].numpy())
+            if tracker is not None:
+                track_root, track_sigma, track = tracker(o["root_m"], frame_evidence(o), track)
+                out["root_track"].append(track_root[0].numpy())
+                out["sigma_track"].append(track_sigma[0].numpy())
             if "pose_m" in o:
                 out["pose_pred"].append(o["pose_m"][0].numpy())
             out["episode"].append(np.full(frames.shape[1], e))
@@ -55,9 +63,12 @@ def predict_split(
             on_episode()
     model.train(was_training)
     res = {k: np.concatenate(v) for k, v in out.items() if v}
-    if "root_sigma" in res:  # what the robot gets: the network's root held through frames it cannot place (`root_hold`)
-        res["root_net"], res["sigma_net"] = res["root_pred"], res["root_sigma"]
-        res["root_pred"], res["root_sigma"] = hold_roots(res["root_net"], res["sigma_net"], res["episode"])
+    if "root_sigma" in res:  # what the robot gets: the model's track (`root_track`), else the network's root held
+        res["root_net"], res["sigma_net"] = res["root_pred"], res["root_sigma"]  # through frames it cannot place
+        if "root_track" in res:
+            res["root_pred"], res["root_sigma"] = res.pop("root_track"), res.pop("sigma_track")
+        else:
+            res["root_pred"], res["root_sigma"] = hold_roots(res["root_net"], res["sigma_net"], res["episode"])
     if data.root is not None and data.joints is not None:
         res["root_true"], res["pose_true"] = data.root.numpy(), (data.joints - data.root[:, None]).numpy()
     return res

@@ -2,8 +2,9 @@
 
 The perceiver keeps what the batched model sees as windows: the last `rdt_frames` (20) RD maps
 with their noise floors (for the frame-wise RDT stream: the last 20 frames' encodings, each
-computed once when its frame arrived), the last 4 point clouds (`dsp.pointcloud.stack_frames`), the MSSM state
-and the root hold (`root_hold`). Fed an episode frame by frame it gives the same outputs as the
+computed once when its frame arrived), the last 4 point clouds (`dsp.pointcloud.stack_frames`),
+the MSSM state and the served root's: the model's learned track (`root_track`) or, without one,
+the root hold (`root_hold`). Fed an episode frame by frame it gives the same outputs as the
 batched model on the whole sequence (tested). `reset()` between people or sessions.
 """
 
@@ -20,6 +21,7 @@ from mmhri.dsp.rdt import RdtBuffer
 from mmhri.perception.drp import DRPModel
 from mmhri.perception.inputs import doppler_pooled, frame_floor_db, frame_maps, point_inputs, rdt_views
 from mmhri.perception.root_hold import RootHold
+from mmhri.perception.root_track import TrackState, frame_evidence
 from mmhri.perception.state import HumanState
 
 MIN_RECEIVED = 0.5  # below this share of a frame's bytes the state is invalid (degrade, don't drop, above it)
@@ -52,6 +54,7 @@ class Perceiver:
         self._points: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=POINT_STACK_FRAMES)
         self._h: torch.Tensor | None = None
         self._hold = RootHold()
+        self._track: TrackState | None = None
         self.frame_period_s = frame_period_s
 
     @property
@@ -68,6 +71,7 @@ class Perceiver:
         self._points.clear()
         self._h = None
         self._hold.reset()
+        self._track = None
 
     def _inputs(self) -> dict[str, torch.Tensor]:
         inputs = {}
@@ -136,7 +140,10 @@ class Perceiver:
         p_active = float(torch.sigmoid(out["active_logit"][0, 0])) if "active_logit" in out else 1.0
         root = out["root_m"][0, 0].numpy()
         sigma = float(out["root_sigma_m"][0, 0]) if "root_sigma_m" in out else float("nan")
-        if "root_sigma_m" in out:
+        if self.model.track is not None:  # the served root: the learned track, else the root hold
+            track_root, track_sigma, self._track = self.model.track(out["root_m"], frame_evidence(out), self._track)
+            root, sigma = track_root[0, 0].numpy(), float(track_sigma[0, 0])
+        elif "root_sigma_m" in out:
             root, sigma = self._hold.step(root, sigma, self.frame_period_s)
         pose = out["pose_m"][0, 0].numpy() if "pose_m" in out else np.zeros((self.cfg.n_joints, 3), np.float32)
         return HumanState(

@@ -194,12 +194,15 @@ def range_axis_of(ds: Dataset) -> dict[str, float]:
     return {"range_first_m": float(range_m[0]), "range_step_m": float(step[0])}
 
 
-def init_overrides(ds: Dataset, overrides: dict | None) -> dict | None:
+def init_overrides(ds: Dataset, overrides: dict | None) -> dict:
     """A warm start's model overrides as `load_checkpoint` takes them: an added RT range
-    (`root_range`) with the dataset's range axis, which turns its bins into metres."""
-    if not (overrides or {}).get("root_range"):
+    (`root_range`) with the dataset's range axis, which turns its bins into metres. A learned root
+    track (`root_track`) is dropped: it was trained on the outputs of the network that training
+    now changes (`mmhri train-track` trains one for the new checkpoint)."""
+    overrides = {"root_track": False, **(overrides or {})}
+    if not overrides.get("root_range"):
         return overrides
-    return {**range_axis_of(ds), **(overrides or {})}
+    return {**range_axis_of(ds), **overrides}
 
 
 def model_config_for(ds: Dataset, method: str, split: str) -> DRPConfig:
