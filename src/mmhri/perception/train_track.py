@@ -130,6 +130,8 @@ def fit_track(
         row = {"epoch": epoch + 1, "loss": float(np.mean(losses)), "val_TE_cm": round(val_cm, 2)}
         row["seconds"] = round(time.perf_counter() - t0, 1)
         history.append(row)
+        if not np.isfinite(val_cm):
+            raise MmhriError(f"the track diverged at epoch {epoch + 1} (non-finite root error): try a smaller --lr")
         if val_cm < best:
             best, best_state = val_cm, {k: v.clone() for k, v in track.state_dict().items()}
         if on_epoch:
