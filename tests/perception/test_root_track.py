@@ -142,3 +142,13 @@ def test_train_track_bad_input_is_one_line_and_writes_nothing(tiny_dataset, tmp_
         assert res.returncode == 2, res.stderr
         assert said in res.stderr and res.stderr.strip().count("\n") == 0, res.stderr
         assert not out.exists()
+
+
+def test_a_diverged_track_is_one_line_not_a_checkpoint_of_nan(monkeypatch):
+    from mmhri.errors import MmhriError
+
+    rng = np.random.default_rng(1)
+    eps = _flagged_episodes(rng, 4, frames=10)
+    monkeypatch.setattr("mmhri.perception.train_track.track_error_m", lambda track, episodes: float("nan"))
+    with pytest.raises(MmhriError, match="diverged at epoch 1"):
+        fit_track(RootTrack(evidence_size(False), hidden=4), eps, eps, TrackTrainConfig(epochs=2))
