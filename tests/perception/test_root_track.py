@@ -152,3 +152,17 @@ def test_a_diverged_track_is_one_line_not_a_checkpoint_of_nan(monkeypatch):
     monkeypatch.setattr("mmhri.perception.train_track.track_error_m", lambda track, episodes: float("nan"))
     with pytest.raises(MmhriError, match="diverged at epoch 1"):
         fit_track(RootTrack(evidence_size(False), hidden=4), eps, eps, TrackTrainConfig(epochs=2))
+
+
+def test_a_network_checkpoint_is_never_overwritten_and_a_tracked_one_is_not_resumed(tiny_dataset, tmp_path):
+    from mmhri.errors import MmhriError
+    from mmhri.perception.train import TrainConfig, train
+
+    ds, ck = _checkpoint(tiny_dataset, tmp_path)
+    before = (ck / "config.json").read_bytes()
+    with pytest.raises(MmhriError, match="without a track"):
+        train_track(ck, tiny_dataset, "train", "test", ck, TrackTrainConfig(epochs=1, hidden=4))
+    assert (ck / "config.json").read_bytes() == before
+    out = train_track(ck, tiny_dataset, "train", "test", tmp_path / "tracked", TrackTrainConfig(epochs=1, hidden=4))
+    with pytest.raises(MmhriError, match="no train_state.pt to resume"):
+        train(tiny_dataset, "train", out, "drp-mssm", TrainConfig(epochs=2), resume=True)

@@ -363,6 +363,8 @@ def _train(
         model, meta = load_checkpoint(out_dir)
         model.train()
         cfg = model.cfg
+        if not (out_dir / TRAIN_STATE).exists():  # e.g. a checkpoint `mmhri train-track` wrote, or a copy without it
+            raise MmhriError(f"{out_dir}: no {TRAIN_STATE} to resume from; fine-tune it with --init instead")
         state = torch.load(out_dir / TRAIN_STATE, weights_only=True)  # tensors, numbers and strings only
         start_epoch = meta["train"]["epochs_done"]
         if meta["train"].get("train_only") != tc.train_only:  # the optimiser holds that part's parameters

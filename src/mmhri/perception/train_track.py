@@ -13,6 +13,7 @@ episodes, so a second run (another seed, more epochs) starts training at once.
 from __future__ import annotations
 
 import hashlib
+import json
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -23,7 +24,7 @@ import torch
 
 from mmhri.data.format import Dataset
 from mmhri.errors import MmhriError, check_fields
-from mmhri.perception.checkpoint import WEIGHTS, check_frame_rate, load_checkpoint, save_checkpoint
+from mmhri.perception.checkpoint import CONFIG, WEIGHTS, check_frame_rate, load_checkpoint, save_checkpoint
 from mmhri.perception.drp import DRPModel
 from mmhri.perception.evaluate import predict_split
 from mmhri.perception.root_track import RootTrack
@@ -179,6 +180,8 @@ def train_track(
     `val_split`), written to `out_dir` as a checkpoint: the same weights, the track added."""
     ds = Dataset(data_dir)
     checkpoint, out_dir = Path(checkpoint), Path(out_dir)
+    if (out_dir / CONFIG).exists() and "track" not in json.loads((out_dir / CONFIG).read_text()):
+        raise MmhriError(f"{out_dir}: holds a checkpoint without a track (mmhri train's); write to another -o")
     track = {"root_track": True, "track_hidden": tc.hidden}
     torch.manual_seed(tc.seed)  # a new track's first weights
     model, meta = load_checkpoint(checkpoint, warm_start=True, overrides=track)
