@@ -115,6 +115,11 @@ def test_a_trained_track_is_served_by_evaluate_cached_and_dropped_on_a_warm_star
         100 * np.linalg.norm(p["root_pred"] - p["root_true"], axis=-1).mean(), abs=0.01
     )
 
+    again = train_track(out, tiny_dataset, "train", "test", tmp_path / "again", TrackTrainConfig(epochs=3, hidden=4))
+    retracked, _ = load_checkpoint(again)  # a checkpoint's own track is not where a new one starts
+    for k, v in retracked.state_dict().items():
+        torch.testing.assert_close(model.state_dict()[k], v)
+
     def no_network(*args, **kwargs):
         raise AssertionError("the network's outputs should come from the cache")
 

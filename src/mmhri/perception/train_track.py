@@ -16,7 +16,7 @@ import hashlib
 import json
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -182,11 +182,10 @@ def train_track(
     checkpoint, out_dir = Path(checkpoint), Path(out_dir)
     if (out_dir / CONFIG).exists() and "track" not in json.loads((out_dir / CONFIG).read_text()):
         raise MmhriError(f"{out_dir}: holds a checkpoint without a track (mmhri train's); write to another -o")
-    track = {"root_track": True, "track_hidden": tc.hidden}
-    torch.manual_seed(tc.seed)  # a new track's first weights
-    model, meta = load_checkpoint(checkpoint, warm_start=True, overrides=track)
+    # the network alone (a track the checkpoint may have is neither run while its outputs are gathered nor kept)
+    network, meta = load_checkpoint(checkpoint, warm_start=True, overrides={"root_track": False})
     check_frame_rate(meta, ds)
-    if not model.locating:
+    if not network.locating:
         raise MmhriError(f"{checkpoint}: the model has no root σ to track (locate=False)")
     for s in (split, val_split):
         if not ds.episodes(s):
@@ -202,10 +201,14 @@ def train_track(
             tell = on_episode
             return None if tell is None else lambda: tell(s)
 
-        return {s: network_outputs(model, ds, s, on_episode=told(s)) for s in (split, val_split)}
+        return {s: network_outputs(network, ds, s, on_episode=told(s)) for s in (split, val_split)}
 
     outputs = _cached_outputs(out_dir, key, compute)
-    assert model.track is not None  # made by the override above
+    torch.manual_seed(tc.seed)  # the new track's first weights
+    model = DRPModel(replace(network.cfg, root_track=True, track_hidden=tc.hidden))
+    missing, unexpected = model.load_state_dict(network.state_dict(), strict=False)  # the network's weights
+    assert not unexpected and all(k.startswith("track.") for k in missing), (missing, unexpected)
+    assert model.track is not None  # root_track above
     history = fit_track(model.track, outputs[split], outputs[val_split], tc, on_epoch)
     meta = {k: v for k, v in meta.items() if k not in ("model", "warm_start_fresh")}  # the model's config: its own
     meta["track"] = {**asdict(tc), "split": split, "val_split": val_split, "init": checkpoint.name, "history": history}
