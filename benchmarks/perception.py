@@ -64,7 +64,9 @@ def main() -> None:
     per_stream = {}
     for stream in RDT_STREAMS:
         torch.manual_seed(0)
-        m = DRPModel(replace(model.cfg, rdt_stream=stream)).eval()
+        # (the RT range readout reads the window stream's RT map: the frame-wise streams go without it)
+        cfg = replace(model.cfg, rdt_stream=stream, root_range=model.cfg.root_range and stream == "window")
+        m = DRPModel(cfg).eval()
         per_stream[stream] = np.median(step_times(Perceiver(m, *proc.rd.shape), proc, frames)[1])
         print(f"perceiver step, {stream:8s} RDT stream: median {per_stream[stream]:6.1f} ms")
     for stream in FRAMEWISE_STREAMS:
