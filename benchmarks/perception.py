@@ -18,12 +18,13 @@ from __future__ import annotations
 import argparse
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from mmhri.dsp.pipeline import FrameProcessor
-from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
+from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint, trained_dsp_options
 from mmhri.perception.drp import FRAMEWISE_STREAMS, RDT_STREAMS, DRPConfig, DRPModel
 from mmhri.perception.inputs import doppler_pooled, frame_floor_db, rdt_views
 from mmhri.perception.streaming import Perceiver
@@ -45,8 +46,8 @@ def main() -> None:
     frames = [
         f for f, _ in SceneSimulator(cfg, load_scene("office-curtain"), seed=0).run(episode, surface, args.frames)
     ]
-    proc = FrameProcessor(cfg)
     path = args.checkpoint or shipped_checkpoint()
+    proc = FrameProcessor.from_options(cfg, trained_dsp_options(path) if Path(path, "config.json").exists() else None)
     try:
         model, _ = load_checkpoint(path)
     except Exception:

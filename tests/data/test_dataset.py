@@ -136,11 +136,16 @@ def test_cli_generate_from_a_scene_file_and_refuse_to_overwrite(tmp_path):
         str(out),
         "--workers",
         "1",
+        "--threshold-db",
+        "9",
     ]
+    bad = subprocess.run([*cmd[:-1], "-3"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "--threshold-db must be within" in bad.stderr and not out.exists()
     res = subprocess.run(cmd, capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     ds = Dataset(out)
     assert ds.episodes() == ["all_000"] and ds.meta("all_000")["n_frames"] == 30
+    assert ds.manifest["dsp"]["threshold_db"] == 9.0  # recorded: a model trained on it is served with it
     again = subprocess.run(cmd, capture_output=True, text=True)
     assert again.returncode == 2 and "not empty" in again.stderr and again.stderr.strip().count("\n") == 0
 

@@ -105,6 +105,7 @@ ROOT_ATTENTION = {"root_points": True, "root_attention": True}
         {**ROOT_ATTENTION, "root_features": True},
         {**ROOT_ATTENTION, "root_range": True, "range_first_m": 0.5, "range_step_m": 0.4},
         {**ROOT_ATTENTION, "root_range": True, "range_first_m": 0.5, "range_step_m": 0.4, "root_track": True},
+        {"point_rank_db_per_decade": 40.0},  # (the tiny stacks hold 64 points for 32 kept: the cap ranks)
     ],
 )
 def test_streaming_equals_the_batched_sequence(tiny_dataset, model_options):
@@ -240,6 +241,28 @@ def test_training_batches_cut_windows_as_the_numpy_window_reader_does(tiny_datas
         )
         torch.testing.assert_close(inputs["points"], pts)
         assert torch.equal(inputs["points_mask"], mask)
+
+
+def test_input_cap_ranked_by_range_keeps_a_far_persons_weaker_returns():
+    """300 strong near returns (1 m, 60 dB) and 40 of a far person (4.5 m, 40 dB): by energy the
+    256 kept are all near ones; with 40 dB a decade the far person's 40 + 26 dB outrank them and are
+    all kept, their energy feature the measured one. Nothing cut: the ranking changes nothing."""
+    from mmhri.perception.inputs import point_inputs
+
+    def cloud(n, range_m, energy_db):
+        p = torch.zeros(n, 6)
+        p[:, 1], p[:, 4] = range_m, energy_db
+        return p
+
+    stack = torch.cat([cloud(300, 1.0, 60.0), cloud(40, 4.5, 40.0)])[None]
+    mask = torch.ones(1, 340, dtype=torch.bool)
+    by_energy, _ = point_inputs(stack, mask, 256)
+    by_range, m = point_inputs(stack, mask, 256, rank_db_per_decade=40.0)
+    assert (by_energy[0, :, 1] > 4).sum() == 0
+    assert (by_range[0, :, 1] > 4).sum() == 40 and bool(m.all())
+    assert torch.equal(by_range[0, by_range[0, :, 1] > 4, 4], by_energy.new_full((40,), -20.0 / 20.0))
+    uncut = [point_inputs(stack[:, -100:], mask[:, -100:], 256, rank_db_per_decade=r) for r in (0.0, 40.0)]
+    assert all(torch.equal(a, b) for a, b in zip(*uncut, strict=True))
 
 
 def test_radial_frame_turns_a_facing_pose_to_the_same_one_wherever_the_person_stands():

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from mmhri.dsp.pipeline import FrameProcessor
-from mmhri.perception.checkpoint import check_radar_profile, load_checkpoint, shipped_checkpoint
+from mmhri.perception.checkpoint import check_radar_profile, load_checkpoint, shipped_checkpoint, trained_dsp_options
 from mmhri.perception.streaming import Perceiver
 from mmhri.radar.profiles import load_profile
 from mmhri.sim.episodes import EpisodeSpec, build_episode
@@ -26,7 +26,7 @@ FRESH_SEED = 987_654  # no dataset of the project uses it
 def fresh_run(request):
     scene = request.param
     cfg = load_profile()
-    proc = FrameProcessor(cfg)
+    proc = FrameProcessor.from_options(cfg, trained_dsp_options(shipped_checkpoint()))  # as the robot serves it
     model, meta = load_checkpoint(shipped_checkpoint())
     spec = EpisodeSpec("fresh", "fresh", scene, "F01", FRESH_SEED + 10, seed=FRESH_SEED, duration_s=15.0)
     episode, surface = build_episode(spec)

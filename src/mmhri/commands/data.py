@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from mmhri.commands._common import err, one_of, progress
+from mmhri.dsp.pointcloud import DEFAULT_THRESHOLD_DB
 from mmhri.errors import MmhriError
 
 app = typer.Typer(help="Datasets: generate (simulator), report.", no_args_is_help=True, rich_markup_mode=None)
@@ -44,6 +46,13 @@ def generate_cmd(
         str | None, typer.Option(help="Ray cluster to join with --backend ray ('auto': the one `ray start` made here)")
     ] = None,
     extend: Annotated[bool, typer.Option(help="add the episodes to the existing dataset in --out-dir")] = False,
+    threshold_db: Annotated[
+        float,
+        typer.Option(
+            help="the point cloud's energy threshold above the noise floor (dB; recorded in the manifest, and a "
+            "model trained on the dataset is served with it)"
+        ),
+    ] = DEFAULT_THRESHOLD_DB,
 ) -> None:
     """Generate a dataset (simulate, run the DSP, write episodes + manifest)."""
     import os
@@ -79,6 +88,8 @@ def generate_cmd(
     episode_seconds = episode_seconds or (10.0 if preset == "randomised" else 20.0)
     if scale <= 0 or episode_seconds < 2.0 or frames < 1 or subjects < 1:
         raise MmhriError("--scale must be > 0, --episode-seconds >= 2, --frames and --subjects >= 1")
+    if not 0 <= threshold_db <= 60:
+        raise MmhriError(f"--threshold-db must be within 0-60 dB, got {threshold_db:g}")
     try:
         mix_t = tuple(float(x) for x in mix.split(","))
         assert len(mix_t) == 4 and min(mix_t) >= 0 and sum(mix_t) > 0
@@ -116,7 +127,7 @@ def generate_cmd(
         return specs, {"preset": preset, "scale": scale, "seed": seed, "episode_s": episode_seconds}
 
     specs, info = make_specs()
-    options = default_options()
+    options = replace(default_options(), threshold_db=threshold_db)
     resume = resumable(work_dir, fingerprint(specs, options))
     if work_dir != out_dir and work_dir.exists() and not resume:
         shutil.rmtree(work_dir)

@@ -47,6 +47,7 @@ def perceive_capture(
     with the shipped model."""
     from mmhri.dsp.pipeline import FrameProcessor, process_frames
     from mmhri.io_utils import check_writable_dir
+    from mmhri.perception.checkpoint import shipped_checkpoint, trained_dsp_options
     from mmhri.radar.cfg import load_cfg
     from mmhri.radar.dca1000 import open_capture
     from mmhri.radar.profiles import load_profile
@@ -69,7 +70,7 @@ def perceive_capture(
     with open_capture(bin_path, radar) as cap, progress() as bar:
         task = bar.add_task("processing capture", total=cap.n_frames)
         result = process_frames(
-            FrameProcessor(radar),
+            FrameProcessor.from_options(radar, trained_dsp_options(shipped_checkpoint())),  # the model's DSP
             cap.iter_frames(),
             cap.n_frames,
             cap.frame_complete,

@@ -122,6 +122,14 @@ def train_cmd(
             "root's range; needs the window RDT stream); new models: off; with --init: the model starts as it was",
         ),
     ] = None,
+    point_rank_db_per_decade: Annotated[
+        float | None,
+        typer.Option(
+            help="the model's input cap keeps the strongest points of the 4-frame stack by energy + this x "
+            "log10(range / 1 m): 0 the energy alone (new models), 40 the radar equation's R^4 undone (a far "
+            "person's weaker returns kept); no weights change, so --init takes it",
+        ),
+    ] = None,
     train_only: Annotated[
         str | None,
         typer.Option(
@@ -216,6 +224,7 @@ def train_cmd(
         "root_attention": root_attention,
         "root_features": root_features,
         "root_range": root_range,
+        "point_rank_db_per_decade": point_rank_db_per_decade,
     }
     overrides = {k: v for k, v in model_options.items() if v is not None} or None
     named = ", ".join("--" + k.replace("_", "-") for k in model_options)

@@ -19,6 +19,7 @@ from mmhri.commands._common import (
     parse_range_window,
     progress,
 )
+from mmhri.dsp.pointcloud import DEFAULT_THRESHOLD_DB
 from mmhri.errors import MmhriError
 
 app = typer.Typer(help="Radar configs and captures: info, process, plot.", no_args_is_help=True, rich_markup_mode=None)
@@ -75,7 +76,9 @@ def radar_process(
     lanes: Annotated[int, typer.Option(help="LVDS lanes: 2 (xWR16xx/18xx) or 4 (xWR14xx)")] = 2,
     iq_order: Annotated[IqOrder, typer.Option(help="word order of I and Q")] = IqOrder.iq,
     topk: Annotated[int, typer.Option(help="cells taken from each RD map")] = 128,
-    threshold_db: Annotated[float, typer.Option(help="keep points this far above the noise floor (dB)")] = 12.0,
+    threshold_db: Annotated[
+        float, typer.Option(help="keep points this far above the noise floor (dB)")
+    ] = DEFAULT_THRESHOLD_DB,
     range_window: Annotated[str, typer.Option(help="kept range bins MIN:MAX (m)")] = "0.5:5",
     packet_records: Annotated[
         PacketRecords, typer.Option(help="file has DCA1000 CLI packet headers")

@@ -17,8 +17,7 @@ import numpy as np
 from mmhri.cluster import process_pool
 from mmhri.data.format import DatasetWriter, EpisodeMeta, h5_array, write_episode
 from mmhri.dsp.pipeline import FrameProcessor
-from mmhri.dsp.pointcloud import POINT_COLUMNS, PointCloudParams
-from mmhri.dsp.range_doppler import RangeDopplerParams
+from mmhri.dsp.pointcloud import DEFAULT_THRESHOLD_DB, POINT_COLUMNS
 from mmhri.errors import MmhriError
 from mmhri.labels import ACTIONS, JOINTS
 from mmhri.radar.cfg import parse_cfg_text
@@ -34,7 +33,7 @@ class GenerationOptions:
     range_min_m: float = 0.5
     range_max_m: float = 5.0
     top_k: int = 128
-    threshold_db: float = 12.0
+    threshold_db: float = DEFAULT_THRESHOLD_DB
 
     def writer(self, out_dir: Path, joints=(), info: dict | None = None) -> DatasetWriter:
         """A dataset writer whose manifest records this radar profile, these DSP options, the
@@ -47,18 +46,18 @@ class GenerationOptions:
             radar_cfg_text=self.cfg_text,
             range_m=proc.range_m,
             velocity_mps=proc.velocity_mps,
-            dsp={k: v for k, v in asdict(self).items() if k != "cfg_text"},
+            dsp=self.dsp(),
             info=info,
             frame_rate_hz=1.0 / cfg.frame_period_s,
         )
 
+    def dsp(self) -> dict:
+        """The DSP options, as the manifest records them (`dsp.pipeline.DSP_OPTIONS`)."""
+        return {k: v for k, v in asdict(self).items() if k != "cfg_text"}
+
     def processor(self):
         cfg = parse_cfg_text(self.cfg_text)
-        return cfg, FrameProcessor(
-            cfg,
-            RangeDopplerParams(range_min_m=self.range_min_m, range_max_m=self.range_max_m),
-            PointCloudParams(top_k=self.top_k, threshold_db=self.threshold_db),
-        )
+        return cfg, FrameProcessor.from_options(cfg, self.dsp())
 
 
 def simulate_episode(

@@ -10,7 +10,13 @@ from jaxtyping import Complex
 
 from mmhri.dsp.pointcloud import PointCloud, PointCloudExtractor, PointCloudParams
 from mmhri.dsp.range_doppler import RangeDopplerParams, RangeDopplerProcessor
+from mmhri.errors import ConfigError
 from mmhri.radar.config import RadarConfig
+
+# The DSP options a dataset's manifest records ("dsp") and a checkpoint inherits ("input" -> "dsp"):
+# what a model was trained on, so what it must be served with (`FrameProcessor.from_options`).
+DSP_OPTIONS = {"range_min_m": RangeDopplerParams, "range_max_m": RangeDopplerParams}
+DSP_OPTIONS |= {"top_k": PointCloudParams, "threshold_db": PointCloudParams}
 
 
 @dataclass(frozen=True)
@@ -46,6 +52,17 @@ class FrameProcessor:
         self.cfg = cfg
         self.rd = RangeDopplerProcessor(cfg, rd_params)
         self.pc = PointCloudExtractor(cfg, self.rd.range_m, self.rd.velocity_mps, pc_params)
+
+    @classmethod
+    def from_options(cls, cfg: RadarConfig, options: dict | None = None) -> FrameProcessor:
+        """The chain with recorded DSP options (`DSP_OPTIONS`: a manifest's or a checkpoint's
+        "dsp"); missing ones keep their defaults, an unknown one is a `ConfigError`."""
+        options = options or {}
+        unknown = sorted(set(options) - set(DSP_OPTIONS))
+        if unknown:
+            raise ConfigError(f"unknown DSP option(s) {', '.join(unknown)} (known: {', '.join(DSP_OPTIONS)})")
+        of = {kind: {k: v for k, v in options.items() if DSP_OPTIONS[k] is kind} for kind in set(DSP_OPTIONS.values())}
+        return cls(cfg, RangeDopplerParams(**of[RangeDopplerParams]), PointCloudParams(**of[PointCloudParams]))
 
     @property
     def range_m(self) -> np.ndarray:

@@ -33,10 +33,13 @@ from mmhri.radar.config import RadarConfig
 POINT_COLUMNS = ("x_m", "y_m", "z_m", "velocity_mps", "energy_db")
 
 
+DEFAULT_THRESHOLD_DB = 12.0  # a cell becomes a point this far above the frame's noise floor
+
+
 @dataclass(frozen=True)
 class PointCloudParams:
     top_k: int = 128
-    threshold_db: float = 12.0
+    threshold_db: float = DEFAULT_THRESHOLD_DB
     azimuth_fft_size: int = 64
     doppler_compensation: bool = True
 

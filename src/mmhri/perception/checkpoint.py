@@ -54,6 +54,7 @@ LEGACY_MODEL_FIELDS = {
     "root_features": False,
     "root_range": False,
     "root_track": False,
+    "point_rank_db_per_decade": 0.0,
 }
 # the same fields as a model made now has them (what a rerun must find in a checkpoint it continues)
 NEW_MODEL_FIELDS = {k: getattr(DRPConfig, k) for k in LEGACY_MODEL_FIELDS}
@@ -193,6 +194,18 @@ def input_spec(ds_manifest: dict, model_cfg) -> dict:
     }
 
 
+def trained_dsp_options(path: str | Path) -> dict:
+    """The DSP options a checkpoint's training data was made with (`input_spec`'s "dsp"; empty
+    for a checkpoint without them: the defaults). An unreadable checkpoint: `load_checkpoint`'s error."""
+    try:
+        meta = json.loads((Path(path) / CONFIG).read_text())
+    except (OSError, ValueError):
+        load_checkpoint(path)  # its one-line error
+        raise
+    spec = (meta.get("input") if isinstance(meta, dict) else None) or {}
+    return dict(spec.get("dsp") or {})
+
+
 def checkpoint_kind(path: str | Path) -> str | None:
     """The `kind` a small-module checkpoint's config.json declares (None: a DRP checkpoint or none)."""
     try:
@@ -246,6 +259,21 @@ def check_frame_rate(meta: dict, dataset) -> None:
         raise MmhriError(
             f"{dataset.root}: {got:g} frames/s, but the checkpoint was trained at {trained:g} frames/s{hint}"
         )
+
+
+def check_dsp_options(meta: dict, dataset) -> None:
+    """Refuse (one line) a dataset whose point clouds or RD maps were made with other DSP options
+    than the checkpoint was trained on (`dsp.pipeline.DSP_OPTIONS`): e.g. another energy threshold
+    gives the model clouds of another density. Either side unrecorded (imported point clouds, older
+    checkpoints): no check."""
+    trained = (meta.get("input") or {}).get("dsp") or {}
+    got = dataset.manifest.get("dsp") or {}
+    for key in sorted(set(trained) & set(got)):
+        if trained[key] != got[key]:
+            raise MmhriError(
+                f"{dataset.root}: made with the DSP option {key} = {got[key]!r}, but the checkpoint was trained on "
+                f"{trained[key]!r} (evaluate it on data made as it was trained; fine-tune it with mmhri train --init)"
+            )
 
 
 def check_radar_profile(meta: dict, cfg, source: str = "checkpoint") -> None:

@@ -36,6 +36,7 @@ class SplitTensors:
         episode_ids: list[str] | None = None,
         rdt_stream: str = "window",
         on_load: Callable[[int, int], None] | None = None,
+        point_rank_db_per_decade: float = 0.0,
     ):
         """`episode_ids`: only these episodes of the split (a quick evaluation), in this order;
         `on_load(done, total)` after each episode is read (a progress bar)."""
@@ -99,7 +100,7 @@ class SplitTensors:
         )
         self.first = torch.from_numpy(np.concatenate(first))
         self.length = torch.from_numpy(np.concatenate(length))
-        self.max_points = max_points
+        self.max_points, self.point_rank_db_per_decade = max_points, point_rank_db_per_decade
         self.n_frames = int(self.action.numel())
 
     @classmethod
@@ -122,6 +123,7 @@ class SplitTensors:
             episode_ids=episode_ids,
             rdt_stream=cfg.rdt_stream,
             on_load=on_load,
+            point_rank_db_per_decade=cfg.point_rank_db_per_decade,
         )
 
     def clip_starts(self, clip_len: int) -> np.ndarray:
@@ -170,7 +172,9 @@ class SplitTensors:
         valid = self.valid[st] & ok[..., None]
         age = torch.from_numpy(stack_ages(n)).reshape(1, 1, n, 1, 1).expand(*pts.shape[:-1], 1)
         stack = torch.cat([pts, age], dim=-1).flatten(-3, -2)
-        inputs["points"], inputs["points_mask"] = point_inputs(stack, valid.flatten(-2), self.max_points, n)
+        inputs["points"], inputs["points_mask"] = point_inputs(
+            stack, valid.flatten(-2), self.max_points, n, self.point_rank_db_per_decade
+        )
         targets = {"action": self.action[tail]}
         if self.root is not None and self.joints is not None:
             targets["root_m"] = self.root[tail]

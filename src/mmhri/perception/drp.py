@@ -128,6 +128,8 @@ class DRPConfig:
     root_track: bool = False  # the served root from a learned track over the frames (`root_track`; needs locate),
     # in place of the root hold; trained after the network on its frozen outputs (`train_track`)
     track_hidden: int = 16  # the track's GRU state size
+    point_rank_db_per_decade: float = 0.0  # the input cap (`max_points` of the 4-frame stack) keeps the strongest
+    # points by energy + this x log10(range / 1 m) (`inputs.point_inputs`): 0 energy alone, 40 the R^4 undone
 
     def __post_init__(self) -> None:
         positive = (
@@ -157,6 +159,7 @@ class DRPConfig:
         checks["range_step_m"] = self.range_step_m > 0 if self.root_range else self.range_step_m >= 0
         checks["root_track"] = not self.root_track or self.locate
         checks["track_hidden"] = self.track_hidden >= 1
+        checks["point_rank_db_per_decade"] = 0 <= self.point_rank_db_per_decade <= 80
         check_fields(self, checks)
         if not (self.use_rdt or self.use_points):
             raise InvalidConfig("DRPConfig: needs at least one stream (use_rdt or use_points)")

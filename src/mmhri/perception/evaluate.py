@@ -103,7 +103,7 @@ def evaluate_checkpoint(
     (metrics, confusion [true class, predicted class] in frames, the checkpoint's metadata).
     Refuses other classes or another frame rate than the checkpoint was trained with."""
     from mmhri.perception import pt_agcn
-    from mmhri.perception.checkpoint import check_frame_rate, checkpoint_kind, load_checkpoint
+    from mmhri.perception.checkpoint import check_dsp_options, check_frame_rate, checkpoint_kind, load_checkpoint
     from mmhri.perception.window_methods import KIND as WINDOW_KIND
     from mmhri.perception.window_methods import load_window_method, predict_window_method
 
@@ -118,6 +118,7 @@ def evaluate_checkpoint(
     if ds.classes != meta["classes"]:
         raise MmhriError(f"{ds.root}: classes {ds.classes} differ from the checkpoint's {meta['classes']}")
     check_frame_rate(meta, ds)
+    check_dsp_options(meta, ds)
     if window:  # a window classifier: classification metrics only
         true, pred = predict_window_method(net, meta, ds, split, episode_ids)
         static = ds.classes.index("static") if "static" in ds.classes else None

@@ -63,13 +63,27 @@ def _normalised(rd: torch.Tensor, floor_db: torch.Tensor, doppler_pool: int) -> 
     return ((doppler_pooled(rd, doppler_pool) - floor_db[..., None, None]) / RD_SCALE_DB).clamp(-1.0, 4.0)
 
 
+MIN_RANK_RANGE_M = 0.3  # (the range a point's rank is compensated from, at least: the radar's near field)
+
+
 def point_inputs(
-    stack: torch.Tensor, mask: torch.Tensor, max_points: int, stack_frames: int = 4
+    stack: torch.Tensor,
+    mask: torch.Tensor,
+    max_points: int,
+    stack_frames: int = 4,
+    rank_db_per_decade: float = 0.0,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """stack [..., N, 6], mask [..., N] -> (features [..., max_points, 6], mask [..., max_points])."""
+    """stack [..., N, 6], mask [..., N] -> (features [..., max_points, 6], mask [..., max_points]).
+
+    The `max_points` kept are the strongest by energy plus `rank_db_per_decade` x log10(slant
+    range / 1 m) (0: energy alone; 40: the radar equation's R^4 undone, so a far person's weaker
+    returns are not all cut by near clutter); the energy feature itself stays the measured one."""
     energy = stack[..., 4].masked_fill(~mask, float("-inf"))
     n = min(max_points, stack.shape[-2])
-    top = energy.topk(n, dim=-1).indices
+    rank = energy
+    if rank_db_per_decade and n < stack.shape[-2]:
+        rank = energy + rank_db_per_decade * stack[..., :3].norm(dim=-1).clamp(min=MIN_RANK_RANGE_M).log10()
+    top = rank.topk(n, dim=-1).indices
     pts = stack.gather(-2, top[..., None].expand(*top.shape, stack.shape[-1]))
     m = mask.gather(-1, top)
     strongest = energy.amax(-1, keepdim=True).clamp(min=-1e4)

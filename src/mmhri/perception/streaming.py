@@ -92,6 +92,7 @@ class Perceiver:
             torch.from_numpy(valid)[None, None],
             self.cfg.max_points,
             POINT_STACK_FRAMES,
+            self.cfg.point_rank_db_per_decade,
         )
         n = max(int(mask.sum()), 1)  # valid points come first; masked ones never reach a neighbourhood or a pool
         inputs["points"], inputs["points_mask"] = pts[:, :, :n], mask[:, :, :n]

@@ -24,7 +24,14 @@ import torch
 
 from mmhri.data.format import Dataset
 from mmhri.errors import MmhriError, check_fields
-from mmhri.perception.checkpoint import CONFIG, WEIGHTS, check_frame_rate, load_checkpoint, save_checkpoint
+from mmhri.perception.checkpoint import (
+    CONFIG,
+    WEIGHTS,
+    check_dsp_options,
+    check_frame_rate,
+    load_checkpoint,
+    save_checkpoint,
+)
 from mmhri.perception.drp import DRPModel
 from mmhri.perception.evaluate import predict_split
 from mmhri.perception.root_track import RootTrack
@@ -185,6 +192,7 @@ def train_track(
     # the network alone (a track the checkpoint may have is neither run while its outputs are gathered nor kept)
     network, meta = load_checkpoint(checkpoint, warm_start=True, overrides={"root_track": False})
     check_frame_rate(meta, ds)
+    check_dsp_options(meta, ds)
     if not network.locating:
         raise MmhriError(f"{checkpoint}: the model has no root σ to track (locate=False)")
     for s in (split, val_split):

@@ -35,7 +35,8 @@ class RuntimeConfig:
     hold_unless_acting: bool = True  # idle, wait, pause: the session holds the arms, whatever the policy says
 
     def session(self, policy=None, perceiver=None, radar_cfg=None, clock=None):
-        """A `RobotSession` with this configuration's tracker and proximity check."""
+        """A `RobotSession` with this configuration's tracker and proximity check, and with a radar
+        configuration the DSP options the checkpoint was trained on (`dsp_options`)."""
         import time
 
         from mmhri.runtime.session import RobotSession
@@ -48,7 +49,15 @@ class RuntimeConfig:
             clock=clock or time.monotonic,
             proximity=self.proximity,
             hold_unless_acting=self.hold_unless_acting,
+            dsp_options=self.dsp_options() if radar_cfg is not None else None,
         )
+
+    def dsp_options(self) -> dict:
+        """The DSP options the checkpoint's training data was made with (its point cloud's
+        threshold and size, the range span): the served DSP is the trained one."""
+        from mmhri.perception.checkpoint import trained_dsp_options
+
+        return trained_dsp_options(self.checkpoint_path())
 
     def checkpoint_path(self) -> Path:
         from mmhri.perception.checkpoint import shipped_checkpoint

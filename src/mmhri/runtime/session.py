@@ -64,6 +64,7 @@ class RobotSession:
         clock: Callable[[], float] = time.monotonic,
         proximity: ProximityConfig | None = None,
         hold_unless_acting: bool = True,
+        dsp_options: dict | None = None,
     ):
         self.reasoner = HumanAwareReasoner(tracker=StageTracker(tracker or TrackerConfig()))
         self.proximity = ProximityCheck(proximity or ProximityConfig(), self.reasoner.tracker.cfg.safety_distance_m)
@@ -72,7 +73,7 @@ class RobotSession:
         if radar_cfg is not None:
             from mmhri.dsp.pipeline import FrameProcessor
 
-            self._dsp = FrameProcessor(radar_cfg)
+            self._dsp = FrameProcessor.from_options(radar_cfg, dsp_options)  # the model's (`RuntimeConfig.session`)
         if policy is not None and hold_unless_acting:
             policy = HoldUnlessActing(policy)  # a pause is the session's to enforce, not the policy's
         self.policy = (
