@@ -64,6 +64,7 @@ def test_the_session_runs_the_dsp_its_checkpoint_was_trained_on(tmp_path, refere
     served = RuntimeConfig(checkpoint=str(ck)).session(radar_cfg=reference_cfg).dsp
     assert (served.pc.params.threshold_db, served.pc.params.top_k) == (8.0, 96)
     assert RuntimeConfig(checkpoint=str(ck)).session().dsp is None  # no radar: no DSP
+    assert "the 96 strongest cells 8 dB above the noise floor" in RuntimeConfig(checkpoint=str(ck)).describe()
 
 
 def test_a_dataset_made_with_other_dsp_options_is_refused_in_one_line(tmp_path):

@@ -34,11 +34,12 @@ POINT_COLUMNS = ("x_m", "y_m", "z_m", "velocity_mps", "energy_db")
 
 
 DEFAULT_THRESHOLD_DB = 12.0  # a cell becomes a point this far above the frame's noise floor
+DEFAULT_TOP_K = 128  # the cells a frame's cloud is made of, strongest first
 
 
 @dataclass(frozen=True)
 class PointCloudParams:
-    top_k: int = 128
+    top_k: int = DEFAULT_TOP_K
     threshold_db: float = DEFAULT_THRESHOLD_DB
     azimuth_fft_size: int = 64
     doppler_compensation: bool = True

@@ -22,6 +22,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mmhri.dsp.pointcloud import DEFAULT_THRESHOLD_DB, DEFAULT_TOP_K
 from mmhri.errors import MmhriError
 from mmhri.reasoning.proximity import ProximityConfig
 from mmhri.reasoning.stage import TrackerConfig
@@ -75,9 +76,11 @@ class RuntimeConfig:
 
     def describe(self) -> str:
         t = self.tracker
+        dsp = self.dsp_options()
+        threshold_db, top_k = dsp.get("threshold_db", DEFAULT_THRESHOLD_DB), dsp.get("top_k", DEFAULT_TOP_K)
         return (
-            f"runtime: checkpoint {self.checkpoint}; safety distance {t.safety_distance_m:.2f} m (σ margin "
-            f"{t.sigma_margin:g}), "
+            f"runtime: checkpoint {self.checkpoint} (its DSP: the {top_k} strongest cells {threshold_db:g} dB above "
+            f"the noise floor); safety distance {t.safety_distance_m:.2f} m (σ margin {t.sigma_margin:g}), "
             f"stale after {1e3 * t.stale_after_s:.0f} ms, min frame quality {t.min_quality:.2f}, gestures "
             f"{t.confirm_k} of {t.confirm_n} frames; "
             f"proximity check {'on' if self.proximity.enabled else 'OFF'} (≥ {self.proximity.min_points} moving "
