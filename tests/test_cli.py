@@ -231,6 +231,9 @@ def test_bad_scene_files_are_one_line(tmp_path):
 
 
 def test_broken_datasets_are_one_line(tmp_path):
+    from mmhri.perception.checkpoint import shipped_checkpoint, trained_dsp_options
+
+    ck = shipped_checkpoint()
     out = tmp_path / "ds"
     res = mmhri(
         "data",
@@ -245,14 +248,20 @@ def test_broken_datasets_are_one_line(tmp_path):
         out,
         "--workers",
         "1",
+        "--threshold-db",
+        trained_dsp_options(ck)["threshold_db"],  # made as the shipped model's data was
     )
     assert res.returncode == 0, res.stderr
-    m = json.loads((out / "manifest.json").read_text())
+    manifest = (out / "manifest.json").read_text()
+    m = json.loads(manifest)
+    (out / "manifest.json").write_text(json.dumps({**m, "dsp": {**m["dsp"], "threshold_db": 3.0}}))
+    _assert_one_line_error(
+        mmhri("evaluate", "--checkpoint", ck, "--data", out, "--split", "random_train"),
+        "made with the DSP option threshold_db = 3.0",
+    )
+    (out / "manifest.json").write_text(manifest)
     first = out / m["episodes"][0]["file"]
     first.write_bytes(first.read_bytes()[:200])
-    from mmhri.perception.checkpoint import shipped_checkpoint
-
-    ck = shipped_checkpoint()
     _assert_one_line_error(
         mmhri("evaluate", "--checkpoint", ck, "--data", out, "--split", "random_train"), "truncated or corrupt episode"
     )

@@ -56,15 +56,17 @@ def _checkpoint_with_dsp(tmp_path, dsp):
 
 
 def test_the_session_runs_the_dsp_its_checkpoint_was_trained_on(tmp_path, reference_cfg):
+    from mmhri.perception.checkpoint import shipped_checkpoint, trained_dsp_options
     from mmhri.runtime.config import RuntimeConfig
 
     shipped = RuntimeConfig().session(radar_cfg=reference_cfg).dsp
-    assert shipped.pc.params.threshold_db == 12.0 and shipped.pc.params.top_k == 128
-    ck, _ = _checkpoint_with_dsp(tmp_path, {"threshold_db": 8.0, "top_k": 96})
+    recorded = trained_dsp_options(shipped_checkpoint())
+    assert (shipped.pc.params.threshold_db, shipped.pc.params.top_k) == (recorded["threshold_db"], recorded["top_k"])
+    ck, _ = _checkpoint_with_dsp(tmp_path, {"threshold_db": 5.5, "top_k": 96})
     served = RuntimeConfig(checkpoint=str(ck)).session(radar_cfg=reference_cfg).dsp
-    assert (served.pc.params.threshold_db, served.pc.params.top_k) == (8.0, 96)
+    assert (served.pc.params.threshold_db, served.pc.params.top_k) == (5.5, 96)
     assert RuntimeConfig(checkpoint=str(ck)).session().dsp is None  # no radar: no DSP
-    assert "the 96 strongest cells 8 dB above the noise floor" in RuntimeConfig(checkpoint=str(ck)).describe()
+    assert "the 96 strongest cells 5.5 dB above the noise floor" in RuntimeConfig(checkpoint=str(ck)).describe()
 
 
 def test_a_dataset_made_with_other_dsp_options_is_refused_in_one_line(tmp_path):
@@ -76,6 +78,7 @@ def test_a_dataset_made_with_other_dsp_options_is_refused_in_one_line(tmp_path):
     same = SimpleNamespace(root=tmp_path, manifest={"dsp": dict(meta["input"]["dsp"])})
     check_dsp_options(meta, same)
     check_dsp_options(meta, SimpleNamespace(root=tmp_path, manifest={}))  # imported point clouds: nothing to check
+    _, meta = _checkpoint_with_dsp(tmp_path / "other", {"threshold_db": 12.0})
     other = SimpleNamespace(root=tmp_path, manifest={"dsp": {**meta["input"]["dsp"], "threshold_db": 8.0}})
     with pytest.raises(MmhriError, match="threshold_db = 8.0, but the checkpoint was trained on 12.0") as e:
         check_dsp_options(meta, other)

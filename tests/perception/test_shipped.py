@@ -14,10 +14,10 @@ from mmhri.sim.simulator import SceneSimulator
 
 # stated floors on 150 fresh frames (one person, seed below) of each test world; what the shipped
 # model measured on them (at this code, its tracked root) is in the comment, its full evaluation in
-# docs/results.md ("The served root from a learned track" and the sections before it)
+# docs/results.md ("Denser clouds for a far person" and the sections before it)
 FLOORS = {
-    "office-curtain": {"acc": 0.75, "root_cm": 30.0, "mpjpe_cm": 13.5},  # measured: ACC 0.853, 25.4 cm, MPJPE 11.0
-    "ward-curtain": {"acc": 0.75, "root_cm": 55.0, "mpjpe_cm": 14.0},  # measured: ACC 0.820, 34.7 cm, MPJPE 12.4
+    "office-curtain": {"acc": 0.75, "root_cm": 30.0, "mpjpe_cm": 13.5},  # measured: ACC 0.900, 22.9 cm, MPJPE 10.9
+    "ward-curtain": {"acc": 0.75, "root_cm": 55.0, "mpjpe_cm": 14.0},  # measured: ACC 0.793, 36.5 cm, MPJPE 13.1
 }
 FRESH_SEED = 987_654  # no dataset of the project uses it
 

@@ -76,3 +76,22 @@ def test_a_trip_pauses_the_session_even_when_the_network_says_far():
     session.human_state(state)
     session.human_state(state)
     assert not tracker.paused  # the hold has expired; a valid far state resumes
+
+
+def test_returns_count_from_12_db_above_the_floor_whatever_the_clouds_threshold():
+    """A cloud made at 8 dB holds returns 8-12 dB above the floor that a 12 dB cloud would not: with
+    the frame's floor known they do not count (the check as measured); without it, every one does."""
+    pts, valid = cloud((5, 0.3, 0.95, 0.0, -0.6), (3, 0.2, 1.0, 0.0, 0.7))
+    pts[:5, 4], pts[5:8, 4] = 40.0, 29.0  # floor 20 dB: 20 dB and 9 dB above it
+    assert near_returns(pts, valid, 1.2, ProximityConfig(), noise_floor_db=20.0) == 5
+    assert near_returns(pts, valid, 1.2, ProximityConfig(min_snr_db=8.0), noise_floor_db=20.0) == 8
+    assert near_returns(pts, valid, 1.2, ProximityConfig()) == 8  # points processed elsewhere: no floor
+    chk = ProximityCheck(ProximityConfig(min_points=4, window_frames=1), 1.2)
+    weak = cloud((6, 0.3, 0.95, 0.0, -0.6))
+    weak[0][:6, 4] = 30.0
+    assert chk.update(*weak, noise_floor_db=20.0) is None and chk.update(*weak) is not None
+    with pytest.raises(ValueError, match="min_snr_db"):
+        ProximityConfig(min_snr_db=-1.0)
+    from mmhri.dsp.pointcloud import DEFAULT_THRESHOLD_DB
+
+    assert ProximityConfig().min_snr_db == DEFAULT_THRESHOLD_DB  # the threshold it was measured at

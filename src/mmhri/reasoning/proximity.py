@@ -9,6 +9,10 @@ This check does not use the network at all: it counts the radar returns of the l
   and a slowly fluttering curtain or a still wall residue stays below this speed),
 - outside the robot's own volumes (`exclude_m`: boxes in the radar frame around its arms'
   workspace and its table, whose motion is the robot's own),
+- at least `min_snr_db` above the frame's noise floor where the floor is known (the session's own
+  DSP): the check keeps the 12 dB threshold it was measured with, whatever threshold the model's
+  cloud was made with (a cloud's cells are its strongest, so those above 12 dB of an 8 dB cloud
+  are exactly the 12 dB cloud),
 
 and trips when at least `min_points` such returns are found. A trip pauses the robot for at
 least `hold_s`, whatever the network says (`StageTracker.hold_pause`). Its false-pause rate and
@@ -23,6 +27,10 @@ from dataclasses import dataclass
 import numpy as np
 from jaxtyping import Bool, Float
 
+# the energy threshold (dB above the noise floor) of the clouds this check was measured on: the DSP's
+# default (`dsp.pointcloud.DEFAULT_THRESHOLD_DB`, equal: tested; reasoning does not import the DSP)
+MEASURED_SNR_DB = 12.0
+
 # x0, x1, y0, y1, z0, z1 (m, radar frame): the robot's two arms reach ~0.65 m forward of the chest
 # and work down to the table top; the table itself (static) does not produce moving returns.
 ROBOT_VOLUME_M = ((-0.9, 0.9, -0.5, 0.75, -0.9, 0.6),)
@@ -35,12 +43,20 @@ class ProximityConfig:
     min_points: int = 4
     window_frames: int = 2
     hold_s: float = 1.0
+    min_snr_db: float = MEASURED_SNR_DB  # returns this far above the noise floor count (where it is known)
     exclude_m: tuple[tuple[float, float, float, float, float, float], ...] = ROBOT_VOLUME_M
 
     def __post_init__(self) -> None:
-        if self.min_speed_mps < 0 or self.min_points < 1 or self.window_frames < 1 or self.hold_s < 0:
+        if (
+            self.min_speed_mps < 0
+            or self.min_points < 1
+            or self.window_frames < 1
+            or self.hold_s < 0
+            or self.min_snr_db < 0
+        ):
             raise ValueError(
-                "ProximityConfig: min_speed_mps >= 0, min_points >= 1, window_frames >= 1, hold_s >= 0 are required"
+                "ProximityConfig: min_speed_mps >= 0, min_points >= 1, window_frames >= 1, hold_s >= 0 and "
+                "min_snr_db >= 0 are required"
             )
         for box in self.exclude_m:
             if len(box) != 6 or box[0] > box[1] or box[2] > box[3] or box[4] > box[5]:
@@ -50,10 +66,17 @@ class ProximityConfig:
 
 
 def near_returns(
-    points: Float[np.ndarray, "k 5"], valid: Bool[np.ndarray, " k"], safety_distance_m: float, cfg: ProximityConfig
+    points: Float[np.ndarray, "k 5"],
+    valid: Bool[np.ndarray, " k"],
+    safety_distance_m: float,
+    cfg: ProximityConfig,
+    noise_floor_db: float | None = None,
 ) -> int:
     """How many returns of one frame (points [K, 5], valid [K]) are moving, inside the safety
-    distance and outside the robot's own volumes."""
+    distance, outside the robot's own volumes and, with the frame's `noise_floor_db`, at least
+    `min_snr_db` above it."""
+    if noise_floor_db is not None and np.isfinite(noise_floor_db):
+        valid = valid & ~(points[:, 4] < noise_floor_db + cfg.min_snr_db)  # (a non-finite energy stays: a doubt)
     p = points[valid]
     if p.size == 0:
         return 0
@@ -77,11 +100,14 @@ class ProximityCheck:
     def reset(self) -> None:
         self._counts.clear()
 
-    def update(self, points: Float[np.ndarray, "k 5"], valid: Bool[np.ndarray, " k"]) -> str | None:
-        """The pause reason if the check trips on this frame, else None."""
+    def update(
+        self, points: Float[np.ndarray, "k 5"], valid: Bool[np.ndarray, " k"], noise_floor_db: float | None = None
+    ) -> str | None:
+        """The pause reason if the check trips on this frame, else None (`noise_floor_db`: the
+        frame's, where the DSP that made the cloud is known)."""
         if not self.cfg.enabled:
             return None
-        self._counts.append(near_returns(points, valid, self.safety_distance_m, self.cfg))
+        self._counts.append(near_returns(points, valid, self.safety_distance_m, self.cfg, noise_floor_db))
         n = sum(self._counts)
         if n >= self.cfg.min_points:
             return (

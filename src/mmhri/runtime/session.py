@@ -127,11 +127,21 @@ class RobotSession:
         t0 = time.perf_counter()
         res = self.last_frame = self._dsp(frame, received)
         self.timing_ms["dsp_ms"] = 1e3 * (time.perf_counter() - t0)
-        return self.radar_processed(res.rd_db, res.cloud.points, res.cloud.valid, t_s, received)
+        return self.radar_processed(
+            res.rd_db, res.cloud.points, res.cloud.valid, t_s, received, noise_floor_db=res.cloud.noise_floor_db
+        )
 
     def radar_processed(
-        self, rd_db: np.ndarray | None, points: np.ndarray, valid: np.ndarray, t_s: float, received: float = 1.0
+        self,
+        rd_db: np.ndarray | None,
+        points: np.ndarray,
+        valid: np.ndarray,
+        t_s: float,
+        received: float = 1.0,
+        noise_floor_db: float | None = None,
     ) -> HumanState:
+        """One processed frame (RD map, point cloud); `noise_floor_db`: the frame's, where this
+        session's DSP made it (the proximity check then counts only returns >= 12 dB above it)."""
         if self.perceiver is None:
             raise ValueError("this session has no perception model")
         shape = self.perceiver.rd_shape
@@ -158,7 +168,7 @@ class RobotSession:
         t0 = time.perf_counter()
         state = self.perceiver.step(rd_db, points, valid, t_s, received)
         self.timing_ms["perception_ms"] = 1e3 * (time.perf_counter() - t0)
-        reason = self.proximity.update(np.asarray(points), np.asarray(valid, bool))
+        reason = self.proximity.update(np.asarray(points), np.asarray(valid, bool), noise_floor_db)
         if reason is not None:  # the non-learned channel: pauses whatever the network says
             self.reasoner.tracker.hold_pause(reason, self.now_s() + self.proximity.cfg.hold_s)
         return self.human_state(state)
