@@ -16,6 +16,7 @@ import argparse
 import numpy as np
 
 from mmhri.data.format import Dataset
+from mmhri.dsp.pointcloud import noise_floor_db
 from mmhri.reasoning.proximity import ProximityCheck, ProximityConfig
 
 
@@ -41,11 +42,13 @@ def main() -> None:
     for split in [s for s in args.splits.split(",") if s in ds.splits]:
         far_trips = far = near = near_trips = 0
         for ep in ds.episodes(split):
-            a = ds.load(ep, ("points", "points_valid", "root_m"))
+            a = ds.load(ep, ("points", "points_valid", "root_m", "rd"))
             chk = ProximityCheck(cfg, args.safety_m)
             dist = np.hypot(a["root_m"][:, 0], a["root_m"][:, 1])
             for i in range(len(dist)):
-                tripped = chk.update(a["points"][i], a["points_valid"][i]) is not None
+                # the frame's floor from its stored RD map, as the session's DSP gives it (stored float16: ~0.01 dB)
+                floor = noise_floor_db(a["rd"][i].astype(np.float32)) if "rd" in a else None
+                tripped = chk.update(a["points"][i], a["points_valid"][i], floor) is not None
                 if dist[i] > args.safety_m + 0.3:
                     far += 1
                     far_trips += tripped

@@ -51,6 +51,12 @@ class PointCloudParams:
             raise ConfigError(f"azimuth_fft_size must be a power of two >= 8, got {self.azimuth_fft_size}")
 
 
+def noise_floor_db(rd_db: Float[np.ndarray, "range doppler"]) -> float:
+    """A frame's noise floor: the median of its RD map (dB) over all range bins and the non-zero
+    Doppler bins (zero Doppler, the middle bin, holds what clutter removal left of static returns)."""
+    return float(np.median(np.delete(rd_db, rd_db.shape[1] // 2, axis=1)))
+
+
 @dataclass(frozen=True)
 class PointCloud:
     points: np.ndarray  # float32 [K, 5]
@@ -90,9 +96,8 @@ class PointCloudExtractor:
         self._tdm_rad_per_mps = (4 * np.pi / cfg.wavelength_m * slot * cfg.chirp_period_s).astype(np.float32)
 
     def noise_floor_db(self, rd_db: Float[np.ndarray, "range doppler"]) -> float:
-        """Median of the RD map over all range bins and the non-zero Doppler bins."""
-        zero = self.velocity_mps.size // 2
-        return float(np.median(np.delete(rd_db, zero, axis=1)))
+        """Median of the RD map over all range bins and the non-zero Doppler bins (`noise_floor_db`)."""
+        return noise_floor_db(rd_db)
 
     def snapshots(
         self,
