@@ -261,6 +261,11 @@ def check_frame_rate(meta: dict, dataset) -> None:
         )
 
 
+def _generate_hint(key: str, value) -> str:
+    """The `mmhri data generate` option that makes data with a DSP option's value, where it has one."""
+    return f": mmhri data generate ... --{key.replace('_', '-')} {value:g}" if key == "threshold_db" else ""
+
+
 def check_dsp_options(meta: dict, dataset) -> None:
     """Refuse (one line) a dataset whose point clouds or RD maps were made with other DSP options
     than the checkpoint was trained on (`dsp.pipeline.DSP_OPTIONS`): e.g. another energy threshold
@@ -272,7 +277,8 @@ def check_dsp_options(meta: dict, dataset) -> None:
         if trained[key] != got[key]:
             raise MmhriError(
                 f"{dataset.root}: made with the DSP option {key} = {got[key]!r}, but the checkpoint was trained on "
-                f"{trained[key]!r} (evaluate it on data made as it was trained; fine-tune it with mmhri train --init)"
+                f"{trained[key]!r} (make the data as it was trained{_generate_hint(key, trained[key])}, or fine-tune "
+                "the checkpoint on this data: mmhri train --init)"
             )
 
 
