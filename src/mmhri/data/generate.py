@@ -17,7 +17,8 @@ import numpy as np
 from mmhri.cluster import process_pool
 from mmhri.data.format import DatasetWriter, EpisodeMeta, h5_array, write_episode
 from mmhri.dsp.pipeline import FrameProcessor
-from mmhri.dsp.pointcloud import DEFAULT_THRESHOLD_DB, POINT_COLUMNS
+from mmhri.dsp.pointcloud import DEFAULT_THRESHOLD_DB, DEFAULT_TOP_K, POINT_COLUMNS
+from mmhri.dsp.range_doppler import RangeDopplerParams
 from mmhri.errors import MmhriError
 from mmhri.labels import ACTIONS, JOINTS
 from mmhri.radar.cfg import parse_cfg_text
@@ -30,9 +31,9 @@ from mmhri.sim.simulator import SceneSimulator
 @dataclass(frozen=True)
 class GenerationOptions:
     cfg_text: str
-    range_min_m: float = 0.5
-    range_max_m: float = 5.0
-    top_k: int = 128
+    range_min_m: float = RangeDopplerParams.range_min_m
+    range_max_m: float = RangeDopplerParams.range_max_m
+    top_k: int = DEFAULT_TOP_K
     threshold_db: float = DEFAULT_THRESHOLD_DB
 
     def writer(self, out_dir: Path, joints=(), info: dict | None = None) -> DatasetWriter:

@@ -194,16 +194,22 @@ def input_spec(ds_manifest: dict, model_cfg) -> dict:
     }
 
 
+def dsp_options_of(meta: dict) -> dict:
+    """The DSP options a checkpoint record's training data was made with (`input_spec`'s "dsp";
+    empty for a checkpoint without them: the defaults)."""
+    spec = (meta.get("input") if isinstance(meta, dict) else None) or {}
+    return dict(spec.get("dsp") or {})
+
+
 def trained_dsp_options(path: str | Path) -> dict:
-    """The DSP options a checkpoint's training data was made with (`input_spec`'s "dsp"; empty
-    for a checkpoint without them: the defaults). An unreadable checkpoint: `load_checkpoint`'s error."""
+    """`dsp_options_of` the checkpoint at `path`, read from its config alone (no weights loaded).
+    An unreadable checkpoint: `load_checkpoint`'s one-line error."""
     try:
         meta = json.loads((Path(path) / CONFIG).read_text())
     except (OSError, ValueError):
-        load_checkpoint(path)  # its one-line error
+        load_checkpoint(path)  # raises its one-line error
         raise
-    spec = (meta.get("input") if isinstance(meta, dict) else None) or {}
-    return dict(spec.get("dsp") or {})
+    return dsp_options_of(meta)
 
 
 def checkpoint_kind(path: str | Path) -> str | None:
@@ -271,8 +277,7 @@ def check_dsp_options(meta: dict, dataset) -> None:
     than the checkpoint was trained on (`dsp.pipeline.DSP_OPTIONS`): e.g. another energy threshold
     gives the model clouds of another density. Either side unrecorded (imported point clouds, older
     checkpoints): no check."""
-    trained = (meta.get("input") or {}).get("dsp") or {}
-    got = dataset.manifest.get("dsp") or {}
+    trained, got = dsp_options_of(meta), dataset.manifest.get("dsp") or {}
     for key in sorted(set(trained) & set(got)):
         if trained[key] != got[key]:
             raise MmhriError(
