@@ -621,3 +621,25 @@ def test_an_override_the_model_cannot_take_is_one_line(tiny_dataset, tmp_path, m
     errors = [line for line in res.stderr.splitlines() if "error" in line or "Traceback" in line]
     assert len(errors) == 1 and not (out / "config.json").exists()
     assert res.stderr.strip().count("\n") == 0, res.stderr  # that line alone: no progress bar before it
+
+
+def test_knn_is_changed_by_fine_tuning_and_cpu_bf16_warns_where_it_is_emulated(tiny_dataset, tmp_path):
+    """`--init CK --knn 8`: the same weights, 8 neighbours per point; `--cpu-bf16` on a CPU without
+    bfloat16 instructions says, in one line, that it is slower there (and says nothing where it has them)."""
+    import torch
+
+    from mmhri.perception.train import cpu_runs_bf16_natively
+
+    base, tuned = tmp_path / "base", tmp_path / "tuned"
+    common = ("--data", tiny_dataset, "--split", "train", "--epochs", "1", "--max-steps", "1", "--batch", "16")
+    assert _cli("train", *common, "-o", base).returncode == 0
+    res = _cli("train", *common, "-o", tuned, "--init", base, "--knn", "8", "--lr", "1e-12", "--cpu-bf16")
+    assert res.returncode == 0, res.stderr
+    warned = [line for line in res.stderr.splitlines() if "--cpu-bf16 on a CPU without AVX512-BF16 or AMX" in line]
+    assert len(warned) == (0 if cpu_runs_bf16_natively() else 1), res.stderr
+    old, new = load_checkpoint(base)[0], load_checkpoint(tuned)[0]
+    assert old.cfg.knn == 16 and new.cfg.knn == 8
+    assert new.rpc.block1.attn.k == 8 and new.rpc.down.k == 8
+    torch.testing.assert_close(new.rpc.embed[0].weight, old.rpc.embed[0].weight, atol=1e-6, rtol=0)  # lr ~0
+    bad = _cli("train", *common, "-o", tmp_path / "x", "--init", base, "--knn", "0")
+    assert bad.returncode == 2 and "invalid knn = 0" in bad.stderr and bad.stderr.strip().count("\n") == 0

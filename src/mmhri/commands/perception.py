@@ -57,7 +57,7 @@ def train_cmd(
         bool,
         typer.Option(
             help="bfloat16 mixed precision on the CPU too: ~1.4x faster where it has AVX512-BF16 or AMX "
-            "(benchmarks/train.py); off: CPU training is float32"
+            "(benchmarks/train.py), several times slower where it has not (a warning says so); off: float32"
         ),
     ] = False,
     rdt_stream: Annotated[
@@ -130,6 +130,13 @@ def train_cmd(
             "person's weaker returns kept); no weights change, so --init takes it",
         ),
     ] = None,
+    knn: Annotated[
+        int | None,
+        typer.Option(
+            help="neighbours each point attends to in the Point Transformer (new models: 16; fewer: a faster "
+            "streaming step); no weights change, so --init takes it",
+        ),
+    ] = None,
     train_only: Annotated[
         str | None,
         typer.Option(
@@ -150,7 +157,7 @@ def train_cmd(
     from mmhri.cluster import cpu_count
     from mmhri.data.format import Dataset
     from mmhri.perception.distributed import DEVICES
-    from mmhri.perception.train import TrainConfig, train
+    from mmhri.perception.train import TrainConfig, cpu_runs_bf16_natively, train
 
     one_of("--device", device, DEVICES)
     if threads < 0:
@@ -205,6 +212,12 @@ def train_cmd(
         carry_state=carry_state,
         train_only=train_only,
     )
+    on_cpu = device == "cpu" or (device == "auto" and not torch.cuda.is_available())
+    if cpu_bf16 and on_cpu and is_main and not cpu_runs_bf16_natively():
+        err.print(
+            "warning: --cpu-bf16 on a CPU without AVX512-BF16 or AMX: bfloat16 is emulated here, several times "
+            "slower than float32 (9x measured); leave it off on this machine"
+        )
     from mmhri.perception.drp import POSE_FRAMES, RDT_STREAMS
     from mmhri.perception.nets.mssm import MEMORY_FORMS
     from mmhri.perception.train import METHODS as DRP_METHODS
@@ -225,6 +238,7 @@ def train_cmd(
         "root_features": root_features,
         "root_range": root_range,
         "point_rank_db_per_decade": point_rank_db_per_decade,
+        "knn": knn,
     }
     overrides = {k: v for k, v in model_options.items() if v is not None} or None
     named = ", ".join("--" + k.replace("_", "-") for k in model_options)
