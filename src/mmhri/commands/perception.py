@@ -216,7 +216,7 @@ def train_cmd(
     if cpu_bf16 and on_cpu and is_main and not cpu_runs_bf16_natively():
         err.print(
             "warning: --cpu-bf16 on a CPU without AVX512-BF16 or AMX: bfloat16 is emulated here, several times "
-            "slower than float32 (9x measured); leave it off on this machine"
+            "slower than float32 (8x measured); leave it off on this machine"
         )
     from mmhri.perception.drp import POSE_FRAMES, RDT_STREAMS
     from mmhri.perception.nets.mssm import MEMORY_FORMS

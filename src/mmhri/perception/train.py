@@ -109,7 +109,7 @@ class TrainConfig:
 def cpu_runs_bf16_natively() -> bool:
     """Whether this CPU has bfloat16 dot-product instructions (AVX512-BF16 or AMX), where
     `TrainConfig.cpu_bf16` trains faster than float32. Without them PyTorch emulates bfloat16 and
-    it is several times slower (9x on a 2-core AVX2 EPYC: docs/results.md)."""
+    it is several times slower (8x on a 2-core AVX2 EPYC: docs/results.md)."""
     checks = [getattr(torch.cpu, name, None) for name in ("_is_avx512_bf16_supported", "_is_amx_tile_supported")]
     return any(bool(check()) for check in checks if check is not None)
 
