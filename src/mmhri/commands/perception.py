@@ -156,7 +156,7 @@ def train_cmd(
 
     from mmhri.cluster import cpu_count
     from mmhri.data.format import Dataset
-    from mmhri.perception.distributed import DEVICES
+    from mmhri.perception.distributed import DEVICES, wants_cuda
     from mmhri.perception.train import TrainConfig, cpu_runs_bf16_natively, train
 
     one_of("--device", device, DEVICES)
@@ -212,8 +212,7 @@ def train_cmd(
         carry_state=carry_state,
         train_only=train_only,
     )
-    on_cpu = device == "cpu" or (device == "auto" and not torch.cuda.is_available())
-    if cpu_bf16 and on_cpu and is_main and not cpu_runs_bf16_natively():
+    if cpu_bf16 and not wants_cuda(device) and is_main and not cpu_runs_bf16_natively():
         err.print(
             "warning: --cpu-bf16 on a CPU without AVX512-BF16 or AMX: bfloat16 is emulated here, several times "
             "slower than float32 (8x measured); leave it off on this machine"

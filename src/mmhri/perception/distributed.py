@@ -57,6 +57,11 @@ class Placement:
         return slice(self.rank * per, (self.rank + 1) * per)
 
 
+def wants_cuda(device: str) -> bool:
+    """Whether `device` (one of `DEVICES`) trains on CUDA: 'cuda', or 'auto' where CUDA is visible."""
+    return device == "cuda" or (device == "auto" and torch.cuda.is_available())
+
+
 def place(device: str = "auto") -> Placement:
     """Join the process group `torchrun` describes (if any) and choose this process's device:
     'auto' is CUDA (the local rank's GPU) when there is one, else the CPU."""
@@ -64,7 +69,7 @@ def place(device: str = "auto") -> Placement:
         raise MmhriError(f"device must be one of {', '.join(DEVICES)}, got {device!r}")
     world = int(os.environ.get("WORLD_SIZE", "1"))
     rank, local = int(os.environ.get("RANK", "0")), int(os.environ.get("LOCAL_RANK", "0"))
-    use_cuda = device == "cuda" or (device == "auto" and torch.cuda.is_available())
+    use_cuda = wants_cuda(device)
     if use_cuda and not torch.cuda.is_available():
         raise MmhriError("--device cuda: no CUDA device is visible to PyTorch")
     dev = torch.device("cuda", local % torch.cuda.device_count()) if use_cuda else torch.device("cpu")
