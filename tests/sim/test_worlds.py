@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from mmhri.data.generate import paper_preset, randomised_specs
+from mmhri.data.generate import next_random_world, paper_preset, randomised_specs
 from mmhri.sim.scene import Box, Curtain, Scene, load_scene
 from mmhri.sim.worlds import TEST_WORLDS, near_test_world, sample_world, world_to_toml
 
@@ -104,6 +105,23 @@ def test_randomised_specs_apart_from_the_paper(tmp_path):
     assert (tmp_path / "worlds" / "world_0000003.toml").read_text() == (
         tmp_path / "again" / "world_0000003.toml"
     ).read_text()
+
+
+def test_a_dataset_grown_in_steps_holds_the_worlds_of_one_run(tmp_path):
+    once = randomised_specs(tmp_path / "once", seed=3, frames=600, episode_s=2.0)  # worlds 0-29
+    first = randomised_specs(tmp_path / "steps", seed=3, frames=200, episode_s=2.0)  # worlds 0-9
+    start = next_random_world([s.id for s in first] + ["clear_train_000", "random_trainX_00099"])
+    assert start == 10
+    more = randomised_specs(tmp_path / "steps", seed=3, frames=400, episode_s=2.0, first_world=start)
+    assert [s.id for s in more][:2] == ["random_train_00010", "random_train_00011"]
+
+    def named(specs):  # the worlds' file names (the directories differ)
+        return [dataclasses.replace(s, scene=Path(s.scene).name) for s in specs]
+
+    assert named(first + more) == named(once)  # the same ids, splits, people, seeds and episode lengths...
+    for name in ("world_3000010.toml", "world_3000029.toml"):  # ... and the same worlds
+        assert (tmp_path / "steps" / name).read_text() == (tmp_path / "once" / name).read_text()
+    assert next_random_world(["clear_train_000"]) == 0
 
 
 def test_a_world_renders_through_the_dsp():

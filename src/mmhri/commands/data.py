@@ -22,7 +22,8 @@ def generate_cmd(
         str | None,
         typer.Option(
             help="'mmhri-paper': the paper-shaped dataset (clear office training, test worlds); 'randomised': --frames "
-            "frames in randomised training worlds (alone, or added to a dataset with --extend)"
+            "frames in randomised training worlds (alone, or added to a dataset with --extend: the worlds "
+            "after the ones it has)"
         ),
     ] = None,
     scene: Annotated[str | None, typer.Option(help="a scene file or preset (instead of --preset)")] = None,
@@ -65,6 +66,7 @@ def generate_cmd(
         default_options,
         fingerprint,
         generate,
+        next_random_world,
         paper_preset,
         randomised_specs,
         resumable,
@@ -95,12 +97,15 @@ def generate_cmd(
         assert len(mix_t) == 4 and min(mix_t) >= 0 and sum(mix_t) > 0
     except (ValueError, AssertionError):
         raise MmhriError(f"--mix needs four non-negative numbers, got {mix!r}") from None
+    first_world = 0  # with --extend: the worlds after the dataset's own (`next_random_world`)
     if extend:
         from mmhri.data.format import Dataset
 
-        base_seed = Dataset(out_dir).manifest.get("info", {}).get("seed", seed)
+        manifest = Dataset(out_dir).manifest
+        base_seed = manifest.get("info", {}).get("seed", seed)
         if base_seed != seed:
             raise MmhriError(f"{out_dir} was made with --seed {base_seed}; extend it with the same seed (its people)")
+        first_world = next_random_world([e["id"] for e in manifest["episodes"]])
     elif out_dir.exists() and any(out_dir.iterdir()):
         raise MmhriError(f"{out_dir}: exists and is not empty (nothing was overwritten)")
     # a new dataset is made in a hidden directory beside it and renamed when complete, so an
@@ -115,7 +120,9 @@ def generate_cmd(
             specs = scene_specs(scene, frames, subjects, seed, episode_seconds, mix_t)
             return specs, {"scene": scene, "frames": frames, "subjects": subjects, "seed": seed, "mix": mix_t}
         if preset == "randomised":
-            specs = randomised_specs(work_dir / "worlds", seed, int(round(frames * scale)), episode_seconds)
+            specs = randomised_specs(
+                work_dir / "worlds", seed, int(round(frames * scale)), episode_seconds, first_world=first_world
+            )
             return specs, {
                 "preset": preset,
                 "frames": frames,

@@ -7,6 +7,7 @@ episode is seeded from its spec alone, so a dataset is identical whatever the wo
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
 from concurrent.futures import as_completed
 from dataclasses import asdict, dataclass
@@ -309,21 +310,28 @@ def paper_preset(seed: int = 0, scale: float = 1.0, episode_s: float = 20.0) -> 
 
 
 def randomised_specs(
-    worlds_dir: Path, seed: int = 0, frames: int = 20_000, episode_s: float = 10.0, val_every: int = 10
+    worlds_dir: Path,
+    seed: int = 0,
+    frames: int = 20_000,
+    episode_s: float = 10.0,
+    val_every: int = 10,
+    first_world: int = 0,
 ) -> list[EpisodeSpec]:
     """Episodes in randomised training worlds (`mmhri.sim.worlds`), one new world and one new
     person per episode; every world is written to `worlds_dir` as a scene TOML (replayable).
 
     Splits: `random_train`, and `random_val` (every `val_every`-th world: validation on worlds
     the model never trained in). Subjects R00000… have seeds apart from every paper subject, and
-    no world is near a test preset (`near_test_world`).
+    no world is near a test preset (`near_test_world`). World k (its scene, person, episode and
+    split) depends on `seed` and k alone: `first_world` = K makes worlds K, K + 1, …, so a dataset
+    grown in steps (`next_random_world`) holds the worlds one run of all its frames would.
     """
     from mmhri.sim.worlds import sample_world, world_to_toml
 
     worlds_dir.mkdir(parents=True, exist_ok=True)
     frames_per_ep = int(round(episode_s * 10))
     specs = []
-    for k in range(max(1, int(round(frames / frames_per_ep)))):
+    for k in range(first_world, first_world + max(1, int(round(frames / frames_per_ep)))):
         world_seed = seed * 1_000_000 + k
         path = worlds_dir / f"world_{world_seed:07d}.toml"
         path.write_text(world_to_toml(sample_world(world_seed, name=path.stem)))
@@ -342,6 +350,14 @@ def randomised_specs(
     return specs
 
 
+def next_random_world(episode_ids: list[str]) -> int:
+    """The number of the first randomised world a dataset with these episodes does not hold yet
+    (one past its highest `random_train_K` / `random_val_K`; 0 without any)."""
+    ks = [int(m.group(1)) for i in episode_ids if (m := RANDOM_ID.fullmatch(i))]
+    return max(ks) + 1 if ks else 0
+
+
+RANDOM_ID = re.compile(r"random_(?:train|val)_(\d+)")  # `randomised_specs`' episode ids
 RANDOM_SUBJECT_SEED0 = 1_000_000  # paper subjects use seed·1000 + n (n ≤ 14), --scene subjects seed·1000 + 500 + k
 RANDOM_EPISODE_SEED0 = 1_000_000_000
 
