@@ -198,7 +198,7 @@ def test_extend_adds_a_split_and_unions_read_as_one(tmp_path):
     assert Dataset(tmp_path / "ds").episodes() == ["a0", "b0"]  # the refused extensions left the dataset alone
 
 
-def test_an_interrupted_generation_blocks_nothing(tmp_path):
+def test_an_interrupted_generation_blocks_nothing_and_extending_adds_the_next_worlds(tmp_path):
     out = tmp_path / "ds"
     stale = tmp_path / ".ds.partial"  # what a killed run leaves
     (stale / "episodes").mkdir(parents=True)
@@ -228,6 +228,14 @@ def test_an_interrupted_generation_blocks_nothing(tmp_path):
     assert (
         ds.meta(ep)["scene"].startswith("worlds/") and (out / ds.meta(ep)["scene"]).is_file()
     )  # the world, replayable, inside the dataset
+    first_world = (out / "worlds" / "world_0000000.toml").read_text()
+    for _ in range(2):  # --extend, twice: each run makes the world after the dataset's last
+        res = subprocess.run([*cmd, "--extend"], capture_output=True, text=True)
+        assert res.returncode == 0, res.stderr
+    ds = Dataset(out)
+    assert ds.episodes("random_train") == ["random_train_00000", "random_train_00001", "random_train_00002"]
+    assert (out / "worlds" / "world_0000000.toml").read_text() == first_world  # the first world kept
+    assert ds.meta("random_train_00002")["scene"] == "worlds/world_0000002.toml"
 
 
 def test_window_index_repeats_the_episode_start_and_flags_it():
