@@ -309,6 +309,9 @@ def paper_preset(seed: int = 0, scale: float = 1.0, episode_s: float = 20.0) -> 
     return specs
 
 
+RANDOM_ID = re.compile(r"random_(?:train|val)_(\d+)")  # the episode ids `randomised_specs` writes
+
+
 def randomised_specs(
     worlds_dir: Path,
     seed: int = 0,
@@ -338,7 +341,7 @@ def randomised_specs(
         split = "random_val" if val_every and k % val_every == val_every - 1 else "random_train"
         specs.append(
             EpisodeSpec(
-                id=f"{split}_{k:05d}",
+                id=f"{split}_{k:05d}",  # (`RANDOM_ID` reads it back)
                 split=split,
                 scene=str(path),
                 subject=f"R{k:05d}",
@@ -357,7 +360,6 @@ def next_random_world(episode_ids: list[str]) -> int:
     return max(ks) + 1 if ks else 0
 
 
-RANDOM_ID = re.compile(r"random_(?:train|val)_(\d+)")  # `randomised_specs`' episode ids
 RANDOM_SUBJECT_SEED0 = 1_000_000  # paper subjects use seed·1000 + n (n ≤ 14), --scene subjects seed·1000 + 500 + k
 RANDOM_EPISODE_SEED0 = 1_000_000_000
 
