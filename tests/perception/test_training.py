@@ -247,6 +247,20 @@ def test_fine_tuning_starts_from_the_given_weights(tiny_dataset, tmp_path, monke
     assert meta["split"] == "train+test" and meta["train"]["init"] == base.name  # by name: no path of this machine
     for (name, p), q in zip(a.named_parameters(), b.parameters(), strict=False):  # (batch-norm statistics do move)
         assert torch.allclose(p, q, atol=1e-5), name  # lr 1e-9: the weights are the initial ones
+    # the checkpoint names what it grew from: base's recipe (no per-epoch history) ...
+    assert [step["checkpoint"] for step in meta["lineage"]] == ["base"]
+    assert meta["lineage"][0]["split"] == "train" and meta["lineage"][0]["train"]["epochs_done"] == 3
+    assert "history" not in meta["lineage"][0]["train"]
+    # ... a fine-tune of the fine-tune both steps, oldest first, and a resumed one keeps them
+    again = tmp_path / "again"
+    train(tiny_dataset, "test", again, tc=TrainConfig(epochs=1, batch_frames=32, clip_len=4, seed=2), init=tuned)
+    train(tiny_dataset, "test", again, tc=TrainConfig(epochs=2, batch_frames=32, clip_len=4, seed=2), resume=True)
+    _, meta = load_checkpoint(again)
+    assert meta["train"]["epochs_done"] == 2 and meta["train"]["init"] == "tuned"
+    assert [(step["checkpoint"], step["split"]) for step in meta["lineage"]] == [
+        ("base", "train"),
+        ("tuned", "train+test"),
+    ]
 
 
 def test_checkpoint_records_its_input_spec_and_refuses_another_radar(tiny_dataset, tmp_path):

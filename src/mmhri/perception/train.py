@@ -20,7 +20,14 @@ import torch.nn.functional as F
 from mmhri.cluster import keep_freed_memory
 from mmhri.data.format import Dataset
 from mmhri.errors import MmhriError, check_fields
-from mmhri.perception.checkpoint import TRAIN_STATE, check_frame_rate, input_spec, load_checkpoint, save_checkpoint
+from mmhri.perception.checkpoint import (
+    TRAIN_STATE,
+    check_frame_rate,
+    input_spec,
+    lineage_of,
+    load_checkpoint,
+    save_checkpoint,
+)
 from mmhri.perception.data import SplitTensors
 from mmhri.perception.distributed import Placement, leave, place, synchronise_batch_norms
 from mmhri.perception.drp import DRPConfig, DRPModel
@@ -367,8 +374,11 @@ def _train(
     out_dir = Path(out_dir)
     torch.manual_seed(tc.seed)
     rng = np.random.default_rng(tc.seed)
+    lineage: list[dict] = []  # the checkpoints this one was fine-tuned from (`lineage_of`)
     if resume:
         model, meta = load_checkpoint(out_dir)
+        lineage = meta.get("lineage", [])
+        init = init or meta["train"].get("init")  # a resumed fine-tune keeps the name it started from
         model.train()
         cfg = model.cfg
         if not (out_dir / TRAIN_STATE).exists():  # e.g. a checkpoint `mmhri train-track` wrote, or a copy without it
@@ -394,6 +404,7 @@ def _train(
         cfg = model.cfg
         method = init_meta.get("method", method)
         start_epoch, history, state = 0, [], None
+        lineage = lineage_of(init_meta, Path(init).name)
     else:
         cfg = replace(model_config_for(ds, method, split), **(model_overrides or {}))
         model = DRPModel(cfg)
@@ -522,6 +533,7 @@ def _train(
                 "history": history,
                 **({"init": Path(init).name} if init is not None else {}),
             },
+            **({"lineage": lineage} if lineage else {}),
         }
         save_checkpoint(out_dir, model, meta)
         torch.save(
