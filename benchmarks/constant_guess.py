@@ -6,9 +6,11 @@ What any learned localisation and pose must beat. TE and MPJPE as `mmhri evaluat
 - `radar`: the mean pose in the radar frame (what a head that ignores the person's place gives);
 - `radial`: the mean pose in the person's radial frame (`mmhri.perception.person_frame`), turned
   by the *true* root's azimuth — what the frame alone buys a head that knows where the person is;
-- `radial+action`: the same, one mean per *true* action class — what knowing the action adds.
+- `radial+action`: the same, one mean per *true* action class — what knowing the action adds;
+- `prior+action`: the pose prior (`mmhri.perception.train.pose_prior`: one *median* per class in
+  the radial frame, what the pose head's L1-like loss converges to), for the true action class.
 
-The last two use labels no model has (the true root, the true action): bounds to read the
+The last three use labels no model has (the true root, the true action): bounds to read the
 learned pose against, not methods.
 
     python benchmarks/constant_guess.py --data DATASET [--train clear_train+random_train] \
@@ -24,8 +26,10 @@ import torch
 
 from mmhri.data.format import Dataset
 from mmhri.labels import ACTIONS
+from mmhri.perception.drp import DRPConfig
 from mmhri.perception.metrics import pose_errors
 from mmhri.perception.person_frame import from_radial, to_radial
+from mmhri.perception.train import pose_prior
 
 SPLITS = "clear_test,occlusion_test,cross_env_test,unseen_subject_test,unseen_clutter_test,random_val"
 
@@ -57,6 +61,12 @@ def main() -> None:
     mean_pose = train["pose"].mean(0)
     mean_radial = train["radial"].mean(0)
     radial_by_action = np.stack([train["radial"][train["action"] == k].mean(0) for k in range(len(ACTIONS))])
+    prior = pose_prior(
+        torch.from_numpy(train["pose"] + train["root"][:, None]),
+        torch.from_numpy(train["root"]),
+        torch.from_numpy(train["action"]),
+        DRPConfig(n_classes=len(ACTIONS), pose_frame="radial"),
+    ).numpy()
     print(f"constant guess from {args.train}: root {np.round(mean_root, 2)} m")
     joints = ", ".join(ds.manifest["joints"])
     print(f"{'split':22s} {'TE (cm)':>8s} {'pose guess':>14s} {'MPJPE (cm)':>11s}   MPJPE per joint (cm): {joints}")
@@ -67,6 +77,7 @@ def main() -> None:
             "radar": np.broadcast_to(mean_pose, s["pose"].shape),
             "radial": from_radial(torch.from_numpy(np.broadcast_to(mean_radial, s["pose"].shape).copy()), root).numpy(),
             "radial+action": from_radial(torch.from_numpy(radial_by_action[s["action"]]), root).numpy(),
+            "prior+action": from_radial(torch.from_numpy(prior[s["action"]]), root).numpy(),
         }
         guess_root = np.broadcast_to(mean_root, s["root"].shape)
         for name, guess in guesses.items():

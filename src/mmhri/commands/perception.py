@@ -137,6 +137,14 @@ def train_cmd(
             "streaming step); no weights change, so --init takes it",
         ),
     ] = None,
+    pose_prior: Annotated[
+        bool | None,
+        typer.Option(
+            "--pose-prior/--no-pose-prior",
+            help="the pose as a residual on the training poses' per-class median (weighted by the class "
+            "probabilities); --init with it: the prior from this data, the pose head's last layer starts at zero",
+        ),
+    ] = None,
     train_only: Annotated[
         str | None,
         typer.Option(
@@ -238,6 +246,7 @@ def train_cmd(
         "root_range": root_range,
         "point_rank_db_per_decade": point_rank_db_per_decade,
         "knn": knn,
+        "pose_prior": pose_prior,
     }
     overrides = {k: v for k, v in model_options.items() if v is not None} or None
     named = ", ".join("--" + k.replace("_", "-") for k in model_options)
@@ -285,7 +294,7 @@ def train_cmd(
         from mmhri.perception.checkpoint import load_checkpoint
         from mmhri.perception.train import init_overrides
 
-        load_checkpoint(init_path, warm_start=True, overrides=init_overrides(ds, overrides))
+        load_checkpoint(init_path, warm_start=True, overrides=init_overrides(ds, overrides, train_only))
     with progress() as bar:
         task = bar.add_task("training", total=None)
 

@@ -34,6 +34,7 @@ FRESH_WHEN_CHANGED = {
     "rdt_stream": ("rt.", "dt.", "rt_time.", "dt_time."),  # the RDT stream's networks
     "root_points": ("root_head.", "sigma_head."),  # the root's heads: their input and the offset's frame
     "root_attention": ("root_head.", "sigma_head."),  # the root's heads: the anchor they offset from
+    "pose_prior": ("pose_head.2.",),  # the pose head's last layer: a residual (zero) on the prior, or the whole pose
 }
 # networks a warm start that adds them begins as a copy of another: the root's own attention starts
 # as the point attention it departs from
@@ -55,6 +56,7 @@ LEGACY_MODEL_FIELDS = {
     "root_range": False,
     "root_track": False,
     "point_rank_db_per_decade": 0.0,
+    "pose_prior": False,
 }
 # the same fields as a model made now has them (what a rerun must find in a checkpoint it continues)
 NEW_MODEL_FIELDS = {k: getattr(DRPConfig, k) for k in LEGACY_MODEL_FIELDS}

@@ -128,6 +128,8 @@ class DRPConfig:
     root_track: bool = False  # the served root from a learned track over the frames (`root_track`; needs locate),
     # in place of the root hold; trained after the network on its frozen outputs (`train_track`)
     track_hidden: int = 16  # the track's GRU state size
+    pose_prior: bool = False  # the pose as a residual on a prior: the training poses' per-class median in the pose
+    # frame (`pose_prior_m`, set by training), weighted by the frame's class probabilities (`class_probabilities`)
     point_rank_db_per_decade: float = 0.0  # the input cap (`max_points` of the 4-frame stack) keeps the strongest
     # points by energy + this x log10(range / 1 m) (`inputs.point_inputs`): 0 energy alone, 40 the R^4 undone
 
@@ -160,6 +162,7 @@ class DRPConfig:
         checks["root_track"] = not self.root_track or self.locate
         checks["track_hidden"] = self.track_hidden >= 1
         checks["point_rank_db_per_decade"] = 0 <= self.point_rank_db_per_decade <= 80
+        checks["pose_prior"] = not self.pose_prior or self.with_pose
         check_fields(self, checks)
         if not (self.use_rdt or self.use_points):
             raise InvalidConfig("DRPConfig: needs at least one stream (use_rdt or use_points)")
@@ -299,6 +302,15 @@ class DRPModel(nn.Module):
             if cfg.with_pose
             else None
         )
+        self.pose_prior_m: torch.Tensor | None
+        if self.pose_head is not None and cfg.pose_prior:  # the head starts as the prior: its last layer at zero
+            self.register_buffer("pose_prior_m", torch.zeros(cfg.n_classes, cfg.n_joints, 3))
+            last = self.pose_head[-1]
+            assert isinstance(last, nn.Linear)
+            nn.init.zeros_(last.weight)
+            nn.init.zeros_(last.bias)
+        else:
+            self.register_buffer("pose_prior_m", None)
 
     def for_streaming(self) -> DRPModel:
         """An inference copy for one frame at a time: batch norms folded into the RDT networks'
@@ -427,6 +439,9 @@ class DRPModel(nn.Module):
                 extra = [p for p in (y_rpc, x_person) if p is not None]
                 pose_in = torch.cat([z, *extra], dim=-1)
             pose = self.pose_head(pose_in).reshape(*pose_in.shape[:-1], self.cfg.n_joints, 3)
+            if self.pose_prior_m is not None:  # a residual on the prior of the classes the frame likely is
+                probs = class_probabilities(out, self.cfg).detach()  # the pose's loss does not train the classes
+                pose = pose + torch.einsum("...c,cjk->...jk", probs, self.pose_prior_m)
             if self.cfg.pose_frame == "radial":  # turned by the estimated root's azimuth; no gradient into the root
                 pose = from_radial(pose, out["root_m"].detach())
             out["pose_m"] = pose
@@ -490,6 +505,18 @@ class DRPModel(nn.Module):
         if h is not None:
             out["h"] = h
         return out
+
+
+def class_probabilities(out: dict[str, torch.Tensor], cfg: DRPConfig) -> torch.Tensor:
+    """Each class's probability per frame [..., n_classes]: static 1 − p_active, each action
+    p_active × its softmax share (the action softmax alone without a static class)."""
+    share = out["action_logits"].softmax(-1)
+    if cfg.static_class is None:
+        return share
+    p_active = torch.sigmoid(out["active_logit"])[..., None]
+    moving = p_active * share
+    c = cfg.static_class
+    return torch.cat([moving[..., :c], 1 - p_active, moving[..., c:]], dim=-1)
 
 
 def predicted_class(out: dict[str, torch.Tensor], cfg: DRPConfig) -> torch.Tensor:

@@ -31,6 +31,7 @@ from mmhri.perception.checkpoint import (
 from mmhri.perception.data import SplitTensors
 from mmhri.perception.distributed import Placement, leave, place, synchronise_batch_norms
 from mmhri.perception.drp import DRPConfig, DRPModel
+from mmhri.perception.person_frame import to_radial
 
 METHODS = {
     "drp-mssm": {},
@@ -209,12 +210,32 @@ def range_axis_of(ds: Dataset) -> dict[str, float]:
     return {"range_first_m": float(range_m[0]), "range_step_m": float(step[0])}
 
 
-def init_overrides(ds: Dataset, overrides: dict | None) -> dict:
+def pose_prior(joints_m: torch.Tensor, root_m: torch.Tensor, action: torch.Tensor, cfg: DRPConfig) -> torch.Tensor:
+    """The pose prior (`DRPConfig.pose_prior`): per class, each coordinate's median over the frames
+    of the root-relative pose [N, J, 3] in the pose head's frame -> [n_classes, J, 3]. A class without
+    frames takes the median of all frames. The median is what the head's L1-like loss converges to."""
+    pose = joints_m - root_m[:, None]
+    if cfg.pose_frame == "radial":
+        pose = to_radial(pose, root_m)
+    everyone = pose.median(0).values
+    return torch.stack(
+        [pose[action == c].median(0).values if bool((action == c).any()) else everyone for c in range(cfg.n_classes)]
+    )
+
+
+def keeps_track(train_only: str | None) -> bool:
+    """Whether a fine-tune keeps its init's learned root track: only one that trains the pose
+    alone, which leaves every output the track reads (`root_track.frame_evidence`) as it was."""
+    return train_only == "pose"
+
+
+def init_overrides(ds: Dataset, overrides: dict | None, train_only: str | None = None) -> dict:
     """A warm start's model overrides as `load_checkpoint` takes them: an added RT range
     (`root_range`) with the dataset's range axis, which turns its bins into metres. A learned root
-    track (`root_track`) is dropped: it was trained on the outputs of the network that training
-    now changes (`mmhri train-track` trains one for the new checkpoint)."""
-    overrides = {"root_track": False, **(overrides or {})}
+    track (`root_track`) is dropped unless the pose alone is trained (`keeps_track`): it was
+    trained on the outputs of the network that training now changes (`mmhri train-track` trains
+    one for the new checkpoint)."""
+    overrides = {**({} if keeps_track(train_only) else {"root_track": False}), **(overrides or {})}
     if not overrides.get("root_range"):
         return overrides
     return {**range_axis_of(ds), **overrides}
@@ -375,15 +396,16 @@ def _train(
     torch.manual_seed(tc.seed)
     rng = np.random.default_rng(tc.seed)
     lineage: list[dict] = []  # the checkpoints this one was fine-tuned from (`lineage_of`)
+    track: dict | None = None  # the record of a learned root track the fine-tune keeps (`keeps_track`)
     if resume:
         model, meta = load_checkpoint(out_dir)
-        lineage = meta.get("lineage", [])
-        init = init or meta["train"].get("init")  # a resumed fine-tune keeps the name it started from
         model.train()
         cfg = model.cfg
         if not (out_dir / TRAIN_STATE).exists():  # e.g. a checkpoint `mmhri train-track` wrote, or a copy without it
             raise MmhriError(f"{out_dir}: no {TRAIN_STATE} to resume from; fine-tune it with --init instead")
         state = torch.load(out_dir / TRAIN_STATE, weights_only=True)  # tensors, numbers and strings only
+        lineage, track = meta.get("lineage", []), meta.get("track")
+        init = init or meta["train"].get("init")  # a resumed fine-tune keeps the name it started from
         start_epoch = meta["train"]["epochs_done"]
         if meta["train"].get("train_only") != tc.train_only:  # the optimiser holds that part's parameters
 
@@ -398,13 +420,16 @@ def _train(
         rng.bit_generator.state = state["rng"]
         torch.set_rng_state(state["torch_rng"])
     elif init is not None:
-        model, init_meta = load_checkpoint(init, warm_start=True, overrides=init_overrides(ds, model_overrides))
+        model, init_meta = load_checkpoint(
+            init, warm_start=True, overrides=init_overrides(ds, model_overrides, tc.train_only)
+        )
         check_frame_rate(init_meta, ds)  # fine-tuning on another frame rate would change what the windows mean
         model.train()
         cfg = model.cfg
         method = init_meta.get("method", method)
         start_epoch, history, state = 0, [], None
         lineage = lineage_of(init_meta, Path(init).name)
+        track = init_meta.get("track") if model.track is not None else None  # kept as it was trained
     else:
         cfg = replace(model_config_for(ds, method, split), **(model_overrides or {}))
         model = DRPModel(cfg)
@@ -415,6 +440,11 @@ def _train(
         assert isinstance(head, torch.nn.Linear)  # the direct root head (a locating model has an MLP)
         with torch.no_grad():  # start the root head at the mean position of the training people
             head.bias.copy_(data.root.mean(0))
+    if model.pose_prior_m is not None and not bool(model.pose_prior_m.any()):  # a new prior: from this data
+        if data.joints is None or data.root is None:
+            raise MmhriError(f"{ds.root}: split {split} has no poses to set the pose prior from")
+        with torch.no_grad():
+            model.pose_prior_m.copy_(pose_prior(data.joints, data.root, data.action, cfg))
     model.to(where.device)
     set_trainable(model, tc.train_only)  # before DDP, which registers the parameters that need gradients
     net = model
@@ -533,6 +563,7 @@ def _train(
                 "history": history,
                 **({"init": Path(init).name} if init is not None else {}),
             },
+            **({"track": track} if track else {}),
             **({"lineage": lineage} if lineage else {}),
         }
         save_checkpoint(out_dir, model, meta)
