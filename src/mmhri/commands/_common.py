@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime
 from collections.abc import Collection
 from enum import Enum
 from typing import Annotated
@@ -12,6 +13,7 @@ from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
     Progress,
+    TaskID,
     TextColumn,
     TimeElapsedColumn,
     TimeRemainingColumn,
@@ -93,9 +95,51 @@ def parse_range_window(text: str) -> tuple[float, float]:
     return lo, hi
 
 
+class LoggedProgress(Progress):
+    """A progress bar for a stderr that is no terminal (a log file, `nohup`, CI), where rich draws
+    the bars once, when they stop: there it also writes one plain line per task every `every_s`
+    seconds of the task's own (`task: 120/800 (15 %), 0:03:10 elapsed, 0:17:40 left`), so a long
+    run's log says how far it is. On a terminal the bars as usual, nothing else."""
+
+    def __init__(self, *columns, every_s: float = 60.0, **kwargs):
+        super().__init__(*columns, **kwargs)
+        self.every_s = every_s
+        self._logged_at: dict[TaskID, float] = {}
+
+    def advance(self, task_id: TaskID, advance: float = 1) -> None:
+        super().advance(task_id, advance)
+        self._log(task_id)
+
+    def update(self, task_id: TaskID, **kwargs) -> None:
+        super().update(task_id, **kwargs)
+        self._log(task_id)
+
+    def _log(self, task_id: TaskID) -> None:
+        if self.console.is_terminal:
+            return
+        task = self._tasks[task_id]
+        now = self.get_time()
+        start = task.start_time if task.start_time is not None else now
+        if now - self._logged_at.get(task_id, start) < self.every_s:
+            return
+        self._logged_at[task_id] = now
+        done = (
+            f"{task.completed:.0f}/{task.total:.0f} ({task.percentage:.0f} %)"
+            if task.total
+            else f"{task.completed:.0f}"
+        )
+        left = "" if task.time_remaining is None else f", {_clock(task.time_remaining)} left"
+        self.console.print(f"{task.description}: {done}, {_clock(now - start)} elapsed{left}", highlight=False)
+
+
+def _clock(seconds: float) -> str:
+    return str(datetime.timedelta(seconds=round(seconds)))
+
+
 def progress(transient: bool = False) -> Progress:
-    """A progress bar on stderr (frames or episodes done, elapsed, remaining); `transient`: erased when done."""
-    return Progress(
+    """A progress bar on stderr (frames or episodes done, elapsed, remaining); `transient`: erased when
+    done. Written to a file instead of a terminal, it also logs a line a minute (`LoggedProgress`)."""
+    return LoggedProgress(
         TextColumn("{task.description}"),
         BarColumn(),
         MofNCompleteColumn(),
