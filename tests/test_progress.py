@@ -18,7 +18,7 @@ def run(console: Console) -> list[str]:
 
 
 def test_a_log_file_gets_a_line_a_minute():
-    lines = run(Console(file=io.StringIO(), width=200))
+    lines = run(Console(file=io.StringIO(), width=40))  # one line each, however narrow the log's console
     assert len(lines) == 2, lines  # at 60 s and at 120 s of the task
     # (rich's estimate of what is left rounds up: 100 or 101 s)
     assert lines[0].startswith("training: 300/800 (38 %), 0:01:00 elapsed, 0:01:4"), lines
@@ -26,5 +26,5 @@ def test_a_log_file_gets_a_line_a_minute():
 
 
 def test_a_terminal_gets_the_bars_alone():
-    lines = run(Console(file=io.StringIO(), width=200, force_terminal=True))
+    lines = run(Console(file=io.StringIO(), width=100, force_terminal=True))
     assert not any("elapsed" in line for line in lines), lines

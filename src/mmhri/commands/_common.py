@@ -129,7 +129,9 @@ class LoggedProgress(Progress):
             else f"{task.completed:.0f}"
         )
         left = "" if task.time_remaining is None else f", {_clock(task.time_remaining)} left"
-        self.console.print(f"{task.description}: {done}, {_clock(now - start)} elapsed{left}", highlight=False)
+        self.console.print(
+            f"{task.description}: {done}, {_clock(now - start)} elapsed{left}", highlight=False, soft_wrap=True
+        )
 
 
 def _clock(seconds: float) -> str:
