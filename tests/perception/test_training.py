@@ -9,7 +9,7 @@ from mmhri.data.format import Dataset
 from mmhri.errors import MmhriError
 from mmhri.perception.checkpoint import load_checkpoint
 from mmhri.perception.drp import DRPConfig
-from mmhri.perception.evaluate import evaluate_model
+from mmhri.perception.evaluate import evaluate_model, predict_split
 from mmhri.perception.metrics import classification, pose_errors
 from mmhri.perception.train import TrainConfig, stream_clips, train
 
@@ -52,6 +52,11 @@ def test_training_learns_resumes_and_reloads(tiny_dataset, tmp_path, monkeypatch
     m = evaluate_model(model, Dataset(tiny_dataset), "test")
     assert m["ACC"] > 0.6  # the class is planted in the data; chance is 0.25
     assert set(m) >= {"ACC", "FPR", "Static-F1", "MPJPE_cm", "TE_cm", "jitter_cm"}
+    p = predict_split(model, Dataset(tiny_dataset), "test")  # each class's probability, as the class is chosen
+    assert p["p_class"].shape == (len(p["true"]), 4) and np.allclose(p["p_class"].sum(1), 1, atol=1e-5)
+    np.testing.assert_allclose(p["p_class"][:, 0], 1 - p["p_active"], atol=1e-6)  # static: class 0 of ACTIONS
+    active = p["p_active"] >= 0.5
+    assert np.array_equal(p["pred"], np.where(active, 1 + p["p_class"][:, 1:].argmax(1), 0))
     train(
         tiny_dataset, "train", ck, tc=TrainConfig(epochs=16, batch_frames=32, clip_len=8, lr=1e-2, seed=0), resume=True
     )

@@ -145,6 +145,14 @@ def train_cmd(
             "probabilities); --init with it: the prior from this data, the pose head's last layer starts at zero",
         ),
     ] = None,
+    pose_prototypes: Annotated[
+        int | None,
+        typer.Option(
+            help="K: the pose as a residual on a mixture of K prototype poses (k-means of the training poses), "
+            "weighted by a learned choice (0: none); --init with it: the prototypes from this data, the pose "
+            "head's last layer and the choice start at zero; replaces --pose-prior",
+        ),
+    ] = None,
     train_only: Annotated[
         str | None,
         typer.Option(
@@ -235,6 +243,8 @@ def train_cmd(
         one_of("--memory", memory, MEMORY_FORMS)
     if pose_frame is not None:
         one_of("--pose-frame", pose_frame, POSE_FRAMES)
+    if pose_prototypes and pose_prior is None:
+        pose_prior = False  # the prototypes replace a class prior the --init has
     model_options = {
         "rdt_stream": rdt_stream,
         "memory": memory,
@@ -247,6 +257,7 @@ def train_cmd(
         "point_rank_db_per_decade": point_rank_db_per_decade,
         "knn": knn,
         "pose_prior": pose_prior,
+        "pose_prototypes": pose_prototypes,
     }
     overrides = {k: v for k, v in model_options.items() if v is not None} or None
     named = ", ".join("--" + k.replace("_", "-") for k in model_options)

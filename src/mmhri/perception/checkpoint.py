@@ -35,6 +35,7 @@ FRESH_WHEN_CHANGED = {
     "root_points": ("root_head.", "sigma_head."),  # the root's heads: their input and the offset's frame
     "root_attention": ("root_head.", "sigma_head."),  # the root's heads: the anchor they offset from
     "pose_prior": ("pose_head.2.",),  # the pose head's last layer: a residual (zero) on the prior, or the whole pose
+    "pose_prototypes": ("pose_head.2.", "pose_choice."),  # the residual and the choice, on other prototypes
 }
 # networks a warm start that adds them begins as a copy of another: the root's own attention starts
 # as the point attention it departs from
@@ -57,6 +58,7 @@ LEGACY_MODEL_FIELDS = {
     "root_track": False,
     "point_rank_db_per_decade": 0.0,
     "pose_prior": False,
+    "pose_prototypes": 0,
 }
 # the same fields as a model made now has them (what a rerun must find in a checkpoint it continues)
 NEW_MODEL_FIELDS = {k: getattr(DRPConfig, k) for k in LEGACY_MODEL_FIELDS}

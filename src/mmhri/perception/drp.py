@@ -22,6 +22,13 @@ the person's radial frame (`pose_frame="radial"`, `mmhri.perception.person_frame
 into the radar frame by the estimated root's azimuth: a person who faces the robot has the same
 pose there wherever they stand. The person pooling then reads the points' offsets in that frame too.
 
+The pose prior (`pose_prior=True`): the pose head predicts a residual on the training poses'
+per-class median in the pose frame, mixed by the frame's class probabilities. The pose prototypes
+(`pose_prototypes=K`) replace it: K prototype poses (k-means of the training poses in the pose
+frame), mixed by a learned choice over them (`pose_choice`, trained on the prototype nearest the
+true pose), so the prior can tell what the class does not — a seated person's hands, the hand
+that waves.
+
 The root's offset (`root_points=True`) also reads the points around p_att through a pooling of its
 own (`root_pool`, the same form as the pose's): the returns of the person's body as offsets from
 p_att in p_att's radial frame, so where the attention lands off the body (a curtain, a wall ghost)
@@ -130,6 +137,9 @@ class DRPConfig:
     track_hidden: int = 16  # the track's GRU state size
     pose_prior: bool = False  # the pose as a residual on a prior: the training poses' per-class median in the pose
     # frame (`pose_prior_m`, set by training), weighted by the frame's class probabilities (`class_probabilities`)
+    pose_prototypes: int = 0  # K > 0: the pose as a residual on a mixture of K prototype poses (k-means of the
+    # training poses in the pose frame, `pose_prototypes_m`, set by training), weighted by a learned choice
+    # (`pose_choice`, trained on the nearest prototype): the poses a class alone cannot tell (sitting, the left hand)
     point_rank_db_per_decade: float = 0.0  # the input cap (`max_points` of the 4-frame stack) keeps the strongest
     # points by energy + this x log10(range / 1 m) (`inputs.point_inputs`): 0 energy alone, 40 the R^4 undone
 
@@ -163,6 +173,9 @@ class DRPConfig:
         checks["track_hidden"] = self.track_hidden >= 1
         checks["point_rank_db_per_decade"] = 0 <= self.point_rank_db_per_decade <= 80
         checks["pose_prior"] = not self.pose_prior or self.with_pose
+        checks["pose_prototypes"] = self.pose_prototypes == 0 or (
+            self.pose_prototypes >= 2 and self.with_pose and not self.pose_prior
+        )
         check_fields(self, checks)
         if not (self.use_rdt or self.use_points):
             raise InvalidConfig("DRPConfig: needs at least one stream (use_rdt or use_points)")
@@ -303,14 +316,20 @@ class DRPModel(nn.Module):
             else None
         )
         self.pose_prior_m: torch.Tensor | None
-        if self.pose_head is not None and cfg.pose_prior:  # the head starts as the prior: its last layer at zero
-            self.register_buffer("pose_prior_m", torch.zeros(cfg.n_classes, cfg.n_joints, 3))
-            last = self.pose_head[-1]
-            assert isinstance(last, nn.Linear)
-            nn.init.zeros_(last.weight)
-            nn.init.zeros_(last.bias)
-        else:
-            self.register_buffer("pose_prior_m", None)
+        self.pose_prototypes_m: torch.Tensor | None
+        k = cfg.pose_prototypes if self.pose_head is not None else 0
+        with_prior = cfg.pose_prior and self.pose_head is not None
+        self.register_buffer("pose_prior_m", torch.zeros(cfg.n_classes, cfg.n_joints, 3) if with_prior else None)
+        self.register_buffer("pose_prototypes_m", torch.zeros(k, cfg.n_joints, 3) if k else None)
+        # which prototypes the frame's pose is like: logits [K]; starts even (its last layer at zero)
+        self.pose_choice = (
+            nn.Sequential(nn.Linear(pose_in, 128), nn.ReLU(inplace=True), nn.Linear(128, k)) if k else None
+        )
+        if self.pose_head is not None and (with_prior or k):  # the head starts as its prior: last layer at zero
+            for last in [self.pose_head[-1]] + ([self.pose_choice[-1]] if self.pose_choice is not None else []):
+                assert isinstance(last, nn.Linear)
+                nn.init.zeros_(last.weight)
+                nn.init.zeros_(last.bias)
 
     def for_streaming(self) -> DRPModel:
         """An inference copy for one frame at a time: batch norms folded into the RDT networks'
@@ -442,6 +461,10 @@ class DRPModel(nn.Module):
             if self.pose_prior_m is not None:  # a residual on the prior of the classes the frame likely is
                 probs = class_probabilities(out, self.cfg).detach()  # the pose's loss does not train the classes
                 pose = pose + torch.einsum("...c,cjk->...jk", probs, self.pose_prior_m)
+            if self.pose_choice is not None and self.pose_prototypes_m is not None:  # on the prototypes it is like
+                logits = self.pose_choice(pose_in)
+                out["pose_choice_logits"] = logits
+                pose = pose + torch.einsum("...k,kjc->...jc", logits.softmax(-1), self.pose_prototypes_m)
             if self.cfg.pose_frame == "radial":  # turned by the estimated root's azimuth; no gradient into the root
                 pose = from_radial(pose, out["root_m"].detach())
             out["pose_m"] = pose

@@ -12,7 +12,7 @@ import torch
 from mmhri.data.format import Dataset
 from mmhri.errors import MmhriError
 from mmhri.perception.data import SplitTensors
-from mmhri.perception.drp import DRPModel, predicted_class
+from mmhri.perception.drp import DRPModel, class_probabilities, predicted_class
 from mmhri.perception.metrics import classification, confusion, pose_errors
 from mmhri.perception.root_hold import hold_roots
 from mmhri.perception.root_track import frame_evidence
@@ -28,12 +28,14 @@ def predict_split(
     episode_ids: list[str] | None = None,
     on_episode: Callable[[], None] | None = None,
 ) -> dict[str, np.ndarray]:
-    """Per-frame predictions and truths over the split's episodes (or `episode_ids` of it)."""
+    """Per-frame predictions and truths over the split's episodes (or `episode_ids` of it): the
+    class and each class's probability (`p_class`), p_active, the served root and σ (and the
+    network's, `root_net`, `sigma_net`), the pose, the episode index, and the truths."""
     cfg = model.cfg
     was_training = model.training
     model.eval()
     data = SplitTensors.for_model(ds, split, cfg, episode_ids)
-    out = {k: [] for k in ("true", "pred", "p_active", "root_pred", "root_sigma", "pose_pred", "episode")}
+    out = {k: [] for k in ("true", "pred", "p_class", "p_active", "root_pred", "root_sigma", "pose_pred", "episode")}
     out.update(evidence=[], root_track=[], sigma_track=[])
     tracker = model.track
     for e, (_, sl) in enumerate(data.episode_slices()):
@@ -44,6 +46,7 @@ def predict_split(
             o = model(inputs, h0=h)
             h = o.get("h")
             out["pred"].append(predicted_class(o, cfg)[0].numpy())
+            out["p_class"].append(class_probabilities(o, cfg)[0].numpy())  # [frames, classes]
             out["p_active"].append(
                 torch.sigmoid(o["active_logit"])[0].numpy() if "active_logit" in o else np.ones(frames.shape[1])
             )

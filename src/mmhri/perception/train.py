@@ -45,7 +45,7 @@ METHODS = {
 # "root" is the offset and σ heads, their point pooling and the root's own attention only: the point
 # attention (`where`) also feeds the memory, so the classification, and stays frozen
 PARTS = {
-    "pose": ("pose_head", "person_pool"),
+    "pose": ("pose_head", "person_pool", "pose_choice"),
     "root": ("root_head", "sigma_head", "root_pool", "root_where", "root_embed", "root_block", "range_read"),
 }
 PARTS["pose+root"] = PARTS["pose"] + PARTS["root"]
@@ -210,17 +210,47 @@ def range_axis_of(ds: Dataset) -> dict[str, float]:
     return {"range_first_m": float(range_m[0]), "range_step_m": float(step[0])}
 
 
+def pose_frame_poses(joints_m: torch.Tensor, root_m: torch.Tensor, cfg: DRPConfig) -> torch.Tensor:
+    """Absolute joints [N, J, 3] and roots [N, 3] -> the root-relative poses in the pose head's frame."""
+    pose = joints_m - root_m[:, None]
+    return to_radial(pose, root_m) if cfg.pose_frame == "radial" else pose
+
+
 def pose_prior(joints_m: torch.Tensor, root_m: torch.Tensor, action: torch.Tensor, cfg: DRPConfig) -> torch.Tensor:
     """The pose prior (`DRPConfig.pose_prior`): per class, each coordinate's median over the frames
     of the root-relative pose [N, J, 3] in the pose head's frame -> [n_classes, J, 3]. A class without
     frames takes the median of all frames. The median is what the head's L1-like loss converges to."""
-    pose = joints_m - root_m[:, None]
-    if cfg.pose_frame == "radial":
-        pose = to_radial(pose, root_m)
+    pose = pose_frame_poses(joints_m, root_m, cfg)
     everyone = pose.median(0).values
     return torch.stack(
         [pose[action == c].median(0).values if bool((action == c).any()) else everyone for c in range(cfg.n_classes)]
     )
+
+
+PROTOTYPE_CHOICE_WEIGHT = 0.1  # the choice's cross-entropy against the pose's loss (~0.5-1 at 5-10 cm errors)
+PROTOTYPE_FIT_FRAMES = 60_000  # k-means of the pose prototypes runs on at most this many frames (seeded draw)
+
+
+def pose_prototypes(joints_m: torch.Tensor, root_m: torch.Tensor, cfg: DRPConfig, seed: int = 0) -> torch.Tensor:
+    """The pose prototypes (`DRPConfig.pose_prototypes`): k-means (scipy's `kmeans2`, k-means++
+    start, seeded) of the root-relative poses in the pose head's frame -> [K, J, 3]."""
+    from scipy.cluster.vq import kmeans2
+
+    pose = pose_frame_poses(joints_m, root_m, cfg).flatten(1).double().numpy()
+    rng = np.random.default_rng(seed)
+    if len(pose) > PROTOTYPE_FIT_FRAMES:
+        pose = pose[np.sort(rng.choice(len(pose), PROTOTYPE_FIT_FRAMES, replace=False))]
+    if len(pose) < cfg.pose_prototypes:
+        raise MmhriError(f"{cfg.pose_prototypes} pose prototypes need as many training frames (have {len(pose)})")
+    centres, _ = kmeans2(pose, cfg.pose_prototypes, iter=30, minit="++", rng=rng)
+    return torch.from_numpy(centres).float().reshape(cfg.pose_prototypes, cfg.n_joints, 3)
+
+
+def nearest_prototype(pose_m: torch.Tensor, root_m: torch.Tensor, prototypes_m: torch.Tensor, cfg: DRPConfig):
+    """Root-relative poses [..., J, 3] (radar frame) with their roots [..., 3] -> the index [...] of
+    the prototype [K, J, 3] nearest in mean joint distance, in the pose head's frame."""
+    pose = to_radial(pose_m, root_m) if cfg.pose_frame == "radial" else pose_m
+    return (pose[..., None, :, :] - prototypes_m).norm(dim=-1).mean(-1).argmin(-1)
 
 
 def keeps_track(train_only: str | None) -> bool:
@@ -268,11 +298,17 @@ def model_config_for(ds: Dataset, method: str, split: str) -> DRPConfig:
 
 
 def losses(
-    out: dict, targets: dict, cfg: DRPConfig, position_weight: float, active_frames: float | None = None
+    out: dict,
+    targets: dict,
+    cfg: DRPConfig,
+    position_weight: float,
+    active_frames: float | None = None,
+    pose_prototypes_m: torch.Tensor | None = None,
 ) -> dict[str, torch.Tensor]:
     """`active_frames`: what the action loss (a mean over the active frames) divides by; by default
     this batch's count. Under DDP each process passes the whole batch's count over the process
-    count, so the averaged gradients are those of the whole batch."""
+    count, so the averaged gradients are those of the whole batch. `pose_prototypes_m` (a model
+    with `pose_prototypes`): its prototypes, whose nearest to the true pose the choice learns."""
     action = targets["action"]
     parts = {}
     if cfg.static_class is not None:
@@ -299,6 +335,10 @@ def losses(
             slant_m = targets["root_m"].norm(dim=-1)
             parts["range"] = position_weight * F.smooth_l1_loss(out["root_range_m"] * 10, slant_m * 10, beta=0.5)
         parts["pose"] = position_weight * F.smooth_l1_loss(out["pose_m"] * 10, targets["pose_m"] * 10, beta=0.5)
+        if "pose_choice_logits" in out and pose_prototypes_m is not None:
+            logits = out["pose_choice_logits"]
+            nearest = nearest_prototype(targets["pose_m"], targets["root_m"], pose_prototypes_m, cfg)
+            parts["choice"] = PROTOTYPE_CHOICE_WEIGHT * F.cross_entropy(logits.flatten(0, -2), nearest.flatten())
     return parts
 
 
@@ -445,6 +485,11 @@ def _train(
             raise MmhriError(f"{ds.root}: split {split} has no poses to set the pose prior from")
         with torch.no_grad():
             model.pose_prior_m.copy_(pose_prior(data.joints, data.root, data.action, cfg))
+    if model.pose_prototypes_m is not None and not bool(model.pose_prototypes_m.any()):  # new prototypes: this data's
+        if data.joints is None or data.root is None:
+            raise MmhriError(f"{ds.root}: split {split} has no poses to find the pose prototypes in")
+        with torch.no_grad():
+            model.pose_prototypes_m.copy_(pose_prototypes(data.joints, data.root, cfg, tc.seed))
     model.to(where.device)
     set_trainable(model, tc.train_only)  # before DDP, which registers the parameters that need gradients
     net = model
@@ -520,7 +565,9 @@ def _train(
             if tc.carry_state and "h" in out:
                 h_carry = out["h"].detach().float().cpu()
             out = {k: v.float() if torch.is_tensor(v) else v for k, v in out.items()}  # the losses in float32
-            parts = losses(out, targets, cfg, tc.position_weight, active_frames(targets["action"]))
+            parts = losses(
+                out, targets, cfg, tc.position_weight, active_frames(targets["action"]), model.pose_prototypes_m
+            )
             loss = torch.stack(list(parts.values())).sum()
             opt.zero_grad(set_to_none=True)
             loss.backward()
