@@ -10,39 +10,59 @@ What any learned localisation and pose must beat. TE and MPJPE as `mmhri evaluat
 - `prior+action`: the pose prior (`mmhri.perception.train.pose_prior`: one *median* per class in
   the radial frame, what the pose head's L1-like loss converges to), for the true action class.
 
-The last three use labels no model has (the true root, the true action): bounds to read the
-learned pose against, not methods.
+- `prior+habits`: the same median, one per true class *and* the subject's habits the class does
+  not tell (seated or standing, the waving hand: `sim.motion.Subject`, rebuilt from the episode's
+  subject seed, `data.generate.subject_seed_of`) — what a pose head that knew them could serve;
+- `nearest K`: the pose prototype nearest the true pose (`mmhri.perception.train.pose_prototypes`,
+  k-means of the training poses in the radial frame) — what a choice over K prototypes
+  (`DRPConfig.pose_prototypes`) serves at best without its residual.
 
-    python benchmarks/constant_guess.py --data DATASET [--train clear_train+random_train] \
+All but the first two use labels no model has (the true root, the true action, the habits, the
+true pose): bounds to read the learned pose against, not methods.
+
+    python benchmarks/constant_guess.py --data DATASET [--train clear_train+random_train] [--prototypes 32] \
         [--splits clear_test,occlusion_test,cross_env_test,unseen_subject_test,unseen_clutter_test,random_val]
 """
 
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 
 import numpy as np
 import torch
 
 from mmhri.data.format import Dataset
+from mmhri.data.generate import subject_seed_of
 from mmhri.labels import ACTIONS
 from mmhri.perception.drp import DRPConfig
 from mmhri.perception.metrics import pose_errors
 from mmhri.perception.person_frame import from_radial, to_radial
-from mmhri.perception.train import pose_prior
+from mmhri.perception.train import nearest_prototype, pose_prior, pose_prototypes
+from mmhri.sim.motion import make_subject
+
+HABITS = 4  # seated or not x left hand or not: the groups of `prior+habits`
 
 SPLITS = "clear_test,occlusion_test,cross_env_test,unseen_subject_test,unseen_clutter_test,random_val"
 
 
 def load_split(ds: Dataset, split: str) -> dict[str, np.ndarray]:
-    """root [N, 3], pose [N, J, 3] = joints − root, radial pose [N, J, 3], action [N], episode [N]."""
-    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("root", "pose", "action", "episode")}
+    """root [N, 3], pose [N, J, 3] = joints − root, radial pose [N, J, 3], action [N], episode [N],
+    habits [N] (2 · seated + left hand; -1 where the dataset does not tell its subjects)."""
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("root", "pose", "action", "episode", "habits")}
     for i, ep in enumerate(ds.episodes(split)):
         a = ds.load(ep, ("joints_m", "root_m", "action"))
         parts["root"].append(a["root_m"])
         parts["pose"].append(a["joints_m"] - a["root_m"][:, None])
         parts["action"].append(a["action"].astype(np.int64))
         parts["episode"].append(np.full(len(a["root_m"]), i))
+        record = ds.meta(ep)
+        seed = subject_seed_of(record, ds.manifest.get("info", {}))
+        habits = -1
+        if seed is not None:
+            subject = make_subject(record["subject"], np.random.default_rng(seed))
+            habits = 2 * int(subject.sits) + int(subject.hand == "left")
+        parts["habits"].append(np.full(len(a["root_m"]), habits))
     out = {k: np.concatenate(v) for k, v in parts.items()}
     out["radial"] = to_radial(torch.from_numpy(out["pose"]), torch.from_numpy(out["root"])).numpy()
     return out
@@ -53,6 +73,7 @@ def main() -> None:
     ap.add_argument("--data", required=True)
     ap.add_argument("--train", default="clear_train+random_train")
     ap.add_argument("--splits", default=SPLITS)
+    ap.add_argument("--prototypes", type=int, default=32, help="K of the `nearest K` bound")
     args = ap.parse_args()
     ds = Dataset(args.data)
     parts = [load_split(ds, s) for s in args.train.split("+")]
@@ -61,12 +82,18 @@ def main() -> None:
     mean_pose = train["pose"].mean(0)
     mean_radial = train["radial"].mean(0)
     radial_by_action = np.stack([train["radial"][train["action"] == k].mean(0) for k in range(len(ACTIONS))])
-    prior = pose_prior(
-        torch.from_numpy(train["pose"] + train["root"][:, None]),
-        torch.from_numpy(train["root"]),
-        torch.from_numpy(train["action"]),
-        DRPConfig(n_classes=len(ACTIONS), pose_frame="radial"),
-    ).numpy()
+    cfg = DRPConfig(n_classes=len(ACTIONS), pose_frame="radial", pose_prototypes=args.prototypes)
+    joints_m, root_m = torch.from_numpy(train["pose"] + train["root"][:, None]), torch.from_numpy(train["root"])
+    prior = pose_prior(joints_m, root_m, torch.from_numpy(train["action"]), replace(cfg, pose_prototypes=0)).numpy()
+    # one median per (class, habits): the prior's classes times HABITS (a group without frames: its class's)
+    grouped = torch.from_numpy(train["action"] * HABITS + train["habits"].clip(min=0))
+    prior_habits = pose_prior(joints_m, root_m, grouped, replace(cfg, n_classes=len(ACTIONS) * HABITS)).numpy()
+    prior_habits = np.where(
+        np.bincount(grouped.numpy(), minlength=len(prior_habits))[:, None, None] > 0,
+        prior_habits,
+        np.repeat(prior, HABITS, axis=0),
+    )
+    prototypes = pose_prototypes(joints_m, root_m, cfg)
     print(f"constant guess from {args.train}: root {np.round(mean_root, 2)} m")
     joints = ", ".join(ds.manifest["joints"])
     print(f"{'split':22s} {'TE (cm)':>8s} {'pose guess':>14s} {'MPJPE (cm)':>11s}   MPJPE per joint (cm): {joints}")
@@ -79,6 +106,11 @@ def main() -> None:
             "radial+action": from_radial(torch.from_numpy(radial_by_action[s["action"]]), root).numpy(),
             "prior+action": from_radial(torch.from_numpy(prior[s["action"]]), root).numpy(),
         }
+        if (s["habits"] >= 0).all() and (train["habits"] >= 0).all():
+            group = torch.from_numpy(s["action"] * HABITS + s["habits"])
+            guesses["prior+habits"] = from_radial(torch.from_numpy(prior_habits[group]), root).numpy()
+        nearest = nearest_prototype(torch.from_numpy(s["pose"]), root, prototypes, cfg)
+        guesses[f"nearest {args.prototypes}"] = from_radial(prototypes[nearest], root).numpy()
         guess_root = np.broadcast_to(mean_root, s["root"].shape)
         for name, guess in guesses.items():
             e = pose_errors(s["root"], guess_root, s["pose"], guess, s["episode"])

@@ -9,7 +9,7 @@ import time
 import pytest
 
 from mmhri.data.format import Dataset
-from mmhri.data.generate import RESUME_FILE, GenerationOptions, generate
+from mmhri.data.generate import RANDOM_SUBJECT_SEED0, RESUME_FILE, GenerationOptions, generate, subject_seed_of
 from mmhri.radar.profiles import profile_text
 from mmhri.sim.episodes import EpisodeSpec
 
@@ -39,6 +39,16 @@ def test_ray_backend_writes_the_same_bytes_as_the_process_pool(tmp_path):
     assert not (tmp_path / "ray" / RESUME_FILE).exists()
     ds = Dataset(tmp_path / "ray")  # whether a camera would see the person, from the scene: curtains hide
     assert [ds.meta(e)["camera_visible"] for e in ("e0", "e1", "e2")] == [False, True, False]
+    # and whose habits each subject has: their seed (`sim.motion.make_subject`)
+    assert [subject_seed_of(ds.meta(e), {}) for e in ("e0", "e1", "e2")] == [11, 12, 13]
+
+
+def test_a_subject_seed_is_read_back_from_older_datasets_by_the_presets_naming():
+    paper = {"preset": "mmhri-paper", "seed": 3}
+    assert subject_seed_of({"subject": "S07"}, paper) == 3007  # the paper preset's subjects
+    assert subject_seed_of({"subject": "R00042"}, paper) == RANDOM_SUBJECT_SEED0 + 300_000 + 42  # its worlds'
+    assert subject_seed_of({"subject": "S07", "subject_seed": 5}, paper) == 5  # a record that says it
+    assert subject_seed_of({"subject": "S07"}, {"preset": None, "seed": 3}) is None  # --scene: not told
 
 
 def test_a_stopped_generation_resumes_with_its_finished_episodes(tmp_path):

@@ -112,7 +112,13 @@ def _episode_meta(spec: EpisodeSpec, dataset_dir: Path, n_frames: int, scene: Sc
     )
     visible = scene.camera_sees_person
     return EpisodeMeta(
-        spec.id, n_frames, spec.subject, label, spec.seed, {"duration_s": spec.duration_s, "camera_visible": visible}
+        spec.id,
+        n_frames,
+        spec.subject,
+        label,
+        spec.seed,
+        # the subject's habits are `make_subject(subject, np.random.default_rng(subject_seed))`
+        {"duration_s": spec.duration_s, "camera_visible": visible, "subject_seed": spec.subject_seed},
     )
 
 
@@ -362,6 +368,20 @@ def next_random_world(episode_ids: list[str]) -> int:
 
 RANDOM_SUBJECT_SEED0 = 1_000_000  # paper subjects use seed·1000 + n (n ≤ 14), --scene subjects seed·1000 + 500 + k
 RANDOM_EPISODE_SEED0 = 1_000_000_000
+
+
+def subject_seed_of(episode: dict, info: dict) -> int | None:
+    """The seed of an episode's subject (its habits: `sim.motion.make_subject`) from its manifest
+    record, or for a dataset written before records held it, from the presets' naming: the paper
+    preset's S01–S14 and the randomised worlds' Rk. None where neither tells (--scene datasets)."""
+    if "subject_seed" in episode:
+        return int(episode["subject_seed"])
+    name, seed = str(episode.get("subject", "")), int(info.get("seed", 0))
+    if info.get("preset") in ("mmhri-paper", "randomised") and re.fullmatch(r"R\d+", name):
+        return RANDOM_SUBJECT_SEED0 + seed * 100_000 + int(name[1:])
+    if info.get("preset") == "mmhri-paper" and re.fullmatch(r"S\d+", name):
+        return _subject_seed(name, seed)
+    return None
 
 
 def scene_specs(
