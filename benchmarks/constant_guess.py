@@ -20,8 +20,12 @@ What any learned localisation and pose must beat. TE and MPJPE as `mmhri evaluat
 All but the first two use labels no model has (the true root, the true action, the habits, the
 true pose): bounds to read the learned pose against, not methods.
 
+With `--checkpoint CK`, the model's own MPJPE on each split (`evaluate.predict_split`, the served
+path), overall and per habits (standing / seated x right / left hand): where its pose error is.
+
     python benchmarks/constant_guess.py --data DATASET [--train clear_train+random_train] [--prototypes 32] \
-        [--splits clear_test,occlusion_test,cross_env_test,unseen_subject_test,unseen_clutter_test,random_val]
+        [--splits clear_test,occlusion_test,cross_env_test,unseen_subject_test,unseen_clutter_test,random_val] \
+        [--checkpoint CK]
 """
 
 from __future__ import annotations
@@ -35,13 +39,16 @@ import torch
 from mmhri.data.format import Dataset
 from mmhri.data.generate import subject_seed_of
 from mmhri.labels import ACTIONS
+from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
 from mmhri.perception.drp import DRPConfig
+from mmhri.perception.evaluate import predict_split
 from mmhri.perception.metrics import pose_errors
 from mmhri.perception.person_frame import from_radial, to_radial
 from mmhri.perception.train import nearest_prototype, pose_prior, pose_prototypes
 from mmhri.sim.motion import make_subject
 
 HABITS = 4  # seated or not x left hand or not: the groups of `prior+habits`
+HABIT_NAMES = ("standing right", "standing left", "seated right", "seated left")  # index 2 · seated + left
 
 SPLITS = "clear_test,occlusion_test,cross_env_test,unseen_subject_test,unseen_clutter_test,random_val"
 
@@ -74,6 +81,7 @@ def main() -> None:
     ap.add_argument("--train", default="clear_train+random_train")
     ap.add_argument("--splits", default=SPLITS)
     ap.add_argument("--prototypes", type=int, default=32, help="K of the `nearest K` bound")
+    ap.add_argument("--checkpoint", help="also the model's MPJPE per habits (a DRP checkpoint, or 'shipped')")
     args = ap.parse_args()
     ds = Dataset(args.data)
     parts = [load_split(ds, s) for s in args.train.split("+")]
@@ -94,6 +102,9 @@ def main() -> None:
         np.repeat(prior, HABITS, axis=0),
     )
     prototypes = pose_prototypes(joints_m, root_m, cfg)
+    model = None
+    if args.checkpoint:
+        model, _ = load_checkpoint(shipped_checkpoint() if args.checkpoint == "shipped" else args.checkpoint)
     print(f"constant guess from {args.train}: root {np.round(mean_root, 2)} m")
     joints = ", ".join(ds.manifest["joints"])
     print(f"{'split':22s} {'TE (cm)':>8s} {'pose guess':>14s} {'MPJPE (cm)':>11s}   MPJPE per joint (cm): {joints}")
@@ -117,6 +128,14 @@ def main() -> None:
             per_joint = 100 * np.linalg.norm(guess - s["pose"], axis=-1).mean(0)
             cells = " ".join(f"{v:5.1f}" for v in per_joint)
             print(f"{split:22s} {e['TE_cm']:8.1f} {name:>14s} {e['MPJPE_cm']:11.1f}   {cells}")
+        if model is not None:
+            p = predict_split(model, ds, split)
+            err_cm = 100 * np.linalg.norm(p["pose_pred"] - p["pose_true"], axis=-1).mean(-1)
+            groups = {"all": np.ones(len(err_cm), bool)}
+            if (s["habits"] >= 0).all():
+                groups |= {name: s["habits"] == h for h, name in enumerate(HABIT_NAMES)}
+            cells = "  ".join(f"{g} {err_cm[m].mean():.1f} ({m.mean():.0%})" for g, m in groups.items() if m.any())
+            print(f"{split:22s} the model's MPJPE (cm, share of frames): {cells}")
 
 
 if __name__ == "__main__":
