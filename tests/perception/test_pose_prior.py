@@ -201,7 +201,7 @@ def test_a_pose_only_fine_tune_onto_prototypes_replaces_the_class_prior(tiny_dat
         tmp_path / "tuned",
         tc=tc,
         init=net,
-        model_overrides={"pose_prior": False, "pose_prototypes": 4},
+        model_overrides={"pose_prototypes": 4},
     )
     (old, _), (new, meta) = load_checkpoint(net), load_checkpoint(tuned)
     assert not new.cfg.pose_prior and new.cfg.pose_prototypes == 4 and new.pose_prior_m is None

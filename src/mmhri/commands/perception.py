@@ -243,8 +243,6 @@ def train_cmd(
         one_of("--memory", memory, MEMORY_FORMS)
     if pose_frame is not None:
         one_of("--pose-frame", pose_frame, POSE_FRAMES)
-    if pose_prototypes and pose_prior is None:
-        pose_prior = False  # the prototypes replace a class prior the --init has
     model_options = {
         "rdt_stream": rdt_stream,
         "memory": memory,

@@ -317,8 +317,7 @@ class DRPModel(nn.Module):
         )
         self.pose_prior_m: torch.Tensor | None
         self.pose_prototypes_m: torch.Tensor | None
-        k = cfg.pose_prototypes if self.pose_head is not None else 0
-        with_prior = cfg.pose_prior and self.pose_head is not None
+        k, with_prior = cfg.pose_prototypes, cfg.pose_prior  # both need with_pose (`DRPConfig` checks)
         self.register_buffer("pose_prior_m", torch.zeros(cfg.n_classes, cfg.n_joints, 3) if with_prior else None)
         self.register_buffer("pose_prototypes_m", torch.zeros(k, cfg.n_joints, 3) if k else None)
         # which prototypes the frame's pose is like: logits [K]; starts even (its last layer at zero)

@@ -210,17 +210,17 @@ def range_axis_of(ds: Dataset) -> dict[str, float]:
     return {"range_first_m": float(range_m[0]), "range_step_m": float(step[0])}
 
 
-def pose_frame_poses(joints_m: torch.Tensor, root_m: torch.Tensor, cfg: DRPConfig) -> torch.Tensor:
-    """Absolute joints [N, J, 3] and roots [N, 3] -> the root-relative poses in the pose head's frame."""
-    pose = joints_m - root_m[:, None]
-    return to_radial(pose, root_m) if cfg.pose_frame == "radial" else pose
+def in_pose_frame(pose_m: torch.Tensor, root_m: torch.Tensor, cfg: DRPConfig) -> torch.Tensor:
+    """Root-relative poses [..., J, 3] in the radar frame, with their roots [..., 3] -> the poses in
+    the pose head's frame (`DRPConfig.pose_frame`)."""
+    return to_radial(pose_m, root_m) if cfg.pose_frame == "radial" else pose_m
 
 
 def pose_prior(joints_m: torch.Tensor, root_m: torch.Tensor, action: torch.Tensor, cfg: DRPConfig) -> torch.Tensor:
     """The pose prior (`DRPConfig.pose_prior`): per class, each coordinate's median over the frames
     of the root-relative pose [N, J, 3] in the pose head's frame -> [n_classes, J, 3]. A class without
     frames takes the median of all frames. The median is what the head's L1-like loss converges to."""
-    pose = pose_frame_poses(joints_m, root_m, cfg)
+    pose = in_pose_frame(joints_m - root_m[:, None], root_m, cfg)
     everyone = pose.median(0).values
     return torch.stack(
         [pose[action == c].median(0).values if bool((action == c).any()) else everyone for c in range(cfg.n_classes)]
@@ -236,7 +236,7 @@ def pose_prototypes(joints_m: torch.Tensor, root_m: torch.Tensor, cfg: DRPConfig
     start, seeded) of the root-relative poses in the pose head's frame -> [K, J, 3]."""
     from scipy.cluster.vq import kmeans2
 
-    pose = pose_frame_poses(joints_m, root_m, cfg).flatten(1).double().numpy()
+    pose = in_pose_frame(joints_m - root_m[:, None], root_m, cfg).flatten(1).double().numpy()
     rng = np.random.default_rng(seed)
     if len(pose) > PROTOTYPE_FIT_FRAMES:
         pose = pose[np.sort(rng.choice(len(pose), PROTOTYPE_FIT_FRAMES, replace=False))]
@@ -249,7 +249,7 @@ def pose_prototypes(joints_m: torch.Tensor, root_m: torch.Tensor, cfg: DRPConfig
 def nearest_prototype(pose_m: torch.Tensor, root_m: torch.Tensor, prototypes_m: torch.Tensor, cfg: DRPConfig):
     """Root-relative poses [..., J, 3] (radar frame) with their roots [..., 3] -> the index [...] of
     the prototype [K, J, 3] nearest in mean joint distance, in the pose head's frame."""
-    pose = to_radial(pose_m, root_m) if cfg.pose_frame == "radial" else pose_m
+    pose = in_pose_frame(pose_m, root_m, cfg)
     return (pose[..., None, :, :] - prototypes_m).norm(dim=-1).mean(-1).argmin(-1)
 
 
@@ -264,8 +264,10 @@ def init_overrides(ds: Dataset, overrides: dict | None, train_only: str | None =
     (`root_range`) with the dataset's range axis, which turns its bins into metres. A learned root
     track (`root_track`) is dropped unless the pose alone is trained (`keeps_track`): it was
     trained on the outputs of the network that training now changes (`mmhri train-track` trains
-    one for the new checkpoint)."""
+    one for the new checkpoint). Added pose prototypes replace the init's class prior (`pose_prior`)."""
     overrides = {**({} if keeps_track(train_only) else {"root_track": False}), **(overrides or {})}
+    if overrides.get("pose_prototypes") and "pose_prior" not in overrides:
+        overrides["pose_prior"] = False  # the prototypes replace a class prior the init has
     if not overrides.get("root_range"):
         return overrides
     return {**range_axis_of(ds), **overrides}
