@@ -21,7 +21,9 @@ All but the first two use labels no model has (the true root, the true action, t
 true pose): bounds to read the learned pose against, not methods.
 
 With `--checkpoint CK`, the model's own MPJPE on each split (`evaluate.predict_split`, the served
-path), overall and per habits (standing / seated x right / left hand): where its pose error is.
+path), overall and per habits (standing / seated x right / left hand): where its pose error is;
+and for a model with a root track, how often the side of the moving returns near the served root
+(`pose_track.pose_cues`) names the waving hand in the wave frames that have such returns.
 
     python benchmarks/constant_guess.py --data DATASET [--train clear_train+random_train] [--prototypes 32] \
         [--splits clear_test,occlusion_test,cross_env_test,unseen_subject_test,unseen_clutter_test,random_val] \
@@ -38,7 +40,7 @@ import torch
 
 from mmhri.data.format import Dataset
 from mmhri.data.generate import subject_seed_of
-from mmhri.labels import ACTIONS
+from mmhri.labels import ACTIONS, AZIMUTH_WAVE, RADIAL_WAVE
 from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
 from mmhri.perception.drp import DRPConfig
 from mmhri.perception.evaluate import predict_split
@@ -136,6 +138,16 @@ def main() -> None:
                 groups |= {name: s["habits"] == h for h, name in enumerate(HABIT_NAMES)}
             cells = "  ".join(f"{g} {err_cm[m].mean():.1f} ({m.mean():.0%})" for g, m in groups.items() if m.any())
             print(f"{split:22s} the model's MPJPE (cm, share of frames): {cells}")
+            if "pose_cues" in p and (s["habits"] >= 0).all():  # the waving hand, as the pose track's cues see it
+                wave = np.isin(s["action"], [AZIMUTH_WAVE, RADIAL_WAVE])
+                seen = wave & (p["pose_cues"][:, 1] > 0)  # moving returns near the served root
+                left = s["habits"] % 2 == 1  # facing the radar, the left hand is on the radar's right (x' > 0)
+                says = (p["pose_cues"][:, 0] > 0) == left
+                print(
+                    f"{split:22s} the waving hand in the cloud: moving returns near the served root in "
+                    f"{seen.sum() / max(wave.sum(), 1):.0%} of wave frames; their side names the hand in "
+                    f"{says[seen].mean():.1%} of those"
+                )
 
 
 if __name__ == "__main__":

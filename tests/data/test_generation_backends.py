@@ -26,6 +26,7 @@ def _episode_bytes(root):
     return {p.name: p.read_bytes() for p in sorted((root / "episodes").glob("*.h5"))}
 
 
+@pytest.mark.xdist_group("ray")  # one local Ray instance at a time (pytest -n: one worker runs these)
 def test_ray_backend_writes_the_same_bytes_as_the_process_pool(tmp_path):
     pytest.importorskip("ray")
     specs, opts = _specs(), GenerationOptions(cfg_text=profile_text())

@@ -90,6 +90,7 @@ def test_table1_runs_every_method_and_marks_the_camera_invalid_behind_curtains(t
     assert not any("training on" in line for line in logged)
 
 
+@pytest.mark.xdist_group("ray")  # one local Ray instance at a time (pytest -n: one worker runs these)
 def test_table1_methods_as_ray_tasks_equal_the_sequential_run(tmp_path, rng):
     pytest.importorskip("ray")
     import torch

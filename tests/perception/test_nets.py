@@ -5,9 +5,10 @@ import torch
 from mmhri.data.format import Dataset
 from mmhri.errors import InvalidConfig
 from mmhri.perception.data import SplitTensors
-from mmhri.perception.drp import RDT_STREAMS, DRPModel
+from mmhri.perception.drp import RDT_STREAMS, DRPModel, class_probabilities
 from mmhri.perception.nets.mssm import MEMORY_FORMS, MSSM
 from mmhri.perception.nets.point_transformer import PointTransformerEncoder
+from mmhri.perception.pose_track import pose_cues
 from mmhri.perception.root_hold import hold_roots
 from mmhri.perception.root_track import frame_evidence
 from mmhri.perception.streaming import Perceiver
@@ -105,6 +106,7 @@ ROOT_ATTENTION = {"root_points": True, "root_attention": True}
         {**ROOT_ATTENTION, "root_features": True},
         {**ROOT_ATTENTION, "root_range": True, "range_first_m": 0.5, "range_step_m": 0.4},
         {**ROOT_ATTENTION, "root_range": True, "range_first_m": 0.5, "range_step_m": 0.4, "root_track": True},
+        {"root_track": True, "pose_track": True, "pose_prior": True},
         {"point_rank_db_per_decade": 40.0},  # (the tiny stacks hold 64 points for 32 kept: the cap ranks)
     ],
 )
@@ -117,6 +119,8 @@ def test_streaming_equals_the_batched_sequence(tiny_dataset, model_options):
         if isinstance(p, torch.nn.BatchNorm1d | torch.nn.BatchNorm2d):
             torch.nn.init.uniform_(p.running_mean, -0.5, 0.5)
             torch.nn.init.uniform_(p.running_var, 0.5, 2.0)
+    if model.pose_track is not None:  # a trained track's residual is not zero
+        torch.nn.init.normal_(model.pose_track.residual.weight, std=0.3)
     model.eval()
     data = SplitTensors.for_model(ds, "test", model.cfg)
     ep = ds.episodes("test")[0]
@@ -128,6 +132,12 @@ def test_streaming_equals_the_batched_sequence(tiny_dataset, model_options):
         if model.track is not None:  # the served root: the learned track, else the hold
             track_root, track_sigma, _ = model.track(batched["root_m"], frame_evidence(batched))
             held, held_sigma = track_root[0].numpy(), track_sigma[0].numpy()
+            if model.pose_track is not None:  # the served pose: the pose track's
+                cues = pose_cues(inputs["points"], inputs["points_mask"], track_root)
+                p_class = class_probabilities(batched, cfg)
+                network_pose = batched["pose_m"]
+                batched["pose_m"], _ = model.pose_track.serve(network_pose, p_class, cues, track_root)
+                assert (batched["pose_m"] - network_pose).abs().max() > 1e-3  # the track changes the pose
         else:
             held, held_sigma = hold_roots(
                 batched["root_m"][0].numpy(), batched["root_sigma_m"][0].numpy(), np.zeros(n, int)

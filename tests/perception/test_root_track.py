@@ -138,6 +138,7 @@ def test_train_track_bad_input_is_one_line_and_writes_nothing(tiny_dataset, tmp_
     for args, said in (
         (["--epochs", "0"], "invalid epochs = 0"),
         (["--split", "nosuch"], "no split 'nosuch'"),
+        (["--pose"], "a pose track needs a model with a pose and a root track"),  # the network has no root track
     ):
         res = subprocess.run(
             [sys.executable, "-m", "mmhri.cli", "train-track", "--init", str(ck), "--data", str(tiny_dataset),

@@ -13,11 +13,11 @@ from mmhri.sim.scene import load_scene
 from mmhri.sim.simulator import SceneSimulator
 
 # stated floors on 150 fresh frames (one person, seed below) of each test world; what the shipped
-# model measured on them (at this code, its tracked root) is in the comment, its full evaluation in
-# docs/results.md ("Denser clouds for a far person" and the sections before it)
+# model measured on them (at this code, its tracked root and its pose track) is in the comment, its
+# full evaluation in docs/results.md ("The served pose from a learned pose track" and the sections before it)
 FLOORS = {
-    "office-curtain": {"acc": 0.75, "root_cm": 30.0, "mpjpe_cm": 13.5},  # measured: ACC 0.900, 22.9 cm, MPJPE 10.9
-    "ward-curtain": {"acc": 0.75, "root_cm": 55.0, "mpjpe_cm": 14.0},  # measured: ACC 0.793, 36.5 cm, MPJPE 13.1
+    "office-curtain": {"acc": 0.75, "root_cm": 30.0, "mpjpe_cm": 11.0},  # measured: ACC 0.953, 19.9 cm, MPJPE 9.2
+    "ward-curtain": {"acc": 0.75, "root_cm": 55.0, "mpjpe_cm": 12.5},  # measured: ACC 0.853, 34.7 cm, MPJPE 10.5
 }
 FRESH_SEED = 987_654  # no dataset of the project uses it
 
@@ -54,10 +54,11 @@ def test_shipped_checkpoint_is_small_and_never_trained_in_a_test_world():
     assert meta["input"]["rdt_frames"] == 20 and meta["input"]["point_stack"] == 4
     check_radar_profile(meta, load_profile())  # trained for the reference profile
     assert "/" not in meta["dataset"]  # no path of the training machine
-    if "track" in meta:  # its learned root track too: trained on training worlds, chosen on a validation split
-        assert set(meta["track"]["split"].split("+")) <= {"clear_train", "random_train"}
-        assert meta["track"]["val_split"] in {"random_val", "clear_train", "random_train"}
-        assert "/" not in meta["track"]["init"]
+    for track in ("track", "pose_track"):  # its learned tracks too: trained on training worlds, chosen on validation
+        if track in meta:
+            assert set(meta[track]["split"].split("+")) <= {"clear_train", "random_train"}
+            assert meta[track]["val_split"] in {"random_val", "clear_train", "random_train"}
+            assert "/" not in meta[track]["init"]
     for step in meta.get("lineage", []):  # and so was every checkpoint it was fine-tuned from
         assert set(step["split"].split("+")) <= {"clear_train", "random_train"} and "/" not in step["checkpoint"]
 

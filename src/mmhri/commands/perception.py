@@ -332,26 +332,34 @@ def train_track_cmd(
     epochs: Annotated[int, typer.Option(help="epochs over the training episodes")] = 60,
     batch: Annotated[int, typer.Option(help="episodes per batch")] = 16,
     lr: Annotated[float, typer.Option(help="Adam learning rate")] = 3e-3,
-    hidden: Annotated[int, typer.Option(help="the track's GRU state size")] = 16,
+    hidden: Annotated[int, typer.Option(help="the track's GRU state size (0: 16 for the root, 32 for the pose)")] = 0,
     seed: Annotated[int, typer.Option(help="seed")] = 0,
     threads: Annotated[int, typer.Option(help="torch threads (0: torch's default)")] = 0,
+    pose: Annotated[
+        bool, typer.Option("--pose", help="train a pose track instead (init needs a root track); val: smallest MPJPE")
+    ] = False,
 ) -> None:
     """A learned root track for a trained checkpoint: how much of each frame's root to take, trained on
-    the network's frozen outputs over whole episodes (docs/perception.md, "The served root")."""
+    the network's frozen outputs over whole episodes (docs/perception.md, "The served root"). With
+    --pose, a pose track on a checkpoint that has its root track: the habits (the waving hand,
+    sitting) carried through an episode (docs/perception.md, "The served pose")."""
     import torch
 
     from mmhri.data.format import Dataset
-    from mmhri.perception.checkpoint import shipped_checkpoint
-    from mmhri.perception.train_track import TrackTrainConfig, train_track
+    from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
+    from mmhri.perception.train_track import TrackTrainConfig, check_pose_track_init, train_track
 
-    if threads < 0:
-        raise MmhriError("--threads must be >= 0")
+    if threads < 0 or hidden < 0:
+        raise MmhriError("--threads and --hidden must be >= 0")
     if threads:
         torch.set_num_threads(threads)
+    hidden = hidden or (32 if pose else 16)
     tc = TrackTrainConfig(epochs=epochs, batch_episodes=batch, lr=lr, hidden=hidden, seed=seed)  # one line if invalid
     init_path = shipped_checkpoint() if str(init) == "shipped" else init
     ds = Dataset(data)
     n = {s: len(ds.episodes(s)) for s in (split, val_split)}
+    if pose:  # before any progress is drawn: one line
+        check_pose_track_init(load_checkpoint(init_path)[0], Path(init_path))
     with progress() as bar:
         task = bar.add_task("network outputs", total=sum(n.values()))
 
@@ -361,15 +369,16 @@ def train_track_cmd(
         def on_epoch(row: dict) -> None:
             if bar.tasks[task].total != epochs:
                 bar.update(task, total=epochs, completed=0)
+            error = f"MPJPE {row['val_MPJPE_cm']:.2f}" if pose else f"TE {row['val_TE_cm']:.1f}"
             bar.update(
                 task,
                 advance=1,
-                description=f"track epoch {row['epoch']}/{epochs} loss {row['loss']:.3f} "
-                f"{val_split} TE {row['val_TE_cm']:.1f} cm",
+                description=f"track epoch {row['epoch']}/{epochs} loss {row['loss']:.3f} {val_split} {error} cm",
             )
 
-        train_track(init_path, data, split, val_split, out_dir, tc, on_episode=on_episode, on_epoch=on_epoch)
-    err.print(f"wrote checkpoint {out_dir} (with the root track; evaluate it with mmhri evaluate)")
+        train_track(init_path, data, split, val_split, out_dir, tc, on_episode=on_episode, on_epoch=on_epoch, pose=pose)
+    what = "pose track" if pose else "root track"
+    err.print(f"wrote checkpoint {out_dir} (with the {what}; evaluate it with mmhri evaluate)")
 
 
 def evaluate_cmd(

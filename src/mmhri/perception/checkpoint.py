@@ -59,6 +59,7 @@ LEGACY_MODEL_FIELDS = {
     "point_rank_db_per_decade": 0.0,
     "pose_prior": False,
     "pose_prototypes": 0,
+    "pose_track": False,
 }
 # the same fields as a model made now has them (what a rerun must find in a checkpoint it continues)
 NEW_MODEL_FIELDS = {k: getattr(DRPConfig, k) for k in LEGACY_MODEL_FIELDS}

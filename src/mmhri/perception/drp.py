@@ -53,7 +53,10 @@ The served root (`root_track=True`): a learned track (`root_track.RootTrack`) ov
 decides how much of each frame's root to take, from what the frame says of it (σ, p_active, the
 RT range's agreement); the served paths (`streaming.Perceiver`, `evaluate.predict_split`) run it
 after the forward pass, where the root hold runs without it, and it is trained after the network
-on its frozen outputs (`train_track`).
+on its frozen outputs (`train_track`). The served pose (`pose_track=True`, with a root track): a
+learned track (`pose_track.PoseTrack`) adds to the network's pose what the episode so far says of
+the person's habits (the waving hand: cues of the points around the served root), run after the
+root track on the same paths and trained after it (`train_track.train_pose_track`).
 
 Three RDT streams (`rdt_stream`): "window", the paper's — each U-Net reads the whole 20-frame
 view (range x time, Doppler x time) and recomputes it every frame; two frame-wise ones, where each
@@ -89,6 +92,7 @@ from mmhri.perception.nets.unet import (
     WindowMapEncoder,
 )
 from mmhri.perception.person_frame import from_radial, to_radial
+from mmhri.perception.pose_track import PoseTrack
 from mmhri.perception.root_track import RootTrack, evidence_size
 
 POINT_FEATURES = 3  # after xyz: velocity, relative energy, age
@@ -135,6 +139,10 @@ class DRPConfig:
     root_track: bool = False  # the served root from a learned track over the frames (`root_track`; needs locate),
     # in place of the root hold; trained after the network on its frozen outputs (`train_track`)
     track_hidden: int = 16  # the track's GRU state size
+    pose_track: bool = False  # the served pose from a learned track over the frames (`pose_track`: the habits one
+    # frame cannot tell, from cues of the points around the served root; needs root_track and with_pose), trained
+    # after the root track on the frozen outputs (`train_track.train_pose_track`)
+    pose_track_hidden: int = 32  # its GRU state size
     pose_prior: bool = False  # the pose as a residual on a prior: the training poses' per-class median in the pose
     # frame (`pose_prior_m`, set by training), weighted by the frame's class probabilities (`class_probabilities`)
     pose_prototypes: int = 0  # K > 0: the pose as a residual on a mixture of K prototype poses (k-means of the
@@ -171,6 +179,8 @@ class DRPConfig:
         checks["range_step_m"] = self.range_step_m > 0 if self.root_range else self.range_step_m >= 0
         checks["root_track"] = not self.root_track or self.locate
         checks["track_hidden"] = self.track_hidden >= 1
+        checks["pose_track"] = not self.pose_track or (self.root_track and self.with_pose)
+        checks["pose_track_hidden"] = self.pose_track_hidden >= 1
         checks["point_rank_db_per_decade"] = 0 <= self.point_rank_db_per_decade <= 80
         checks["pose_prior"] = not self.pose_prior or self.with_pose
         checks["pose_prototypes"] = self.pose_prototypes == 0 or (
@@ -289,6 +299,7 @@ class DRPModel(nn.Module):
         self.root_block = PointTransformerBlock(cfg.point_dim, cfg.knn) if own else None
         self.range_read = RangeReadout(cfg.unet_width) if cfg.root_range else None
         self.track = RootTrack(evidence_size(cfg.root_range), cfg.track_hidden) if cfg.root_track else None
+        self.pose_track = PoseTrack(cfg.n_joints, cfg.n_classes, cfg.pose_track_hidden) if cfg.pose_track else None
         self.fuse = nn.Sequential(
             nn.Linear(fused, 128),
             nn.ReLU(inplace=True),

@@ -14,6 +14,7 @@ from mmhri.errors import MmhriError
 from mmhri.perception.data import SplitTensors
 from mmhri.perception.drp import DRPModel, class_probabilities, predicted_class
 from mmhri.perception.metrics import classification, confusion, pose_errors
+from mmhri.perception.pose_track import pose_cues
 from mmhri.perception.root_hold import hold_roots
 from mmhri.perception.root_track import frame_evidence
 
@@ -30,16 +31,18 @@ def predict_split(
 ) -> dict[str, np.ndarray]:
     """Per-frame predictions and truths over the split's episodes (or `episode_ids` of it): the
     class and each class's probability (`p_class`), p_active, the served root and σ (and the
-    network's, `root_net`, `sigma_net`), the pose, the episode index, and the truths."""
+    network's, `root_net`, `sigma_net`), the served pose (and with a pose track the network's,
+    `pose_net`), the episode index, and the truths. A model with a root track also gives what a
+    pose track reads of each frame (`pose_cues`)."""
     cfg = model.cfg
     was_training = model.training
     model.eval()
     data = SplitTensors.for_model(ds, split, cfg, episode_ids)
     out = {k: [] for k in ("true", "pred", "p_class", "p_active", "root_pred", "root_sigma", "pose_pred", "episode")}
-    out.update(evidence=[], root_track=[], sigma_track=[])
+    out.update(evidence=[], root_track=[], sigma_track=[], pose_cues=[], pose_net=[])
     tracker = model.track
     for e, (_, sl) in enumerate(data.episode_slices()):
-        h = track = None
+        h = track = pose_h = None
         for lo in range(sl.start, sl.stop, CHUNK):
             frames = torch.arange(lo, min(lo + CHUNK, sl.stop))[None]
             inputs, _ = data.batch(frames)
@@ -58,6 +61,13 @@ def predict_split(
                 track_root, track_sigma, track = tracker(o["root_m"], frame_evidence(o), track)
                 out["root_track"].append(track_root[0].numpy())
                 out["sigma_track"].append(track_sigma[0].numpy())
+                if "pose_m" in o:  # with what a pose track reads of each frame's points (`pose_track.pose_cues`)
+                    cues = pose_cues(inputs["points"], inputs["points_mask"], track_root)
+                    out["pose_cues"].append(cues[0].numpy())
+                    if model.pose_track is not None:
+                        out["pose_net"].append(o["pose_m"][0].numpy())
+                        p_class = class_probabilities(o, cfg)
+                        o["pose_m"], pose_h = model.pose_track.serve(o["pose_m"], p_class, cues, track_root, pose_h)
             if "pose_m" in o:
                 out["pose_pred"].append(o["pose_m"][0].numpy())
             out["episode"].append(np.full(frames.shape[1], e))

@@ -4,8 +4,8 @@ The perceiver keeps what the batched model sees as windows: the last `rdt_frames
 with their noise floors (for the frame-wise RDT stream: the last 20 frames' encodings, each
 computed once when its frame arrived), the last 4 point clouds (`dsp.pointcloud.stack_frames`),
 the MSSM state and the served root's: the model's learned track (`root_track`) or, without one,
-the root hold (`root_hold`). Fed an episode frame by frame it gives the same outputs as the
-batched model on the whole sequence (tested). `reset()` between people or sessions.
+the root hold (`root_hold`), and a pose track's (`pose_track`). Fed an episode frame by frame it
+gives the same outputs as the batched model on the whole sequence (tested). `reset()` between people or sessions.
 """
 
 from __future__ import annotations
@@ -18,8 +18,9 @@ from jaxtyping import Bool, Float
 
 from mmhri.dsp.pointcloud import POINT_STACK_FRAMES, stack_frames
 from mmhri.dsp.rdt import RdtBuffer
-from mmhri.perception.drp import DRPModel
+from mmhri.perception.drp import DRPModel, class_probabilities
 from mmhri.perception.inputs import doppler_pooled, frame_floor_db, frame_maps, point_inputs, rdt_views
+from mmhri.perception.pose_track import pose_cues
 from mmhri.perception.root_hold import RootHold
 from mmhri.perception.root_track import TrackState, frame_evidence
 from mmhri.perception.state import HumanState
@@ -55,6 +56,7 @@ class Perceiver:
         self._h: torch.Tensor | None = None
         self._hold = RootHold()
         self._track: TrackState | None = None
+        self._pose_h: torch.Tensor | None = None  # the pose track's state
         self.frame_period_s = frame_period_s
 
     @property
@@ -72,6 +74,7 @@ class Perceiver:
         self._h = None
         self._hold.reset()
         self._track = None
+        self._pose_h = None
 
     def _inputs(self) -> dict[str, torch.Tensor]:
         inputs = {}
@@ -131,7 +134,8 @@ class Perceiver:
                 maps = frame_maps(rd16[None, None], floor[None, None], self.cfg.doppler_pool)
                 self._rd_feats.append(self.model.encode_rd_frames(maps)[:, 0])
         self._points.append((np.asarray(points, np.float32), np.asarray(valid, bool)))
-        out = self.model(self._inputs(), h0=self._h)
+        inputs = self._inputs()
+        out = self.model(inputs, h0=self._h)
         self._h = out.get("h")
         n_points = int(sum(v.sum() for _, v in self._points))
         if not reason and n_points == 0:
@@ -144,6 +148,12 @@ class Perceiver:
         if self.model.track is not None:  # the served root: the learned track, else the root hold
             track_root, track_sigma, self._track = self.model.track(out["root_m"], frame_evidence(out), self._track)
             root, sigma = track_root[0, 0].numpy(), float(track_sigma[0, 0])
+            if self.model.pose_track is not None:  # the served pose: the learned pose track's
+                cues = pose_cues(inputs["points"], inputs["points_mask"], track_root)
+                p_class = class_probabilities(out, self.cfg)
+                out["pose_m"], self._pose_h = self.model.pose_track.serve(
+                    out["pose_m"], p_class, cues, track_root, self._pose_h
+                )
         elif "root_sigma_m" in out:
             root, sigma = self._hold.step(root, sigma, self.frame_period_s)
         pose = out["pose_m"][0, 0].numpy() if "pose_m" in out else np.zeros((self.cfg.n_joints, 3), np.float32)

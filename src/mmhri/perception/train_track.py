@@ -8,6 +8,11 @@ plus `sigma_weight` × the Laplace negative log-likelihood of that error under t
 is the error's expected size). The epoch with the smallest root error on `val_split` is kept.
 The network's outputs are cached beside the checkpoint (`INPUTS`), keyed by its weights and the
 episodes, so a second run (another seed, more epochs) starts training at once.
+
+The pose track (`pose_track`, `train_track(..., pose=True)`) is trained the same way after the root
+track, on the frozen outputs of the network and its root track (the network's pose and the class
+probabilities, the pose cues of the points around the served root, the true pose, both poses in
+the served root's radial frame: `pose_track_inputs`), on the MPJPE, cached in `POSE_INPUTS`.
 """
 
 from __future__ import annotations
@@ -34,9 +39,12 @@ from mmhri.perception.checkpoint import (
 )
 from mmhri.perception.drp import DRPModel
 from mmhri.perception.evaluate import predict_split
+from mmhri.perception.person_frame import to_radial
+from mmhri.perception.pose_track import PoseTrack
 from mmhri.perception.root_track import RootTrack
 
 INPUTS = "track_inputs.npz"  # the network's cached per-frame outputs, in the output directory
+POSE_INPUTS = "pose_track_inputs.npz"  # the same for the pose track
 
 
 @dataclass(frozen=True)
@@ -61,7 +69,8 @@ class TrackTrainConfig:
         )
 
 
-Episode = tuple[np.ndarray, np.ndarray, np.ndarray]  # network roots [T, 3], evidence [T, E], true roots [T, 3]
+Episode = tuple[np.ndarray, ...]  # per-frame arrays of one episode: for the root track network roots [T, 3],
+# evidence [T, E], true roots [T, 3]
 
 
 def network_outputs(
@@ -82,17 +91,18 @@ def network_outputs(
     )
 
 
-def padded(episodes: list[Episode]) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Episodes of any length -> roots [B, T, 3], evidence [B, T, E], truths [B, T, 3], mask [B, T]
+def padded(episodes: list[Episode]) -> tuple[torch.Tensor, ...]:
+    """Episodes of any length, each a tuple of per-frame arrays [T, ...] (e.g. roots [T, 3],
+    evidence [T, E], truths [T, 3]) -> each array batched [B, T, ...], then the mask [B, T]
     (padding repeats each episode's last frame, masked out of the loss)."""
-    t = max(len(r) for r, _, _ in episodes)
+    t = max(len(e[0]) for e in episodes)
 
     def pad(a: np.ndarray) -> np.ndarray:
         return np.concatenate([a, np.repeat(a[-1:], t - len(a), axis=0)])
 
-    root, ev, true = (torch.from_numpy(np.stack([pad(e[i]) for e in episodes])).float() for i in range(3))
-    mask = torch.from_numpy(np.stack([np.arange(t) < len(r) for r, _, _ in episodes]))
-    return root, ev, true, mask
+    arrays = tuple(torch.from_numpy(np.stack([pad(e[i]) for e in episodes])).float() for i in range(len(episodes[0])))
+    mask = torch.from_numpy(np.stack([np.arange(t) < len(e[0]) for e in episodes]))
+    return (*arrays, mask)
 
 
 def track_loss(est: torch.Tensor, sigma: torch.Tensor, true: torch.Tensor, mask: torch.Tensor, sigma_weight: float):
@@ -116,61 +126,172 @@ def fit_track(
     on_epoch: Callable[[dict], None] | None = None,
 ) -> list[dict]:
     """Trains `track` in place; it ends with the weights of the epoch best on `val`. Returns the history."""
+
+    def loss(batch: tuple[torch.Tensor, ...]) -> torch.Tensor:
+        root, ev, true, mask = batch
+        est, sigma, _ = track(root, ev)
+        return track_loss(est, sigma, true, mask, tc.sigma_weight)
+
+    return _fit(track, train, lambda: 100 * track_error_m(track, val), "val_TE_cm", loss, tc, on_epoch)
+
+
+def _fit(
+    module: torch.nn.Module,
+    train: list,
+    val_cm: Callable[[], float],
+    val_name: str,
+    loss_of: Callable[[tuple[torch.Tensor, ...]], torch.Tensor],
+    tc: TrackTrainConfig,
+    on_epoch: Callable[[dict], None] | None,
+) -> list[dict]:
+    """The tracks' training loop: Adam over batches of whole episodes (`padded`), the epoch with
+    the smallest validation error (cm, `val_cm`) kept in `module`. Returns the history."""
     torch.manual_seed(tc.seed)
     rng = np.random.default_rng(tc.seed)
-    opt = torch.optim.Adam(track.parameters(), lr=tc.lr)
+    opt = torch.optim.Adam(module.parameters(), lr=tc.lr)
     best, best_state, history = float("inf"), None, []
     for epoch in range(tc.epochs):
         t0, losses = time.perf_counter(), []
-        track.train()
+        module.train()
         order = rng.permutation(len(train))
         for lo in range(0, len(order), tc.batch_episodes):
-            root, ev, true, mask = padded([train[i] for i in order[lo : lo + tc.batch_episodes]])
-            est, sigma, _ = track(root, ev)
-            loss = track_loss(est, sigma, true, mask, tc.sigma_weight)
+            loss = loss_of(padded([train[i] for i in order[lo : lo + tc.batch_episodes]]))
             opt.zero_grad()
             loss.backward()
-            torch.nn.utils.clip_grad_norm_(track.parameters(), 1.0)
+            torch.nn.utils.clip_grad_norm_(module.parameters(), 1.0)
             opt.step()
             losses.append(loss.item())
-        track.eval()
-        val_cm = 100 * track_error_m(track, val)
-        row = {"epoch": epoch + 1, "loss": float(np.mean(losses)), "val_TE_cm": round(val_cm, 2)}
+        module.eval()
+        err_cm = val_cm()
+        row = {"epoch": epoch + 1, "loss": float(np.mean(losses)), val_name: round(err_cm, 2)}
         row["seconds"] = round(time.perf_counter() - t0, 1)
         history.append(row)
-        if not np.isfinite(val_cm):
-            raise MmhriError(f"the track diverged at epoch {epoch + 1} (non-finite root error): try a smaller --lr")
-        if val_cm < best:
-            best, best_state = val_cm, {k: v.clone() for k, v in track.state_dict().items()}
+        if not np.isfinite(err_cm):
+            raise MmhriError(f"the track diverged at epoch {epoch + 1} (non-finite error): try a smaller --lr")
+        if err_cm < best:
+            best, best_state = err_cm, {k: v.clone() for k, v in module.state_dict().items()}
         if on_epoch:
             on_epoch(row)
     assert best_state is not None  # at least one epoch
-    track.load_state_dict(best_state)
+    module.load_state_dict(best_state)
     return history
 
 
 def _cached_outputs(
-    out_dir: Path, key: str, compute: Callable[[], dict[str, list[Episode]]]
+    path: Path, key: str, names: tuple[str, ...], compute: Callable[[], dict[str, list[Episode]]]
 ) -> dict[str, list[Episode]]:
-    path = out_dir / INPUTS
+    """The per-episode arrays (`names`, in order) of each split, from the cache file at `path` when
+    its key matches, else computed and cached."""
     if path.exists():
         with np.load(path) as f:
             if str(f["key"]) == key:
                 return {
-                    split: [tuple(f[f"{split}/{i}/{k}"] for k in ("root", "evidence", "true")) for i in range(int(n))]
+                    split: [tuple(f[f"{split}/{i}/{k}"] for k in names) for i in range(int(n))]
                     for split, n in zip(f["splits"], f["counts"], strict=True)
-                }  # type: ignore[misc]  # three arrays each
+                }
     outputs = compute()
     counts = np.array([len(v) for v in outputs.values()])
     arrays = {"key": np.array(key), "splits": np.array(list(outputs)), "counts": counts}
     for split, eps in outputs.items():
-        for i, (root, ev, true) in enumerate(eps):
-            arrays.update({f"{split}/{i}/root": root, f"{split}/{i}/evidence": ev, f"{split}/{i}/true": true})
-    out_dir.mkdir(parents=True, exist_ok=True)
+        for i, episode in enumerate(eps):
+            arrays.update({f"{split}/{i}/{k}": a for k, a in zip(names, episode, strict=True)})
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp.npz")
     np.savez(tmp, **arrays)  # pyright: ignore[reportArgumentType]  # array names, not savez's options
     tmp.replace(path)
     return outputs
+
+
+def _outputs_key(checkpoint: Path, ds: Dataset, split: str, val_split: str) -> str:
+    """What cached outputs depend on: the checkpoint's weights, the dataset and the episodes."""
+    weights = hashlib.sha256((checkpoint / WEIGHTS).read_bytes()).hexdigest()[:16]
+    return (
+        f"{weights} {ds.root.resolve().name} {split} {val_split} "
+        + hashlib.sha256(" ".join(ds.episodes(split) + ds.episodes(val_split)).encode()).hexdigest()[:16]
+    )
+
+
+def _gathered(
+    ds: Dataset,
+    splits: tuple[str, str],
+    per_split: Callable[[str, Callable[[], None] | None], list],
+    on_episode: Callable[[str], None] | None,
+) -> dict[str, list]:
+    """`per_split(split, tell)` for the training and the validation split, `tell` once an episode."""
+
+    def told(s: str) -> Callable[[], None] | None:
+        tell = on_episode
+        return None if tell is None else lambda: tell(s)
+
+    return {s: per_split(s, told(s)) for s in splits}
+
+
+def _frozen_network(checkpoint: Path, ds: Dataset, splits: tuple[str, str], overrides: dict) -> tuple[DRPModel, dict]:
+    """The checkpoint's network (without the track about to be trained) for a dataset it can read."""
+    network, meta = load_checkpoint(checkpoint, warm_start=True, overrides=overrides)
+    check_frame_rate(meta, ds)
+    check_dsp_options(meta, ds)
+    for s in splits:
+        if not ds.episodes(s):
+            raise MmhriError(f"{ds.root}: split {s} has no episodes")
+    return network, meta
+
+
+def _with_track(network: DRPModel, meta: dict, fields: dict, prefix: str) -> tuple[DRPModel, dict]:
+    """A model of the network's config with `fields` changed, holding the network's weights (the
+    new module, under `prefix`, fresh), and the metadata the checkpoint keeps of the network."""
+    model = DRPModel(replace(network.cfg, **fields))
+    missing, unexpected = model.load_state_dict(network.state_dict(), strict=False)  # the network's weights
+    assert not unexpected and all(k.startswith(prefix) for k in missing), (missing, unexpected)
+    return model, {k: v for k, v in meta.items() if k not in ("model", "warm_start_fresh")}  # the config: its own
+
+
+# a pose track's episode (`Episode` arrays): the network's poses [T, J, 3], the class
+# probabilities [T, C], the pose cues [T, Q] (`pose_track.pose_cues`) and the true poses [T, J, 3],
+# the poses in the served root's radial frame
+POSE_NAMES = ("pose", "p_class", "cues", "true")
+
+
+def pose_track_inputs(
+    model: DRPModel, ds: Dataset, split: str, on_episode: Callable[[], None] | None = None
+) -> list[Episode]:
+    """What a pose track reads and learns over each episode of `split`, from `model` (with its
+    root track, without a pose track): in the order of `POSE_NAMES`."""
+    p = predict_split(model, ds, split, on_episode=on_episode)
+    if "pose_true" not in p or "pose_cues" not in p:
+        raise MmhriError(f"{ds.root}: split {split} has no pose labels, or the model no root track")
+    root = torch.from_numpy(p["root_pred"])  # the served roots: the frame the pose is served in
+    pose, true = (to_radial(torch.from_numpy(p[k]), root).numpy() for k in ("pose_pred", "pose_true"))
+    cuts = np.flatnonzero(np.diff(p["episode"])) + 1
+    return list(zip(*(np.split(a, cuts) for a in (pose, p["p_class"], p["pose_cues"], true)), strict=True))
+
+
+def _pose_mpjpe_m(track: PoseTrack, batch: tuple[torch.Tensor, ...]) -> torch.Tensor:
+    """The served poses' MPJPE (m) over the unmasked frames of a batch (`padded` pose episodes)."""
+    pose, p_class, cues, true, mask = batch
+    served, _ = track(pose, p_class, cues)
+    return (served - true).norm(dim=-1).mean(-1)[mask].mean()
+
+
+@torch.no_grad()
+def pose_error_m(track: PoseTrack, episodes: list[Episode]) -> float:
+    """The pose track's MPJPE (m) over every frame of the episodes."""
+    return float(_pose_mpjpe_m(track, padded(episodes)))
+
+
+def fit_pose_track(
+    track: PoseTrack, train: list[Episode], val: list[Episode], tc: TrackTrainConfig, on_epoch=None
+) -> list[dict]:
+    """Trains the pose track in place on MPJPE over whole episodes; the epoch best on `val` kept."""
+    val_cm = lambda: 100 * pose_error_m(track, val)  # noqa: E731
+    return _fit(track, train, val_cm, "val_MPJPE_cm", lambda b: _pose_mpjpe_m(track, b), tc, on_epoch)
+
+
+def check_pose_track_init(network: DRPModel, checkpoint: Path) -> None:
+    """A pose track reads the network's pose and the served root of its root track: refuse a
+    checkpoint without either, in one line."""
+    if network.track is None or network.pose_head is None:
+        raise MmhriError(f"{checkpoint}: a pose track needs a model with a pose and a root track (mmhri train-track)")
 
 
 def train_track(
@@ -182,43 +303,41 @@ def train_track(
     tc: TrackTrainConfig,
     on_episode: Callable[[str], None] | None = None,
     on_epoch: Callable[[dict], None] | None = None,
+    pose: bool = False,
 ) -> Path:
     """`checkpoint`'s network with a root track trained on its outputs over `split` (chosen on
-    `val_split`), written to `out_dir` as a checkpoint: the same weights, the track added."""
+    `val_split`), written to `out_dir` as a checkpoint: the same weights, the track added (a pose
+    track the checkpoint has is dropped: it was trained on the served roots of its old track).
+    With `pose`: a pose track instead, for a checkpoint with its root track, which it keeps."""
     ds = Dataset(data_dir)
     checkpoint, out_dir = Path(checkpoint), Path(out_dir)
-    if (out_dir / CONFIG).exists() and "track" not in json.loads((out_dir / CONFIG).read_text()):
-        raise MmhriError(f"{out_dir}: holds a checkpoint without a track (mmhri train's); write to another -o")
-    # the network alone (a track the checkpoint may have is neither run while its outputs are gathered nor kept)
-    network, meta = load_checkpoint(checkpoint, warm_start=True, overrides={"root_track": False})
-    check_frame_rate(meta, ds)
-    check_dsp_options(meta, ds)
-    if not network.locating:
+    record = "pose_track" if pose else "track"  # the checkpoint's record of the track
+    if (out_dir / CONFIG).exists() and record not in json.loads((out_dir / CONFIG).read_text()):
+        raise MmhriError(f"{out_dir}: holds a checkpoint without a {record.replace('_', ' ')}; write to another -o")
+    splits = (split, val_split)
+    # the network alone (a track of the kind trained is neither run while its outputs are gathered nor kept)
+    dropped = {"pose_track": False} if pose else {"pose_track": False, "root_track": False}
+    network, meta = _frozen_network(checkpoint, ds, splits, dropped)
+    if pose:
+        check_pose_track_init(network, checkpoint)
+    if not pose and not network.locating:
         raise MmhriError(f"{checkpoint}: the model has no root σ to track (locate=False)")
-    for s in (split, val_split):
-        if not ds.episodes(s):
-            raise MmhriError(f"{ds.root}: split {s} has no episodes")
-    weights = hashlib.sha256((checkpoint / WEIGHTS).read_bytes()).hexdigest()[:16]
-    key = (
-        f"{weights} {ds.root.resolve().name} {split} {val_split} "
-        + hashlib.sha256(" ".join(ds.episodes(split) + ds.episodes(val_split)).encode()).hexdigest()[:16]
+    gather = pose_track_inputs if pose else network_outputs
+    outputs = _cached_outputs(
+        out_dir / (POSE_INPUTS if pose else INPUTS),
+        _outputs_key(checkpoint, ds, split, val_split),
+        POSE_NAMES if pose else ("root", "evidence", "true"),
+        lambda: _gathered(ds, splits, lambda s, tell: gather(network, ds, s, tell), on_episode),
     )
-
-    def compute() -> dict[str, list[Episode]]:
-        def told(s: str) -> Callable[[], None] | None:
-            tell = on_episode
-            return None if tell is None else lambda: tell(s)
-
-        return {s: network_outputs(network, ds, s, on_episode=told(s)) for s in (split, val_split)}
-
-    outputs = _cached_outputs(out_dir, key, compute)
     torch.manual_seed(tc.seed)  # the new track's first weights
-    model = DRPModel(replace(network.cfg, root_track=True, track_hidden=tc.hidden))
-    missing, unexpected = model.load_state_dict(network.state_dict(), strict=False)  # the network's weights
-    assert not unexpected and all(k.startswith("track.") for k in missing), (missing, unexpected)
-    assert model.track is not None  # root_track above
-    history = fit_track(model.track, outputs[split], outputs[val_split], tc, on_epoch)
-    meta = {k: v for k, v in meta.items() if k not in ("model", "warm_start_fresh")}  # the model's config: its own
-    meta["track"] = {**asdict(tc), "split": split, "val_split": val_split, "init": checkpoint.name, "history": history}
+    if pose:
+        model, meta = _with_track(network, meta, {"pose_track": True, "pose_track_hidden": tc.hidden}, "pose_track.")
+        assert model.pose_track is not None  # pose_track above
+        history = fit_pose_track(model.pose_track, outputs[split], outputs[val_split], tc, on_epoch)
+    else:
+        model, meta = _with_track(network, meta, {"root_track": True, "track_hidden": tc.hidden}, "track.")
+        assert model.track is not None  # root_track above
+        history = fit_track(model.track, outputs[split], outputs[val_split], tc, on_epoch)
+    meta[record] = {**asdict(tc), "split": split, "val_split": val_split, "init": checkpoint.name, "history": history}
     save_checkpoint(out_dir, model, meta)
     return out_dir
