@@ -8,14 +8,17 @@ run is the frame budget at 10 frames/s (100 ms). The three RDT streams are then 
 same process on the same frames (untrained networks of the checkpoint's shape: the cost does not
 depend on the weights): "window" (the paper's U-Nets over the whole 20-frame view) against the
 frame-wise "frames" and "profiles" (each frame encoded once, a network over the cached window).
-Last, the window stream's input views, as the step builds them (each map Doppler-pooled once
-when it arrives, the views stored channels-last for the U-Nets) against rebuilding them from the
-window's full maps every frame (what the step did before), same frames, alternated.
+With a pose track (the shipped model's), the step with and without it, alternated three times
+over the same frames. Last, the window stream's input views, as the step builds them (each map
+Doppler-pooled once when it arrives, the views stored channels-last for the U-Nets) against
+rebuilding them from the window's full maps every frame (what the step did before), same frames,
+alternated.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -62,6 +65,17 @@ def main() -> None:
         f"streaming step (both)    : median {np.median(total):6.1f} ms, p99 {np.percentile(total, 99):6.1f} ms  = "
         f"{np.median(total) / 100:.1%} of the 100 ms frame budget"
     )
+    if model.pose_track is not None:  # what the served pose's track adds to a step, alternated over the same frames
+        bare = copy.deepcopy(model)
+        bare.pose_track = None
+        with_ms, without_ms = [], []
+        for _ in range(3):
+            with_ms.append(np.median(step_times(Perceiver(model, *proc.rd.shape), proc, frames)[1]))
+            without_ms.append(np.median(step_times(Perceiver(bare, *proc.rd.shape), proc, frames)[1]))
+        print(
+            f"perceiver step with its pose track: median {np.median(with_ms):6.1f} ms, without "
+            f"{np.median(without_ms):6.1f} ms ({np.median(with_ms) / np.median(without_ms):.3f}x)"
+        )
     per_stream = {}
     for stream in RDT_STREAMS:
         torch.manual_seed(0)

@@ -173,6 +173,8 @@ def test_a_trained_pose_track_is_served_by_evaluate_cached_and_dropped_where_sta
     monkeypatch.setattr("mmhri.perception.train_track.predict_split", no_network)
     again = TrackTrainConfig(epochs=1, seed=1)
     train_track(tracked, tiny_dataset, "train", "test", tmp_path / "posed", again, pose=True)
+    # and from the pose-tracked checkpoint itself (another seed of a shipped pose track): the same network
+    train_track(out, tiny_dataset, "train", "test", tmp_path / "posed", again, pose=True)
     monkeypatch.undo()
     # a new root track or a retrained network makes the pose track stale: both drop it
     retracked, _ = load_checkpoint(train_track(out, tiny_dataset, "train", "test", tmp_path / "re", tc))

@@ -5,9 +5,9 @@ which hand a person waves with or whether they sit, and those habits are most of
 left-handed subjects 14–15 cm against 9–13 for the right-handed: docs/results.md, "What a pose
 prior could know"). One frame's cloud does tell the hand while it moves: the waving hand's
 returns are the fast ones, on one side of the person. Around the served root, the sign of their
-mean lateral offset names the waving hand in most wave frames that have such returns
-(`benchmarks/constant_guess.py --checkpoint`; docs/results.md, "The served pose from a learned
-pose track"), and a person keeps their hand for the whole episode.
+mean lateral offset names the waving hand in 81–99 % of the wave frames that have such returns
+(96–100 % of them; `benchmarks/constant_guess.py --checkpoint`, docs/results.md "The served pose
+from a learned pose track"), and a person keeps their hand for the whole episode.
 
 So the pose track is a small GRU over the frames, like the root track (`root_track`), reading
 per frame: the network's pose in the radial frame of the served root (`person_frame`), the

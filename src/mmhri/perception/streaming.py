@@ -5,7 +5,8 @@ with their noise floors (for the frame-wise RDT stream: the last 20 frames' enco
 computed once when its frame arrived), the last 4 point clouds (`dsp.pointcloud.stack_frames`),
 the MSSM state and the served root's: the model's learned track (`root_track`) or, without one,
 the root hold (`root_hold`), and a pose track's (`pose_track`). Fed an episode frame by frame it
-gives the same outputs as the batched model on the whole sequence (tested). `reset()` between people or sessions.
+gives the same outputs as the batched model on the whole sequence (tested). `reset()` between
+people or sessions.
 """
 
 from __future__ import annotations

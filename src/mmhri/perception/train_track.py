@@ -31,7 +31,6 @@ from mmhri.data.format import Dataset
 from mmhri.errors import MmhriError, check_fields
 from mmhri.perception.checkpoint import (
     CONFIG,
-    WEIGHTS,
     check_dsp_options,
     check_frame_rate,
     load_checkpoint,
@@ -202,11 +201,15 @@ def _cached_outputs(
     return outputs
 
 
-def _outputs_key(checkpoint: Path, ds: Dataset, split: str, val_split: str) -> str:
-    """What cached outputs depend on: the checkpoint's weights, the dataset and the episodes."""
-    weights = hashlib.sha256((checkpoint / WEIGHTS).read_bytes()).hexdigest()[:16]
+def _outputs_key(network: DRPModel, ds: Dataset, split: str, val_split: str) -> str:
+    """What cached outputs depend on: the weights of the network that makes them (a track being
+    retrained is not part of it: another seed finds its cache), the dataset and the episodes."""
+    digest = hashlib.sha256()
+    for name, tensor in sorted(network.state_dict().items()):
+        digest.update(name.encode())
+        digest.update(tensor.detach().contiguous().numpy().tobytes())
     return (
-        f"{weights} {ds.root.resolve().name} {split} {val_split} "
+        f"{digest.hexdigest()[:16]} {ds.root.resolve().name} {split} {val_split} "
         + hashlib.sha256(" ".join(ds.episodes(split) + ds.episodes(val_split)).encode()).hexdigest()[:16]
     )
 
@@ -325,7 +328,7 @@ def train_track(
     gather = pose_track_inputs if pose else network_outputs
     outputs = _cached_outputs(
         out_dir / (POSE_INPUTS if pose else INPUTS),
-        _outputs_key(checkpoint, ds, split, val_split),
+        _outputs_key(network, ds, split, val_split),
         POSE_NAMES if pose else ("root", "evidence", "true"),
         lambda: _gathered(ds, splits, lambda s, tell: gather(network, ds, s, tell), on_episode),
     )
