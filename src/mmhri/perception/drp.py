@@ -56,7 +56,7 @@ after the forward pass, where the root hold runs without it, and it is trained a
 on its frozen outputs (`train_track`). The served pose (`pose_track=True`, with a root track): a
 learned track (`pose_track.PoseTrack`) adds to the network's pose what the episode so far says of
 the person's habits (the waving hand: cues of the points around the served root), run after the
-root track on the same paths and trained after it (`train_track.train_pose_track`).
+root track on the same paths and trained after it (`train_track.train_track(..., pose=True)`).
 
 Three RDT streams (`rdt_stream`): "window", the paper's — each U-Net reads the whole 20-frame
 view (range x time, Doppler x time) and recomputes it every frame; two frame-wise ones, where each
@@ -141,7 +141,7 @@ class DRPConfig:
     track_hidden: int = 16  # the track's GRU state size
     pose_track: bool = False  # the served pose from a learned track over the frames (`pose_track`: the habits one
     # frame cannot tell, from cues of the points around the served root; needs root_track and with_pose), trained
-    # after the root track on the frozen outputs (`train_track.train_pose_track`)
+    # after the root track on the frozen outputs (`train_track.train_track(..., pose=True)`)
     pose_track_hidden: int = 32  # its GRU state size
     pose_prior: bool = False  # the pose as a residual on a prior: the training poses' per-class median in the pose
     # frame (`pose_prior_m`, set by training), weighted by the frame's class probabilities (`class_probabilities`)

@@ -21,7 +21,7 @@ class probabilities, and geometric cues of the points around the served root (`p
 
 and adding a residual to the network's pose (its last layer starts at zero: a new track serves
 the network's pose). It is trained after the network and its root track, on their frozen outputs
-over whole episodes (`train_track.train_pose_track`). Streaming and batched are the same code.
+over whole episodes (`train_track.train_track(..., pose=True)`). Streaming and batched are the same code.
 """
 
 from __future__ import annotations

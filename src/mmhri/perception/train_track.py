@@ -214,32 +214,6 @@ def _outputs_key(network: DRPModel, ds: Dataset, split: str, val_split: str) -> 
     )
 
 
-def _gathered(
-    ds: Dataset,
-    splits: tuple[str, str],
-    per_split: Callable[[str, Callable[[], None] | None], list],
-    on_episode: Callable[[str], None] | None,
-) -> dict[str, list]:
-    """`per_split(split, tell)` for the training and the validation split, `tell` once an episode."""
-
-    def told(s: str) -> Callable[[], None] | None:
-        tell = on_episode
-        return None if tell is None else lambda: tell(s)
-
-    return {s: per_split(s, told(s)) for s in splits}
-
-
-def _frozen_network(checkpoint: Path, ds: Dataset, splits: tuple[str, str], overrides: dict) -> tuple[DRPModel, dict]:
-    """The checkpoint's network (without the track about to be trained) for a dataset it can read."""
-    network, meta = load_checkpoint(checkpoint, warm_start=True, overrides=overrides)
-    check_frame_rate(meta, ds)
-    check_dsp_options(meta, ds)
-    for s in splits:
-        if not ds.episodes(s):
-            raise MmhriError(f"{ds.root}: split {s} has no episodes")
-    return network, meta
-
-
 def _with_track(network: DRPModel, meta: dict, fields: dict, prefix: str) -> tuple[DRPModel, dict]:
     """A model of the network's config with `fields` changed, holding the network's weights (the
     new module, under `prefix`, fresh), and the metadata the checkpoint keeps of the network."""
@@ -317,20 +291,32 @@ def train_track(
     record = "pose_track" if pose else "track"  # the checkpoint's record of the track
     if (out_dir / CONFIG).exists() and record not in json.loads((out_dir / CONFIG).read_text()):
         raise MmhriError(f"{out_dir}: holds a checkpoint without a {record.replace('_', ' ')}; write to another -o")
-    splits = (split, val_split)
     # the network alone (a track of the kind trained is neither run while its outputs are gathered nor kept)
     dropped = {"pose_track": False} if pose else {"pose_track": False, "root_track": False}
-    network, meta = _frozen_network(checkpoint, ds, splits, dropped)
+    network, meta = load_checkpoint(checkpoint, warm_start=True, overrides=dropped)
+    check_frame_rate(meta, ds)
+    check_dsp_options(meta, ds)
+    for s in (split, val_split):
+        if not ds.episodes(s):
+            raise MmhriError(f"{ds.root}: split {s} has no episodes")
     if pose:
         check_pose_track_init(network, checkpoint)
     if not pose and not network.locating:
         raise MmhriError(f"{checkpoint}: the model has no root σ to track (locate=False)")
     gather = pose_track_inputs if pose else network_outputs
+
+    def compute() -> dict[str, list[Episode]]:
+        def told(s: str) -> Callable[[], None] | None:
+            tell = on_episode
+            return None if tell is None else lambda: tell(s)
+
+        return {s: gather(network, ds, s, told(s)) for s in (split, val_split)}
+
     outputs = _cached_outputs(
         out_dir / (POSE_INPUTS if pose else INPUTS),
         _outputs_key(network, ds, split, val_split),
         POSE_NAMES if pose else ("root", "evidence", "true"),
-        lambda: _gathered(ds, splits, lambda s, tell: gather(network, ds, s, tell), on_episode),
+        compute,
     )
     torch.manual_seed(tc.seed)  # the new track's first weights
     if pose:
