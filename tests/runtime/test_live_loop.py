@@ -72,13 +72,15 @@ def _free_port():
 
 
 @pytest.fixture(scope="module")
-def tmp_module(tmp_path_factory):
-    (tmp_path_factory.getbasetemp() / "live").mkdir(exist_ok=True)
-    return tmp_path_factory.getbasetemp() / "live"
+def recorded_run(sim_frames, tmp_path_factory):
+    """One recorded live run, shared by the tests that read it (each test, in whichever pytest-xdist
+    worker runs it, finds the run made there): (its directory, run_live's results)."""
+    out = tmp_path_factory.mktemp("live")
+    return out, run_live(sim_frames, out)
 
 
-def test_live_loop_processes_every_frame_then_reports_the_stall_and_pauses(sim_frames, tmp_module):
-    summary, reports, stalls, session, src, _ = run_live(sim_frames, tmp_module)
+def test_live_loop_processes_every_frame_then_reports_the_stall_and_pauses(sim_frames, recorded_run):
+    summary, reports, stalls, session, src, _ = recorded_run[1]
     assert summary.incomplete == 0 and src.stats["lost_packets"] == 0
     # every frame perceived, or (a loaded machine falling behind the 10 frames/s) counted as stale
     assert summary.frames + summary.stale_dropped == len(sim_frames) and summary.frames >= len(sim_frames) // 2
@@ -93,12 +95,12 @@ def test_live_loop_processes_every_frame_then_reports_the_stall_and_pauses(sim_f
     assert {"total", "dsp", "perception", "reassembly"} <= set(summary.percentiles())
 
 
-def test_recording_reads_back_through_radar_process(sim_frames, tmp_module):
-    rec = tmp_module / "rec"
+def test_recording_reads_back_through_radar_process(sim_frames, recorded_run):
+    rec = recorded_run[0] / "rec"
     meta = json.loads((rec / "capture.json").read_text())
     assert meta["layout"] == "packet records" and [f["index"] for f in meta["frames"]] == list(range(len(sim_frames)))
     assert all(f["complete"] for f in meta["frames"]) and meta["stats"]["packets"] > 0
-    out = tmp_module / "processed.npz"
+    out = recorded_run[0] / "processed.npz"
     res = subprocess.run(
         [
             sys.executable,
