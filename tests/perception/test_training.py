@@ -199,6 +199,9 @@ def test_cli_train_and_evaluate_json(tiny_dataset, tmp_path):
     assert res.returncode == 0, res.stderr
     m = json.loads(res.stdout)
     assert m["frames"] == 80 and sum(map(sum, m["confusion"])) == 80  # every frame of the split, once
+    for k in ("ACC", "TE_cm", "MPJPE_cm"):  # each with its interval over the split's episodes
+        lo, hi = m[f"{k}_ci95"]
+        assert lo <= m[k] <= hi, k
     ds = Dataset(tiny_dataset)
     quick = _cli("evaluate", "--checkpoint", ck, "--data", tiny_dataset, "--split", "test", "--json", "--every", "2")
     assert quick.returncode == 0, quick.stderr

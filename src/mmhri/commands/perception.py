@@ -388,13 +388,17 @@ def evaluate_cmd(
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
     every: Annotated[int, typer.Option(help="evaluate every n-th episode of the split (a quick look)")] = 1,
     max_frames: Annotated[int, typer.Option(help="stop adding episodes once this many frames are in (0: all)")] = 0,
+    resamples: Annotated[
+        int, typer.Option(help="bootstrap draws of the episodes for each metric's 95 % interval (0: none)")
+    ] = 1000,
 ) -> None:
-    """Metrics of a checkpoint on a split (docs/metrics.md); whole episodes, so the memory runs as on a robot."""
+    """Metrics of a checkpoint on a split (docs/metrics.md); whole episodes, so the memory runs as on a robot.
+    Each metric with its 95 % interval over the split's episodes (bootstrap, seed 0)."""
     from mmhri.data.format import Dataset
     from mmhri.perception.evaluate import evaluate_checkpoint
 
-    if every < 1 or max_frames < 0:
-        raise MmhriError("--every must be >= 1 and --max-frames >= 0")
+    if every < 1 or max_frames < 0 or resamples < 0:
+        raise MmhriError("--every must be >= 1, --max-frames and --resamples >= 0")
     ds = Dataset(data)
     ids, n = [], 0
     for ep in ds.episodes(split)[::every]:
@@ -404,7 +408,9 @@ def evaluate_cmd(
         n += int(ds.meta(ep).get("n_frames", 0))
     with progress(transient=True) as bar:  # on stderr: --json output stays one object
         task = bar.add_task(f"evaluating {len(ids)} episodes of {split}", total=len(ids))
-        m, cm, meta = evaluate_checkpoint(checkpoint, ds, split, ids, on_episode=lambda: bar.advance(task))
+        m, cm, meta = evaluate_checkpoint(
+            checkpoint, ds, split, ids, on_episode=lambda: bar.advance(task), resamples=resamples
+        )
     if as_json:  # strict JSON: a metric that is undefined on this split (NaN) is null
         print(
             json.dumps(
@@ -418,8 +424,11 @@ def evaluate_cmd(
     t = Table(title=f"{meta.get('method', '?')} on {data}:{split}")
     t.add_column("metric")
     t.add_column("value")
+    t.add_column(f"95 % interval ({len(ids)} episodes resampled)" if resamples else "")
     for k, v in m.items():
-        t.add_row(k, f"{v:.4f}" if isinstance(v, float) else str(v))
+        if not k.endswith("_ci95"):
+            ci = m.get(f"{k}_ci95")
+            t.add_row(k, f"{v:.4f}" if isinstance(v, float) else str(v), f"{ci[0]:.4f} – {ci[1]:.4f}" if ci else "")
     out.print(t)
     c = Table(title="confusion (frames; rows: true class, columns: predicted)")
     c.add_column("true \\ predicted")

@@ -101,6 +101,41 @@ def metrics_from_predictions(p: dict[str, np.ndarray], static_class: int | None)
     return {k: round(v, 4) if isinstance(v, float) else v for k, v in m.items()}
 
 
+def episode_intervals(
+    p: dict[str, np.ndarray],
+    static_class: int | None,
+    resamples: int = 1000,
+    level: float = 0.95,
+    seed: int = 0,
+) -> dict[str, tuple[float, float]]:
+    """Percentile bootstrap intervals (`level`) of every metric of `metrics_from_predictions`,
+    resampling whole episodes with replacement (`resamples` draws, seeded): an episode's frames
+    are one person, room and script, so they are not independent, and resampling frames would
+    understate the spread. Each draw renumbers its episodes (a repeated episode is a new one for
+    the jitter). A metric undefined in a draw (a class that none of its episodes holds) is left
+    out of that metric's interval only; scipy.stats.bootstrap takes a statistic of fixed shape
+    and keeps no such draws apart, hence this loop."""
+    episode = p["episode"]
+    cuts = np.flatnonzero(np.diff(episode)) + 1
+    slices = np.split(np.arange(episode.size), cuts)
+    rng = np.random.default_rng(seed)
+    draws: dict[str, list[float]] = {}
+    for _ in range(resamples):
+        pick = rng.integers(len(slices), size=len(slices))
+        idx = np.concatenate([slices[i] for i in pick])
+        sample = {k: v[idx] for k, v in p.items() if isinstance(v, np.ndarray) and v.shape[:1] == episode.shape}
+        sample["episode"] = np.repeat(np.arange(pick.size), [slices[i].size for i in pick])
+        for k, v in metrics_from_predictions(sample, static_class).items():
+            if k != "frames":
+                draws.setdefault(k, []).append(float(v))
+    tail = 50 * (1 - level)
+    return {
+        k: (float(np.nanpercentile(v, tail)), float(np.nanpercentile(v, 100 - tail)))
+        for k, v in draws.items()
+        if np.isfinite(v).any()
+    }
+
+
 def evaluate_model(model: DRPModel, ds: Dataset, split: str) -> dict[str, float]:
     return metrics_from_predictions(predict_split(model, ds, split), model.cfg.static_class)
 
@@ -111,9 +146,12 @@ def evaluate_checkpoint(
     split: str,
     episode_ids: list[str] | None = None,
     on_episode: Callable[[], None] | None = None,
+    resamples: int = 0,
 ) -> tuple[dict, np.ndarray, dict]:
     """Any checkpoint `mmhri train` writes (a DRP model or a window classifier) on a split:
     (metrics, confusion [true class, predicted class] in frames, the checkpoint's metadata).
+    With `resamples`, each metric's 95 % interval over episodes too (`episode_intervals`), as
+    `<metric>_ci95` = [low, high], where the predictions keep their episodes.
     Refuses other classes or another frame rate than the checkpoint was trained with."""
     from mmhri.perception import pt_agcn
     from mmhri.perception.checkpoint import check_dsp_options, check_frame_rate, checkpoint_kind, load_checkpoint
@@ -132,15 +170,21 @@ def evaluate_checkpoint(
         raise MmhriError(f"{ds.root}: classes {ds.classes} differ from the checkpoint's {meta['classes']}")
     check_frame_rate(meta, ds)
     check_dsp_options(meta, ds)
+    static = ds.classes.index("static") if "static" in ds.classes else None
     if window:  # a window classifier: classification metrics only
         true, pred = predict_window_method(net, meta, ds, split, episode_ids)
-        static = ds.classes.index("static") if "static" in ds.classes else None
         p = {"true": true, "pred": pred}
         m = {**classification(true, pred, static), "frames": int(true.size)}
     elif kind == pt_agcn.KIND:  # the action from the predicted skeletons; the pose stage's errors
         p = pt_agcn.predict_pt_agcn(model, net, ds, split, episode_ids)
-        m = metrics_from_predictions(p, ds.classes.index("static") if "static" in ds.classes else None)
+        m = metrics_from_predictions(p, static)
     else:
+        static = model.cfg.static_class
         p = predict_split(model, ds, split, episode_ids, on_episode=on_episode)
-        m = metrics_from_predictions(p, model.cfg.static_class)
-    return m, confusion(p["true"], p["pred"], len(ds.classes)), meta
+        m = metrics_from_predictions(p, static)
+    ci = episode_intervals(p, static, resamples) if resamples and "episode" in p else {}
+    return (
+        {**m, **{f"{k}_ci95": list(v) for k, v in ci.items()}},
+        confusion(p["true"], p["pred"], len(ds.classes)),
+        meta,
+    )
