@@ -150,6 +150,32 @@ def test_cli_generate_from_a_scene_file_and_refuse_to_overwrite(tmp_path):
     assert again.returncode == 2 and "not empty" in again.stderr and again.stderr.strip().count("\n") == 0
 
 
+def test_cli_generate_only_some_of_the_paper_presets_splits(tmp_path):
+    """--splits makes those splits' episodes exactly as the whole preset would (same ids, same seeds)."""
+    out = tmp_path / "ds"
+    base = [sys.executable, "-m", "mmhri.cli", "data", "generate", "--preset", "mmhri-paper", "--scale", "0.02"]
+    base += ["--episode-seconds", "2", "--workers", "1", "-o", str(out)]
+    wanted = ("cross_env_test", "unseen_subject_test")
+    res = subprocess.run([*base, "--splits", "bogus"], capture_output=True, text=True)
+    assert res.returncode == 2 and "the preset's splits are" in res.stderr, res.stderr
+    assert res.stderr.strip().count("\n") == 0 and not out.exists()
+    res = subprocess.run([*base, "--splits", ",".join(wanted)], capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    m = json.loads((out / "manifest.json").read_text())
+    expected = {s.id: s.seed for s in paper_preset(seed=0, scale=0.02, episode_s=2.0) if s.split in wanted}
+    assert {e["id"]: e["seed"] for e in m["episodes"]} == expected and len(expected) == 3
+    assert {e["split"] for e in m["episodes"]} == set(wanted)
+    scene = tmp_path / "lab.toml"
+    scene.write_text("[room]\nx_m = [-2.0, 2.0]\ny_m = [-0.5, 4.0]\n")
+    res = subprocess.run(
+        [sys.executable, "-m", "mmhri.cli", "data", "generate", "--scene", str(scene), "--splits", "clear_test"]
+        + ["-o", str(tmp_path / "other")],
+        capture_output=True,
+        text=True,
+    )
+    assert res.returncode == 2 and "--splits goes with --preset mmhri-paper" in res.stderr, res.stderr
+
+
 def test_report_measures_realism(tmp_path):
     from mmhri.data.report import write_report
 

@@ -35,6 +35,13 @@ def generate_cmd(
         str, typer.Option(help="time share of static,azimuth_wave,radial_wave,body_move")
     ] = "0.32,0.24,0.24,0.2",
     scale: Annotated[float, typer.Option(help="scale the preset's frame counts (e.g. 0.1 for a quick look)")] = 1.0,
+    splits: Annotated[
+        str | None,
+        typer.Option(
+            help="with --preset mmhri-paper: only these of its splits (comma list; each episode as the whole "
+            "preset makes it), e.g. more test episodes: --scale 5 --splits occlusion_test,cross_env_test"
+        ),
+    ] = None,
     episode_seconds: Annotated[
         float, typer.Option(help="length of one episode (default 20 s; 10 s in randomised worlds)")
     ] = 0.0,
@@ -79,6 +86,8 @@ def generate_cmd(
         raise MmhriError("give exactly one of --preset mmhri-paper or --scene FILE")
     if preset is not None and preset not in ("mmhri-paper", "randomised"):
         raise MmhriError(f"unknown preset {preset!r} (known: mmhri-paper, randomised)")
+    if splits is not None and preset != "mmhri-paper":
+        raise MmhriError("--splits goes with --preset mmhri-paper")
     if extend and preset != "randomised":
         raise MmhriError("--extend goes with --preset randomised (it adds randomised training worlds to a dataset)")
     one_of("--backend", backend, BACKENDS)
@@ -131,7 +140,14 @@ def generate_cmd(
                 "episode_s": episode_seconds,
             }
         specs = paper_preset(seed, scale, episode_seconds)
-        return specs, {"preset": preset, "scale": scale, "seed": seed, "episode_s": episode_seconds}
+        info = {"preset": preset, "scale": scale, "seed": seed, "episode_s": episode_seconds}
+        if splits is not None:
+            known = list(dict.fromkeys(s.split for s in specs))
+            wanted = [w.strip() for w in splits.split(",") if w.strip()]
+            if not wanted or set(wanted) - set(known):
+                raise MmhriError(f"--splits {splits!r}: the preset's splits are {', '.join(known)}")
+            specs, info["splits"] = [s for s in specs if s.split in wanted], wanted
+        return specs, info
 
     specs, info = make_specs()
     options = replace(default_options(), threshold_db=threshold_db)
