@@ -9,8 +9,8 @@ from mmhri.data.format import Dataset
 from mmhri.errors import MmhriError
 from mmhri.perception.checkpoint import load_checkpoint
 from mmhri.perception.drp import DRPConfig
-from mmhri.perception.evaluate import evaluate_model, predict_split
-from mmhri.perception.metrics import classification, pose_errors
+from mmhri.perception.evaluate import evaluate_model, metrics_from_predictions, predict_split
+from mmhri.perception.metrics import boundary_collar, classification, pose_errors
 from mmhri.perception.train import TrainConfig, stream_clips, train
 
 
@@ -35,6 +35,22 @@ def test_metrics_on_known_inputs():
     assert np.isnan(
         pose_errors(root_t, root_p, pose_t, pose_p, np.arange(3))["jitter_cm"]
     )  # no pairs within an episode
+
+
+def test_collar_leaves_out_the_frames_around_each_label_change_of_an_episode():
+    true = np.array([0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 0, 0, 0, 0, 1, 1, 1, 1])
+    episode = np.repeat([0, 1], [10, 8])  # 9 -> 10 is a new episode, not a label change
+    near = boundary_collar(true, episode, frames=2)
+    assert np.flatnonzero(near).tolist() == [3, 4, 5, 6, 12, 13, 14, 15]  # 2 frames before each change, 2 after
+    pred = true.copy()
+    pred[5] = 0  # the wave seen one frame late
+    pred[13] = 2  # a false activation just before the next one
+    p = {"true": true, "pred": pred, "episode": episode}
+    m = metrics_from_predictions(p, 0)
+    assert m["recall_1"] == pytest.approx(8 / 9, abs=1e-4) and m["recall_1_collar"] == 1.0
+    assert m["FPR"] == pytest.approx(1 / 9, abs=1e-4) and m["FPR_collar"] == 0.0
+    pred[10] = 2  # an episode's first frame is no boundary: counted
+    assert metrics_from_predictions(p, 0)["FPR_collar"] == pytest.approx(1 / 5)
 
 
 def test_training_learns_resumes_and_reloads(tiny_dataset, tmp_path, monkeypatch):
@@ -199,6 +215,7 @@ def test_cli_train_and_evaluate_json(tiny_dataset, tmp_path):
     assert res.returncode == 0, res.stderr
     m = json.loads(res.stdout)
     assert m["frames"] == 80 and sum(map(sum, m["confusion"])) == 80  # every frame of the split, once
+    assert m["episodes"] == len(Dataset(tiny_dataset).episodes("test"))
     for k in ("ACC", "TE_cm", "MPJPE_cm"):  # each with its interval over the split's episodes
         lo, hi = m[f"{k}_ci95"]
         assert lo <= m[k] <= hi, k

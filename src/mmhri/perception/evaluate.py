@@ -13,7 +13,7 @@ from mmhri.data.format import Dataset
 from mmhri.errors import MmhriError
 from mmhri.perception.data import SplitTensors
 from mmhri.perception.drp import DRPModel, class_probabilities, predicted_class
-from mmhri.perception.metrics import classification, confusion, pose_errors
+from mmhri.perception.metrics import boundary_collar, classification, confusion, pose_errors
 from mmhri.perception.pose_track import pose_cues
 from mmhri.perception.root_hold import hold_roots
 from mmhri.perception.root_track import frame_evidence
@@ -89,6 +89,10 @@ def predict_split(
 
 def metrics_from_predictions(p: dict[str, np.ndarray], static_class: int | None) -> dict[str, float]:
     m = classification(p["true"], p["pred"], static_class)
+    if "episode" in p:  # the same away from the label changes (`metrics.boundary_collar`)
+        away = ~boundary_collar(p["true"], p["episode"])
+        collar = classification(p["true"][away], p["pred"][away], static_class)
+        m.update({f"{k}_collar": v for k, v in collar.items() if k != "Static-F1"})
     if "pose_true" in p and "pose_pred" in p:
         m.update(pose_errors(p["root_true"], p["root_pred"], p["pose_true"], p["pose_pred"], p["episode"]))
         if "root_sigma" in p:  # is σ honest? the share of frames whose root error is within 2σ
@@ -182,6 +186,8 @@ def evaluate_checkpoint(
         static = model.cfg.static_class
         p = predict_split(model, ds, split, episode_ids, on_episode=on_episode)
         m = metrics_from_predictions(p, static)
+    if "episode" in p:  # what an interval over episodes rests on
+        m["episodes"] = len(np.unique(p["episode"]))
     ci = episode_intervals(p, static, resamples) if resamples and "episode" in p else {}
     return (
         {**m, **{f"{k}_ci95": list(v) for k, v in ci.items()}},

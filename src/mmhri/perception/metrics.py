@@ -26,6 +26,25 @@ def classification(true: np.ndarray, pred: np.ndarray, static_class: int | None 
     return out
 
 
+BOUNDARY_COLLAR_FRAMES = 2  # 200 ms at 10 frames/s: the collar of sound-event detection's evaluation
+
+
+def boundary_collar(true: np.ndarray, episode: np.ndarray, frames: int = BOUNDARY_COLLAR_FRAMES) -> np.ndarray:
+    """Frames near a label change [F] bool: the `frames` last frames before each change of the
+    true class within an episode and the `frames` first after it. The `_collar` metrics leave them
+    out: where an action starts or ends is a matter of a frame or two (when does a lifted hand
+    become a wave?), and a causal model sees the motion leave its window late."""
+    true, episode = np.asarray(true), np.asarray(episode)
+    change = np.flatnonzero((true[1:] != true[:-1]) & (episode[1:] == episode[:-1])) + 1  # first frame after
+    near = np.zeros(true.size, bool)
+    for offset in range(-frames, frames):
+        i = change + offset
+        inside = (i >= 0) & (i < true.size)
+        i, c = i[inside], change[inside]
+        near[i[episode[i] == episode[c]]] = True
+    return near
+
+
 def pose_errors(root_true, root_pred, pose_true, pose_pred, episode: np.ndarray) -> dict[str, float]:
     """MPJPE and TE in cm; jitter in cm per frame (absolute joints = root + pose)."""
     mpjpe = np.linalg.norm(pose_pred - pose_true, axis=-1).mean() * 100
