@@ -219,6 +219,15 @@ def test_cli_train_and_evaluate_json(tiny_dataset, tmp_path):
     for k in ("ACC", "TE_cm", "MPJPE_cm"):  # each with its interval over the split's episodes
         lo, hi = m[f"{k}_ci95"]
         assert lo <= m[k] <= hi, k
+    both = _cli("evaluate", "--checkpoint", ck, "--data", tiny_dataset, "--split", "train,test", "--json")
+    assert both.returncode == 0, both.stderr
+    per_split = json.loads(both.stdout)
+    assert list(per_split) == ["train", "test"] and per_split["test"] == m  # each split as if alone
+    table = _cli("evaluate", "--checkpoint", ck, "--data", tiny_dataset, "--split", "train,test")
+    assert table.returncode == 0 and "train (" in table.stdout and "ACC (%)" in table.stdout, table.stderr
+    bad = _cli("evaluate", "--checkpoint", ck, "--data", tiny_dataset, "--split", "test,bogus", "--json")
+    assert bad.returncode == 2 and "no split 'bogus'" in bad.stderr and bad.stderr.strip().count("\n") == 0
+    assert bad.stdout == ""  # nothing evaluated before every split is known
     ds = Dataset(tiny_dataset)
     quick = _cli("evaluate", "--checkpoint", ck, "--data", tiny_dataset, "--split", "test", "--json", "--every", "2")
     assert quick.returncode == 0, quick.stderr

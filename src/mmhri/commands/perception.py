@@ -384,7 +384,13 @@ def train_track_cmd(
 def evaluate_cmd(
     checkpoint: Annotated[Path, typer.Option(help="checkpoint directory")],
     data: Annotated[Path, typer.Option(help="dataset directory")],
-    split: Annotated[str, typer.Option(help="split to evaluate")],
+    split: Annotated[
+        str,
+        typer.Option(
+            help="split to evaluate; a comma list evaluates each (one table row each; with --json one object "
+            "keyed by split)"
+        ),
+    ],
     as_json: Annotated[bool, typer.Option("--json", help="print one JSON object")] = False,
     every: Annotated[int, typer.Option(help="evaluate every n-th episode of the split (a quick look)")] = 1,
     max_frames: Annotated[int, typer.Option(help="stop adding episodes once this many frames are in (0: all)")] = 0,
@@ -400,33 +406,41 @@ def evaluate_cmd(
     if every < 1 or max_frames < 0 or resamples < 0:
         raise MmhriError("--every must be >= 1, --max-frames and --resamples >= 0")
     ds = Dataset(data)
-    ids, n = [], 0
-    for ep in ds.episodes(split)[::every]:
-        if max_frames and n >= max_frames:
-            break
-        ids.append(ep)
-        n += int(ds.meta(ep).get("n_frames", 0))
+    splits = [s.strip() for s in split.split(",") if s.strip()]
+    if not splits:
+        raise MmhriError("--split: give a split name (or a comma list)")
+    chosen: dict[str, list[str]] = {}
+    for name in splits:  # every split checked before any is evaluated
+        ids, n = [], 0
+        for ep in ds.episodes(name)[::every]:
+            if max_frames and n >= max_frames:
+                break
+            ids.append(ep)
+            n += int(ds.meta(ep).get("n_frames", 0))
+        chosen[name] = ids
+    results, meta = {}, {}
     with progress(transient=True) as bar:  # on stderr: --json output stays one object
-        task = bar.add_task(f"evaluating {len(ids)} episodes of {split}", total=len(ids))
-        m, cm, meta = evaluate_checkpoint(
-            checkpoint, ds, split, ids, on_episode=lambda: bar.advance(task), resamples=resamples
-        )
-    if as_json:  # strict JSON: a metric that is undefined on this split (NaN) is null
-        print(
-            json.dumps(
-                {
-                    **{k: (None if isinstance(v, float) and v != v else v) for k, v in m.items()},
-                    "confusion": cm.tolist(),
-                }
+        for name, ids in chosen.items():
+            task = bar.add_task(f"evaluating {len(ids)} episodes of {name}", total=len(ids))
+            m, cm, meta = evaluate_checkpoint(
+                checkpoint, ds, name, ids, on_episode=lambda task=task: bar.advance(task), resamples=resamples
             )
-        )
+            # strict JSON: a metric that is undefined on this split (NaN) is null
+            results[name] = {**{k: (None if isinstance(v, float) and v != v else v) for k, v in m.items()}}
+            results[name]["confusion"] = cm.tolist()
+    if as_json:
+        print(json.dumps(results[splits[0]] if len(splits) == 1 else results))
         return
-    t = Table(title=f"{meta.get('method', '?')} on {data}:{split}")
+    if len(splits) > 1:
+        out.print(_splits_table(results, ds.classes, f"{meta.get('method', '?')} on {data}"))
+        return
+    m, cm = results[splits[0]], results[splits[0]]["confusion"]
+    t = Table(title=f"{meta.get('method', '?')} on {data}:{splits[0]}")
     t.add_column("metric")
     t.add_column("value")
-    t.add_column(f"95 % interval ({len(ids)} episodes resampled)" if resamples else "")
+    t.add_column(f"95 % interval ({m.get('episodes', '?')} episodes resampled)" if resamples else "")
     for k, v in m.items():
-        if not k.endswith("_ci95"):
+        if not k.endswith("_ci95") and k != "confusion":
             ci = m.get(f"{k}_ci95")
             t.add_row(k, f"{v:.4f}" if isinstance(v, float) else str(v), f"{ci[0]:.4f} – {ci[1]:.4f}" if ci else "")
     out.print(t)
@@ -437,3 +451,26 @@ def evaluate_cmd(
     for name, row in zip(ds.classes, cm, strict=False):
         c.add_row(name, *map(str, row))
     out.print(c)
+
+
+def _splits_table(results: dict[str, dict], classes: list[str], title: str) -> Table:
+    """A column per split, a row per headline metric: its value over its 95 % interval, if any."""
+    static = classes.index("static") if "static" in classes else None
+    recalls = [f"recall_{i}" for i in range(len(classes)) if i != static]
+    keys = [
+        k for k in ["ACC", "FPR", *recalls, "TE_cm", "MPJPE_cm"] if any(r.get(k) is not None for r in results.values())
+    ]
+    t = Table(title=title, caption="each value over its 95 % interval (episodes resampled)")
+    t.add_column("metric")
+    for name, m in results.items():
+        t.add_column(f"{name} ({m.get('episodes', '?')} ep.)", justify="right")
+    for k in keys:
+        scale, unit = (1.0, "cm") if k.endswith("_cm") else (100.0, "%")
+        label = f"recall {classes[int(k.split('_')[1])]}" if k.startswith("recall_") else k.removesuffix("_cm")
+        cells = []
+        for m in results.values():
+            v, ci = m.get(k), m.get(f"{k}_ci95")
+            cell = "–" if v is None else f"{v * scale:.1f}"
+            cells.append(cell + (f"\n[{ci[0] * scale:.1f}, {ci[1] * scale:.1f}]" if v is not None and ci else ""))
+        t.add_row(f"{label} ({unit})", *cells)
+    return t
