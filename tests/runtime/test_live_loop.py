@@ -54,7 +54,13 @@ def run_live(frames, tmp_path, loss=0.0, record=True, view=None):
     recorder = Recorder(tmp_path / "rec", CFG, "udp", packets_recorded_by_receiver=True) if record else None
     stalls, reports = [], []
     pipe = LivePipeline(CFG, src, session, "Bring me water", recorder, view, on_frame=reports.append)
-    pipe.on_stall = lambda s: (stalls.append(s), pipe.stop())  # the sender ran out of frames
+
+    def on_stall(silent_s: float) -> None:  # (silence, whether the sender had sent its last frame)
+        stalls.append((silent_s, emu.finished.is_set()))
+        if emu.finished.is_set():  # the sender ran out of frames; a stall before that is a loaded machine's
+            pipe.stop()
+
+    pipe.on_stall = on_stall
     t0 = time.monotonic()
     summary = pipe.run(max_seconds=CFG.frame_period_s * len(frames) + 20)
     emu.close()
@@ -86,11 +92,11 @@ def test_live_loop_processes_every_frame_then_reports_the_stall_and_pauses(sim_f
     assert summary.frames + summary.stale_dropped == len(sim_frames) and summary.frames >= len(sim_frames) // 2
     assert [r.index for r in reports] == summary.indices and summary.indices[-1] == len(sim_frames) - 1
     assert all(r.state.n_points > 0 for r in reports[3:])
-    # one stall, reported no earlier than 1.5 frame periods after the last frame (how late is a
-    # timing, measured by benchmarks/live.py, not asserted here)
-    assert (
-        summary.stalls == 1 and len(stalls) == 1 and summary.stall_report_ms[0] >= 0.5 * 1e3 * CFG.frame_period_s - 1.0
-    )
+    # a stall after the last frame, reported no earlier than 1.5 frame periods after it (how late is a
+    # timing, measured by benchmarks/live.py, not asserted here); on a loaded machine the sender may
+    # also have paused long enough for a stall before it: each is reported
+    assert summary.stalls == len(stalls) >= 1 and stalls[-1][1]
+    assert summary.stall_report_ms[-1] >= 0.5 * 1e3 * CFG.frame_period_s - 1.0
     assert session.instruction.stage == "pause" and "radar stalled" in session.instruction.text
     assert {"total", "dsp", "perception", "reassembly"} <= set(summary.percentiles())
 
