@@ -5,6 +5,12 @@ from __future__ import annotations
 ACTIONS: tuple[str, ...] = ("static", "azimuth_wave", "radial_wave", "body_move")
 STATIC, AZIMUTH_WAVE, RADIAL_WAVE, BODY_MOVE = range(4)
 
+
+def static_class(classes: list[str] | tuple[str, ...]) -> int | None:
+    """Index of "static" in a dataset's classes; None for a dataset without it (e.g. RadHAR)."""
+    return classes.index("static") if "static" in classes else None
+
+
 # The 8 upper-body joints, the person's own left and right. Root (pelvis centre) is separate.
 JOINTS: tuple[str, ...] = (
     "head",

@@ -11,6 +11,7 @@ from rich.table import Table
 
 from mmhri.commands._common import err, one_of, out, progress
 from mmhri.errors import MmhriError
+from mmhri.labels import static_class
 
 
 def train_cmd(
@@ -426,7 +427,7 @@ def evaluate_cmd(
                 checkpoint, ds, name, ids, on_episode=lambda task=task: bar.advance(task), resamples=resamples
             )
             # strict JSON: a metric that is undefined on this split (NaN) is null
-            results[name] = {**{k: (None if isinstance(v, float) and v != v else v) for k, v in m.items()}}
+            results[name] = {k: (None if isinstance(v, float) and v != v else v) for k, v in m.items()}
             results[name]["confusion"] = cm.tolist()
     if as_json:
         print(json.dumps(results[splits[0]] if len(splits) == 1 else results))
@@ -455,7 +456,7 @@ def evaluate_cmd(
 
 def _splits_table(results: dict[str, dict], classes: list[str], title: str) -> Table:
     """A column per split, a row per headline metric: its value over its 95 % interval, if any."""
-    static = classes.index("static") if "static" in classes else None
+    static = static_class(classes)
     recalls = [f"recall_{i}" for i in range(len(classes)) if i != static]
     keys = [
         k for k in ["ACC", "FPR", *recalls, "TE_cm", "MPJPE_cm"] if any(r.get(k) is not None for r in results.values())

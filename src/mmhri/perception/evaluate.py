@@ -11,6 +11,7 @@ import torch
 
 from mmhri.data.format import Dataset
 from mmhri.errors import MmhriError
+from mmhri.labels import static_class
 from mmhri.perception.data import SplitTensors
 from mmhri.perception.drp import DRPModel, class_probabilities, predicted_class
 from mmhri.perception.metrics import boundary_collar, classification, confusion, pose_errors
@@ -174,7 +175,7 @@ def evaluate_checkpoint(
         raise MmhriError(f"{ds.root}: classes {ds.classes} differ from the checkpoint's {meta['classes']}")
     check_frame_rate(meta, ds)
     check_dsp_options(meta, ds)
-    static = ds.classes.index("static") if "static" in ds.classes else None
+    static = static_class(ds.classes)
     if window:  # a window classifier: classification metrics only
         true, pred = predict_window_method(net, meta, ds, split, episode_ids)
         p = {"true": true, "pred": pred}

@@ -19,6 +19,7 @@ import torch
 from mmhri.data.format import Dataset
 from mmhri.dsp.rdt import RDT_FRAMES
 from mmhri.errors import MmhriError
+from mmhri.labels import static_class
 from mmhri.perception.baselines import AGCN, CAMERA_NOISE_M, camera_joints
 from mmhri.perception.checkpoint import load_module_checkpoint, save_module_checkpoint
 from mmhri.perception.state import HumanState
@@ -70,7 +71,7 @@ class CameraReference:
         if net is None or meta is None:
             net, meta = load_rgb_reference()
         self.net, self.meta = net, meta
-        self.static = meta["classes"].index("static") if "static" in meta["classes"] else None
+        self.static = static_class(meta["classes"])
         self.length = int(meta["window_frames"])
         self.window: deque[np.ndarray] = deque(maxlen=self.length)
 

@@ -20,6 +20,7 @@ import torch.nn.functional as F
 from mmhri.cluster import keep_freed_memory
 from mmhri.data.format import Dataset
 from mmhri.errors import MmhriError, check_fields
+from mmhri.labels import static_class
 from mmhri.perception.checkpoint import (
     TRAIN_STATE,
     check_frame_rate,
@@ -279,7 +280,7 @@ def model_config_for(ds: Dataset, method: str, split: str) -> DRPConfig:
     if method not in METHODS:
         raise MmhriError(f"unknown method {method!r} (known: {', '.join(METHODS)})")
     classes = ds.classes
-    static = classes.index("static") if "static" in classes else None
+    static = static_class(classes)
     range_bins = len(ds.manifest["range_m"]) if ds.manifest.get("range_m") else 0
     doppler = len(ds.manifest["velocity_mps"]) if ds.manifest.get("velocity_mps") else 0
     kw = dict(METHODS[method])
