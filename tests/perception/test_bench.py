@@ -2,12 +2,14 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 from mmhri.data.format import DatasetWriter
 from mmhri.labels import ACTIONS, JOINTS
 from mmhri.perception.baselines import VOXEL_SHAPE, voxelize
 from mmhri.perception.bench import run_table1
 from mmhri.perception.train import TrainConfig
+from mmhri.perception.window_methods import load_window_method
 
 R, D, K = 92, 128, 16  # the bench's WaveMan/DRP take the dataset's own RD size
 
@@ -90,10 +92,50 @@ def test_table1_runs_every_method_and_marks_the_camera_invalid_behind_curtains(t
     assert not any("training on" in line for line in logged)
 
 
+def test_table1_continues_a_window_classifier_after_its_last_finished_epoch(tmp_path, rng):
+    _paper_like(tmp_path / "ds", rng)
+    tc = TrainConfig(epochs=3, max_steps_per_epoch=1, batch_frames=16)
+    whole = run_table1(tmp_path / "ds", tmp_path / "whole", tc, methods=("waveman",), log=lambda s: None)
+
+    def stop_in_epoch_2(line: str) -> None:  # the log line comes before the epoch's state is saved
+        if "epoch 2/3" in line:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_table1(tmp_path / "ds", tmp_path / "cut", tc, methods=("waveman",), log=stop_in_epoch_2)
+    assert (tmp_path / "cut" / "waveman" / "train_state.pt").exists()
+    logged: list[str] = []
+    resumed = run_table1(tmp_path / "ds", tmp_path / "cut", tc, methods=("waveman",), log=logged.append)
+    assert any("continuing after epoch 1/3" in line for line in logged)
+    assert not any("epoch 1/3: loss" in line for line in logged)  # epoch 1 is not trained again
+    for split in ("clear_test", "occlusion_test", "cross_env_test"):
+        assert resumed["methods"]["waveman"][split]["ACC"] == whole["methods"]["waveman"][split]["ACC"], split
+    a, b = (load_window_method(tmp_path / d / "waveman")[0].state_dict() for d in ("whole", "cut"))
+    assert all(torch.equal(a[k], b[k]) for k in a)  # the weights an uninterrupted run has
+    # done: a checkpoint `mmhri evaluate` reads, and no state left behind
+    assert (tmp_path / "cut" / "waveman" / "config.json").exists()
+    assert not (tmp_path / "cut" / "waveman" / "train_state.pt").exists()
+
+
+def test_table1_ablations_drop_one_stream_of_drp_and_score_like_the_rest(tmp_path, rng):
+    from mmhri.perception.checkpoint import load_checkpoint
+
+    _paper_like(tmp_path / "ds", rng)
+    tc = TrainConfig(epochs=1, max_steps_per_epoch=1, batch_frames=16)
+    res = run_table1(tmp_path / "ds", tmp_path / "out", tc, methods=("drp-rdt", "rpc-mssm"), log=lambda s: None)
+    for m in ("drp-rdt", "rpc-mssm"):
+        assert res["methods"][m]["clear_test"]["frames"] == 24, m
+        assert 0 <= res["methods"][m]["occlusion_test"]["ACC"] <= 1, m
+    rdt, _ = load_checkpoint(tmp_path / "out" / "drp-rdt")
+    rpc, _ = load_checkpoint(tmp_path / "out" / "rpc-mssm")
+    assert (rdt.cfg.use_rdt, rdt.cfg.use_points) == (True, False) and not hasattr(rdt, "rpc")
+    assert (rpc.cfg.use_rdt, rpc.cfg.use_points, rpc.mssm is not None) == (False, True, True)
+    assert "DRP, U-Nets only (ablation)" in (tmp_path / "out" / "table1.md").read_text()
+
+
 @pytest.mark.xdist_group("ray")  # one local Ray instance at a time (pytest -n: one worker runs these)
 def test_table1_methods_as_ray_tasks_equal_the_sequential_run(tmp_path, rng):
     pytest.importorskip("ray")
-    import torch
 
     _paper_like(tmp_path / "ds", rng)
     tc = TrainConfig(epochs=1, max_steps_per_epoch=2, batch_frames=16, clip_len=8)
@@ -143,6 +185,10 @@ def test_bench_run_on_any_named_splits_resumes_and_scores_through_evaluate(tiny_
             assert r[split]["ACC"] == pytest.approx(np.trace(cm) / frames, abs=1e-4)
         again, _, _ = evaluate_checkpoint(out / method, ds, "test")  # the checkpoint re-scores the same
         assert again["ACC"] == pytest.approx(r["test"]["ACC"], abs=1e-4)
+        # a window classifier too is scored per episode: its intervals, the collar
+        sure, _, _ = evaluate_checkpoint(out / method, ds, "test", resamples=50)
+        assert sure["episodes"] == len(ds.episodes("test")) and "ACC_collar" in sure, method
+        assert sure["ACC_ci95"][0] <= sure["ACC"] <= sure["ACC_ci95"][1], method
     md = (out / "bench.md").read_text()
     assert "| rpc-mssm | test |" in md and "recall static" in md
     stamp = (out / "rpc-mssm" / "model.safetensors").stat().st_mtime_ns

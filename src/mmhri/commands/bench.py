@@ -26,7 +26,11 @@ def table1(
     seed: Annotated[int, typer.Option(help="seed")] = 0,
     max_steps: Annotated[int | None, typer.Option(help="cap on steps per epoch (quick runs)")] = None,
     methods: Annotated[
-        str, typer.Option(help="comma-separated subset of: radhar,waveman,pt-agcn,drp-fusion,drp-mssm,rgb-agcn")
+        str,
+        typer.Option(
+            help="comma-separated subset of: radhar,waveman,pt-agcn,drp-fusion,drp-mssm,rgb-agcn; "
+            "and the ablations drp-rdt (DRP + MSSM without points), rpc-mssm (without the RDT stream)"
+        ),
     ] = "radhar,waveman,pt-agcn,drp-fusion,drp-mssm,rgb-agcn",
     protocol: Annotated[
         str,
@@ -45,13 +49,13 @@ def table1(
 
     Resumable: a rerun with the same options keeps the finished methods and continues the DRP models."""
     from mmhri.data.format import Dataset
-    from mmhri.perception.bench import METHODS, PROTOCOLS, run_table1
+    from mmhri.perception.bench import ABLATIONS, METHODS, PROTOCOLS, run_table1
     from mmhri.perception.train import TrainConfig
 
     chosen = [m.strip() for m in methods.split(",") if m.strip()]
-    unknown = [m for m in chosen if m not in METHODS]
+    unknown = [m for m in chosen if m not in METHODS + ABLATIONS]
     if unknown:
-        raise MmhriError(f"--methods: unknown {unknown} (known: {', '.join(METHODS)})")
+        raise MmhriError(f"--methods: unknown {unknown} (known: {', '.join(METHODS + ABLATIONS)})")
     if parallel < 1:
         raise MmhriError(f"--parallel must be >= 1, got {parallel}")
     if protocol not in PROTOCOLS:

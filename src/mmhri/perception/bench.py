@@ -4,7 +4,10 @@ Protocols (`PROTOCOLS`): "paper" — train on the clear office only (`clear_trai
 does; "randomised" — train on the clear office and the randomised training worlds
 (`clear_train+random_train`, made by `mmhri data generate --preset randomised --extend`). Both
 are judged on the same test worlds, none of which any protocol trains in. A run is resumable:
-finished methods are kept from `table1.json`, DRP models continue from their last epoch.
+finished methods are kept from `table1.json`, and a method stopped part-way continues after its
+last finished epoch (DRP models from their checkpoint, the window classifiers from their
+`train_state.pt`). Every method but the RGB reference leaves a checkpoint in `OUT/<method>` that
+`mmhri evaluate` scores on any other dataset's splits (more test episodes: `--scale 5`).
 
 HPE on Clear (MPJPE, TE) for the methods that estimate pose; HAR per condition (Clear,
 Occlusion, Cross-Env: ACC, FPR, Static-F1, jitter) and the generalisation splits (unseen
@@ -18,6 +21,10 @@ subjects, unseen clutter). Methods:
 | drp-fusion | DRP without memory |
 | drp-mssm | DRP with the MSSM |
 | rgb-agcn | reference: camera skeleton (true joints + 3 cm noise) + AGCN, only where the person is visible |
+
+Ablations (`ABLATIONS`, only when named): DRP + MSSM without its point stream (`drp-rdt`: the two
+U-Nets and the heads) and without its RDT stream (`rpc-mssm`: the Point Transformer and the MSSM),
+the same recipe, to show which stream carries what a protocol teaches.
 """
 
 from __future__ import annotations
@@ -35,7 +42,8 @@ import torch.nn.functional as F
 from mmhri.cluster import keep_freed_memory
 from mmhri.data.format import Dataset
 from mmhri.errors import MmhriError
-from mmhri.perception.baselines import AGCN, RadHARNet, WaveManNet, camera_joints, window_inputs
+from mmhri.labels import static_class
+from mmhri.perception.baselines import AGCN, camera_joints, window_inputs
 from mmhri.perception.checkpoint import NEW_MODEL_FIELDS, check_same_training, load_checkpoint
 from mmhri.perception.data import SplitTensors
 from mmhri.perception.evaluate import metrics_from_predictions, predict_split
@@ -46,6 +54,8 @@ PROTOCOLS = {"paper": "clear_train", "randomised": "clear_train+random_train"}
 CONDITIONS = {"Clear": "clear_test", "Occlusion": "occlusion_test", "Cross-Env": "cross_env_test"}
 GENERALISATION = {"Unseen subjects": "unseen_subject_test", "Unseen clutter": "unseen_clutter_test"}
 METHODS = ("radhar", "waveman", "pt-agcn", "drp-fusion", "drp-mssm", "rgb-agcn")
+ABLATIONS = ("drp-rdt", "rpc-mssm")  # DRP + MSSM without one stream: which one carries a protocol (`--methods`)
+DRP_ROWS = ("drp-fusion", "drp-mssm", *ABLATIONS)  # trained by `train_resumable`, scored by `predict_split`
 LABELS = {
     "radhar": "RadHAR (RPC)",
     "waveman": "WaveMan-style (RT)",
@@ -53,6 +63,8 @@ LABELS = {
     "drp-fusion": "DRP Fusion",
     "drp-mssm": "DRP Fusion + MSSM",
     "rgb-agcn": "RGB + AGCN (reference)",
+    "drp-rdt": "DRP, U-Nets only (ablation)",
+    "rpc-mssm": "DRP, points + MSSM only (ablation)",
 }
 
 
@@ -259,7 +271,7 @@ def run_method(
     log(f"{LABELS[method]}: training on {train_split}")
     torch.manual_seed(tc.seed)  # every network starts from the same weights whatever ran before it in the process
     res: dict = {}
-    if method in ("drp-fusion", "drp-mssm"):
+    if method in DRP_ROWS:
         ck = out_dir / method
         check_same_training(ck, tc, extendable=True, model=NEW_MODEL_FIELDS)
         train_resumable(ds.root, train_split, ck, method, tc)
@@ -278,9 +290,12 @@ def run_method(
             res[split] = evaluate_checkpoint(ck, ds, split)[0]
     elif method == "rgb-agcn":
         tr = tensors(train_split)
-        j_train, _ = camera_joints(tr, _visible_frames(ds, tr), tc.seed)
+        visible = _visible_frames(ds, tr)
+        j_train, _ = camera_joints(tr, visible, tc.seed)
+        state = out_dir / method / "train_state.pt"  # continued per epoch; its results are table1.json's
+        state.parent.mkdir(parents=True, exist_ok=True)
         net = train_window_classifier(
-            "agcn", AGCN(len(ds.classes)), tr, tc, joints=j_train, usable=_visible_frames(ds, tr), log=log
+            "agcn", AGCN(len(ds.classes)), tr, tc, joints=j_train, usable=visible, log=log, state_path=state
         )
         for split in splits:
             data = tensors(split)
@@ -291,17 +306,16 @@ def run_method(
             j, _ = camera_joints(data, vis, tc.seed + 1)
             pred = predict_windows("agcn", net, data, j)
             res[split] = {**classification(data.action.numpy()[vis], pred[vis]), "frames": int(vis.sum())}
-    else:
-        tr = tensors(train_split)
-        doppler_bins = 0 if tr.rd is None else tr.rd.shape[-1]
-        net = RadHARNet(len(ds.classes)) if method == "radhar" else WaveManNet(doppler_bins // 2, len(ds.classes))
-        net = train_window_classifier(method, net, tr, tc, log=log)
+    else:  # the window classifiers, as `mmhri train --method radhar|waveman` trains them: one checkpoint each
+        from mmhri.perception.window_methods import load_window_method, predict_window_method, train_window_method
+
+        ck = out_dir / method
+        check_same_training(ck, tc)
+        if not (ck / "config.json").exists():
+            train_window_method(ds.root, train_split, ck, method, tc, log=log)
+        net, meta = load_window_method(ck)
         for split in splits:
-            data = tensors(split)
-            res[split] = {
-                **classification(data.action.numpy(), predict_windows(method, net, data)),
-                "frames": data.n_frames,
-            }
+            res[split] = metrics_from_predictions(predict_window_method(net, meta, ds, split), static_class(ds.classes))
     res["seconds"] = round(time.perf_counter() - t0, 1)
     return res
 

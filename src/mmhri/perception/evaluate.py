@@ -176,10 +176,9 @@ def evaluate_checkpoint(
     check_frame_rate(meta, ds)
     check_dsp_options(meta, ds)
     static = static_class(ds.classes)
-    if window:  # a window classifier: classification metrics only
-        true, pred = predict_window_method(net, meta, ds, split, episode_ids)
-        p = {"true": true, "pred": pred}
-        m = {**classification(true, pred, static), "frames": int(true.size)}
+    if window:  # a window classifier: the classification metrics only
+        p = predict_window_method(net, meta, ds, split, episode_ids)
+        m = metrics_from_predictions(p, static)
     elif kind == pt_agcn.KIND:  # the action from the predicted skeletons; the pose stage's errors
         p = pt_agcn.predict_pt_agcn(model, net, ds, split, episode_ids)
         m = metrics_from_predictions(p, static)

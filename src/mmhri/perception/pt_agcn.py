@@ -44,7 +44,7 @@ def require_pose(ds: Dataset, split: str) -> None:
 
 
 def train_pt_agcn(data_dir: str | Path, split: str, out_dir: str | Path, tc, log=lambda s: None) -> Path:
-    """Both stages on `split`; the pose stage continues from its last finished epoch if present."""
+    """Both stages on `split`; each continues from its last finished epoch if stopped part-way."""
     from mmhri.perception.bench import train_window_classifier
     from mmhri.perception.train import train_resumable
 
@@ -57,7 +57,8 @@ def train_pt_agcn(data_dir: str | Path, split: str, out_dir: str | Path, tc, log
     pose_model, pose_meta = load_checkpoint(pose_dir)
     joints, _ = predicted_joints(pose_model, ds, split)
     torch.manual_seed(tc.seed)
-    net = train_window_classifier("agcn", AGCN(len(ds.classes)), data, tc, joints=joints, log=log)
+    state = out / "agcn_train_state.pt"  # the second stage continues after its last finished epoch too
+    net = train_window_classifier("agcn", AGCN(len(ds.classes)), data, tc, joints=joints, log=log, state_path=state)
     meta = {
         "kind": KIND,
         "method": KIND,
@@ -68,7 +69,9 @@ def train_pt_agcn(data_dir: str | Path, split: str, out_dir: str | Path, tc, log
         "split": split,
         "train": dict(tc.__dict__),
     }
-    return save_module_checkpoint(out, net, meta)
+    path = save_module_checkpoint(out, net, meta)
+    state.unlink(missing_ok=True)
+    return path
 
 
 def load_pt_agcn(path: str | Path) -> tuple[DRPModel, torch.nn.Module, dict]:

@@ -37,7 +37,8 @@ from mmhri.perception.person_frame import to_radial
 METHODS = {
     "drp-mssm": {},
     "drp-fusion": {"use_mssm": False},
-    "rpc-mssm": {"use_rdt": False},
+    "rpc-mssm": {"use_rdt": False},  # ablation: the point stream and its memory alone
+    "drp-rdt": {"use_points": False},  # ablation: the two U-Nets alone (Table I's RT CNN sees the RT view alone)
     "rpc-pose": {"use_rdt": False, "use_mssm": False},  # per-frame pose from the point cloud (PT + AGCN's first stage)
 }
 

@@ -77,10 +77,12 @@ def load_window_method(path: str | Path) -> tuple[torch.nn.Module, dict]:
 
 def predict_window_method(
     net: torch.nn.Module, meta: dict, ds: Dataset, split: str, episode_ids: list[str] | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """(true, predicted) class per frame of the split's episodes (classes and frame rate checked
-    by the caller, as for every checkpoint: `check_frame_rate`)."""
+) -> dict[str, np.ndarray]:
+    """Per frame of the split's episodes: the true and the predicted class and the episode index
+    (what `evaluate.metrics_from_predictions` and its intervals read; classes and frame rate
+    checked by the caller, as for every checkpoint: `check_frame_rate`)."""
     from mmhri.perception.bench import predict_windows
 
     data = _tensors(ds, split, meta["method"], episode_ids)
-    return data.action.numpy(), predict_windows(meta["method"], net, data)
+    episode = np.concatenate([np.full(sl.stop - sl.start, e) for e, (_, sl) in enumerate(data.episode_slices())])
+    return {"true": data.action.numpy(), "pred": predict_windows(meta["method"], net, data), "episode": episode}
