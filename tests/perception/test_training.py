@@ -237,6 +237,25 @@ def test_cli_train_and_evaluate_json(tiny_dataset, tmp_path):
     assert again.returncode == 2 and "already holds a checkpoint" in again.stderr
 
 
+def test_cli_trains_the_unets_alone_on_the_classification_alone(tiny_dataset, tmp_path):
+    """`--method drp-rdt` (DRP + MSSM without points) with `--position-weight 0`: the root's and
+    the pose's losses are off, and the checkpoint says so."""
+    from mmhri.perception.checkpoint import load_checkpoint
+
+    ck = tmp_path / "ck"
+    args = ["--epochs", "1", "--max-steps", "2", "--batch", "16", "--method", "drp-rdt", "--position-weight", "0"]
+    res = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", ck, *args)
+    assert res.returncode == 0, res.stderr
+    meta = json.loads((ck / "config.json").read_text())
+    assert meta["train"]["position_weight"] == 0 and meta["method"] == "drp-rdt"
+    row = meta["train"]["history"][-1]
+    assert row["root"] == 0 and row["pose"] == 0 and row["action"] > 0
+    model, _ = load_checkpoint(ck)
+    assert model.cfg.use_rdt and not model.cfg.use_points and not hasattr(model, "rpc")
+    bad = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", tmp_path / "bad", "--position-weight", "-1")
+    assert bad.returncode == 2 and "position_weight" in bad.stderr and not (tmp_path / "bad").exists()
+
+
 @pytest.mark.parametrize("case", ["missing", "empty", "version", "split"])
 def test_cli_bad_datasets(tmp_path, tiny_dataset, case):
     d = tmp_path / "d"

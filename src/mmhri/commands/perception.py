@@ -21,8 +21,9 @@ def train_cmd(
     method: Annotated[
         str,
         typer.Option(
-            help="drp-mssm | drp-fusion | rpc-mssm | rpc-pose | radhar | waveman (Table I's window classifiers) | "
-            "pt-agcn (Table I's two-stage PT + AGCN) | rgb-agcn (the camera reference of the trials)"
+            help="drp-mssm | drp-fusion | rpc-mssm | rpc-pose | drp-rdt (DRP + MSSM without points) | radhar | "
+            "waveman (Table I's window classifiers) | pt-agcn (Table I's two-stage PT + AGCN) | rgb-agcn (the camera "
+            "reference of the trials)"
         ),
     ] = "drp-mssm",
     epochs: Annotated[int, typer.Option(help="epochs (the paper's recipe: 10)")] = 10,
@@ -43,6 +44,13 @@ def train_cmd(
         ),
     ] = False,
     seed: Annotated[int, typer.Option(help="seed")] = 0,
+    position_weight: Annotated[
+        float,
+        typer.Option(
+            help="weight of the root's and the pose's losses against the classification's (DRP models; 0: "
+            "classification alone, the root and pose heads untrained)"
+        ),
+    ] = 1.0,
     max_steps: Annotated[int | None, typer.Option(help="cap on steps per epoch (quick runs)")] = None,
     val_split: Annotated[str | None, typer.Option(help="split evaluated after each epoch")] = None,
     resume: Annotated[bool, typer.Option(help="continue the checkpoint in --out-dir")] = False,
@@ -223,6 +231,7 @@ def train_cmd(
         scored_frames=scored,
         lr=lr,
         seed=seed,
+        position_weight=position_weight,
         max_steps_per_epoch=max_steps,
         amp=amp,
         cpu_bf16=cpu_bf16,
