@@ -47,7 +47,8 @@ def table1(
 ) -> None:
     """Train and evaluate every method; write Table I and the generalisation tables (Markdown + JSON).
 
-    Resumable: a rerun with the same options keeps the finished methods and continues the DRP models."""
+    Resumable: a rerun with the same options keeps the finished methods and continues any other after its
+    last finished epoch."""
     from mmhri.data.format import Dataset
     from mmhri.perception.bench import ABLATIONS, METHODS, PROTOCOLS, run_table1
     from mmhri.perception.train import TrainConfig
