@@ -8,11 +8,11 @@ run is the frame budget at 10 frames/s (100 ms). The three RDT streams are then 
 same process on the same frames (untrained networks of the checkpoint's shape: the cost does not
 depend on the weights): "window" (the paper's U-Nets over the whole 20-frame view) against the
 frame-wise "frames" and "profiles" (each frame encoded once, a network over the cached window).
-With a pose track (the shipped model's), the step with and without it, alternated three times
-over the same frames. Last, the window stream's input views, as the step builds them (each map
-Doppler-pooled once when it arrives, the views stored channels-last for the U-Nets) against
-rebuilding them from the window's full maps every frame (what the step did before), same frames,
-alternated.
+With a pose track (the shipped model's), the step with and without it, alternated four times
+over the same frames (each first in half the rounds); every timing follows an untimed first pass.
+Last, the window stream's input views, as the step builds them (each map Doppler-pooled once when
+it arrives, the views stored channels-last for the U-Nets) against rebuilding them from the
+window's full maps every frame (what the step did before), same frames, alternated.
 """
 
 from __future__ import annotations
@@ -56,6 +56,9 @@ def main() -> None:
     except Exception:
         model = DRPModel(DRPConfig()).eval()
         path = "untrained DRP + MSSM (no checkpoint found)"
+    # an untimed first pass: the first steps of a process run slower (allocator, caches, CPU clock),
+    # far past the 5 frames `step_times` leaves out, and read as a slower model (29 against 19 ms)
+    step_times(Perceiver(model, *proc.rd.shape), proc, frames)
     dsp_ms, model_ms = step_times(Perceiver(model, *proc.rd.shape), proc, frames)
     total = dsp_ms + model_ms
     print(f"model: {path} (RDT stream: {model.cfg.rdt_stream})")
@@ -69,9 +72,9 @@ def main() -> None:
         bare = copy.deepcopy(model)
         bare.pose_track = None
         with_ms, without_ms = [], []
-        for _ in range(3):
-            with_ms.append(np.median(step_times(Perceiver(model, *proc.rd.shape), proc, frames)[1]))
-            without_ms.append(np.median(step_times(Perceiver(bare, *proc.rd.shape), proc, frames)[1]))
+        for rep in range(4):  # each goes first in half the rounds: a drifting machine speed cancels
+            for m, out in ((model, with_ms), (bare, without_ms))[:: 1 if rep % 2 == 0 else -1]:
+                out.append(np.median(step_times(Perceiver(m, *proc.rd.shape), proc, frames)[1]))
         print(
             f"perceiver step with its pose track: median {np.median(with_ms):6.1f} ms, without "
             f"{np.median(without_ms):6.1f} ms ({np.median(with_ms) / np.median(without_ms):.3f}x)"

@@ -44,18 +44,18 @@ from mmhri.data.format import Dataset
 from mmhri.errors import MmhriError
 from mmhri.labels import static_class
 from mmhri.perception.baselines import AGCN, camera_joints, window_inputs
-from mmhri.perception.checkpoint import NEW_MODEL_FIELDS, check_same_training, load_checkpoint
+from mmhri.perception.checkpoint import load_checkpoint
 from mmhri.perception.data import SplitTensors
 from mmhri.perception.evaluate import metrics_from_predictions, predict_split
 from mmhri.perception.metrics import classification
-from mmhri.perception.train import TrainConfig, train_resumable
+from mmhri.perception.train import TrainConfig
 
 PROTOCOLS = {"paper": "clear_train", "randomised": "clear_train+random_train"}
 CONDITIONS = {"Clear": "clear_test", "Occlusion": "occlusion_test", "Cross-Env": "cross_env_test"}
 GENERALISATION = {"Unseen subjects": "unseen_subject_test", "Unseen clutter": "unseen_clutter_test"}
 METHODS = ("radhar", "waveman", "pt-agcn", "drp-fusion", "drp-mssm", "rgb-agcn")
 ABLATIONS = ("drp-rdt", "rpc-mssm")  # DRP + MSSM without one stream: which one carries a protocol (`--methods`)
-DRP_ROWS = ("drp-fusion", "drp-mssm", *ABLATIONS)  # trained by `train_resumable`, scored by `predict_split`
+DRP_ROWS = ("drp-fusion", "drp-mssm", *ABLATIONS)  # trained as `mmhri train --method` does, scored by `predict_split`
 LABELS = {
     "radhar": "RadHAR (RPC)",
     "waveman": "WaveMan-style (RT)",
@@ -259,6 +259,8 @@ def run_method(
     cache: dict[str, SplitTensors] | None = None,
 ) -> dict:
     """Train one method of Table I on `train_split` and evaluate it on every test split present."""
+    from mmhri.perception.split_bench import train_method  # every checkpoint method trains as in `mmhri bench run`
+
     splits = [s for s in list(CONDITIONS.values()) + list(GENERALISATION.values()) if s in ds.splits]
     cache = {} if cache is None else cache
 
@@ -273,19 +275,15 @@ def run_method(
     res: dict = {}
     if method in DRP_ROWS:
         ck = out_dir / method
-        check_same_training(ck, tc, extendable=True, model=NEW_MODEL_FIELDS)
-        train_resumable(ds.root, train_split, ck, method, tc)
+        train_method(ds, train_split, ck, method, tc, log)
         model, _ = load_checkpoint(ck)
         for split in splits:
             res[split] = metrics_from_predictions(predict_split(model, ds, split), model.cfg.static_class)
     elif method == "pt-agcn":  # the one checkpoint `mmhri train --method pt-agcn` writes
         from mmhri.perception.evaluate import evaluate_checkpoint
-        from mmhri.perception.pt_agcn import train_pt_agcn
 
         ck = out_dir / "pt-agcn"
-        check_same_training(ck, tc)
-        if not (ck / "config.json").exists():
-            train_pt_agcn(ds.root, train_split, ck, tc, log=log)
+        train_method(ds, train_split, ck, method, tc, log)
         for split in splits:
             res[split] = evaluate_checkpoint(ck, ds, split)[0]
     elif method == "rgb-agcn":
@@ -307,15 +305,14 @@ def run_method(
             pred = predict_windows("agcn", net, data, j)
             res[split] = {**classification(data.action.numpy()[vis], pred[vis]), "frames": int(vis.sum())}
     else:  # the window classifiers, as `mmhri train --method radhar|waveman` trains them: one checkpoint each
-        from mmhri.perception.window_methods import load_window_method, predict_window_method, train_window_method
+        from mmhri.perception.window_methods import load_window_method, predict_window_method
 
         ck = out_dir / method
-        check_same_training(ck, tc)
-        if not (ck / "config.json").exists():
-            train_window_method(ds.root, train_split, ck, method, tc, log=log)
+        train_method(ds, train_split, ck, method, tc, log)
         net, meta = load_window_method(ck)
         for split in splits:
-            res[split] = metrics_from_predictions(predict_window_method(net, meta, ds, split), static_class(ds.classes))
+            pred = predict_window_method(net, meta, ds, split, data=tensors(split))
+            res[split] = metrics_from_predictions(pred, static_class(ds.classes))
     res["seconds"] = round(time.perf_counter() - t0, 1)
     return res
 

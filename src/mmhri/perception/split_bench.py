@@ -61,7 +61,7 @@ def train_method(
         return
     if method == PT_AGCN:
         if not done:  # its pose stage continues from its last finished epoch
-            train_pt_agcn(ds.root, split, ck, tc)
+            train_pt_agcn(ds.root, split, ck, tc, log=log)
         return
 
     def on_step(epoch: int, step: int, stats: dict) -> None:

@@ -76,13 +76,19 @@ def load_window_method(path: str | Path) -> tuple[torch.nn.Module, dict]:
 
 
 def predict_window_method(
-    net: torch.nn.Module, meta: dict, ds: Dataset, split: str, episode_ids: list[str] | None = None
+    net: torch.nn.Module,
+    meta: dict,
+    ds: Dataset,
+    split: str,
+    episode_ids: list[str] | None = None,
+    data: SplitTensors | None = None,
 ) -> dict[str, np.ndarray]:
     """Per frame of the split's episodes: the true and the predicted class and the episode index
     (what `evaluate.metrics_from_predictions` and its intervals read; classes and frame rate
-    checked by the caller, as for every checkpoint: `check_frame_rate`)."""
+    checked by the caller, as for every checkpoint: `check_frame_rate`). `data`: the split's
+    tensors when the caller has them already (with RD maps for the waveman method)."""
     from mmhri.perception.bench import predict_windows
 
-    data = _tensors(ds, split, meta["method"], episode_ids)
+    data = _tensors(ds, split, meta["method"], episode_ids) if data is None else data
     episode = np.concatenate([np.full(sl.stop - sl.start, e) for e, (_, sl) in enumerate(data.episode_slices())])
     return {"true": data.action.numpy(), "pred": predict_windows(meta["method"], net, data), "episode": episode}
