@@ -56,8 +56,8 @@ def main() -> None:
     except Exception:
         model = DRPModel(DRPConfig()).eval()
         path = "untrained DRP + MSSM (no checkpoint found)"
-    # an untimed first pass: the first steps of a process run slower (allocator, caches, CPU clock),
-    # far past the 5 frames `step_times` leaves out, and read as a slower model (29 against 19 ms)
+    # an untimed first pass: on the 2-core VM a process's first pass has read 29 ms a step where
+    # the passes after it read 18-20 ms (docs/results.md, sessions 23-24), whatever the cause
     step_times(Perceiver(model, *proc.rd.shape), proc, frames)
     dsp_ms, model_ms = step_times(Perceiver(model, *proc.rd.shape), proc, frames)
     total = dsp_ms + model_ms

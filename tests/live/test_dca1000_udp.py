@@ -100,14 +100,44 @@ def test_reordered_packets_land_where_they_belong():
     assert all(f.complete and f.words.tobytes() == data[f.index] for f in got) and len(got) == 15
 
 
+def _queued_bytes(sock: socket.socket) -> int:
+    """Bytes of the next datagram waiting in the socket's kernel queue (0: none)."""
+    import array
+    import fcntl
+    import termios
+
+    buf = array.array("i", [0])
+    fcntl.ioctl(sock.fileno(), termios.FIONREAD, buf)
+    return buf[0]
+
+
 def test_a_burst_larger_than_the_receive_buffer_is_counted():
-    big = [np.zeros(FRAME_BYTES * 20 // 2, np.int16).tobytes()]  # 20 frames in one unpaced burst
-    rx = UdpFrameReceiver(FRAME_BYTES, "127.0.0.1", 0, rcvbuf_bytes=4096, queue_frames=100).start()
-    emu = Dca1000Emulator(iter(big), 0.01, host_data_port=rx.address[1], burst_s=0.0).start()
+    """20 frames in one unpaced burst while the receiver is not reading: the kernel keeps what its
+    small buffer holds and drops the rest, and a frame sent once the receiver has drained the
+    buffer shows the gap. Each step waits for the one before, so a loaded machine changes nothing."""
+    import threading
+
+    burst_sent, drained = threading.Event(), threading.Event()
+
+    def frames():
+        yield np.zeros(FRAME_BYTES * 20 // 2, np.int16).tobytes()
+        burst_sent.set()  # asked for the next frame: the burst has left
+        drained.wait(10)
+        yield bytes(p.MAX_PAYLOAD_BYTES)  # one packet: the buffer the receiver drained holds it
+
+    rx = UdpFrameReceiver(FRAME_BYTES, "127.0.0.1", 0, rcvbuf_bytes=4096, queue_frames=100)  # bound, not reading
+    emu = Dca1000Emulator(frames(), 0.01, host_data_port=rx.address[1], burst_s=0.0).start()
     client = Dca1000Client("127.0.0.1", "127.0.0.1", 0, emu.config_address[1])
     client.start_record()
+    assert burst_sent.wait(10)
+    rx.start()
+    deadline = time.monotonic() + 10
+    while _queued_bytes(rx.sock) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    drained.set()
     assert emu.finished.wait(10)
-    time.sleep(0.2)
+    while rx.stats.packets + rx.stats.kernel_dropped < emu.sent_packets and time.monotonic() < deadline + 10:
+        time.sleep(0.01)  # every packet sent is received or counted dropped by the kernel
     rx.stop(flush=True)
     emu.close(), client.close()
     s = rx.stats

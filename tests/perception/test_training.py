@@ -493,6 +493,75 @@ def test_action_loss_is_the_mean_over_active_frames_and_always_in_the_graph():
     assert float(none.detach()) == 0.0 and none.requires_grad
 
 
+def test_onset_weights_weigh_the_frames_just_after_a_label_change():
+    """`--onset-weight`: the frames within `onset_s` of a label change (an episode's first frame
+    counts as one) weigh more in the classification's losses; weight 1 everywhere changes nothing."""
+    import numpy as np
+    import torch
+
+    from mmhri.perception.data import frames_since_change
+    from mmhri.perception.drp import DRPConfig
+    from mmhri.perception.train import losses, onset_weights
+
+    action = np.array([0, 0, 1, 1, 1, 0, 2, 2])
+    first = np.array([0, 0, 0, 0, 0, 0, 6, 6])  # two episodes: frames 0-5 and 6-7
+    since = frames_since_change(action, first)
+    assert since.tolist() == [0, 1, 0, 1, 2, 0, 0, 1]
+    w = onset_weights(torch.tensor([0, 5, 9, 10, 30]), 2.0, 10)
+    assert w is not None and w.tolist() == [3.0, 3.0, 3.0, 1.0, 1.0]
+    assert onset_weights(torch.tensor([0, 1]), 0.0, 10) is None
+
+    cfg = DRPConfig(n_classes=3, static_class=0, with_pose=False)
+    torch.manual_seed(0)
+    out = {"active_logit": torch.randn(1, 4), "action_logits": torch.randn(1, 4, 2)}
+    targets = {"action": torch.tensor([[0, 1, 1, 2]])}
+    plain = losses(out, targets, cfg, 1.0)
+    ones = losses(out, targets, cfg, 1.0, class_weight=torch.ones(1, 4))
+    assert all(torch.equal(plain[k], ones[k]) for k in plain)
+    weight = torch.tensor([[1.0, 3.0, 1.0, 1.0]])  # the first frame of the wave (class 1) weighs 3
+    got = losses(out, targets, cfg, 1.0, class_weight=weight)
+    ce = torch.nn.functional.cross_entropy(out["action_logits"][0, 1:], torch.tensor([0, 0, 1]), reduction="none")
+    torch.testing.assert_close(got["action"], (3 * ce[0] + ce[1] + ce[2]) / 3)
+    bce = torch.nn.functional.binary_cross_entropy_with_logits(
+        out["active_logit"], torch.tensor([[0.0, 1, 1, 1]]), reduction="none"
+    )
+    torch.testing.assert_close(got["active"], (bce * weight).mean())
+    assert got["action"] > plain["action"] or ce[0] == 0
+
+
+def test_cli_trains_with_onset_weight_and_refuses_a_negative_one(tiny_dataset, tmp_path):
+    ck = tmp_path / "ck"
+    args = ["--epochs", "1", "--max-steps", "2", "--batch", "16", "--onset-weight", "2", "--onset-s", "0.5"]
+    res = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", ck, *args)
+    assert res.returncode == 0, res.stderr
+    train = json.loads((ck / "config.json").read_text())["train"]
+    assert train["onset_weight"] == 2 and train["onset_s"] == 0.5 and train["history"][-1]["action"] > 0
+    bad = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", tmp_path / "bad", "--onset-weight", "-1")
+    assert bad.returncode == 2 and bad.stderr.strip().count("\n") == 0 and "onset_weight" in bad.stderr
+    assert not (tmp_path / "bad").exists()
+
+
+def test_a_run_recorded_before_a_training_field_existed_reads_it_as_its_default(tmp_path):
+    """`table1.json`, `bench.json` and checkpoints written before `TrainConfig` grew a field
+    (here `onset_weight`) still count as the same training when the field is at its default,
+    and as another one when it is not (`same_train_config`, `check_same_training`)."""
+    from dataclasses import asdict
+
+    from mmhri.errors import MmhriError
+    from mmhri.perception.checkpoint import check_same_training
+    from mmhri.perception.train import TrainConfig, same_train_config
+
+    tc = TrainConfig(epochs=2, lr=1e-3)
+    older = {k: v for k, v in asdict(tc).items() if k not in ("onset_weight", "onset_s")} | {"data": "d"}
+    assert same_train_config(older, asdict(tc) | {"data": "d"})
+    assert not same_train_config(older, asdict(TrainConfig(epochs=2, lr=1e-3, onset_weight=2.0)) | {"data": "d"})
+    assert not same_train_config(older, asdict(tc) | {"data": "other"})
+    (tmp_path / "config.json").write_text(json.dumps({"train": older}))
+    check_same_training(tmp_path, tc)
+    with pytest.raises(MmhriError, match="onset_weight 0.0 \\(now 2.0\\)"):
+        check_same_training(tmp_path, TrainConfig(epochs=2, lr=1e-3, onset_weight=2.0))
+
+
 def test_cli_trains_pt_agcn_as_one_checkpoint_and_resumes_its_pose_stage(tiny_dataset, tmp_path):
     """PT + AGCN (Table I's two-stage baseline) through `mmhri train` and `mmhri evaluate`: one
     directory with both stages; the pose stage continues with --resume; pose labels required."""

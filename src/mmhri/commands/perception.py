@@ -51,6 +51,14 @@ def train_cmd(
             "classification alone, the root and pose heads untrained)"
         ),
     ] = 1.0,
+    onset_weight: Annotated[
+        float,
+        typer.Option(
+            help="extra weight of the classification's losses on the frames within --onset-s of a label change "
+            "(a wave's first second; DRP models; 0: every frame alike)"
+        ),
+    ] = 0.0,
+    onset_s: Annotated[float, typer.Option(help="how long after a label change --onset-weight holds (s)")] = 1.0,
     max_steps: Annotated[int | None, typer.Option(help="cap on steps per epoch (quick runs)")] = None,
     val_split: Annotated[str | None, typer.Option(help="split evaluated after each epoch")] = None,
     resume: Annotated[bool, typer.Option(help="continue the checkpoint in --out-dir")] = False,
@@ -232,6 +240,8 @@ def train_cmd(
         lr=lr,
         seed=seed,
         position_weight=position_weight,
+        onset_weight=onset_weight,
+        onset_s=onset_s,
         max_steps_per_epoch=max_steps,
         amp=amp,
         cpu_bf16=cpu_bf16,

@@ -48,7 +48,7 @@ from mmhri.perception.checkpoint import load_checkpoint
 from mmhri.perception.data import SplitTensors
 from mmhri.perception.evaluate import metrics_from_predictions, predict_split
 from mmhri.perception.metrics import classification
-from mmhri.perception.train import TrainConfig
+from mmhri.perception.train import TrainConfig, same_train_config
 
 PROTOCOLS = {"paper": "clear_train", "randomised": "clear_train+random_train"}
 CONDITIONS = {"Clear": "clear_test", "Occlusion": "occlusion_test", "Cross-Env": "cross_env_test"}
@@ -174,7 +174,7 @@ def run_table1(
             old = json.loads(previous.read_text())
         except json.JSONDecodeError:
             old = {}
-        if old.get("config") == results["config"]:
+        if same_train_config(old.get("config", {}), results["config"]):
             results["methods"] = {m: r for m, r in old.get("methods", {}).items() if m in methods}
     t_all = time.perf_counter()
     todo = []

@@ -341,7 +341,9 @@ def check_same_training(ck: Path, tc, extendable: bool = False, model: dict | No
     meta = json.loads((ck / CONFIG).read_text())
     old = meta.get("train", {})  # the `TrainConfig` fields and progress, finished or part-way
     want = asdict(tc)
-    diff = {k: (old[k], v) for k, v in want.items() if k in old and old[k] != v and not (extendable and k == "epochs")}
+    # a field the checkpoint predates reads as its default (it was trained without it)
+    was = {**asdict(type(tc)()), **old} if old else {}
+    diff = {k: (was[k], v) for k, v in want.items() if k in was and was[k] != v and not (extendable and k == "epochs")}
     if diff:
         said = ", ".join(f"{k} {a} (now {b})" for k, (a, b) in diff.items())
         raise MmhriError(f"{ck}: trained with other settings ({said}); rerun with them or use another -o")

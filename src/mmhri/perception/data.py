@@ -22,6 +22,15 @@ from mmhri.perception.drp import FRAMEWISE_STREAMS, DRPConfig
 from mmhri.perception.inputs import frame_floor_db, frame_maps, point_inputs, rdt_views
 
 
+def frames_since_change(action: np.ndarray, first: np.ndarray) -> np.ndarray:
+    """Per frame of concatenated episodes (labels `action` [N], each frame's episode's first
+    frame `first` [N]): frames since its label began, 0 on the frame of a change (an episode's
+    first frame counts as one: its window holds nothing before it either). int64 [N]."""
+    idx = np.arange(action.size)
+    change = (idx == first) | (action != np.roll(action, 1))
+    return idx - np.maximum.accumulate(np.where(change, idx, 0))
+
+
 class SplitTensors:
     """All frames of the episodes of a split, concatenated, with per-frame episode bookkeeping."""
 
@@ -100,6 +109,7 @@ class SplitTensors:
         )
         self.first = torch.from_numpy(np.concatenate(first))
         self.length = torch.from_numpy(np.concatenate(length))
+        self.since_change = torch.from_numpy(frames_since_change(self.action.numpy(), self.first.numpy()))
         self.max_points, self.point_rank_db_per_decade = max_points, point_rank_db_per_decade
         self.n_frames = int(self.action.numel())
 
@@ -175,7 +185,7 @@ class SplitTensors:
         inputs["points"], inputs["points_mask"] = point_inputs(
             stack, valid.flatten(-2), self.max_points, n, self.point_rank_db_per_decade
         )
-        targets = {"action": self.action[tail]}
+        targets = {"action": self.action[tail], "since_change": self.since_change[tail]}
         if self.root is not None and self.joints is not None:
             targets["root_m"] = self.root[tail]
             targets["pose_m"] = self.joints[tail] - self.root[tail][..., None, :]

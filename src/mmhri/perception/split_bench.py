@@ -23,7 +23,7 @@ from mmhri.perception.evaluate import evaluate_checkpoint
 from mmhri.perception.pt_agcn import KIND as PT_AGCN
 from mmhri.perception.pt_agcn import train_pt_agcn
 from mmhri.perception.train import METHODS as DRP_METHODS
-from mmhri.perception.train import TrainConfig, train_resumable
+from mmhri.perception.train import TrainConfig, same_train_config, train_resumable
 from mmhri.perception.window_methods import WINDOW_METHODS, train_window_method
 
 BENCH_METHODS = (*WINDOW_METHODS, *DRP_METHODS, PT_AGCN)
@@ -66,7 +66,8 @@ def train_method(
 
     def on_step(epoch: int, step: int, stats: dict) -> None:
         if step + 1 == stats["n_steps"]:
-            log(f"{method}: epoch {epoch + 1}/{tc.epochs} " + " ".join(f"{k} {v:.3f}" for k, v in stats.items()))
+            losses = " ".join(f"{k} {v:.3f}" for k, v in stats.items() if k != "n_steps")
+            log(f"{method}: epoch {epoch + 1}/{tc.epochs} {losses}")
 
     train_resumable(ds.root, split, ck, method, tc, on_step=on_step, model_overrides=model_overrides)
 
@@ -112,7 +113,8 @@ def run_bench(
         old_cfg = old.get("config", {})
         if {k: old_cfg.get(k) for k in ("data", "train_split")} == {"data": ds.root.name, "train_split": train_split}:
             for m, r in old.get("methods", {}).items():  # the same training: keep what was scored
-                if m in recipes and old_cfg.get("recipes", {}).get(m) == recorded[m]:
+                was = old_cfg.get("recipes", {}).get(m)
+                if m in recipes and was is not None and same_train_config(was, recorded[m]):
                     results["methods"][m] = r
     for method in methods:
         res = results["methods"].setdefault(method, {})

@@ -96,6 +96,11 @@ class TrainConfig:
     # a new pose head learns on exactly the features the model serves, leaving what it classifies
     # and locates as it was
     train_only: str | None = None
+    # the classification's losses weigh 1 + onset_weight on the frames within onset_s of a label
+    # change: a wave's first second, when the 2 s window holds little of it (where the shipped
+    # model misses most azimuth waves: docs/results.md); 0, every frame alike
+    onset_weight: float = 0.0
+    onset_s: float = 1.0
 
     def __post_init__(self) -> None:
         steps = self.max_steps_per_epoch
@@ -112,8 +117,18 @@ class TrainConfig:
             # carried state: a clip is its scored frames (burn-in frames would be seen twice)
             "carry_state": not self.carry_state or self.scored_frames in (0, self.clip_len),
             "train_only": self.train_only is None or self.train_only in PARTS,
+            "onset_weight": self.onset_weight >= 0,
+            "onset_s": self.onset_s > 0,
         }
         check_fields(self, checks)
+
+
+def same_train_config(old: dict, new: dict) -> bool:
+    """Two recorded training configurations (`TrainConfig` fields, maybe with other keys) alike, a
+    field the older record predates read as its default: a run resumed after `TrainConfig` grew a
+    field keeps what it finished."""
+    defaults = asdict(TrainConfig())
+    return all(old.get(k, defaults.get(k)) == new.get(k, defaults.get(k)) for k in set(old) | set(new))
 
 
 def cpu_runs_bf16_natively() -> bool:
@@ -310,24 +325,31 @@ def losses(
     position_weight: float,
     active_frames: float | None = None,
     pose_prototypes_m: torch.Tensor | None = None,
+    class_weight: torch.Tensor | None = None,
 ) -> dict[str, torch.Tensor]:
     """`active_frames`: what the action loss (a mean over the active frames) divides by; by default
     this batch's count. Under DDP each process passes the whole batch's count over the process
     count, so the averaged gradients are those of the whole batch. `pose_prototypes_m` (a model
-    with `pose_prototypes`): its prototypes, whose nearest to the true pose the choice learns."""
+    with `pose_prototypes`): its prototypes, whose nearest to the true pose the choice learns.
+    `class_weight` [B, T]: each frame's weight in the classification's losses (`onset_weights`;
+    the means still divide by the frame counts, so a weight of 1 everywhere changes nothing)."""
     action = targets["action"]
+    w = torch.ones(action.shape, device=action.device) if class_weight is None else class_weight
     parts = {}
     if cfg.static_class is not None:
         active = action != cfg.static_class
-        parts["active"] = F.binary_cross_entropy_with_logits(out["active_logit"], active.float())
+        bce = F.binary_cross_entropy_with_logits(out["active_logit"], active.float(), reduction="none")
+        parts["active"] = (bce * w).mean()
         # over every frame, weighted by "active" (a batch share with none still reaches the head:
         # DDP needs every parameter in every step's graph)
         idx = torch.where(active, action - (action > cfg.static_class).long(), 0)  # index among non-static classes
         logits = out["action_logits"]
         per_frame = F.cross_entropy(logits.reshape(-1, logits.shape[-1]), idx.reshape(-1), reduction="none")
-        parts["action"] = (per_frame * active.reshape(-1)).sum() / (active_frames or max(int(active.sum()), 1))
+        per_frame = per_frame * (active * w).reshape(-1)
+        parts["action"] = per_frame.sum() / (active_frames or max(int(active.sum()), 1))
     else:
-        parts["action"] = F.cross_entropy(out["action_logits"].flatten(0, 1), action.flatten())
+        per_frame = F.cross_entropy(out["action_logits"].flatten(0, 1), action.flatten(), reduction="none")
+        parts["action"] = (per_frame * w.flatten()).mean()
     if "root_m" in targets and cfg.with_pose:
         parts["root"] = position_weight * F.smooth_l1_loss(out["root_m"] * 10, targets["root_m"] * 10, beta=0.5)
         if "root_sigma_m" in out:  # σ learns the expected error (Laplace NLL, the error held fixed)
@@ -346,6 +368,15 @@ def losses(
             nearest = nearest_prototype(targets["pose_m"], targets["root_m"], pose_prototypes_m, cfg)
             parts["choice"] = PROTOTYPE_CHOICE_WEIGHT * F.cross_entropy(logits.flatten(0, -2), nearest.flatten())
     return parts
+
+
+def onset_weights(since_change: torch.Tensor, onset_weight: float, onset_frames: int) -> torch.Tensor | None:
+    """Per-frame weights of the classification's losses: 1 + `onset_weight` on the frames less
+    than `onset_frames` after their label began (`SplitTensors.since_change`), 1 elsewhere; None
+    when `onset_weight` is 0."""
+    if onset_weight == 0:
+        return None
+    return 1.0 + onset_weight * (since_change < onset_frames).float()
 
 
 def rotate_about_z(inputs: dict, targets: dict, angle_rad: torch.Tensor) -> None:
@@ -536,6 +567,9 @@ def _train(
     schedule = ClipSchedule(
         data.clip_starts(scored) + scored - 1, data.first.numpy(), data.length.numpy(), clips_per_batch, scored, tc
     )
+    if tc.onset_weight and not ds.frame_rate_hz:
+        raise MmhriError(f"{ds.root}: --onset-weight needs the dataset's frame rate (its manifest has none)")
+    onset_frames = round(tc.onset_s * (ds.frame_rate_hz or 0.0))
     for epoch in range(start_epoch, tc.epochs):
         set_trainable(model, tc.train_only)
         if where.distributed:  # each process its own dropout masks (its share of the batch), resumable
@@ -572,7 +606,13 @@ def _train(
                 h_carry = out["h"].detach().float().cpu()
             out = {k: v.float() if torch.is_tensor(v) else v for k, v in out.items()}  # the losses in float32
             parts = losses(
-                out, targets, cfg, tc.position_weight, active_frames(targets["action"]), model.pose_prototypes_m
+                out,
+                targets,
+                cfg,
+                tc.position_weight,
+                active_frames(targets["action"]),
+                model.pose_prototypes_m,
+                onset_weights(targets["since_change"], tc.onset_weight, onset_frames),
             )
             loss = torch.stack(list(parts.values())).sum()
             opt.zero_grad(set_to_none=True)
