@@ -783,3 +783,71 @@ def test_knn_is_changed_by_fine_tuning_and_cpu_bf16_warns_where_it_is_emulated(t
     torch.testing.assert_close(new.rpc.embed[0].weight, old.rpc.embed[0].weight, atol=1e-6, rtol=0)  # lr ~0
     bad = _cli("train", *common, "-o", tmp_path / "x", "--init", base, "--knn", "0")
     assert bad.returncode == 2 and "invalid knn = 0" in bad.stderr and bad.stderr.strip().count("\n") == 0
+
+
+def test_the_best_epoch_goes_each_metric_its_own_way_and_needs_the_metric():
+    from mmhri.perception.metrics import lower_is_better
+    from mmhri.perception.train import best_epoch
+
+    history = [
+        {"epoch": 1, "val": {"ACC": 0.70, "FPR": 0.09, "TE_cm": 30.0, "recall_1": float("nan")}},
+        {"epoch": 2, "val": {"ACC": 0.80, "FPR": 0.12, "TE_cm": 25.0, "recall_1": 0.5}},
+        {"epoch": 3, "val": {"ACC": 0.80, "FPR": 0.10, "TE_cm": 26.0, "recall_1": 0.4}},
+    ]
+    assert best_epoch(history, "ACC") == {"epoch": 2, "metric": "ACC", "value": 0.80}  # the earliest of equals
+    assert best_epoch(history, "FPR")["epoch"] == 1 and best_epoch(history, "TE_cm")["epoch"] == 2
+    assert best_epoch(history, "recall_1")["epoch"] == 2  # an undefined recall is never the best
+    assert [lower_is_better(m) for m in ("FPR_collar", "recall_3_collar", "MPJPE_cm", "recall_x", "loss")] == [
+        True, False, True, None, None,
+    ]  # fmt: skip
+    with pytest.raises(MmhriError, match="epoch 1's validation gave no MPJPE_cm"):
+        best_epoch(history, "MPJPE_cm")
+    with pytest.raises(MmhriError, match="validation gave no ACC .it gave nothing"):
+        best_epoch([{"epoch": 1}], "ACC")
+
+
+def test_keep_best_writes_the_epoch_best_on_validation_beside_the_last(tiny_dataset, tmp_path, monkeypatch):
+    from mmhri.perception import train as train_mod
+
+    from .conftest import tiny_config
+
+    monkeypatch.setattr(train_mod, "model_config_for", lambda ds, method, split: tiny_config())
+    ck = tmp_path / "ck"
+    tc = TrainConfig(epochs=5, batch_frames=32, clip_len=8, lr=1e-2, seed=0, keep_best="TE_cm")
+    train(tiny_dataset, "train", ck, tc=tc, val_split="test")
+    _, meta = load_checkpoint(ck)
+    te = [r["val"]["TE_cm"] for r in meta["train"]["history"]]
+    best = meta["train"]["best"]
+    assert best == {"epoch": int(np.argmin(te)) + 1, "metric": "TE_cm", "value": min(te)}
+    assert best["epoch"] < tc.epochs  # (this seed's run is best before its last epoch: the copy is not the last)
+    kept, kept_meta = load_checkpoint(ck / train_mod.BEST_DIR)  # a whole checkpoint: evaluate or --init takes it
+    assert kept_meta["train"]["epochs_done"] == best["epoch"]
+    again = evaluate_model(kept, Dataset(tiny_dataset), "test")  # its weights are that epoch's
+    assert again["TE_cm"] == pytest.approx(best["value"], abs=1e-3)
+    with pytest.raises(MmhriError, match="give --val-split"):
+        train(tiny_dataset, "train", tmp_path / "no_val", tc=tc)
+    assert not (tmp_path / "no_val").exists()
+
+
+@pytest.mark.parametrize(
+    ("extra", "said"),
+    [
+        (["--keep-best", "loss", "--val-split", "test"], "not a metric of an evaluation"),
+        (["--keep-best", "ACC"], "give --val-split"),
+        (["--keep-best", "ACC", "--val-split", "test", "--method", "waveman"], "--method waveman keeps its last"),
+    ],
+)
+def test_cli_keep_best_refuses_what_it_cannot_choose_by(tiny_dataset, tmp_path, extra, said):
+    res = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", tmp_path / "ck", "--epochs", "1", *extra)
+    assert res.returncode == 2 and said in res.stderr and res.stderr.strip().count("\n") == 0, res.stderr
+    assert not (tmp_path / "ck").exists()
+
+
+def test_cli_keep_best_says_which_epoch_it_kept(tiny_dataset, tmp_path):
+    ck = tmp_path / "ck"
+    args = ("--epochs", "2", "--max-steps", "1", "--batch", "16", "--val-split", "test", "--keep-best", "FPR")
+    res = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", ck, "--method", "drp-fusion", *args)
+    assert res.returncode == 0, res.stderr
+    best = json.loads((ck / "config.json").read_text())["train"]["best"]
+    assert f"best epoch on test: {best['epoch']} (FPR" in res.stderr and (ck / "best" / "model.safetensors").exists()
+    assert json.loads((ck / "best" / "config.json").read_text())["train"]["epochs_done"] == best["epoch"]

@@ -14,6 +14,26 @@ from mmhri.errors import MmhriError
 from mmhri.labels import static_class
 
 
+def check_keep_best(ds, metric: str, val_split: str | None, method: str) -> None:
+    """`--keep-best METRIC`: one clear line, before any training, where it cannot choose."""
+    from mmhri.perception.metrics import POSE_METRICS, lower_is_better
+    from mmhri.perception.train import METHODS as DRP_METHODS
+
+    if lower_is_better(metric) is None:
+        raise MmhriError(
+            f"--keep-best {metric}: not a metric of an evaluation (ACC, FPR, recall_<class index>, Static-F1, "
+            f"{', '.join(POSE_METRICS)}, or one of them with _collar)"
+        )
+    if not val_split:
+        raise MmhriError(f"--keep-best {metric} chooses on a validation split: give --val-split")
+    if method not in DRP_METHODS:
+        raise MmhriError(f"--keep-best chooses among a DRP model's epochs; --method {method} keeps its last")
+    if metric.removesuffix("_collar") in POSE_METRICS:
+        first = ds.episodes(val_split)[:1]
+        if first and "joints_m" not in ds.load(first[0], ("joints_m", "root_m")):
+            raise MmhriError(f"--keep-best {metric}: {ds.root} split {val_split} has no poses to score it on")
+
+
 def train_cmd(
     data: Annotated[Path, typer.Option(help="dataset directory")],
     out_dir: Annotated[Path, typer.Option("-o", "--out-dir", help="checkpoint directory")],
@@ -61,6 +81,13 @@ def train_cmd(
     onset_s: Annotated[float, typer.Option(help="how long after a label change --onset-weight holds (s)")] = 1.0,
     max_steps: Annotated[int | None, typer.Option(help="cap on steps per epoch (quick runs)")] = None,
     val_split: Annotated[str | None, typer.Option(help="split evaluated after each epoch")] = None,
+    keep_best: Annotated[
+        str | None,
+        typer.Option(
+            help="with --val-split: also keep the epoch best by this metric of its evaluation (ACC, FPR, "
+            "recall_<class>, Static-F1, TE_cm, MPJPE_cm, ...; each its own direction) in OUT/best; DRP models"
+        ),
+    ] = None,
     resume: Annotated[bool, typer.Option(help="continue the checkpoint in --out-dir")] = False,
     init: Annotated[
         Path | None, typer.Option(help="start from this checkpoint's weights (fine-tune; 'shipped': the shipped model)")
@@ -214,6 +241,8 @@ def train_cmd(
     ds.episodes(split)  # a missing split is one clear error
     if val_split:
         ds.episodes(val_split)
+    if keep_best is not None:
+        check_keep_best(ds, keep_best, val_split, method)
     init_path = None
     if init is not None:
         from mmhri.perception.checkpoint import shipped_checkpoint
@@ -247,6 +276,7 @@ def train_cmd(
         cpu_bf16=cpu_bf16,
         carry_state=carry_state,
         train_only=train_only,
+        keep_best=keep_best,
     )
     if cpu_bf16 and not wants_cuda(device) and is_main and not cpu_runs_bf16_natively():
         err.print(
@@ -341,6 +371,12 @@ def train_cmd(
 
         fit(on_step=on_step, on_load=on_load)
     err.print(f"wrote checkpoint {out_dir}")
+    if keep_best is not None:
+        from mmhri.perception.train import BEST_DIR
+
+        best = json.loads((out_dir / "config.json").read_text())["train"]["best"]
+        said = f"{keep_best} {best['value']:.4g}"
+        err.print(f"best epoch on {val_split}: {best['epoch']} ({said}), kept in {out_dir / BEST_DIR}")
 
 
 def train_track_cmd(

@@ -58,6 +58,23 @@ def pose_errors(root_true, root_pred, pose_true, pose_pred, episode: np.ndarray)
     return {"MPJPE_cm": float(mpjpe), "TE_cm": float(te), "jitter_cm": float(jitter)}
 
 
+# which way each metric of an evaluation improves, for choosing an epoch on a validation split
+# (`mmhri train --keep-best`): a recall is `recall_<class index>`, a `_collar` metric goes as its own
+HIGHER_IS_BETTER = ("ACC", "Static-F1", "root_within_2sigma")
+LOWER_IS_BETTER = ("FPR", "MPJPE_cm", "TE_cm", "TE_net_cm", "jitter_cm")
+POSE_METRICS = ("MPJPE_cm", "TE_cm", "TE_net_cm", "jitter_cm", "root_within_2sigma")  # need pose labels
+
+
+def lower_is_better(metric: str) -> bool | None:
+    """True / False for a metric that improves downwards / upwards; None for a name that is not one."""
+    name = metric.removesuffix("_collar")
+    if name in LOWER_IS_BETTER:
+        return True
+    if name in HIGHER_IS_BETTER or (name.startswith("recall_") and name[len("recall_") :].isdigit()):
+        return False
+    return None
+
+
 def confusion(true: np.ndarray, pred: np.ndarray, n_classes: int) -> np.ndarray:
     m = np.zeros((n_classes, n_classes), np.int64)
     np.add.at(m, (np.asarray(true), np.asarray(pred)), 1)

@@ -32,6 +32,7 @@ from mmhri.perception.checkpoint import (
 from mmhri.perception.data import SplitTensors
 from mmhri.perception.distributed import Placement, leave, place, synchronise_batch_norms
 from mmhri.perception.drp import DRPConfig, DRPModel
+from mmhri.perception.metrics import lower_is_better
 from mmhri.perception.person_frame import to_radial
 
 METHODS = {
@@ -101,6 +102,10 @@ class TrainConfig:
     # model misses most azimuth waves: docs/results.md); 0, every frame alike
     onset_weight: float = 0.0
     onset_s: float = 1.0
+    # with a validation split: after every epoch, the epoch best so far by this metric of its
+    # evaluation (`metrics.lower_is_better` knows each one's direction) is also written to
+    # `OUT/best`; None, the last epoch alone is kept
+    keep_best: str | None = None
 
     def __post_init__(self) -> None:
         steps = self.max_steps_per_epoch
@@ -119,6 +124,7 @@ class TrainConfig:
             "train_only": self.train_only is None or self.train_only in PARTS,
             "onset_weight": self.onset_weight >= 0,
             "onset_s": self.onset_s > 0,
+            "keep_best": self.keep_best is None or lower_is_better(self.keep_best) is not None,
         }
         check_fields(self, checks)
 
@@ -419,6 +425,8 @@ def train(
     on its share of each batch (DDP, `mmhri.perception.distributed`); the first one writes the
     checkpoint and calls `on_step`.
     """
+    if tc.keep_best and not val_split:
+        raise MmhriError(f"--keep-best {tc.keep_best} chooses on a validation split: give --val-split")
     keep_freed_memory()  # a step's tensors reuse the heap instead of faulting pages in: ~9 % on the CPU
     where = place(device)
     try:
@@ -450,6 +458,30 @@ def train_resumable(
             model_overrides=None if resume else model_overrides,
         )  # fmt: skip
     return done
+
+
+BEST_DIR = "best"  # the checkpoint directory's copy of its best epoch on the validation split (`--keep-best`)
+
+
+def best_epoch(history: list[dict], metric: str) -> dict:
+    """The epoch of a training history (its records, with their validation metrics) best by
+    `metric`: {"epoch", "metric", "value"}; the earliest of equals. One clear error where an
+    epoch's validation did not give the metric."""
+    lower = lower_is_better(metric)
+    if lower is None:
+        raise MmhriError(f"--keep-best {metric}: not a metric of an evaluation")
+    values = []
+    for r in history:
+        val = r.get("val") or {}
+        if metric not in val:
+            raise MmhriError(
+                f"--keep-best {metric}: epoch {r['epoch']}'s validation gave no {metric} "
+                f"(it gave {', '.join(sorted(val)) or 'nothing: no --val-split'})"
+            )
+        values.append(float(val[metric]))
+    score = np.nan_to_num(np.asarray(values), nan=np.inf if lower else -np.inf)
+    i = int(np.argmin(score) if lower else np.argmax(score))
+    return {"epoch": int(history[i]["epoch"]), "metric": metric, "value": values[i]}
 
 
 def _train(
@@ -642,6 +674,7 @@ def _train(
         if not where.is_main:
             where.barrier()  # the first process writes the checkpoint
             continue
+        best = best_epoch(history, tc.keep_best) if tc.keep_best else None
         # no absolute path of this machine: the dataset and the init checkpoint by name only
         meta = {
             "classes": ds.classes,
@@ -655,11 +688,14 @@ def _train(
                 "epochs_done": epoch + 1,
                 "history": history,
                 **({"init": Path(init).name} if init is not None else {}),
+                **({"best": best} if best else {}),
             },
             **({"track": track} if track else {}),
             **({"lineage": lineage} if lineage else {}),
         }
         save_checkpoint(out_dir, model, meta)
+        if best is not None and best["epoch"] == epoch + 1:  # this epoch leads: its copy, not resumable
+            save_checkpoint(out_dir / BEST_DIR, model, meta)
         torch.save(
             {"optimizer": opt.state_dict(), "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state()},
             out_dir / TRAIN_STATE,
