@@ -16,14 +16,10 @@ from mmhri.labels import static_class
 
 def check_keep_best(ds, metric: str, val_split: str | None, method: str) -> None:
     """`--keep-best METRIC`: one clear line, before any training, where it cannot choose."""
-    from mmhri.perception.metrics import POSE_METRICS, lower_is_better
+    from mmhri.perception.metrics import POSE_METRICS, metric_direction
     from mmhri.perception.train import METHODS as DRP_METHODS
 
-    if lower_is_better(metric) is None:
-        raise MmhriError(
-            f"--keep-best {metric}: not a metric of an evaluation (ACC, FPR, recall_<class index>, Static-F1, "
-            f"{', '.join(POSE_METRICS)}, or one of them with _collar)"
-        )
+    metric_direction(metric)
     if not val_split:
         raise MmhriError(f"--keep-best {metric} chooses on a validation split: give --val-split")
     if method not in DRP_METHODS:

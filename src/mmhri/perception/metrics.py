@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from mmhri.errors import MmhriError
+
 
 def classification(true: np.ndarray, pred: np.ndarray, static_class: int | None = 0) -> dict[str, float]:
     true, pred = np.asarray(true), np.asarray(pred)
@@ -73,6 +75,17 @@ def lower_is_better(metric: str) -> bool | None:
     if name in HIGHER_IS_BETTER or (name.startswith("recall_") and name[len("recall_") :].isdigit()):
         return False
     return None
+
+
+def metric_direction(metric: str) -> bool:
+    """`lower_is_better`, with one clear error for a name that is not a metric of an evaluation."""
+    lower = lower_is_better(metric)
+    if lower is None:
+        raise MmhriError(
+            f"--keep-best {metric}: not a metric of an evaluation (ACC, FPR, recall_<class index>, Static-F1, "
+            f"{', '.join(POSE_METRICS)}, or one of them with _collar)"
+        )
+    return lower
 
 
 def confusion(true: np.ndarray, pred: np.ndarray, n_classes: int) -> np.ndarray:

@@ -32,7 +32,7 @@ from mmhri.perception.checkpoint import (
 from mmhri.perception.data import SplitTensors
 from mmhri.perception.distributed import Placement, leave, place, synchronise_batch_norms
 from mmhri.perception.drp import DRPConfig, DRPModel
-from mmhri.perception.metrics import lower_is_better
+from mmhri.perception.metrics import lower_is_better, metric_direction
 from mmhri.perception.person_frame import to_radial
 
 METHODS = {
@@ -467,9 +467,7 @@ def best_epoch(history: list[dict], metric: str) -> dict:
     """The epoch of a training history (its records, with their validation metrics) best by
     `metric`: {"epoch", "metric", "value"}; the earliest of equals. One clear error where an
     epoch's validation did not give the metric."""
-    lower = lower_is_better(metric)
-    if lower is None:
-        raise MmhriError(f"--keep-best {metric}: not a metric of an evaluation")
+    lower = metric_direction(metric)
     values = []
     for r in history:
         val = r.get("val") or {}
