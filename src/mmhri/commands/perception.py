@@ -433,6 +433,21 @@ def train_track_cmd(
     err.print(f"wrote checkpoint {out_dir} (with the {what}; evaluate it with mmhri evaluate)")
 
 
+def average_cmd(
+    checkpoints: Annotated[
+        list[Path], typer.Argument(help="networks fine-tuned from one checkpoint (before mmhri train-track)")
+    ],
+    out_dir: Annotated[Path, typer.Option("-o", "--out-dir", help="checkpoint to write: the mean of their weights")],
+) -> None:
+    """Average the weights of fine-tunes of one checkpoint (a model soup): one network of the same size
+    and step time as each (docs/perception.md, "Averaging fine-tunes"). Train
+    the tracks on the average afterwards (mmhri train-track --init OUT)."""
+    from mmhri.perception.weight_average import average_checkpoints
+
+    average_checkpoints(checkpoints, out_dir)
+    err.print(f"wrote checkpoint {out_dir} (the mean of {len(checkpoints)} networks; evaluate it with mmhri evaluate)")
+
+
 def evaluate_cmd(
     checkpoint: Annotated[Path, typer.Option(help="checkpoint directory")],
     data: Annotated[Path, typer.Option(help="dataset directory")],

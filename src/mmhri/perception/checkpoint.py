@@ -156,27 +156,29 @@ def load_checkpoint(path: str | Path, warm_start: bool = False, overrides: dict 
     return model, meta
 
 
+def training_recipe(record: dict | None) -> dict | None:
+    """A checkpoint's training (or track) record without its per-epoch history, its last
+    validation kept; None for no record."""
+    if not isinstance(record, dict):
+        return None
+    last = (record.get("history") or [{}])[-1]
+    return {
+        **{k: v for k, v in record.items() if k != "history"},
+        **({"val": last["val"]} if isinstance(last, dict) and "val" in last else {}),
+    }
+
+
 def lineage_of(meta: dict, name: str) -> list[dict]:
     """The recipes behind a fine-tune that starts from the checkpoint `name` with record `meta`,
     oldest first: that checkpoint's own lineage, then that checkpoint (its dataset and split, the
     network's training recipe and last validation, the track's recipe; no per-epoch history), so a
     model grown in steps describes itself."""
-
-    def recipe(record: dict | None) -> dict | None:
-        if not isinstance(record, dict):
-            return None
-        last = (record.get("history") or [{}])[-1]
-        return {
-            **{k: v for k, v in record.items() if k != "history"},
-            **({"val": last["val"]} if isinstance(last, dict) and "val" in last else {}),
-        }
-
     step = {
         "checkpoint": name,
         "dataset": meta.get("dataset"),
         "split": meta.get("split"),
-        "train": recipe(meta.get("train")),
-        "track": recipe(meta.get("track")),
+        "train": training_recipe(meta.get("train")),
+        "track": training_recipe(meta.get("track")),
     }
     return [*meta.get("lineage", []), {k: v for k, v in step.items() if v is not None}]
 
