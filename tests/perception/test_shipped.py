@@ -59,6 +59,8 @@ def test_shipped_checkpoint_is_small_and_never_trained_in_a_test_world():
             assert set(meta[track]["split"].split("+")) <= {"clear_train", "random_train"}
             assert meta[track]["val_split"] in {"random_val", "clear_train", "random_train"}
             assert "/" not in meta[track]["init"]
+    for part in meta["train"].get("average_of", []):  # every network its weights are the mean of (`mmhri average`)
+        assert set(part["split"].split("+")) <= {"clear_train", "random_train"} and "/" not in part["checkpoint"]
     for step in meta.get("lineage", []):  # and so was every checkpoint it was fine-tuned from
         assert set(step["split"].split("+")) <= {"clear_train", "random_train"} and "/" not in step["checkpoint"]
 

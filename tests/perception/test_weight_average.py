@@ -46,7 +46,10 @@ def test_the_average_is_the_mean_of_the_weights_and_names_its_ingredients(fine_t
         want = (sa[k] + sb[k]) / 2 if s[k].is_floating_point() else sa[k]
         torch.testing.assert_close(s[k], want, rtol=0, atol=1e-6, msg=k)
     assert meta["train"]["init"] == "base" and [r["seed"] for r in meta["train"]["average_of"]] == [1, 2]
-    assert [r["checkpoint"] for r in meta["train"]["average_of"]] == ["seed1", "seed2"]
+    assert [(r["checkpoint"], r["split"]) for r in meta["train"]["average_of"]] == [
+        ("seed1", "train"),
+        ("seed2", "train"),
+    ]
     assert all("history" not in r for r in meta["train"]["average_of"])
     assert meta["lineage"][-1]["checkpoint"] == "base" and meta["split"] == "train"
     # the average serves and fine-tunes like any checkpoint: evaluate reads it, train --init grows from it

@@ -26,7 +26,8 @@ def _one_or_all(values: list):
 def average_checkpoints(paths: list[Path], out_dir: Path) -> Path:
     """The mean of the weights of `paths` (DRP checkpoints fine-tuned from one checkpoint, without
     tracks), written to `out_dir` as a checkpoint whose `train.average_of` lists the ingredients'
-    recipes. One clear error where they cannot be averaged; nothing is written then."""
+    recipes (each with its dataset and split; the checkpoint's own are their common value, or the
+    list of them where they differ). One clear error where they cannot be averaged; nothing is written then."""
     paths, out_dir = [Path(p) for p in paths], Path(out_dir)
     if len(paths) < 2:
         raise MmhriError("averaging needs two or more checkpoints")
@@ -70,7 +71,13 @@ def average_checkpoints(paths: list[Path], out_dir: Path) -> Path:
     meta["train"] = {
         "init": metas[0]["train"]["init"],
         "average_of": [
-            {"checkpoint": p.name, **(training_recipe(m.get("train")) or {})} for p, m in zip(paths, metas, strict=True)
+            {
+                "checkpoint": p.name,
+                "dataset": m.get("dataset"),
+                "split": m.get("split"),
+                **(training_recipe(m.get("train")) or {}),
+            }
+            for p, m in zip(paths, metas, strict=True)
         ],
     }
     save_checkpoint(out_dir, model, meta)
