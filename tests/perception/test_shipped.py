@@ -14,10 +14,10 @@ from mmhri.sim.simulator import SceneSimulator
 
 # stated floors on 150 fresh frames (one person, seed below) of each test world; what the shipped
 # model measured on them (at this code, its tracked root and its pose track) is in the comment, its
-# full evaluation in docs/results.md ("A second epoch, 1,800 training worlds, ... (session 28)" and before)
+# full evaluation in docs/results.md ("Three seeds of one fine-tune, averaged (session 29)" and before)
 FLOORS = {
-    "office-curtain": {"acc": 0.75, "root_cm": 30.0, "mpjpe_cm": 11.0},  # measured: ACC 0.973, 16.3 cm, MPJPE 9.6
-    "ward-curtain": {"acc": 0.75, "root_cm": 55.0, "mpjpe_cm": 12.5},  # measured: ACC 0.947, 34.9 cm, MPJPE 11.1
+    "office-curtain": {"acc": 0.75, "root_cm": 30.0, "mpjpe_cm": 11.0},  # measured: ACC 0.960, 17.2 cm, MPJPE 8.8
+    "ward-curtain": {"acc": 0.75, "root_cm": 55.0, "mpjpe_cm": 12.5},  # measured: ACC 0.920, 35.2 cm, MPJPE 10.3
 }
 FRESH_SEED = 987_654  # no dataset of the project uses it
 
