@@ -67,6 +67,17 @@ def test_the_average_is_the_mean_of_the_weights_and_names_its_ingredients(fine_t
     assert load_checkpoint(grown)[1]["lineage"][-1]["train"]["average_of"][1]["seed"] == 2
 
 
+def test_the_average_of_fine_tunes_on_other_splits_has_learned_from_their_union(fine_tunes, tiny_dataset, tmp_path):
+    on_test = tmp_path / "on_test"
+    tc = TrainConfig(epochs=1, batch_frames=16, clip_len=4, lr=1e-2, seed=3, max_steps_per_epoch=2)
+    train(tiny_dataset, "test", on_test, tc=tc, init=fine_tunes / "base")
+    _, meta = load_checkpoint(
+        average_checkpoints([fine_tunes / "seed1", on_test, fine_tunes / "seed2"], tmp_path / "avg")
+    )
+    assert meta["split"] == "train+test" and meta["dataset"] == "ds"
+    assert [r["split"] for r in meta["train"]["average_of"]] == ["train", "test", "train"]
+
+
 def test_what_cannot_be_averaged_is_one_line_and_writes_nothing(fine_tunes, tmp_path):
     base, s1, s2 = fine_tunes / "base", fine_tunes / "seed1", fine_tunes / "seed2"
     out = tmp_path / "avg"

@@ -18,16 +18,18 @@ from mmhri.errors import MmhriError
 from mmhri.perception.checkpoint import CONFIG, load_checkpoint, save_checkpoint, training_recipe
 
 
-def _one_or_all(values: list):
-    """The common value of the ingredients' field, or all of them in order where they differ."""
-    return values[0] if all(v == values[0] for v in values) else values
+def _union(values: list, sep: str) -> str:
+    """The ingredients' datasets (sep ", ") or splits (sep "+": a union, as `--split` writes it),
+    each named once in order: what the average has learned from."""
+    parts = (part.strip() for v in values if v for part in str(v).split(sep.strip()))
+    return sep.join(dict.fromkeys(parts))
 
 
 def average_checkpoints(paths: list[Path], out_dir: Path) -> Path:
     """The mean of the weights of `paths` (DRP checkpoints fine-tuned from one checkpoint, without
     tracks), written to `out_dir` as a checkpoint whose `train.average_of` lists the ingredients'
-    recipes (each with its dataset and split; the checkpoint's own are their common value, or the
-    list of them where they differ). One clear error where they cannot be averaged; nothing is written then."""
+    recipes (each with its dataset and split; the checkpoint's own are the union of theirs). One
+    clear error where they cannot be averaged; nothing is written then."""
     paths, out_dir = [Path(p) for p in paths], Path(out_dir)
     if len(paths) < 2:
         raise MmhriError("averaging needs two or more checkpoints")
@@ -66,8 +68,8 @@ def average_checkpoints(paths: list[Path], out_dir: Path) -> Path:
     model = models[0]
     model.load_state_dict(mean)
     meta = {k: v for k, v in metas[0].items() if k not in ("model", "train", "dataset", "split")}
-    meta["dataset"] = _one_or_all([m.get("dataset") for m in metas])
-    meta["split"] = _one_or_all([m.get("split") for m in metas])
+    meta["dataset"] = _union([m.get("dataset") for m in metas], ", ")
+    meta["split"] = _union([m.get("split") for m in metas], "+")
     meta["train"] = {
         "init": metas[0]["train"]["init"],
         "average_of": [
