@@ -25,6 +25,11 @@ def _union(values: list, sep: str) -> str:
     return sep.join(dict.fromkeys(parts))
 
 
+def _start(meta: dict) -> tuple:
+    """Where a fine-tune started: the checkpoint it names (`train.init`) and that one's lineage."""
+    return (meta.get("train") or {}).get("init"), meta.get("lineage")
+
+
 def average_checkpoints(paths: list[Path], out_dir: Path) -> Path:
     """The mean of the weights of `paths` (DRP checkpoints fine-tuned from one checkpoint, without
     tracks), written to `out_dir` as a checkpoint whose `train.average_of` lists the ingredients'
@@ -39,7 +44,7 @@ def average_checkpoints(paths: list[Path], out_dir: Path) -> Path:
     if (out_dir / CONFIG).exists():
         raise MmhriError(f"{out_dir}: already holds a checkpoint; write the average to another -o")
     models, metas = zip(*(load_checkpoint(p) for p in paths), strict=True)  # each: one line if unreadable
-    first = paths[0]
+    first, start = paths[0], _start(metas[0])
     for p, model, meta in zip(paths, models, metas, strict=True):
         if model.track is not None or model.pose_track is not None:
             raise MmhriError(
@@ -55,8 +60,7 @@ def average_checkpoints(paths: list[Path], out_dir: Path) -> Path:
         ):
             if mine != theirs:
                 raise MmhriError(f"{p}: its {what} differs from {first}'s; only copies of one network average")
-        start = ((meta.get("train") or {}).get("init"), meta.get("lineage"))
-        if start[0] is None or start != ((metas[0].get("train") or {}).get("init"), metas[0].get("lineage")):
+        if start[0] is None or _start(meta) != start:
             raise MmhriError(
                 f"{p}: not fine-tuned from the checkpoint {first} was (train.init and lineage differ); "
                 "weights average only within one fine-tune's basin"
@@ -71,7 +75,7 @@ def average_checkpoints(paths: list[Path], out_dir: Path) -> Path:
     meta["dataset"] = _union([m.get("dataset") for m in metas], ", ")
     meta["split"] = _union([m.get("split") for m in metas], "+")
     meta["train"] = {
-        "init": metas[0]["train"]["init"],
+        "init": start[0],
         "average_of": [
             {
                 "checkpoint": p.name,
