@@ -51,3 +51,29 @@ def tiny_config(**kw):
     base = dict(range_bins=R, doppler_bins=D // 2, max_points=32, unet_width=4, feature_dim=16, point_dim=8, knn=4)
     base.update(kw)
     return DRPConfig(**base)
+
+
+@pytest.fixture(scope="session")
+def fine_tunes(tiny_dataset, tmp_path_factory):
+    """A tiny base network (no tracks) and two fine-tunes of it that differ in their seed (and so in
+    their weights): base/, seed1/, seed2/."""
+    from mmhri.perception import train as train_mod
+    from mmhri.perception.train import TrainConfig, train
+
+    root = tmp_path_factory.mktemp("soup")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(train_mod, "model_config_for", lambda ds, method, split: tiny_config())
+        train(tiny_dataset, "train", root / "base", tc=TrainConfig(epochs=1, batch_frames=16, clip_len=4, seed=0))
+        for seed in (1, 2):
+            tc = TrainConfig(epochs=1, batch_frames=16, clip_len=4, lr=1e-2, seed=seed, max_steps_per_epoch=4)
+            train(tiny_dataset, "train", root / f"seed{seed}", tc=tc, init=root / "base")
+    return root
+
+
+def grow(dataset, init, out):
+    """One step of a fine-tune of `init` (a checkpoint) on the tiny dataset, written to `out`."""
+    from mmhri.perception.train import TrainConfig, train
+
+    train(
+        dataset, "train", out, tc=TrainConfig(epochs=1, batch_frames=16, clip_len=4, max_steps_per_epoch=1), init=init
+    )

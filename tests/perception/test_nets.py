@@ -107,6 +107,14 @@ ROOT_ATTENTION = {"root_points": True, "root_attention": True}
         {**ROOT_ATTENTION, "root_range": True, "range_first_m": 0.5, "range_step_m": 0.4},
         {**ROOT_ATTENTION, "root_range": True, "range_first_m": 0.5, "range_step_m": 0.4, "root_track": True},
         {"root_track": True, "pose_track": True, "pose_prior": True},
+        # a calibrated decision: the offsets move the served class, not what the tracks read
+        {
+            "root_track": True,
+            "pose_track": True,
+            "pose_prior": True,
+            "active_offset": 0.7,
+            "action_offsets": (0.5, -0.3, 0),
+        },
         {"point_rank_db_per_decade": 40.0},  # (the tiny stacks hold 64 points for 32 kept: the cap ranks)
     ],
 )
@@ -145,13 +153,18 @@ def test_streaming_equals_the_batched_sequence(tiny_dataset, model_options):
     perceiver = Perceiver(model)
     for t in range(n):
         s = perceiver.step(a["rd"][t], a["points"][t], a["points_valid"][t], timestamp_s=t * 0.1)
-        np.testing.assert_allclose(s.p_active, torch.sigmoid(batched["active_logit"][0, t]).item(), atol=1e-5)
+        served = batched["active_logit"][0, t] + cfg.active_offset
+        np.testing.assert_allclose(s.p_active, torch.sigmoid(served).item(), atol=1e-5)
+        action_logits = batched["action_logits"][0, t] + torch.tensor(cfg.action_offsets or (0.0,) * 3)
+        np.testing.assert_allclose(s.p_action, action_logits.softmax(-1).numpy(), atol=1e-5)
         np.testing.assert_allclose(s.root_m, held[t], atol=1e-5)
         np.testing.assert_allclose(s.root_sigma_m, held_sigma[t], atol=1e-5)
         np.testing.assert_allclose(s.joints_m - s.root_m, batched["pose_m"][0, t].numpy(), atol=1e-5)
     perceiver.reset()
     first = perceiver.step(a["rd"][0], a["points"][0], a["points_valid"][0])
-    np.testing.assert_allclose(first.p_active, torch.sigmoid(batched["active_logit"][0, 0]).item(), atol=1e-5)
+    np.testing.assert_allclose(
+        first.p_active, torch.sigmoid(batched["active_logit"][0, 0] + cfg.active_offset).item(), atol=1e-5
+    )
 
 
 def test_streaming_flags_empty_and_corrupt_frames(tiny_dataset):

@@ -12,26 +12,11 @@ from mmhri.perception.checkpoint import load_checkpoint
 from mmhri.perception.train import TrainConfig, train
 from mmhri.perception.weight_average import average_checkpoints
 
+from .conftest import grow
+
 
 def _cli(*args):
     return subprocess.run([sys.executable, "-m", "mmhri.cli", *map(str, args)], capture_output=True, text=True)
-
-
-@pytest.fixture(scope="module")
-def fine_tunes(tiny_dataset, tmp_path_factory):
-    """A base network and two fine-tunes of it that differ in their seed (and so in their weights)."""
-    from mmhri.perception import train as train_mod
-
-    from .conftest import tiny_config
-
-    root = tmp_path_factory.mktemp("soup")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(train_mod, "model_config_for", lambda ds, method, split: tiny_config())
-        train(tiny_dataset, "train", root / "base", tc=TrainConfig(epochs=1, batch_frames=16, clip_len=4, seed=0))
-        for seed in (1, 2):
-            tc = TrainConfig(epochs=1, batch_frames=16, clip_len=4, lr=1e-2, seed=seed, max_steps_per_epoch=4)
-            train(tiny_dataset, "train", root / f"seed{seed}", tc=tc, init=root / "base")
-    return root
 
 
 def test_the_average_is_the_mean_of_the_weights_and_names_its_ingredients(fine_tunes, tiny_dataset, tmp_path):
@@ -57,13 +42,7 @@ def test_the_average_is_the_mean_of_the_weights_and_names_its_ingredients(fine_t
     assert res.returncode == 0, res.stderr
     assert json.loads(res.stdout)["frames"] == 80
     grown = tmp_path / "grown"
-    train(
-        tiny_dataset,
-        "train",
-        grown,
-        tc=TrainConfig(epochs=1, batch_frames=16, clip_len=4, max_steps_per_epoch=1),
-        init=out,
-    )
+    grow(tiny_dataset, out, grown)
     assert load_checkpoint(grown)[1]["lineage"][-1]["train"]["average_of"][1]["seed"] == 2
 
 

@@ -448,6 +448,51 @@ def average_cmd(
     err.print(f"wrote checkpoint {out_dir} (the mean of {len(checkpoints)} networks; evaluate it with mmhri evaluate)")
 
 
+def calibrate_cmd(
+    checkpoint: Annotated[Path, typer.Option(help="checkpoint directory ('shipped': the shipped model)")],
+    data: Annotated[Path, typer.Option(help="dataset directory")],
+    split: Annotated[str, typer.Option(help="validation split of worlds the checkpoint never trained on")],
+    out_dir: Annotated[Path, typer.Option("-o", "--out-dir", help="checkpoint to write: the same, calibrated")],
+    max_fpr: Annotated[
+        float | None,
+        typer.Option(help="the highest FPR (0-1) the offsets may reach on the split (default: the network's own)"),
+    ] = None,
+    threads: Annotated[int, typer.Option(help="torch threads (0: torch's default)")] = 0,
+    as_json: Annotated[bool, typer.Option("--json", help="print the calibration record as one JSON object")] = False,
+) -> None:
+    """Fit the served decision's logit offsets on a validation split: the mean of the classes' recalls
+    at its highest, the FPR no higher than --max-fpr (docs/perception.md, "The decision's operating
+    point"). Writes a copy of the checkpoint that serves them; the weights and tracks are unchanged."""
+    import torch
+
+    from mmhri.perception.calibrate import calibrate_checkpoint, check_calibration
+    from mmhri.perception.checkpoint import shipped_checkpoint
+
+    if threads < 0 or (max_fpr is not None and not 0 <= max_fpr <= 1):
+        raise MmhriError("--threads must be >= 0 and --max-fpr within 0-1")
+    if threads:
+        torch.set_num_threads(threads)
+    path = shipped_checkpoint() if str(checkpoint) == "shipped" else checkpoint
+    _, _, ds = check_calibration(path, data, split, out_dir)  # one line, before any progress is drawn
+    with progress(transient=True) as bar:
+        task = bar.add_task(f"network logits: {split}", total=len(ds.episodes(split)))
+        record = calibrate_checkpoint(path, data, split, out_dir, max_fpr, on_episode=lambda: bar.advance(task))
+    if as_json:
+        out.print_json(json.dumps(record))
+    else:
+        table = Table(title=f"{split}: network -> calibrated")
+        for col in ("", "network", "calibrated"):
+            table.add_column(col, justify="right")
+        for key in record["calibrated"]:
+            name = ds.classes[int(key.split("_")[1])] if key.startswith("recall_") else key
+            table.add_row(name, *(f"{100 * record[r][key]:.1f}" for r in ("network", "calibrated")))
+        out.print(table)
+        actions = [c for i, c in enumerate(ds.classes) if i != static_class(ds.classes)]
+        offsets = ", ".join(f"{c} {o:+.2f}" for c, o in zip(actions, record["action_offsets"], strict=True))
+        out.print(f"offsets: active {record['active_offset']:+.2f}; actions {offsets}")
+    err.print(f"wrote checkpoint {out_dir} (calibrated on {split}; evaluate it with mmhri evaluate)")
+
+
 def evaluate_cmd(
     checkpoint: Annotated[Path, typer.Option(help="checkpoint directory")],
     data: Annotated[Path, typer.Option(help="dataset directory")],

@@ -319,6 +319,15 @@ def check_dsp_options(meta: dict, dataset) -> None:
             )
 
 
+def check_dataset_fits(meta: dict, dataset) -> None:
+    """Refuse (one line) a dataset a checkpoint cannot be scored on: other classes, another frame
+    rate (`check_frame_rate`) or other DSP options (`check_dsp_options`)."""
+    if dataset.classes != meta["classes"]:
+        raise MmhriError(f"{dataset.root}: classes {dataset.classes} differ from the checkpoint's {meta['classes']}")
+    check_frame_rate(meta, dataset)
+    check_dsp_options(meta, dataset)
+
+
 def check_radar_profile(meta: dict, cfg, source: str = "checkpoint") -> None:
     """Refuse (one line) a radar profile the checkpoint was not trained for."""
     trained = (meta.get("input") or {}).get("radar_profile")

@@ -75,6 +75,7 @@ covers every class).
 from __future__ import annotations
 
 import copy
+import math
 from dataclasses import asdict, dataclass
 from typing import NamedTuple
 
@@ -150,6 +151,10 @@ class DRPConfig:
     # (`pose_choice`, trained on the nearest prototype): the poses a class alone cannot tell (sitting, the left hand)
     point_rank_db_per_decade: float = 0.0  # the input cap (`max_points` of the 4-frame stack) keeps the strongest
     # points by energy + this x log10(range / 1 m) (`inputs.point_inputs`): 0 energy alone, 40 the R^4 undone
+    active_offset: float = 0.0  # the served decision's logit offsets (`decision_logits`): added to the active
+    action_offsets: tuple[float, ...] = ()  # logit and to each non-static action's logit (empty: none) before the
+    # class is decided and its probabilities served; chosen on validation worlds (`mmhri calibrate`, `calibrate`),
+    # reset by a fine-tune; the tracks and the pose prior read the network's own logits, as they were trained
 
     def __post_init__(self) -> None:
         positive = (
@@ -185,6 +190,13 @@ class DRPConfig:
         checks["pose_prior"] = not self.pose_prior or self.with_pose
         checks["pose_prototypes"] = self.pose_prototypes == 0 or (
             self.pose_prototypes >= 2 and self.with_pose and not self.pose_prior
+        )
+        object.__setattr__(self, "action_offsets", tuple(float(x) for x in self.action_offsets))  # JSON: a list
+        checks["active_offset"] = math.isfinite(self.active_offset) and (
+            self.active_offset == 0 or self.static_class is not None  # no active logit without a static class
+        )
+        checks["action_offsets"] = len(self.action_offsets) in (0, self.n_action_logits) and all(
+            math.isfinite(x) for x in self.action_offsets
         )
         check_fields(self, checks)
         if not (self.use_rdt or self.use_points):
@@ -540,9 +552,23 @@ class DRPModel(nn.Module):
         return out
 
 
+def decision_logits(out: dict[str, torch.Tensor], cfg: DRPConfig) -> dict[str, torch.Tensor]:
+    """The class logits the served decision reads: the network's (`out`) with the config's offsets
+    added (`DRPConfig.active_offset`, `action_offsets`; none: the network's own)."""
+    served = {"action_logits": out["action_logits"]}
+    if cfg.action_offsets:
+        served["action_logits"] = served["action_logits"] + torch.tensor(
+            cfg.action_offsets, dtype=out["action_logits"].dtype, device=out["action_logits"].device
+        )
+    if "active_logit" in out:
+        served["active_logit"] = out["active_logit"] + cfg.active_offset
+    return served
+
+
 def class_probabilities(out: dict[str, torch.Tensor], cfg: DRPConfig) -> torch.Tensor:
-    """Each class's probability per frame [..., n_classes]: static 1 − p_active, each action
-    p_active × its softmax share (the action softmax alone without a static class)."""
+    """Each class's probability per frame [..., n_classes] from the logits in `out` (the network's
+    own: the pose prior and pose track read these): static 1 − p_active, each action p_active ×
+    its softmax share (the action softmax alone without a static class)."""
     share = out["action_logits"].softmax(-1)
     if cfg.static_class is None:
         return share
@@ -553,7 +579,9 @@ def class_probabilities(out: dict[str, torch.Tensor], cfg: DRPConfig) -> torch.T
 
 
 def predicted_class(out: dict[str, torch.Tensor], cfg: DRPConfig) -> torch.Tensor:
-    """Class index per frame: static unless p_active >= 0.5, else the most likely action."""
+    """The served class index per frame (`decision_logits`): static unless p_active >= 0.5, else
+    the most likely action."""
+    out = decision_logits(out, cfg)
     act = out["action_logits"].argmax(-1)
     if cfg.static_class is None:
         return act

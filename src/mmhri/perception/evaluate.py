@@ -10,10 +10,9 @@ import numpy as np
 import torch
 
 from mmhri.data.format import Dataset
-from mmhri.errors import MmhriError
 from mmhri.labels import static_class
 from mmhri.perception.data import SplitTensors
-from mmhri.perception.drp import DRPModel, class_probabilities, predicted_class
+from mmhri.perception.drp import DRPModel, class_probabilities, decision_logits, predicted_class
 from mmhri.perception.metrics import boundary_collar, classification, confusion, pose_errors
 from mmhri.perception.pose_track import pose_cues
 from mmhri.perception.root_hold import hold_roots
@@ -31,7 +30,8 @@ def predict_split(
     on_episode: Callable[[], None] | None = None,
 ) -> dict[str, np.ndarray]:
     """Per-frame predictions and truths over the split's episodes (or `episode_ids` of it): the
-    class and each class's probability (`p_class`), p_active, the served root and σ (and the
+    class and each class's probability (`p_class`), p_active (both as served: `decision_logits`;
+    the network's own `p_class_net`, `action_logits_net`, `active_logit_net`), the served root and σ (and the
     network's, `root_net`, `sigma_net`), the served pose (and with a pose track the network's,
     `pose_net`), the episode index, and the truths. A model with a root track also gives what a
     pose track reads of each frame (`pose_cues`)."""
@@ -41,6 +41,7 @@ def predict_split(
     data = SplitTensors.for_model(ds, split, cfg, episode_ids)
     out = {k: [] for k in ("true", "pred", "p_class", "p_active", "root_pred", "root_sigma", "pose_pred", "episode")}
     out.update(evidence=[], root_track=[], sigma_track=[], pose_cues=[], pose_net=[])
+    out.update(p_class_net=[], action_logits_net=[], active_logit_net=[])
     tracker = model.track
     for e, (_, sl) in enumerate(data.episode_slices()):
         h = track = pose_h = None
@@ -49,11 +50,17 @@ def predict_split(
             inputs, _ = data.batch(frames)
             o = model(inputs, h0=h)
             h = o.get("h")
+            served = decision_logits(o, cfg)  # the class as served; the tracks read the network's own logits
+            p_class_net = class_probabilities(o, cfg)
             out["pred"].append(predicted_class(o, cfg)[0].numpy())
-            out["p_class"].append(class_probabilities(o, cfg)[0].numpy())  # [frames, classes]
+            out["p_class"].append(class_probabilities(served, cfg)[0].numpy())  # [frames, classes]
             out["p_active"].append(
-                torch.sigmoid(o["active_logit"])[0].numpy() if "active_logit" in o else np.ones(frames.shape[1])
+                torch.sigmoid(served["active_logit"])[0].numpy() if "active_logit" in o else np.ones(frames.shape[1])
             )
+            out["p_class_net"].append(p_class_net[0].numpy())  # a pose track's input
+            out["action_logits_net"].append(o["action_logits"][0].numpy())  # what `calibrate` offsets
+            if "active_logit" in o:
+                out["active_logit_net"].append(o["active_logit"][0].numpy())
             out["root_pred"].append(o["root_m"][0].numpy())
             if "root_sigma_m" in o:  # with what a track reads of each frame (`root_track.frame_evidence`)
                 out["root_sigma"].append(o["root_sigma_m"][0].numpy())
@@ -67,8 +74,7 @@ def predict_split(
                     out["pose_cues"].append(cues[0].numpy())
                     if model.pose_track is not None:
                         out["pose_net"].append(o["pose_m"][0].numpy())
-                        p_class = class_probabilities(o, cfg)
-                        o["pose_m"], pose_h = model.pose_track.serve(o["pose_m"], p_class, cues, track_root, pose_h)
+                        o["pose_m"], pose_h = model.pose_track.serve(o["pose_m"], p_class_net, cues, track_root, pose_h)
             if "pose_m" in o:
                 out["pose_pred"].append(o["pose_m"][0].numpy())
             out["episode"].append(np.full(frames.shape[1], e))
@@ -159,7 +165,7 @@ def evaluate_checkpoint(
     `<metric>_ci95` = [low, high], where the predictions keep their episodes.
     Refuses other classes or another frame rate than the checkpoint was trained with."""
     from mmhri.perception import pt_agcn
-    from mmhri.perception.checkpoint import check_dsp_options, check_frame_rate, checkpoint_kind, load_checkpoint
+    from mmhri.perception.checkpoint import check_dataset_fits, checkpoint_kind, load_checkpoint
     from mmhri.perception.window_methods import KIND as WINDOW_KIND
     from mmhri.perception.window_methods import load_window_method, predict_window_method
 
@@ -171,10 +177,7 @@ def evaluate_checkpoint(
         model, net, meta = pt_agcn.load_pt_agcn(checkpoint)
     else:
         model, meta = load_checkpoint(checkpoint)
-    if ds.classes != meta["classes"]:
-        raise MmhriError(f"{ds.root}: classes {ds.classes} differ from the checkpoint's {meta['classes']}")
-    check_frame_rate(meta, ds)
-    check_dsp_options(meta, ds)
+    check_dataset_fits(meta, ds)
     static = static_class(ds.classes)
     if window:  # a window classifier: the classification metrics only
         p = predict_window_method(net, meta, ds, split, episode_ids)

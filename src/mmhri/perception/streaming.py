@@ -19,7 +19,7 @@ from jaxtyping import Bool, Float
 
 from mmhri.dsp.pointcloud import POINT_STACK_FRAMES, stack_frames
 from mmhri.dsp.rdt import RdtBuffer
-from mmhri.perception.drp import DRPModel, class_probabilities
+from mmhri.perception.drp import DRPModel, class_probabilities, decision_logits
 from mmhri.perception.inputs import doppler_pooled, frame_floor_db, frame_maps, point_inputs, rdt_views
 from mmhri.perception.pose_track import pose_cues
 from mmhri.perception.root_hold import RootHold
@@ -143,7 +143,8 @@ class Perceiver:
             reason = "no radar points in the last 4 frames"
         if not reason and not received >= MIN_RECEIVED:
             reason = f"only {100 * received:.0f} % of the frame received (lost packets)"
-        p_active = float(torch.sigmoid(out["active_logit"][0, 0])) if "active_logit" in out else 1.0
+        served = decision_logits(out, self.cfg)  # the class as served (the tracks read the network's own)
+        p_active = float(torch.sigmoid(served["active_logit"][0, 0])) if "active_logit" in served else 1.0
         root = out["root_m"][0, 0].numpy()
         sigma = float(out["root_sigma_m"][0, 0]) if "root_sigma_m" in out else float("nan")
         if self.model.track is not None:  # the served root: the learned track, else the root hold
@@ -161,7 +162,7 @@ class Perceiver:
         return HumanState(
             timestamp_s=timestamp_s,
             p_active=p_active,
-            p_action=torch.softmax(out["action_logits"][0, 0], -1).numpy(),
+            p_action=torch.softmax(served["action_logits"][0, 0], -1).numpy(),
             root_m=root,
             joints_m=pose + root,
             valid=not reason,

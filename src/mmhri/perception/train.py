@@ -288,8 +288,14 @@ def init_overrides(ds: Dataset, overrides: dict | None, train_only: str | None =
     track (`root_track`) is dropped unless the pose alone is trained (`keeps_track`): it was
     trained on the outputs of the network that training now changes (`mmhri train-track` trains
     one for the new checkpoint). A pose track (`pose_track`) is always dropped: it reads the pose
-    training changes. Added pose prototypes replace the init's class prior (`pose_prior`)."""
-    dropped = {"pose_track": False, **({} if keeps_track(train_only) else {"root_track": False})}
+    training changes. The served decision's offsets (`calibrate`) are reset: they were fitted to the
+    init's logits. Added pose prototypes replace the init's class prior (`pose_prior`)."""
+    dropped = {
+        "pose_track": False,
+        "active_offset": 0.0,
+        "action_offsets": (),
+        **({} if keeps_track(train_only) else {"root_track": False}),
+    }
     overrides = {**dropped, **(overrides or {})}
     if overrides.get("pose_prototypes") and "pose_prior" not in overrides:
         overrides["pose_prior"] = False  # the prototypes replace a class prior the init has

@@ -239,8 +239,9 @@ def pose_track_inputs(
         raise MmhriError(f"{ds.root}: split {split} has no pose labels, or the model no root track")
     root = torch.from_numpy(p["root_pred"])  # the served roots: the frame the pose is served in
     pose, true = (to_radial(torch.from_numpy(p[k]), root).numpy() for k in ("pose_pred", "pose_true"))
+    # the class probabilities a pose track reads are the network's own, before the served decision's offsets
     cuts = np.flatnonzero(np.diff(p["episode"])) + 1
-    return list(zip(*(np.split(a, cuts) for a in (pose, p["p_class"], p["pose_cues"], true)), strict=True))
+    return list(zip(*(np.split(a, cuts) for a in (pose, p["p_class_net"], p["pose_cues"], true)), strict=True))
 
 
 def _pose_mpjpe_m(track: PoseTrack, batch: tuple[torch.Tensor, ...]) -> torch.Tensor:

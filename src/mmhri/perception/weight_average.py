@@ -52,6 +52,11 @@ def average_checkpoints(paths: list[Path], out_dir: Path) -> Path:
                 "network's outputs; average the networks (before mmhri train-track), then train the tracks on "
                 "the average"
             )
+        if model.cfg.active_offset or model.cfg.action_offsets:
+            raise MmhriError(
+                f"{p}: its served decision is calibrated (mmhri calibrate) for its own logits; average the "
+                "networks before calibrating, then calibrate the average"
+            )
         for what, mine, theirs in (
             ("model config", model.cfg.as_dict(), models[0].cfg.as_dict()),
             ("input spec", meta.get("input"), metas[0].get("input")),
