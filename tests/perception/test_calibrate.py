@@ -96,9 +96,12 @@ def test_calibrate_writes_a_checkpoint_that_serves_its_offsets(fine_tunes, tiny_
     # calibrating again starts from the network's own logits, not from the offsets already there
     again = calibrate_checkpoint(out, tiny_dataset, "test", tmp_path / "again", max_fpr=1.0)
     assert again["action_offsets"] == record["action_offsets"] and again["network"] == record["network"]
-    # one line, exit 2, nothing lost: -o holding another checkpoint
-    res = _cli("calibrate", "--checkpoint", fine_tunes / "base", *args, "-o", fine_tunes / "seed1")
-    assert res.returncode == 2 and "already holds a checkpoint" in res.stderr and len(res.stderr.splitlines()) == 1
+    # one line, exit 2, nothing lost: -o holding another checkpoint, or the checkpoint itself
+    for target in (fine_tunes / "seed1", fine_tunes / "base"):
+        before = (target / "config.json").read_text()
+        res = _cli("calibrate", "--checkpoint", fine_tunes / "base", *args, "-o", target)
+        assert res.returncode == 2 and "already holds a checkpoint" in res.stderr and len(res.stderr.splitlines()) == 1
+        assert (target / "config.json").read_text() == before
     # a fine-tune starts without them (they were fitted to the init's logits), an average refuses them
     grown = tmp_path / "grown"
     grow(tiny_dataset, out, grown)

@@ -109,8 +109,8 @@ def check_calibration(checkpoint: Path, data_dir: Path, split: str, out_dir: Pat
     """One clear error where `calibrate_checkpoint` cannot run (an unreadable checkpoint, a dataset
     it cannot score, an empty split, an `out_dir` holding another checkpoint); else (model, meta,
     dataset)."""
-    checkpoint, out_dir = Path(checkpoint), Path(out_dir)
-    if (out_dir / CONFIG).exists() and out_dir.resolve() != checkpoint.resolve():
+    out_dir = Path(out_dir)
+    if (out_dir / CONFIG).exists():  # the checkpoint itself included: what it was is kept
         raise MmhriError(f"{out_dir}: already holds a checkpoint; write the calibrated one to another -o")
     model, meta = load_checkpoint(checkpoint)
     ds = Dataset(data_dir)
