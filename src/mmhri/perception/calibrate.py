@@ -24,10 +24,12 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from mmhri.data.format import Dataset
 from mmhri.errors import MmhriError
 from mmhri.perception.checkpoint import CONFIG, check_dataset_fits, load_checkpoint, save_checkpoint
+from mmhri.perception.drp import class_of
 from mmhri.perception.evaluate import predict_split
 from mmhri.perception.metrics import classification
 
@@ -44,13 +46,10 @@ def decide(
     action_offsets: np.ndarray | None = None,
 ) -> np.ndarray:
     """Class per frame [N] from the network's logits (`active_logit` [N], `action_logits` [N, A])
-    with offsets: the rule of `drp.predicted_class`, in numpy."""
+    with offsets: the served rule (`drp.class_of`)."""
     logits = action_logits if action_offsets is None else action_logits + np.asarray(action_offsets)
-    act = np.argmax(logits, axis=-1)
-    if static_class is None or active_logit is None:
-        return act
-    mapped = np.asarray([c for c in range(logits.shape[-1] + 1) if c != static_class])[act]
-    return np.where(active_logit + active_offset >= 0, mapped, static_class)
+    active = None if active_logit is None else torch.from_numpy(np.asarray(active_logit + active_offset))
+    return class_of(active, torch.from_numpy(np.asarray(logits)), static_class).numpy()
 
 
 def class_recalls(true: np.ndarray, pred: np.ndarray, n_classes: int) -> np.ndarray:

@@ -578,13 +578,20 @@ def class_probabilities(out: dict[str, torch.Tensor], cfg: DRPConfig) -> torch.T
     return torch.cat([moving[..., :c], 1 - p_active, moving[..., c:]], dim=-1)
 
 
-def predicted_class(out: dict[str, torch.Tensor], cfg: DRPConfig) -> torch.Tensor:
-    """The served class index per frame (`decision_logits`): static unless p_active >= 0.5, else
-    the most likely action."""
-    out = decision_logits(out, cfg)
-    act = out["action_logits"].argmax(-1)
-    if cfg.static_class is None:
+def class_of(active_logit: torch.Tensor | None, action_logits: torch.Tensor, static_class: int | None) -> torch.Tensor:
+    """The decision rule, on logits as served: static unless the active logit is at least 0
+    (p_active >= 0.5), else the action with the largest logit (without a static class: that
+    action). Class index per frame."""
+    act = action_logits.argmax(-1)
+    if static_class is None or active_logit is None:
         return act
-    non_static = [c for c in range(cfg.n_classes) if c != cfg.static_class]
+    non_static = [c for c in range(action_logits.shape[-1] + 1) if c != static_class]
     mapped = torch.as_tensor(non_static, device=act.device)[act]
-    return torch.where(out["active_logit"] >= 0, mapped, torch.full_like(mapped, cfg.static_class))
+    return torch.where(active_logit >= 0, mapped, torch.full_like(mapped, static_class))
+
+
+def predicted_class(out: dict[str, torch.Tensor], cfg: DRPConfig) -> torch.Tensor:
+    """The served class index per frame: `class_of` the network's logits with the config's
+    offsets (`decision_logits`)."""
+    served = decision_logits(out, cfg)
+    return class_of(served.get("active_logit"), served["action_logits"], cfg.static_class)

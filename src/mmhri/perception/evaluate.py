@@ -12,7 +12,7 @@ import torch
 from mmhri.data.format import Dataset
 from mmhri.labels import static_class
 from mmhri.perception.data import SplitTensors
-from mmhri.perception.drp import DRPModel, class_probabilities, decision_logits, predicted_class
+from mmhri.perception.drp import DRPModel, class_of, class_probabilities, decision_logits
 from mmhri.perception.metrics import boundary_collar, classification, confusion, pose_errors
 from mmhri.perception.pose_track import pose_cues
 from mmhri.perception.root_hold import hold_roots
@@ -52,7 +52,9 @@ def predict_split(
             h = o.get("h")
             served = decision_logits(o, cfg)  # the class as served; the tracks read the network's own logits
             p_class_net = class_probabilities(o, cfg)
-            out["pred"].append(predicted_class(o, cfg)[0].numpy())
+            out["pred"].append(
+                class_of(served.get("active_logit"), served["action_logits"], cfg.static_class)[0].numpy()
+            )
             out["p_class"].append(class_probabilities(served, cfg)[0].numpy())  # [frames, classes]
             out["p_active"].append(
                 torch.sigmoid(served["active_logit"])[0].numpy() if "active_logit" in o else np.ones(frames.shape[1])
