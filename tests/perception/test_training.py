@@ -501,7 +501,8 @@ def test_onset_weights_weigh_the_frames_just_after_a_label_change():
 
     from mmhri.perception.data import frames_since_change
     from mmhri.perception.drp import DRPConfig
-    from mmhri.perception.train import losses, onset_weights
+    from mmhri.perception.frame_weights import onset_weights
+    from mmhri.perception.train import losses
 
     action = np.array([0, 0, 1, 1, 1, 0, 2, 2])
     first = np.array([0, 0, 0, 0, 0, 0, 6, 6])  # two episodes: frames 0-5 and 6-7
@@ -529,16 +530,46 @@ def test_onset_weights_weigh_the_frames_just_after_a_label_change():
     assert got["action"] > plain["action"] or ce[0] == 0
 
 
-def test_cli_trains_with_onset_weight_and_refuses_a_negative_one(tiny_dataset, tmp_path):
+def test_place_weights_lift_the_rare_places_and_keep_the_mean():
+    """`--place-balance`: frames weigh count(bin) ** -balance of their place's frames (ground range
+    by azimuth), scaled to a mean of 1; balance 1 gives every place the same total (the cap
+    allowing), 0 changes nothing, and the cap bounds the rarest against the commonest."""
+    import torch
+
+    from mmhri.perception.frame_weights import PLACE_WEIGHT_MAX, class_weights, place_bins, place_weights
+
+    common = torch.tensor([[0.0, 2.2, 0.1]]).repeat(40, 1)  # 2.2 m on boresight
+    wide = torch.tensor([[3.2, 2.7, 0.0]]).repeat(10, 1)  # 4.2 m, 50 deg to the right
+    left = torch.tensor([[-3.2, 2.7, 0.0]]).repeat(10, 1)  # the same, to the left: another bin
+    roots = torch.cat([common, wide, left])
+    r, a = place_bins(roots)
+    assert (r[0], a[0]) == (4, 0) and (r[40], a[40]) == (8, 4) and (r[50], a[50]) == (8, -5)
+    assert torch.equal(place_weights(roots, 0.0), torch.ones(60))
+    w = place_weights(roots, 1.0)
+    torch.testing.assert_close(w.mean(), torch.tensor(1.0))
+    torch.testing.assert_close(w[:40].sum(), w[40:50].sum())  # each place the same total
+    torch.testing.assert_close(w[40:50].sum(), w[50:].sum())
+    half = place_weights(roots, 0.5)
+    torch.testing.assert_close(half[40] / half[0], torch.tensor(2.0))  # (40 / 10) ** 0.5
+    lone = place_weights(torch.cat([common.repeat(100, 1), wide[:1]]), 1.0)  # 4,000 to 1: the cap holds
+    torch.testing.assert_close(lone[-1] / lone[0], torch.tensor(PLACE_WEIGHT_MAX))
+    since = torch.tensor([[0, 30]])
+    torch.testing.assert_close(class_weights(since, 2.0, 10, torch.tensor([[2.0, 0.5]])), torch.tensor([[6.0, 0.5]]))
+    assert class_weights(since, 0.0, 10, None) is None
+
+
+def test_cli_trains_with_onset_and_place_weights_and_refuses_bad_ones(tiny_dataset, tmp_path):
     ck = tmp_path / "ck"
     args = ["--epochs", "1", "--max-steps", "2", "--batch", "16", "--onset-weight", "2", "--onset-s", "0.5"]
-    res = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", ck, *args)
+    res = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", ck, *args, "--place-balance", "0.5")
     assert res.returncode == 0, res.stderr
     train = json.loads((ck / "config.json").read_text())["train"]
-    assert train["onset_weight"] == 2 and train["onset_s"] == 0.5 and train["history"][-1]["action"] > 0
-    bad = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", tmp_path / "bad", "--onset-weight", "-1")
-    assert bad.returncode == 2 and bad.stderr.strip().count("\n") == 0 and "onset_weight" in bad.stderr
-    assert not (tmp_path / "bad").exists()
+    assert train["onset_weight"] == 2 and train["onset_s"] == 0.5 and train["place_balance"] == 0.5
+    assert train["history"][-1]["action"] > 0
+    for option, value, field in (("--onset-weight", "-1", "onset_weight"), ("--place-balance", "1.5", "place_balance")):
+        bad = _cli("train", "--data", tiny_dataset, "--split", "train", "-o", tmp_path / "bad", option, value)
+        assert bad.returncode == 2 and bad.stderr.strip().count("\n") == 0 and field in bad.stderr
+        assert not (tmp_path / "bad").exists()
 
 
 def test_a_run_recorded_before_a_training_field_existed_reads_it_as_its_default(tmp_path):

@@ -75,6 +75,14 @@ def train_cmd(
         ),
     ] = 0.0,
     onset_s: Annotated[float, typer.Option(help="how long after a label change --onset-weight holds (s)")] = 1.0,
+    place_balance: Annotated[
+        float,
+        typer.Option(
+            help="the classification's losses weigh each frame by count ** -this of the split's frames whose person "
+            "stands at its place (0.5 m of ground range by 10 deg of azimuth): the rare near, far and wide waves "
+            "weigh more (DRP models with poses; 0: every place alike, 1: every place the same total)"
+        ),
+    ] = 0.0,
     max_steps: Annotated[int | None, typer.Option(help="cap on steps per epoch (quick runs)")] = None,
     val_split: Annotated[str | None, typer.Option(help="split evaluated after each epoch")] = None,
     keep_best: Annotated[
@@ -267,6 +275,7 @@ def train_cmd(
         position_weight=position_weight,
         onset_weight=onset_weight,
         onset_s=onset_s,
+        place_balance=place_balance,
         max_steps_per_epoch=max_steps,
         amp=amp,
         cpu_bf16=cpu_bf16,

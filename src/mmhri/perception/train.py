@@ -32,6 +32,7 @@ from mmhri.perception.checkpoint import (
 from mmhri.perception.data import SplitTensors
 from mmhri.perception.distributed import Placement, leave, place, synchronise_batch_norms
 from mmhri.perception.drp import DRPConfig, DRPModel
+from mmhri.perception.frame_weights import class_weights, place_weights
 from mmhri.perception.metrics import lower_is_better, metric_direction
 from mmhri.perception.person_frame import to_radial
 
@@ -102,6 +103,11 @@ class TrainConfig:
     # model misses most azimuth waves: docs/results.md); 0, every frame alike
     onset_weight: float = 0.0
     onset_s: float = 1.0
+    # the classification's losses weigh each frame by count ** -place_balance of the frames whose
+    # person stands at its place (ground range and azimuth bins, `frame_weights.place_weights`):
+    # the rare waves near, far and wide weigh more (measured: no better at one FPR, docs/results.md);
+    # 0, every place alike
+    place_balance: float = 0.0
     # with a validation split: after every epoch, the epoch best so far by this metric of its
     # evaluation (`metrics.lower_is_better` knows each one's direction) is also written to
     # `OUT/best`; None, the last epoch alone is kept
@@ -124,6 +130,7 @@ class TrainConfig:
             "train_only": self.train_only is None or self.train_only in PARTS,
             "onset_weight": self.onset_weight >= 0,
             "onset_s": self.onset_s > 0,
+            "place_balance": 0 <= self.place_balance <= 1,
             "keep_best": self.keep_best is None or lower_is_better(self.keep_best) is not None,
         }
         check_fields(self, checks)
@@ -343,7 +350,7 @@ def losses(
     this batch's count. Under DDP each process passes the whole batch's count over the process
     count, so the averaged gradients are those of the whole batch. `pose_prototypes_m` (a model
     with `pose_prototypes`): its prototypes, whose nearest to the true pose the choice learns.
-    `class_weight` [B, T]: each frame's weight in the classification's losses (`onset_weights`;
+    `class_weight` [B, T]: each frame's weight in the classification's losses (`frame_weights`;
     the means still divide by the frame counts, so a weight of 1 everywhere changes nothing)."""
     action = targets["action"]
     w = torch.ones(action.shape, device=action.device) if class_weight is None else class_weight
@@ -380,15 +387,6 @@ def losses(
             nearest = nearest_prototype(targets["pose_m"], targets["root_m"], pose_prototypes_m, cfg)
             parts["choice"] = PROTOTYPE_CHOICE_WEIGHT * F.cross_entropy(logits.flatten(0, -2), nearest.flatten())
     return parts
-
-
-def onset_weights(since_change: torch.Tensor, onset_weight: float, onset_frames: int) -> torch.Tensor | None:
-    """Per-frame weights of the classification's losses: 1 + `onset_weight` on the frames less
-    than `onset_frames` after their label began (`SplitTensors.since_change`), 1 elsewhere; None
-    when `onset_weight` is 0."""
-    if onset_weight == 0:
-        return None
-    return 1.0 + onset_weight * (since_change < onset_frames).float()
 
 
 def rotate_about_z(inputs: dict, targets: dict, angle_rad: torch.Tensor) -> None:
@@ -606,6 +604,9 @@ def _train(
     if tc.onset_weight and not ds.frame_rate_hz:
         raise MmhriError(f"{ds.root}: --onset-weight needs the dataset's frame rate (its manifest has none)")
     onset_frames = round(tc.onset_s * (ds.frame_rate_hz or 0.0))
+    if tc.place_balance and data.root is None:
+        raise MmhriError(f"{ds.root}: --place-balance weighs frames by where their person stands: {split} has no roots")
+    place = place_weights(data.root, tc.place_balance) if tc.place_balance and data.root is not None else None
     for epoch in range(start_epoch, tc.epochs):
         set_trainable(model, tc.train_only)
         if where.distributed:  # each process its own dropout masks (its share of the batch), resumable
@@ -648,7 +649,12 @@ def _train(
                 tc.position_weight,
                 active_frames(targets["action"]),
                 model.pose_prototypes_m,
-                onset_weights(targets["since_change"], tc.onset_weight, onset_frames),
+                class_weights(
+                    targets["since_change"],
+                    tc.onset_weight,
+                    onset_frames,
+                    None if place is None else place[frames[:, -scored:]].to(where.device),
+                ),
             )
             loss = torch.stack(list(parts.values())).sum()
             opt.zero_grad(set_to_none=True)
