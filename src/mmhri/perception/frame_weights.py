@@ -1,17 +1,20 @@
 """Per-frame weights of the classification's losses (`train.losses`' `class_weight`).
 
-Two reasons a frame weighs more than 1, which multiply:
+Two reasons a frame's weight differs from 1, which multiply:
 
 - onset (`TrainConfig.onset_weight`): the frames within `onset_s` of a label change, a wave's first
   second, when the 2 s window holds little of it;
 - place (`TrainConfig.place_balance`): how rare the place the person stands is in the training
-  split. Randomised worlds put most people 1.5-4.5 m away and within 40° of boresight; the few
-  waves nearer, further or wider are where the shipped model misses most (docs/results.md, "The
+  split. Randomised worlds put the person area 1-4.5 m from the radar (`sim.worlds`), and 87 % of
+  the training frames within 1-4.5 m of ground range and 40° of boresight; the few waves nearer,
+  further or wider are where the shipped model misses most (docs/results.md, "The
   decision's operating point"). Frames are binned by the root's ground range (PLACE_BIN_M) and
   azimuth (PLACE_BIN_DEG) in the radar frame, and weigh count(bin) ** -balance, capped at
   PLACE_WEIGHT_MAX times the smallest weight and scaled to a mean of 1 over the split. Every frame
   of a bin weighs alike whatever its label, so the balance of static against active at each place
-  is kept. Measured on held-out rooms it moved the active decision's operating point and taught
+  is kept. The bins are of the recorded roots; the training's rotation augmentation (±20° a clip)
+  turns a clip after its weights are read, so a weight follows the place the frame was made at.
+  Measured on held-out rooms it moved the active decision's operating point and taught
   nothing about those places (docs/results.md, "Weighing the rare places, and where the range
   window ends").
 """
