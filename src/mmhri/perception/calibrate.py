@@ -106,8 +106,8 @@ def fit_offsets(
 
 def check_calibration(checkpoint: Path, data_dir: Path, split: str, out_dir: Path):
     """One clear error where `calibrate_checkpoint` cannot run (an unreadable checkpoint, a dataset
-    it cannot score, an empty split, an `out_dir` holding another checkpoint); else (model, meta,
-    dataset)."""
+    it cannot score, an empty split, an `out_dir` holding any checkpoint, `checkpoint` itself
+    included); else (model, meta, dataset)."""
     out_dir = Path(out_dir)
     if (out_dir / CONFIG).exists():  # the checkpoint itself included: what it was is kept
         raise MmhriError(f"{out_dir}: already holds a checkpoint; write the calibrated one to another -o")
