@@ -572,6 +572,36 @@ def test_cli_trains_with_onset_and_place_weights_and_refuses_bad_ones(tiny_datas
         assert not (tmp_path / "bad").exists()
 
 
+def test_loss_weights_the_dataset_cannot_give_are_refused_before_the_split_is_loaded(tmp_path, monkeypatch):
+    """Place weights need the person's root, onset weights a frame rate: a dataset without them is
+    refused with one line before any episode array is read (a large split takes minutes)."""
+    from mmhri.data.format import DatasetWriter
+    from mmhri.perception import data as data_mod
+    from mmhri.perception.train import check_weights_fit
+
+    w = DatasetWriter(tmp_path / "ds", classes=["static", "wave"])  # no radar configuration: no frame rate
+    n = 20
+    points = np.zeros((n, 4, 5), np.float32)
+    w.add_episode(
+        "e0", {"points": points, "points_valid": np.ones((n, 4), bool), "action": np.zeros(n, np.int8)}, split="train"
+    )
+    w.close()
+    ds = Dataset(tmp_path / "ds")
+
+    def no_load(*args, **kwargs):
+        raise AssertionError("the split was loaded before the refusal")
+
+    monkeypatch.setattr(data_mod.SplitTensors, "for_model", no_load)
+    check_weights_fit(ds, "train", TrainConfig())  # no weights asked for: nothing to refuse
+    with pytest.raises(
+        MmhriError, match="--place-balance weighs frames by where their person stands: train has no roots"
+    ):
+        train(tmp_path / "ds", "train", tmp_path / "ck", tc=TrainConfig(place_balance=0.5))
+    with pytest.raises(MmhriError, match="--onset-weight needs the dataset's frame rate"):
+        train(tmp_path / "ds", "train", tmp_path / "ck", tc=TrainConfig(onset_weight=2.0))
+    assert not (tmp_path / "ck").exists()
+
+
 def test_a_run_recorded_before_a_training_field_existed_reads_it_as_its_default(tmp_path):
     """`table1.json`, `bench.json` and checkpoints written before `TrainConfig` grew a field
     (here `onset_weight`) still count as the same training when the field is at its default,

@@ -486,6 +486,22 @@ def best_epoch(history: list[dict], metric: str) -> dict:
     return {"epoch": int(history[i]["epoch"]), "metric": metric, "value": values[i]}
 
 
+def no_roots(ds: Dataset, split: str) -> MmhriError:
+    """The refusal of place weights on a split without the person's root."""
+    return MmhriError(f"{ds.root}: --place-balance weighs frames by where their person stands: {split} has no roots")
+
+
+def check_weights_fit(ds: Dataset, split: str, tc: TrainConfig) -> None:
+    """Refuse, before the split is loaded (minutes for a large one), loss weights the dataset cannot
+    give: onset weights without a frame rate, place weights without the person's root (read off
+    the split's first episode; a later episode without a pose is refused once loaded)."""
+    if tc.onset_weight and not ds.frame_rate_hz:
+        raise MmhriError(f"{ds.root}: --onset-weight needs the dataset's frame rate (its manifest has none)")
+    first = ds.episodes(split)[:1]
+    if tc.place_balance and first and "root_m" not in ds.load(first[0], keys=("root_m",)):
+        raise no_roots(ds, split)
+
+
 def _train(
     data_dir: str | Path,
     split: str,
@@ -503,6 +519,7 @@ def _train(
     from torch.nn.parallel import DistributedDataParallel
 
     ds = Dataset(data_dir)
+    check_weights_fit(ds, split, tc)
     out_dir = Path(out_dir)
     torch.manual_seed(tc.seed)
     rng = np.random.default_rng(tc.seed)
@@ -601,11 +618,9 @@ def _train(
     schedule = ClipSchedule(
         data.clip_starts(scored) + scored - 1, data.first.numpy(), data.length.numpy(), clips_per_batch, scored, tc
     )
-    if tc.onset_weight and not ds.frame_rate_hz:
-        raise MmhriError(f"{ds.root}: --onset-weight needs the dataset's frame rate (its manifest has none)")
     onset_frames = round(tc.onset_s * (ds.frame_rate_hz or 0.0))
-    if tc.place_balance and data.root is None:
-        raise MmhriError(f"{ds.root}: --place-balance weighs frames by where their person stands: {split} has no roots")
+    if tc.place_balance and data.root is None:  # the first episode has a root, a later one no pose
+        raise no_roots(ds, split)
     place = place_weights(data.root, tc.place_balance) if tc.place_balance and data.root is not None else None
     for epoch in range(start_epoch, tc.epochs):
         set_trainable(model, tc.train_only)
