@@ -101,3 +101,26 @@ def _raw(cfg, scene, seed):
     episode = Episode(SUBJECT, parse_script("azimuth_wave:0.3"), (0.0, 2.2), 0.0, seed=seed)
     surface = SurfaceModel.build(SUBJECT.shape, np.random.default_rng(seed))
     return np.stack([f for f, _ in SceneSimulator(cfg, scene, seed=seed).run(episode, surface, 3)])
+
+
+def test_a_walking_person_stays_inside_the_walls():
+    """Body moves (approach, leave, sidestep) slide along the walls instead of walking through
+    them: over many scripted episodes of the test presets the root stays `BODY_CLEARANCE_M` off
+    every wall (a person beyond a wall would be seen through it: the simulator has no wall
+    between them and the radar). That the walks meet the walls at all is checked too."""
+    from mmhri.sim.episodes import EpisodeSpec, build_episode
+    from mmhri.sim.scene import load_scene
+
+    reached = 0
+    for scene_name in ("office-curtain", "ward-curtain"):
+        scene = load_scene(scene_name)
+        (x0, x1), (_, y1) = scene.room.walkable_xy_m()
+        for seed in range(40):
+            spec = EpisodeSpec("w", "w", scene_name, "S01", seed, seed=seed, duration_s=20.0)
+            episode, _ = build_episode(spec, scene)
+            root = np.stack([episode.pose(t)[0][0, :2] for t in np.arange(0, 20.0, 0.1)])  # the pelvis (the root)
+            step = 0.01 + 0.012  # one 10 ms integration step at under 1 m/s past the edge, and the body's sway
+            assert (root[:, 0] >= x0 - step).all() and (root[:, 0] <= x1 + step).all(), (scene_name, seed)
+            assert (root[:, 1] <= y1 + step).all(), (scene_name, seed)
+            reached += int((root[:, 0] < x0 + 0.05).any() or (root[:, 0] > x1 - 0.05).any())
+    assert reached >= 1  # the walls were met, not just never approached

@@ -69,6 +69,12 @@ def trial_person(
     greet = (float(bounds[1]), float(bounds[2]))
     ask_i = len(segs) - 2
     episode = Episode(
-        subject, segs, start, floor_z_m=0.0, seed=int(rng.integers(1 << 30)), heading_rad=float(rng.normal(0, 0.15))
+        subject,
+        segs,
+        start,
+        floor_z_m=0.0,
+        seed=int(rng.integers(1 << 30)),
+        heading_rad=float(rng.normal(0, 0.15)),
+        walkable_xy_m=scene.room.walkable_xy_m(),
     )
     return TrialPerson(episode, surface, side, approach, greet, (float(bounds[ask_i]), float(bounds[ask_i + 1])))

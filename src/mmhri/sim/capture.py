@@ -56,7 +56,7 @@ def scripted_episode(
         duration_s=sum(s.duration_s for s in segments),
     )
     base, surface = build_episode(spec)
-    return Episode(base.subject, segments, base.start_xy_m, 0.0, seed=seed), surface
+    return Episode(base.subject, segments, base.start_xy_m, 0.0, seed=seed, walkable_xy_m=base.walkable_xy_m), surface
 
 
 def scripted_frames(

@@ -37,6 +37,14 @@ def build_episode(spec: EpisodeSpec, scene: Scene | None = None) -> tuple[Episod
     area = scene.person
     start = (float(rng.uniform(*area.x_m)), float(rng.uniform(*area.y_m)))
     script = random_script(rng, spec.duration_s, spec.action_mix)
-    episode = Episode(subject, script, start, floor_z_m=0.0, seed=spec.seed, heading_rad=float(rng.normal(0, 0.25)))
+    episode = Episode(
+        subject,
+        script,
+        start,
+        floor_z_m=0.0,
+        seed=spec.seed,
+        heading_rad=float(rng.normal(0, 0.25)),
+        walkable_xy_m=scene.room.walkable_xy_m(),
+    )
     surface = SurfaceModel.build(subject.shape, np.random.default_rng(spec.subject_seed + 7919))
     return episode, surface

@@ -90,6 +90,9 @@ class Episode:
         start_xy_m: root position on the floor plane (radar frame x, y) at t = 0.
         floor_z_m: floor height in the radar frame (negative: the radar is above the floor).
         heading_rad: extra rotation of the body about z (0 = facing the radar).
+        walkable_xy_m: the floor the root may walk on, (x range, y range) in the radar frame
+            (`Room.walkable_xy_m`: inside the walls); a walk that reaches its edge slides along
+            it. None: no walls (only the radial limits below).
     """
 
     subject: Subject
@@ -98,6 +101,7 @@ class Episode:
     floor_z_m: float
     seed: int = 0
     heading_rad: float = 0.0
+    walkable_xy_m: tuple[tuple[float, float], tuple[float, float]] | None = None
     _root_t: np.ndarray = field(init=False, repr=False)
     _root_xy: np.ndarray = field(init=False, repr=False)
     _yaw: np.ndarray = field(init=False, repr=False)
@@ -162,10 +166,13 @@ class Episode:
                         / max(seg.duration_s, 0.5)
                         * np.cos(np.pi * (ti - self._bounds[k]) / max(seg.duration_s, 0.5))
                     )
-            # stay between 0.8 m and 5 m from the radar
+            # stay between 0.8 m and 4.8 m from the radar, and inside the walls
             r = np.linalg.norm(pos)
             if (r < 0.8 and vel @ to_radar > 0) or (r > 4.8 and vel @ to_radar < 0):
                 vel = vel - (vel @ to_radar) * to_radar
+            for axis, (lo, hi) in enumerate(self.walkable_xy_m or ()):
+                if (pos[axis] <= lo and vel[axis] < 0) or (pos[axis] >= hi and vel[axis] > 0):
+                    vel[axis] = 0.0
             pos = pos + vel * dt
             ang += rate * dt
             xy[i], yaw[i] = pos, ang

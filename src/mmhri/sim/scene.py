@@ -50,6 +50,9 @@ class Reflection:
     ceiling: float = 0.15
 
 
+BODY_CLEARANCE_M = 0.3  # a standing body's half width and a little: how near a wall a person's root comes
+
+
 @dataclass(frozen=True)
 class Room:
     x_m: tuple[float, float] = (-2.5, 2.5)  # side walls
@@ -57,6 +60,12 @@ class Room:
     height_m: float = 2.8
     reflection: Reflection = Reflection()
     wall_rcs_m2: float = 3.0  # static specular return of each wall toward the radar
+
+    def walkable_xy_m(self, clearance_m: float = BODY_CLEARANCE_M) -> tuple[tuple[float, float], tuple[float, float]]:
+        """Where a person's root can be on the floor: inside the walls, `clearance_m` off each
+        (x range, y range in the radar frame)."""
+        (x0, x1), (y0, y1) = self.x_m, self.y_m
+        return (x0 + clearance_m, x1 - clearance_m), (y0 + clearance_m, y1 - clearance_m)
 
 
 @dataclass(frozen=True)
