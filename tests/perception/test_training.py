@@ -219,6 +219,7 @@ def test_cli_train_and_evaluate_json(tiny_dataset, tmp_path):
     for k in ("ACC", "TE_cm", "MPJPE_cm"):  # each with its interval over the split's episodes
         lo, hi = m[f"{k}_ci95"]
         assert lo <= m[k] <= hi, k
+    assert 0 <= m["azimuth_wave_confirmed"] <= 1 and m["radial_wave_false_per_min"] >= 0  # the tracker's view
     both = _cli("evaluate", "--checkpoint", ck, "--data", tiny_dataset, "--split", "train,test", "--json")
     assert both.returncode == 0, both.stderr
     per_split = json.loads(both.stdout)
@@ -491,6 +492,35 @@ def test_action_loss_is_the_mean_over_active_frames_and_always_in_the_graph():
     torch.testing.assert_close(got, torch.nn.functional.cross_entropy(logits[0, 1:3], torch.tensor([0, 1])))
     none = losses(out, {"action": torch.full((1, 4), 2)}, cfg, 1.0)["action"]
     assert float(none.detach()) == 0.0 and none.requires_grad
+
+
+def test_gesture_confirmations_count_segments_delays_and_false_starts():
+    """A wave confirmed 0.5 s into its segment, one confirmed only a frame after it ended (missed,
+    yet no false start: the collar), a false start in an all-static episode, and votes under the
+    tracker's p_active bar that never count."""
+    from mmhri.perception.metrics import ConfirmRule, gesture_confirmations
+
+    rule = ConfirmRule(4, 6, 0.6)
+    true = np.array([0] * 10 + [1] * 10 + [0] * 10 + [0] * 30 + [0] * 5 + [1] * 5 + [0] * 10)
+    pred = np.array([0] * 12 + [1] * 8 + [0] * 10 + [0] * 5 + [1] * 5 + [0] * 20 + [0] * 7 + [1] * 5 + [0] * 8)
+    episode = np.repeat([0, 1, 2], [30, 30, 20])
+    p_active = np.full(true.size, 0.9)
+    got = gesture_confirmations(true, pred, p_active, episode, 1, rule, 10.0)
+    assert got["confirmed"] == 0.5 and got["confirm_s"] == 0.5
+    assert got["false_per_min"] == pytest.approx(1 / (65 / 10 / 60))  # one false start in 65 other frames
+    shy = gesture_confirmations(true, pred, np.full(true.size, 0.55), episode, 1, rule, 10.0)
+    assert shy["confirmed"] == 0.0 and shy["false_per_min"] == 0.0 and np.isnan(shy["confirm_s"])
+    # the last votes of an episode never reach into the next one's window
+    carried = gesture_confirmations(
+        np.zeros(12, int),
+        np.array([0, 0, 0, 1, 1, 1] + [1] * 1 + [0] * 5),
+        np.full(12, 0.9),
+        np.repeat([0, 1], 6),
+        1,
+        rule,
+        10.0,
+    )
+    assert carried["false_per_min"] == 0.0
 
 
 def test_onset_weights_weigh_the_frames_just_after_a_label_change():

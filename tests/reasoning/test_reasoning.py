@@ -199,3 +199,30 @@ def test_tracker_config_is_validated():
         TrackerConfig(confirm_k=7, confirm_n=6)
     with pytest.raises(ValueError, match="safety_distance_m"):
         TrackerConfig(safety_distance_m=-1)
+
+
+def test_the_evaluations_gesture_confirmations_count_as_the_stage_tracker_does():
+    """`metrics.confirmed_frames` (what `mmhri evaluate` reports as confirmed waves) equals the
+    stage tracker's own `confirmed` frame by frame, over sessions of random decisions and p_active
+    (the radial wave: in the idle stage the tracker counts it but never acts on it, so nothing
+    clears its window)."""
+    from mmhri.labels import RADIAL_WAVE
+    from mmhri.perception.metrics import ConfirmRule, confirmed_frames
+    from mmhri.reasoning.stage import StageTracker, TrackerConfig
+
+    cfg = TrackerConfig()
+    rule = ConfirmRule(cfg.confirm_k, cfg.confirm_n, cfg.min_p_active)
+    rng = np.random.default_rng(3)
+    episode = np.repeat(np.arange(4), [40, 25, 60, 3])
+    pred = rng.choice([0, RADIAL_WAVE, RADIAL_WAVE, 3], episode.size)
+    p_active = np.where(pred > 0, rng.uniform(0.4, 1.0, episode.size), 0.1)
+    ours = confirmed_frames(pred, p_active, episode, RADIAL_WAVE, rule)
+    theirs = []
+    for e in np.unique(episode):
+        tracker = StageTracker(cfg)  # a new session per episode
+        for i, f in enumerate(np.flatnonzero(episode == e)):
+            s = state(int(pred[f]), y=3.0, p=float(p_active[f]))
+            tracker.update(s, 0.1 * i)
+            theirs.append(tracker.confirmed(RADIAL_WAVE))
+    assert ours.any() and not ours.all()
+    np.testing.assert_array_equal(ours, np.array(theirs))

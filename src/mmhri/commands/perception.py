@@ -518,11 +518,21 @@ def evaluate_cmd(
     resamples: Annotated[
         int, typer.Option(help="bootstrap draws of the episodes for each metric's 95 % interval (0: none)")
     ] = 1000,
+    config: Annotated[
+        Path | None,
+        typer.Option(help="runtime TOML whose [tracker] confirms the gestures (default: the served defaults)"),
+    ] = None,
 ) -> None:
     """Metrics of a checkpoint on a split (docs/metrics.md); whole episodes, so the memory runs as on a robot.
-    Each metric with its 95 % interval over the split's episodes (bootstrap, seed 0)."""
+    Each metric with its 95 % interval over the split's episodes (bootstrap, seed 0), and what the
+    stage tracker makes of the gestures (confirmed waves, their delay, false confirmations)."""
     from mmhri.data.format import Dataset
     from mmhri.perception.evaluate import evaluate_checkpoint
+    from mmhri.perception.metrics import ConfirmRule
+    from mmhri.runtime.config import runtime_config
+
+    tracker = runtime_config(config).tracker
+    rule = ConfirmRule(tracker.confirm_k, tracker.confirm_n, tracker.min_p_active)
 
     if every < 1 or max_frames < 0 or resamples < 0:
         raise MmhriError("--every must be >= 1, --max-frames and --resamples >= 0")
@@ -544,7 +554,13 @@ def evaluate_cmd(
         for name, ids in chosen.items():
             task = bar.add_task(f"evaluating {len(ids)} episodes of {name}", total=len(ids))
             m, cm, meta = evaluate_checkpoint(
-                checkpoint, ds, name, ids, on_episode=lambda task=task: bar.advance(task), resamples=resamples
+                checkpoint,
+                ds,
+                name,
+                ids,
+                on_episode=lambda task=task: bar.advance(task),
+                resamples=resamples,
+                confirm_rule=rule,
             )
             # strict JSON: a metric that is undefined on this split (NaN) is null
             results[name] = {k: (None if isinstance(v, float) and v != v else v) for k, v in m.items()}

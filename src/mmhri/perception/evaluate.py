@@ -10,10 +10,17 @@ import numpy as np
 import torch
 
 from mmhri.data.format import Dataset
-from mmhri.labels import static_class
+from mmhri.labels import ACTIONS, AZIMUTH_WAVE, RADIAL_WAVE, static_class
 from mmhri.perception.data import SplitTensors
 from mmhri.perception.drp import DRPModel, class_of, class_probabilities, decision_logits
-from mmhri.perception.metrics import boundary_collar, classification, confusion, pose_errors
+from mmhri.perception.metrics import (
+    ConfirmRule,
+    boundary_collar,
+    classification,
+    confusion,
+    gesture_confirmations,
+    pose_errors,
+)
 from mmhri.perception.pose_track import pose_cues
 from mmhri.perception.root_hold import hold_roots
 from mmhri.perception.root_track import frame_evidence
@@ -114,6 +121,20 @@ def metrics_from_predictions(p: dict[str, np.ndarray], static_class: int | None)
     return {k: round(v, 4) if isinstance(v, float) else v for k, v in m.items()}
 
 
+def gesture_metrics(p: dict[str, np.ndarray], classes: list[str], rule: ConfirmRule, frame_rate_hz: float) -> dict:
+    """`metrics.gesture_confirmations` of each gesture the stage tracker acts on (the azimuth wave
+    starts a delivery, the radial wave a retrieval) that the dataset's classes hold, keyed
+    `<class>_confirmed`, `<class>_confirm_s`, `<class>_false_per_min`; from the served decisions
+    (`pred`, `p_active`)."""
+    out = {}
+    for gesture in (ACTIONS[AZIMUTH_WAVE], ACTIONS[RADIAL_WAVE]):
+        if gesture in classes and "p_active" in p and "episode" in p:
+            c = classes.index(gesture)
+            got = gesture_confirmations(p["true"], p["pred"], p["p_active"], p["episode"], c, rule, frame_rate_hz)
+            out.update({f"{gesture}_{k}": round(v, 4) for k, v in got.items()})
+    return out
+
+
 def episode_intervals(
     p: dict[str, np.ndarray],
     static_class: int | None,
@@ -160,11 +181,14 @@ def evaluate_checkpoint(
     episode_ids: list[str] | None = None,
     on_episode: Callable[[], None] | None = None,
     resamples: int = 0,
+    confirm_rule: ConfirmRule | None = None,
 ) -> tuple[dict, np.ndarray, dict]:
     """Any checkpoint `mmhri train` writes (a DRP model or a window classifier) on a split:
     (metrics, confusion [true class, predicted class] in frames, the checkpoint's metadata).
     With `resamples`, each metric's 95 % interval over episodes too (`episode_intervals`), as
     `<metric>_ci95` = [low, high], where the predictions keep their episodes.
+    With `confirm_rule` (the stage tracker's) and a dataset frame rate, what the tracker makes of
+    the served decisions too (`gesture_metrics`; no interval).
     Refuses other classes or another frame rate than the checkpoint was trained with."""
     from mmhri.perception import pt_agcn
     from mmhri.perception.checkpoint import check_dataset_fits, checkpoint_kind, load_checkpoint
@@ -193,6 +217,8 @@ def evaluate_checkpoint(
         m = metrics_from_predictions(p, static)
     if "episode" in p:  # what an interval over episodes rests on
         m["episodes"] = len(np.unique(p["episode"]))
+    if confirm_rule is not None and ds.frame_rate_hz:
+        m.update(gesture_metrics(p, ds.classes, confirm_rule, ds.frame_rate_hz))
     ci = episode_intervals(p, static, resamples) if resamples and "episode" in p else {}
     return (
         {**m, **{f"{k}_ci95": list(v) for k, v in ci.items()}},

@@ -7,6 +7,8 @@ belongs to (frame-to-frame quantities never cross episodes).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from mmhri.errors import MmhriError
@@ -45,6 +47,70 @@ def boundary_collar(true: np.ndarray, episode: np.ndarray, frames: int = BOUNDAR
         i, c = i[inside], change[inside]
         near[i[episode[i] == episode[c]]] = True
     return near
+
+
+class ConfirmRule(NamedTuple):
+    """The stage tracker's rule for a gesture (`reasoning.stage.TrackerConfig`: the command line
+    passes the served one): the gesture is the predicted class, with p_active >= `min_p_active`,
+    in `k` of the last `n` frames."""
+
+    k: int
+    n: int
+    min_p_active: float
+
+
+def confirmed_frames(
+    pred: np.ndarray, p_active: np.ndarray, episode: np.ndarray, gesture: int, rule: ConfirmRule
+) -> np.ndarray:
+    """Frames [F] bool at which `rule` confirms `gesture`, counting only the episode's own frames
+    (the tracker starts afresh each session). Equals the tracker's own count, frame by frame (tested)."""
+    pred, episode = np.asarray(pred), np.asarray(episode)
+    votes = np.cumsum((pred == gesture) & (np.asarray(p_active) >= rule.min_p_active))
+    frame = np.arange(pred.size)
+    starts = np.flatnonzero(np.r_[True, episode[1:] != episode[:-1]])
+    first = starts[np.searchsorted(starts, frame, side="right") - 1]
+    before = np.maximum(frame - rule.n, first - 1)  # the last frame not in the window
+    return votes - np.where(before >= 0, votes[np.maximum(before, 0)], 0) >= rule.k
+
+
+def gesture_confirmations(
+    true: np.ndarray,
+    pred: np.ndarray,
+    p_active: np.ndarray,
+    episode: np.ndarray,
+    gesture: int,
+    rule: ConfirmRule,
+    frame_rate_hz: float,
+) -> dict[str, float]:
+    """What the stage tracker's `rule` makes of a gesture: `confirmed`, the share of the gesture's
+    true segments it confirms while they last; `confirm_s`, the median time from a segment's first
+    frame to its confirmation; `false_per_min`, confirmations that begin outside the gesture's
+    segments (and more than `BOUNDARY_COLLAR_FRAMES` after one ends) per minute of the other
+    frames. What starts a delivery is a confirmed azimuth wave, not a frame."""
+    true, episode = np.asarray(true), np.asarray(episode)
+    confirmed = confirmed_frames(pred, p_active, episode, gesture, rule)
+    new_run = np.r_[True, (true[1:] != true[:-1]) | (episode[1:] != episode[:-1])]
+    run_start = np.flatnonzero(new_run)
+    run_end = np.r_[run_start[1:], true.size]  # exclusive
+    ours = true == gesture  # its frames, and the collar after each of its segments
+    hits, delays_s = 0, []
+    for a, b in zip(run_start, run_end, strict=True):
+        if true[a] != gesture:
+            continue
+        tail = np.arange(b, min(b + BOUNDARY_COLLAR_FRAMES, true.size))
+        ours[tail[episode[tail] == episode[a]]] = True
+        on = np.flatnonzero(confirmed[a:b])
+        if on.size:
+            hits += 1
+            delays_s.append(on[0] / frame_rate_hz)
+    segments = int((true[run_start] == gesture).sum())
+    rises = np.flatnonzero(confirmed & ~np.r_[False, confirmed[:-1] & (episode[1:] == episode[:-1])])
+    other_min = float((true != gesture).sum()) / frame_rate_hz / 60
+    return {
+        "confirmed": hits / segments if segments else float("nan"),
+        "confirm_s": float(np.median(delays_s)) if delays_s else float("nan"),
+        "false_per_min": float((~ours[rises]).sum()) / other_min if other_min > 0 else float("nan"),
+    }
 
 
 def pose_errors(root_true, root_pred, pose_true, pose_pred, episode: np.ndarray) -> dict[str, float]:
