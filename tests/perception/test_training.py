@@ -220,6 +220,11 @@ def test_cli_train_and_evaluate_json(tiny_dataset, tmp_path):
         lo, hi = m[f"{k}_ci95"]
         assert lo <= m[k] <= hi, k
     assert 0 <= m["azimuth_wave_confirmed"] <= 1 and m["radial_wave_false_per_min"] >= 0  # the tracker's view
+    ranged = _cli("evaluate", "--checkpoint", ck, "--data", tiny_dataset, "--split", "test", "--json", "--by-range")
+    assert ranged.returncode == 0, ranged.stderr
+    rows = json.loads(ranged.stdout)["by_ground_range"]  # the tiny people stand ~2 m out: the 2-3 m bin
+    assert sum(r["frames"] for r in rows) == 80 and rows[-1]["hi_m"] in (None, 3.0)
+    assert sum(r["ACC"] * r["frames"] for r in rows) == pytest.approx(m["ACC"] * 80, abs=1e-3)
     both = _cli("evaluate", "--checkpoint", ck, "--data", tiny_dataset, "--split", "train,test", "--json")
     assert both.returncode == 0, both.stderr
     per_split = json.loads(both.stdout)
@@ -521,6 +526,40 @@ def test_gesture_confirmations_count_segments_delays_and_false_starts():
         10.0,
     )
     assert carried["false_per_min"] == 0.0
+
+
+def test_by_ground_range_bins_frames_by_where_the_person_stands():
+    """Frames binned by the true root's distance on the floor (not by its height): each bin's
+    classification over its own frames; empty bins left out; the last bin open-ended."""
+    from mmhri.perception.metrics import by_ground_range
+
+    root = np.array([[0.0, 0.5, -1.0], [0.6, 0.8, 3.0], [0.0, 2.5, 0.0], [0.0, 2.6, 0.0], [4.0, 3.0, 0.0]])
+    true = np.array([0, 1, 1, 0, 2])
+    pred = np.array([0, 0, 1, 1, 2])
+    rows = by_ground_range(true, pred, root, static_class=0)
+    assert [(r["lo_m"], r["frames"]) for r in rows] == [(0.0, 2), (2.0, 2), (4.5, 1)]  # 0.5 and 1.0 m, 2.5-2.6, 5.0
+    assert rows[0]["ACC"] == 0.5 and rows[0]["recall_1"] == 0.0 and rows[0]["FPR"] == 0.0
+    assert rows[1]["ACC"] == 0.5 and rows[1]["FPR"] == 1.0 and rows[2]["hi_m"] == np.inf
+    assert rows[0]["share"] == pytest.approx(0.4)
+
+
+def test_by_range_on_a_split_without_roots_is_refused_before_predicting(tmp_path):
+    from mmhri.data.format import DatasetWriter
+    from mmhri.perception.evaluate import evaluate_checkpoint
+
+    w = DatasetWriter(tmp_path / "ds", classes=["static", "wave"])
+    w.add_episode(
+        "e0",
+        {
+            "points": np.zeros((5, 4, 5), np.float32),
+            "points_valid": np.ones((5, 4), bool),
+            "action": np.zeros(5, np.int8),
+        },
+        split="test",
+    )
+    w.close()
+    with pytest.raises(MmhriError, match="--by-range bins frames by the person's true root; split test has none"):
+        evaluate_checkpoint(tmp_path / "no-checkpoint-read", Dataset(tmp_path / "ds"), "test", by_range=True)
 
 
 def test_onset_weights_weigh_the_frames_just_after_a_label_change():

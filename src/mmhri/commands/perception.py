@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Annotated
 
@@ -12,6 +13,13 @@ from rich.table import Table
 from mmhri.commands._common import err, one_of, out, progress
 from mmhri.errors import MmhriError
 from mmhri.labels import static_class
+
+
+def checkpoint_or_shipped(path: Path | str) -> Path:
+    """A checkpoint option's directory: "shipped" names the model the package ships."""
+    from mmhri.perception.checkpoint import shipped_checkpoint
+
+    return Path(shipped_checkpoint()) if str(path) == "shipped" else Path(path)
 
 
 def check_keep_best(ds, metric: str, val_split: str | None, method: str) -> None:
@@ -249,9 +257,7 @@ def train_cmd(
         check_keep_best(ds, keep_best, val_split, method)
     init_path = None
     if init is not None:
-        from mmhri.perception.checkpoint import shipped_checkpoint
-
-        init_path = shipped_checkpoint() if str(init) == "shipped" else init
+        init_path = checkpoint_or_shipped(init)
         if resume:
             raise MmhriError("--init and --resume exclude each other")
         if not (Path(init_path) / "config.json").exists():
@@ -407,7 +413,7 @@ def train_track_cmd(
     import torch
 
     from mmhri.data.format import Dataset
-    from mmhri.perception.checkpoint import load_checkpoint, shipped_checkpoint
+    from mmhri.perception.checkpoint import load_checkpoint
     from mmhri.perception.train_track import TrackTrainConfig, check_pose_track_init, train_track
 
     if threads < 0 or hidden < 0:
@@ -416,7 +422,7 @@ def train_track_cmd(
         torch.set_num_threads(threads)
     hidden = hidden or (32 if pose else 16)
     tc = TrackTrainConfig(epochs=epochs, batch_episodes=batch, lr=lr, hidden=hidden, seed=seed)  # one line if invalid
-    init_path = shipped_checkpoint() if str(init) == "shipped" else init
+    init_path = checkpoint_or_shipped(init)
     ds = Dataset(data)
     n = {s: len(ds.episodes(s)) for s in (split, val_split)}
     if pose:  # before any progress is drawn: one line
@@ -475,13 +481,12 @@ def calibrate_cmd(
     import torch
 
     from mmhri.perception.calibrate import calibrate_checkpoint, check_calibration
-    from mmhri.perception.checkpoint import shipped_checkpoint
 
     if threads < 0 or (max_fpr is not None and not 0 <= max_fpr <= 1):
         raise MmhriError("--threads must be >= 0 and --max-fpr within 0-1")
     if threads:
         torch.set_num_threads(threads)
-    path = shipped_checkpoint() if str(checkpoint) == "shipped" else checkpoint
+    path = checkpoint_or_shipped(checkpoint)
     _, _, ds = check_calibration(path, data, split, out_dir)  # one line, before any progress is drawn
     with progress(transient=True) as bar:
         task = bar.add_task(f"network logits: {split}", total=len(ds.episodes(split)))
@@ -503,7 +508,7 @@ def calibrate_cmd(
 
 
 def evaluate_cmd(
-    checkpoint: Annotated[Path, typer.Option(help="checkpoint directory")],
+    checkpoint: Annotated[Path, typer.Option(help="checkpoint directory ('shipped': the shipped model)")],
     data: Annotated[Path, typer.Option(help="dataset directory")],
     split: Annotated[
         str,
@@ -522,6 +527,9 @@ def evaluate_cmd(
         Path | None,
         typer.Option(help="runtime TOML whose [tracker] confirms the gestures (default: the served defaults)"),
     ] = None,
+    by_range: Annotated[
+        bool, typer.Option("--by-range", help="the classification by the person's true ground range, too")
+    ] = False,
 ) -> None:
     """Metrics of a checkpoint on a split (docs/metrics.md); whole episodes, so the memory runs as on a robot.
     Each metric with its 95 % interval over the split's episodes (bootstrap, seed 0), and what the
@@ -531,6 +539,7 @@ def evaluate_cmd(
     from mmhri.perception.metrics import ConfirmRule
     from mmhri.runtime.config import runtime_config
 
+    checkpoint = checkpoint_or_shipped(checkpoint)
     tracker = runtime_config(config).tracker
     rule = ConfirmRule(tracker.confirm_k, tracker.confirm_n, tracker.min_p_active)
 
@@ -561,33 +570,74 @@ def evaluate_cmd(
                 on_episode=lambda task=task: bar.advance(task),
                 resamples=resamples,
                 confirm_rule=rule,
+                by_range=by_range,
             )
-            # strict JSON: a metric that is undefined on this split (NaN) is null
-            results[name] = {k: (None if isinstance(v, float) and v != v else v) for k, v in m.items()}
+            results[name] = _strict_json(m)  # a metric that is undefined on this split (NaN) is null
             results[name]["confusion"] = cm.tolist()
     if as_json:
         print(json.dumps(results[splits[0]] if len(splits) == 1 else results))
         return
     if len(splits) > 1:
         out.print(_splits_table(results, ds.classes, f"{meta.get('method', '?')} on {data}"))
-        return
-    m, cm = results[splits[0]], results[splits[0]]["confusion"]
-    t = Table(title=f"{meta.get('method', '?')} on {data}:{splits[0]}")
+    else:
+        _print_split(results[splits[0]], ds.classes, f"{meta.get('method', '?')} on {data}:{splits[0]}", resamples)
+    for name in splits if by_range else []:
+        out.print(_range_table(results[name]["by_ground_range"], ds.classes, f"{name}: by the person's ground range"))
+
+
+def _print_split(m: dict, classes: list[str], title: str, resamples: int) -> None:
+    """One split's metrics (each over its interval, if any) and its confusion matrix."""
+    t = Table(title=title)
     t.add_column("metric")
     t.add_column("value")
     t.add_column(f"95 % interval ({m.get('episodes', '?')} episodes resampled)" if resamples else "")
     for k, v in m.items():
-        if not k.endswith("_ci95") and k != "confusion":
+        if not k.endswith("_ci95") and k not in ("confusion", "by_ground_range"):
             ci = m.get(f"{k}_ci95")
             t.add_row(k, f"{v:.4f}" if isinstance(v, float) else str(v), f"{ci[0]:.4f} – {ci[1]:.4f}" if ci else "")
     out.print(t)
     c = Table(title="confusion (frames; rows: true class, columns: predicted)")
     c.add_column("true \\ predicted")
-    for name in ds.classes:
+    for name in classes:
         c.add_column(name, justify="right")
-    for name, row in zip(ds.classes, cm, strict=False):
+    for name, row in zip(classes, m["confusion"], strict=False):
         c.add_row(name, *map(str, row))
     out.print(c)
+
+
+def _strict_json(v):
+    """NaN (a metric undefined on a split) and inf (the last range bin's open end) as None, in
+    nested rows too: strict JSON."""
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    if isinstance(v, dict):
+        return {k: _strict_json(x) for k, x in v.items()}
+    if isinstance(v, list):
+        return [_strict_json(x) for x in v]
+    return v
+
+
+def _range_table(rows: list[dict], classes: list[str], title: str) -> Table:
+    """A row per ground-range bin (`metrics.by_ground_range`): frames, ACC, FPR, each action's recall."""
+    static = static_class(classes)
+    actions = [i for i in range(len(classes)) if i != static]
+    t = Table(title=title)
+    for col in ("ground range (m)", "frames", "ACC %", "FPR %", *(f"{classes[i]} %" for i in actions)):
+        t.add_column(col, justify="right")
+
+    def pct(v) -> str:
+        return "–" if v is None else f"{100 * v:.1f}"
+
+    for r in rows:
+        hi = "" if r["hi_m"] is None else f"{r['hi_m']:g}"
+        t.add_row(
+            f"{r['lo_m']:g}–{hi}",
+            f"{r['frames']} ({100 * r['share']:.0f} %)",
+            pct(r.get("ACC")),
+            pct(r.get("FPR")),
+            *(pct(r.get(f"recall_{i}")) for i in actions),
+        )
+    return t
 
 
 def _splits_table(results: dict[str, dict], classes: list[str], title: str) -> Table:

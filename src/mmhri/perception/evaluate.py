@@ -10,12 +10,14 @@ import numpy as np
 import torch
 
 from mmhri.data.format import Dataset
+from mmhri.errors import MmhriError
 from mmhri.labels import ACTIONS, AZIMUTH_WAVE, RADIAL_WAVE, static_class
 from mmhri.perception.data import SplitTensors
 from mmhri.perception.drp import DRPModel, class_of, class_probabilities, decision_logits
 from mmhri.perception.metrics import (
     ConfirmRule,
     boundary_collar,
+    by_ground_range,
     classification,
     confusion,
     gesture_confirmations,
@@ -182,19 +184,24 @@ def evaluate_checkpoint(
     on_episode: Callable[[], None] | None = None,
     resamples: int = 0,
     confirm_rule: ConfirmRule | None = None,
+    by_range: bool = False,
 ) -> tuple[dict, np.ndarray, dict]:
     """Any checkpoint `mmhri train` writes (a DRP model or a window classifier) on a split:
     (metrics, confusion [true class, predicted class] in frames, the checkpoint's metadata).
     With `resamples`, each metric's 95 % interval over episodes too (`episode_intervals`), as
     `<metric>_ci95` = [low, high], where the predictions keep their episodes.
     With `confirm_rule` (the stage tracker's) and a dataset frame rate, what the tracker makes of
-    the served decisions too (`gesture_metrics`; no interval).
+    the served decisions too (`gesture_metrics`; no interval). With `by_range`, the classification
+    in bins of the person's true ground range too (`metrics.by_ground_range`, as `by_ground_range`).
     Refuses other classes or another frame rate than the checkpoint was trained with."""
     from mmhri.perception import pt_agcn
     from mmhri.perception.checkpoint import check_dataset_fits, checkpoint_kind, load_checkpoint
     from mmhri.perception.window_methods import KIND as WINDOW_KIND
     from mmhri.perception.window_methods import load_window_method, predict_window_method
 
+    first = (episode_ids or ds.episodes(split))[:1]
+    if by_range and first and "root_m" not in ds.load(first[0], keys=("root_m",)):  # before minutes of predicting
+        raise MmhriError(f"{ds.root}: --by-range bins frames by the person's true root; split {split} has none")
     kind = checkpoint_kind(checkpoint)
     window = kind == WINDOW_KIND
     if window:
@@ -220,8 +227,7 @@ def evaluate_checkpoint(
     if confirm_rule is not None and ds.frame_rate_hz:
         m.update(gesture_metrics(p, ds.classes, confirm_rule, ds.frame_rate_hz))
     ci = episode_intervals(p, static, resamples) if resamples and "episode" in p else {}
-    return (
-        {**m, **{f"{k}_ci95": list(v) for k, v in ci.items()}},
-        confusion(p["true"], p["pred"], len(ds.classes)),
-        meta,
-    )
+    result: dict = {**m, **{f"{k}_ci95": list(v) for k, v in ci.items()}}
+    if by_range and "root_true" in p:
+        result["by_ground_range"] = by_ground_range(p["true"], p["pred"], p["root_true"], static)
+    return result, confusion(p["true"], p["pred"], len(ds.classes)), meta

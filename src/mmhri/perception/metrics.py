@@ -113,6 +113,32 @@ def gesture_confirmations(
     }
 
 
+# ground-range bins of `by_ground_range`: inside the served 1.2 m safety distance (the robot pauses
+# whatever the person does), the bulk of a room, and the last half metre before the DSP's default
+# 5.0 m range window ends
+GROUND_RANGE_EDGES_M = (0.0, 1.2, 2.0, 3.0, 4.0, 4.5, np.inf)
+
+
+def by_ground_range(
+    true: np.ndarray,
+    pred: np.ndarray,
+    root_true_m: np.ndarray,
+    static_class: int | None,
+    edges_m: tuple[float, ...] = GROUND_RANGE_EDGES_M,
+) -> list[dict[str, float]]:
+    """`classification` of the frames in each bin of the person's true ground range (metres from
+    the radar on the floor plane): rows with `lo_m`, `hi_m`, `frames`, `share`; bins without a frame left out."""
+    true, pred = np.asarray(true), np.asarray(pred)
+    ground_m = np.linalg.norm(np.asarray(root_true_m)[:, :2], axis=-1)
+    rows = []
+    for lo, hi in zip(edges_m[:-1], edges_m[1:], strict=True):
+        m = (ground_m >= lo) & (ground_m < hi)
+        if m.any():
+            row = {"lo_m": float(lo), "hi_m": float(hi), "frames": int(m.sum()), "share": float(m.mean())}
+            rows.append(row | classification(true[m], pred[m], static_class))
+    return rows
+
+
 def pose_errors(root_true, root_pred, pose_true, pose_pred, episode: np.ndarray) -> dict[str, float]:
     """MPJPE and TE in cm; jitter in cm per frame (absolute joints = root + pose)."""
     mpjpe = np.linalg.norm(pose_pred - pose_true, axis=-1).mean() * 100

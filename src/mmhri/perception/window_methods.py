@@ -83,12 +83,16 @@ def predict_window_method(
     episode_ids: list[str] | None = None,
     data: SplitTensors | None = None,
 ) -> dict[str, np.ndarray]:
-    """Per frame of the split's episodes: the true and the predicted class and the episode index
-    (what `evaluate.metrics_from_predictions` and its intervals read; classes and frame rate
+    """Per frame of the split's episodes: the true and the predicted class, the episode index and,
+    where the split has it, the true root (what `evaluate.metrics_from_predictions`, its intervals
+    and `metrics.by_ground_range` read; classes and frame rate
     checked by the caller, as for every checkpoint: `check_frame_rate`). `data`: the split's
     tensors when the caller has them already (with RD maps for the waveman method)."""
     from mmhri.perception.bench import predict_windows
 
     data = _tensors(ds, split, meta["method"], episode_ids) if data is None else data
     episode = np.concatenate([np.full(sl.stop - sl.start, e) for e, (_, sl) in enumerate(data.episode_slices())])
-    return {"true": data.action.numpy(), "pred": predict_windows(meta["method"], net, data), "episode": episode}
+    out = {"true": data.action.numpy(), "pred": predict_windows(meta["method"], net, data), "episode": episode}
+    if data.root is not None:
+        out["root_true"] = data.root.numpy()
+    return out
