@@ -582,7 +582,8 @@ def evaluate_cmd(
     else:
         _print_split(results[splits[0]], ds.classes, f"{meta.get('method', '?')} on {data}:{splits[0]}", resamples)
     for name in splits if by_range else []:
-        out.print(_range_table(results[name]["by_ground_range"], ds.classes, f"{name}: by the person's ground range"))
+        rows = results[name].get("by_ground_range", [])  # (none where the predictions carry no true root)
+        out.print(_range_table(rows, ds.classes, f"{name}: by the person's ground range"))
 
 
 def _print_split(m: dict, classes: list[str], title: str, resamples: int) -> None:
