@@ -560,6 +560,9 @@ def test_by_range_on_a_split_without_roots_is_refused_before_predicting(tmp_path
     w.close()
     with pytest.raises(MmhriError, match="--by-range bins frames by the person's true root; split test has none"):
         evaluate_checkpoint(tmp_path / "no-checkpoint-read", Dataset(tmp_path / "ds"), "test", by_range=True)
+    res = _cli("evaluate", "--checkpoint", "shipped", "--data", tmp_path / "ds", "--split", "test", "--by-range")
+    assert res.returncode == 2 and "--by-range" in res.stderr
+    assert len(res.stderr.splitlines()) == 1  # the line alone: refused before a progress bar was drawn
 
 
 def test_onset_weights_weigh_the_frames_just_after_a_label_change():

@@ -360,6 +360,9 @@ def train_cmd(
     if not is_main:  # another process of a torchrun: the first shows progress and writes the checkpoint
         fit()
         return
+    from mmhri.perception.train import check_weights_fit
+
+    check_weights_fit(ds, split, tc)  # loss weights the data cannot give: one line, before any progress bar
     if init_path is not None and not resume:  # a checkpoint its options do not fit: one line, before any progress bar
         from mmhri.perception.checkpoint import load_checkpoint
         from mmhri.perception.train import init_overrides
@@ -535,7 +538,7 @@ def evaluate_cmd(
     Each metric with its 95 % interval over the split's episodes (bootstrap, seed 0), and what the
     stage tracker makes of the gestures (confirmed waves, their delay, false confirmations)."""
     from mmhri.data.format import Dataset
-    from mmhri.perception.evaluate import evaluate_checkpoint
+    from mmhri.perception.evaluate import check_by_range, evaluate_checkpoint
     from mmhri.perception.metrics import ConfirmRule
     from mmhri.runtime.config import runtime_config
 
@@ -557,6 +560,8 @@ def evaluate_cmd(
                 break
             ids.append(ep)
             n += int(ds.meta(ep).get("n_frames", 0))
+        if by_range:
+            check_by_range(ds, name, ids)
         chosen[name] = ids
     results, meta = {}, {}
     with progress(transient=True) as bar:  # on stderr: --json output stays one object

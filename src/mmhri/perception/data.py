@@ -31,6 +31,12 @@ def frames_since_change(action: np.ndarray, first: np.ndarray) -> np.ndarray:
     return idx - np.maximum.accumulate(np.where(change, idx, 0))
 
 
+def has_roots(dataset: Dataset, episode_ids: list[str]) -> bool:
+    """Whether the episodes carry the person's root, read off the first alone: a check in a moment,
+    before minutes of loading or predicting (`SplitTensors` holds none if any episode lacks a pose)."""
+    return not episode_ids or "root_m" in dataset.load(episode_ids[0], keys=("root_m",))
+
+
 class SplitTensors:
     """All frames of the episodes of a split, concatenated, with per-frame episode bookkeeping."""
 

@@ -12,7 +12,7 @@ import torch
 from mmhri.data.format import Dataset
 from mmhri.errors import MmhriError
 from mmhri.labels import ACTIONS, AZIMUTH_WAVE, RADIAL_WAVE, static_class
-from mmhri.perception.data import SplitTensors
+from mmhri.perception.data import SplitTensors, has_roots
 from mmhri.perception.drp import DRPModel, class_of, class_probabilities, decision_logits
 from mmhri.perception.metrics import (
     ConfirmRule,
@@ -176,6 +176,12 @@ def evaluate_model(model: DRPModel, ds: Dataset, split: str) -> dict[str, float]
     return metrics_from_predictions(predict_split(model, ds, split), model.cfg.static_class)
 
 
+def check_by_range(ds: Dataset, split: str, episode_ids: list[str] | None = None) -> None:
+    """One line, before anything is predicted, where `by_range` has no true root to bin frames by."""
+    if not has_roots(ds, episode_ids or ds.episodes(split)):
+        raise MmhriError(f"{ds.root}: --by-range bins frames by the person's true root; split {split} has none")
+
+
 def evaluate_checkpoint(
     checkpoint: str | Path,
     ds: Dataset,
@@ -199,9 +205,8 @@ def evaluate_checkpoint(
     from mmhri.perception.window_methods import KIND as WINDOW_KIND
     from mmhri.perception.window_methods import load_window_method, predict_window_method
 
-    first = (episode_ids or ds.episodes(split))[:1]
-    if by_range and first and "root_m" not in ds.load(first[0], keys=("root_m",)):  # before minutes of predicting
-        raise MmhriError(f"{ds.root}: --by-range bins frames by the person's true root; split {split} has none")
+    if by_range:
+        check_by_range(ds, split, episode_ids)
     kind = checkpoint_kind(checkpoint)
     window = kind == WINDOW_KIND
     if window:

@@ -29,7 +29,7 @@ from mmhri.perception.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from mmhri.perception.data import SplitTensors
+from mmhri.perception.data import SplitTensors, has_roots
 from mmhri.perception.distributed import Placement, leave, place, synchronise_batch_norms
 from mmhri.perception.drp import DRPConfig, DRPModel
 from mmhri.perception.frame_weights import class_weights, place_weights
@@ -497,8 +497,7 @@ def check_weights_fit(ds: Dataset, split: str, tc: TrainConfig) -> None:
     the split's first episode; a later episode without a pose is refused once loaded)."""
     if tc.onset_weight and not ds.frame_rate_hz:
         raise MmhriError(f"{ds.root}: --onset-weight needs the dataset's frame rate (its manifest has none)")
-    first = ds.episodes(split)[:1]
-    if tc.place_balance and first and "root_m" not in ds.load(first[0], keys=("root_m",)):
+    if tc.place_balance and not has_roots(ds, ds.episodes(split)):
         raise no_roots(ds, split)
 
 
