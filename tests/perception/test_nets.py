@@ -8,7 +8,7 @@ from mmhri.perception.data import SplitTensors
 from mmhri.perception.drp import RDT_STREAMS, DRPModel, class_probabilities
 from mmhri.perception.nets.mssm import MEMORY_FORMS, MSSM
 from mmhri.perception.nets.point_transformer import PointTransformerEncoder
-from mmhri.perception.pose_track import pose_cues
+from mmhri.perception.pose_track import points_seen
 from mmhri.perception.root_hold import hold_roots
 from mmhri.perception.root_track import frame_evidence
 from mmhri.perception.streaming import Perceiver
@@ -107,6 +107,7 @@ ROOT_ATTENTION = {"root_points": True, "root_attention": True}
         {**ROOT_ATTENTION, "root_range": True, "range_first_m": 0.5, "range_step_m": 0.4},
         {**ROOT_ATTENTION, "root_range": True, "range_first_m": 0.5, "range_step_m": 0.4, "root_track": True},
         {"root_track": True, "pose_track": True, "pose_prior": True},
+        {"root_track": True, "pose_track": True, "pose_track_points": 6},  # the track reads the near points
         # a calibrated decision: the offsets move the served class, not what the tracks read
         {
             "root_track": True,
@@ -141,10 +142,10 @@ def test_streaming_equals_the_batched_sequence(tiny_dataset, model_options):
             track_root, track_sigma, _ = model.track(batched["root_m"], frame_evidence(batched))
             held, held_sigma = track_root[0].numpy(), track_sigma[0].numpy()
             if model.pose_track is not None:  # the served pose: the pose track's
-                cues = pose_cues(inputs["points"], inputs["points_mask"], track_root)
+                seen = points_seen(inputs["points"], inputs["points_mask"], track_root)
                 p_class = class_probabilities(batched, cfg)
                 network_pose = batched["pose_m"]
-                batched["pose_m"], _ = model.pose_track.serve(network_pose, p_class, cues, track_root)
+                batched["pose_m"], _ = model.pose_track.serve(network_pose, p_class, seen, track_root)
                 assert (batched["pose_m"] - network_pose).abs().max() > 1e-3  # the track changes the pose
         else:
             held, held_sigma = hold_roots(

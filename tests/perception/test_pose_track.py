@@ -13,7 +13,15 @@ from mmhri.errors import InvalidConfig, MmhriError
 from mmhri.perception.checkpoint import load_checkpoint, save_checkpoint
 from mmhri.perception.drp import DRPConfig, DRPModel
 from mmhri.perception.evaluate import predict_split
-from mmhri.perception.pose_track import MOVING_MPS, NEAR_M, PoseTrack, pose_cues
+from mmhri.perception.pose_track import (
+    MOVING_MPS,
+    NEAR_M,
+    NEAR_POINTS,
+    PointsSeen,
+    PoseTrack,
+    near_points,
+    pose_cues,
+)
 from mmhri.perception.train import init_overrides
 from mmhri.perception.train_track import (
     TrackTrainConfig,
@@ -74,19 +82,49 @@ def test_cues_of_an_empty_or_still_cloud_are_zero_and_masked_points_never_count(
     assert torch.equal(none, torch.zeros(4))
 
 
-def test_a_new_track_serves_the_networks_pose_and_streaming_equals_batched():
+def test_near_points_are_the_strongest_returns_near_the_root_in_its_radial_frame():
+    a = math.radians(30.0)
+    root = torch.tensor([2.0 * math.sin(a), 2.0 * math.cos(a), -0.2])
+    lateral = torch.tensor([math.cos(a), -math.sin(a), 0.0])  # x' at this azimuth
+    forward = torch.tensor([math.sin(a), math.cos(a), 0.0])  # y'
+    rows = []
+    for i in range(NEAR_POINTS + 10):  # more near returns than are kept: the weakest 10 go
+        p = root + 0.3 * lateral + 0.2 * forward + torch.tensor([0.0, 0.0, 0.5])
+        rows.append([*p.tolist(), 0.4, -float(i) / 100, 0.5])
+    far = root + (NEAR_M + 0.1) * lateral
+    rows.append([*far.tolist(), 0.0, 1.0, 0.0])  # the strongest return, out of reach
+    pts = torch.tensor(rows, dtype=torch.float32)[None, None]
+    mask = torch.ones(pts.shape[:-1], dtype=torch.bool)
+    mask[..., 3] = False  # padding never counts
+    feats, kept = near_points(pts, mask, root[None, None])
+    assert feats.shape == (1, 1, NEAR_POINTS, 6) and kept.all()
+    energy = feats[0, 0, :, 4]
+    assert energy.max() == pytest.approx(0.0) and energy.min() == pytest.approx(-0.96, abs=1e-3)  # 0..96 but 3
+    assert not torch.isclose(energy, torch.tensor(-0.03)).any()
+    torch.testing.assert_close(feats[0, 0, 0, :4], torch.tensor([0.3, 0.2, 0.5, 0.4]), atol=2e-3, rtol=0)
+    few, few_kept = near_points(pts[..., :5, :], mask[..., :5], root[None, None])  # fewer returns than kept
+    assert few.shape == (1, 1, NEAR_POINTS, 6) and few_kept.sum() == 4 and (few[~few_kept] == 0).all()
+
+
+def _seen(b: int, t: int, rng: torch.Generator | None = None) -> PointsSeen:
+    near = torch.randn(b, t, NEAR_POINTS, 6, generator=rng)
+    return PointsSeen(torch.randn(b, t, 4, generator=rng), near, torch.rand(b, t, NEAR_POINTS, generator=rng) < 0.5)
+
+
+@pytest.mark.parametrize("points", [0, 5])
+def test_a_new_track_serves_the_networks_pose_and_streaming_equals_batched(points):
     torch.manual_seed(0)
-    track = PoseTrack(n_joints=8, n_classes=4, hidden=6)
-    pose, p_class, cues = torch.randn(2, 5, 8, 3), torch.softmax(torch.randn(2, 5, 4), -1), torch.randn(2, 5, 4)
+    track = PoseTrack(n_joints=8, n_classes=4, hidden=6, points=points)
+    pose, p_class, seen = torch.randn(2, 5, 8, 3), torch.softmax(torch.randn(2, 5, 4), -1), _seen(2, 5)
     root = torch.tensor([1.0, 2.0, -0.2]).expand(2, 5, 3)
     with torch.no_grad():
-        served, _ = track.serve(pose, p_class, cues, root)
+        served, _ = track.serve(pose, p_class, seen, root)
         torch.testing.assert_close(served, pose)  # the residual starts at zero
         torch.nn.init.normal_(track.residual.weight, std=0.2)
-        batched, end = track(pose, p_class, cues)
+        batched, end = track(pose, p_class, seen)
         h, steps = None, []
         for t in range(5):
-            out, h = track.step(pose[:, t], p_class[:, t], cues[:, t], h)
+            out, h = track.step(pose[:, t], p_class[:, t], seen.frame(t), h)
             steps.append(out)
     torch.testing.assert_close(torch.stack(steps, 1), batched)
     assert end is not None and h is not None
@@ -112,7 +150,8 @@ def _handed_episodes(rng, n: int, frames: int = 30):
         cues[seen, 1] = 1.0
         pose = np.repeat(right[None], frames, 0) + rng.normal(0, 0.01, (frames, 8, 3)).astype(np.float32)
         p_class = np.tile(np.float32([0, 1, 0, 0]), (frames, 1))
-        eps.append((pose, p_class, cues, np.repeat(true[None], frames, 0)))
+        near, near_mask = np.zeros((frames, NEAR_POINTS, 6), np.float16), np.zeros((frames, NEAR_POINTS), bool)
+        eps.append((pose, p_class, cues, near, near_mask, np.repeat(true[None], frames, 0)))
     return eps
 
 
@@ -128,6 +167,44 @@ def test_the_track_learns_the_waving_hand_from_the_frames_that_show_it():
     # on the frames no cue shows; with memory, the hand seen once is kept
     assert learned_m < 0.5 * raw_m, (learned_m, raw_m)
     assert learned_m * 100 == pytest.approx(min(h["val_MPJPE_cm"] for h in history), abs=0.01)  # the best epoch
+
+
+def _turned_episodes(rng, n: int, frames: int = 10):
+    """Each person faces the radar turned by their own angle (about z, up to 0.4 rad): the true pose
+    is the network's turned by it. The four cues do not show it; the near returns do: 24 returns
+    along the shoulder line, which turns with the body."""
+    base = np.random.default_rng(0).normal(0, 0.25, (8, 3)).astype(np.float32)  # the same body in every episode
+    eps = []
+    for _ in range(n):
+        turn = rng.uniform(-0.4, 0.4)
+        c, s = np.cos(turn), np.sin(turn)
+        true = base @ np.float32([[c, s, 0], [-s, c, 0], [0, 0, 1]])
+        along = rng.uniform(-0.2, 0.2, (frames, 24))
+        near = np.zeros((frames, NEAR_POINTS, 6), np.float32)
+        near[:, :24, 0], near[:, :24, 1], near[:, :24, 2] = c * along, s * along, 0.5
+        near[:, :24, :3] += rng.normal(0, 0.01, (frames, 24, 3))
+        near_mask = np.zeros((frames, NEAR_POINTS), bool)
+        near_mask[:, :24] = True
+        cues = np.tile(np.float32([0.0, 0.0, 0.5, np.log1p(24)]), (frames, 1))
+        p_class = np.tile(np.float32([1, 0, 0, 0]), (frames, 1))
+        pose = np.repeat(base[None], frames, 0)
+        eps.append((pose, p_class, cues, near.astype(np.float16), near_mask, np.repeat(true[None], frames, 0)))
+    return eps
+
+
+def test_a_track_that_reads_the_near_points_learns_what_the_cues_do_not_show():
+    rng = np.random.default_rng(1)
+    train, val = _turned_episodes(rng, 96), _turned_episodes(rng, 24)
+    errors = {}
+    for points in (0, 8):
+        torch.manual_seed(0)
+        track = PoseTrack(n_joints=8, n_classes=4, hidden=8, points=points)
+        tc = TrackTrainConfig(epochs=30, batch_episodes=16, lr=1e-2, hidden=8, points=points)
+        fit_pose_track(track, train, val, tc)
+        errors[points] = pose_error_m(track, val)
+    raw = pose_error_m(PoseTrack(n_joints=8, n_classes=4, hidden=8), val)  # the network's pose
+    assert errors[0] > 0.8 * raw  # the cues alone cannot tell the turn
+    assert errors[8] < 0.5 * errors[0], (errors, raw)
 
 
 def test_a_pose_track_needs_a_root_track_and_a_pose():
@@ -156,12 +233,14 @@ def test_a_trained_pose_track_is_served_by_evaluate_cached_and_dropped_where_sta
 
     p = predict_split(model, ds, "test")
     cuts = np.flatnonzero(np.diff(p["episode"])) + 1
-    for pose, p_class, cues, root, served in zip(
-        *(np.split(p[k], cuts) for k in ("pose_net", "p_class", "pose_cues", "root_pred", "pose_pred")), strict=True
-    ):
+    names = ("pose_net", "p_class", "pose_cues", "pose_near", "pose_near_mask", "root_pred", "pose_pred")
+    for pose, p_class, cues, near, near_mask, root, served in zip(*(np.split(p[k], cuts) for k in names), strict=True):
         with torch.no_grad():
-            args = (torch.from_numpy(a)[None] for a in (pose, p_class, cues, root))
-            expected, _ = model.pose_track.serve(*args)
+            pose, p_class, cues, near, near_mask, root = (
+                torch.from_numpy(a)[None] for a in (pose, p_class, cues, near, near_mask, root)
+            )
+            seen = PointsSeen(cues, near.float(), near_mask)
+            expected, _ = model.pose_track.serve(pose, p_class, seen, root)
         np.testing.assert_allclose(served, expected[0].numpy(), atol=1e-5)  # the track's pose, not the network's
     best_cm = min(h["val_MPJPE_cm"] for h in meta["pose_track"]["history"])
     served_cm = 100 * np.linalg.norm(p["pose_pred"] - p["pose_true"], axis=-1).mean()

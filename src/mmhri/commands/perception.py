@@ -408,6 +408,9 @@ def train_track_cmd(
     pose: Annotated[
         bool, typer.Option("--pose", help="train a pose track instead (init needs a root track); val: smallest MPJPE")
     ] = False,
+    points: Annotated[
+        int, typer.Option(help="a pose track's learned embedding of the points near the root: its size (0: cues only)")
+    ] = 0,
 ) -> None:
     """A learned root track for a trained checkpoint: how much of each frame's root to take, trained on
     the network's frozen outputs over whole episodes (docs/perception.md, "The served root"). With
@@ -419,12 +422,14 @@ def train_track_cmd(
     from mmhri.perception.checkpoint import load_checkpoint
     from mmhri.perception.train_track import TrackTrainConfig, check_pose_track_init, train_track
 
-    if threads < 0 or hidden < 0:
-        raise MmhriError("--threads and --hidden must be >= 0")
+    if threads < 0 or hidden < 0 or points < 0:
+        raise MmhriError("--threads, --hidden and --points must be >= 0")
+    if points and not pose:
+        raise MmhriError("--points is a pose track's (--pose); a root track reads no points")
     if threads:
         torch.set_num_threads(threads)
     hidden = hidden or (32 if pose else 16)
-    tc = TrackTrainConfig(epochs=epochs, batch_episodes=batch, lr=lr, hidden=hidden, seed=seed)  # one line if invalid
+    tc = TrackTrainConfig(epochs=epochs, batch_episodes=batch, lr=lr, hidden=hidden, points=points, seed=seed)
     init_path = checkpoint_or_shipped(init)
     ds = Dataset(data)
     n = {s: len(ds.episodes(s)) for s in (split, val_split)}

@@ -103,6 +103,10 @@ POSE_FRAMES = ("radar", "radial")
 RANGE_FEATURES = 2  # what the root's heads read of the RT range (`root_range`): its excess over the anchor's, how sure
 
 
+# the overrides that drop a model's pose track (a retrained network or root track makes it stale)
+NO_POSE_TRACK = {"pose_track": False, "pose_track_points": 0}
+
+
 @dataclass(frozen=True)
 class DRPConfig:
     range_bins: int = 92
@@ -144,6 +148,8 @@ class DRPConfig:
     # frame cannot tell, from cues of the points around the served root; needs root_track and with_pose), trained
     # after the root track on the frozen outputs (`train_track.train_track(..., pose=True)`)
     pose_track_hidden: int = 32  # its GRU state size
+    pose_track_points: int = 0  # E > 0: the pose track also reads the points near the served root themselves,
+    # through a learned embedding of size E (`pose_track.PointEmbedding`); 0: its four cues of them only
     pose_prior: bool = False  # the pose as a residual on a prior: the training poses' per-class median in the pose
     # frame (`pose_prior_m`, set by training), weighted by the frame's class probabilities (`class_probabilities`)
     pose_prototypes: int = 0  # K > 0: the pose as a residual on a mixture of K prototype poses (k-means of the
@@ -186,6 +192,7 @@ class DRPConfig:
         checks["track_hidden"] = self.track_hidden >= 1
         checks["pose_track"] = not self.pose_track or (self.root_track and self.with_pose)
         checks["pose_track_hidden"] = self.pose_track_hidden >= 1
+        checks["pose_track_points"] = self.pose_track_points >= 0 and (self.pose_track or not self.pose_track_points)
         checks["point_rank_db_per_decade"] = 0 <= self.point_rank_db_per_decade <= 80
         checks["pose_prior"] = not self.pose_prior or self.with_pose
         checks["pose_prototypes"] = self.pose_prototypes == 0 or (
@@ -311,7 +318,11 @@ class DRPModel(nn.Module):
         self.root_block = PointTransformerBlock(cfg.point_dim, cfg.knn) if own else None
         self.range_read = RangeReadout(cfg.unet_width) if cfg.root_range else None
         self.track = RootTrack(evidence_size(cfg.root_range), cfg.track_hidden) if cfg.root_track else None
-        self.pose_track = PoseTrack(cfg.n_joints, cfg.n_classes, cfg.pose_track_hidden) if cfg.pose_track else None
+        self.pose_track = (
+            PoseTrack(cfg.n_joints, cfg.n_classes, cfg.pose_track_hidden, cfg.pose_track_points)
+            if cfg.pose_track
+            else None
+        )
         self.fuse = nn.Sequential(
             nn.Linear(fused, 128),
             nn.ReLU(inplace=True),

@@ -23,7 +23,7 @@ from mmhri.perception.metrics import (
     gesture_confirmations,
     pose_errors,
 )
-from mmhri.perception.pose_track import pose_cues
+from mmhri.perception.pose_track import points_seen
 from mmhri.perception.root_hold import hold_roots
 from mmhri.perception.root_track import frame_evidence
 
@@ -43,13 +43,14 @@ def predict_split(
     the network's own `p_class_net`, `action_logits_net`, `active_logit_net`), the served root and σ (and the
     network's, `root_net`, `sigma_net`), the served pose (and with a pose track the network's,
     `pose_net`), the episode index, and the truths. A model with a root track also gives what a
-    pose track reads of each frame (`pose_cues`)."""
+    pose track reads of each frame (`pose_track.points_seen`: `pose_cues`, `pose_near`, float16, and
+    `pose_near_mask`)."""
     cfg = model.cfg
     was_training = model.training
     model.eval()
     data = SplitTensors.for_model(ds, split, cfg, episode_ids)
     out = {k: [] for k in ("true", "pred", "p_class", "p_active", "root_pred", "root_sigma", "pose_pred", "episode")}
-    out.update(evidence=[], root_track=[], sigma_track=[], pose_cues=[], pose_net=[])
+    out.update(evidence=[], root_track=[], sigma_track=[], pose_cues=[], pose_near=[], pose_near_mask=[], pose_net=[])
     out.update(p_class_net=[], action_logits_net=[], active_logit_net=[])
     tracker = model.track
     for e, (_, sl) in enumerate(data.episode_slices()):
@@ -80,12 +81,14 @@ def predict_split(
                 track_root, track_sigma, track = tracker(o["root_m"], frame_evidence(o), track)
                 out["root_track"].append(track_root[0].numpy())
                 out["sigma_track"].append(track_sigma[0].numpy())
-                if "pose_m" in o:  # with what a pose track reads of each frame's points (`pose_track.pose_cues`)
-                    cues = pose_cues(inputs["points"], inputs["points_mask"], track_root)
-                    out["pose_cues"].append(cues[0].numpy())
+                if "pose_m" in o:  # with what a pose track reads of each frame's points (`pose_track.points_seen`)
+                    seen = points_seen(inputs["points"], inputs["points_mask"], track_root)
+                    out["pose_cues"].append(seen.cues[0].numpy())
+                    out["pose_near"].append(seen.near[0].half().numpy())
+                    out["pose_near_mask"].append(seen.near_mask[0].numpy())
                     if model.pose_track is not None:
                         out["pose_net"].append(o["pose_m"][0].numpy())
-                        o["pose_m"], pose_h = model.pose_track.serve(o["pose_m"], p_class_net, cues, track_root, pose_h)
+                        o["pose_m"], pose_h = model.pose_track.serve(o["pose_m"], p_class_net, seen, track_root, pose_h)
             if "pose_m" in o:
                 out["pose_pred"].append(o["pose_m"][0].numpy())
             out["episode"].append(np.full(frames.shape[1], e))

@@ -19,12 +19,19 @@ class probabilities, and geometric cues of the points around the served root (`p
     top        the highest near return's height above the root (m); 0 without any
     near       log(1 + the number of near returns)
 
-and adding a residual to the network's pose (its last layer starts at zero: a new track serves
-the network's pose). It is trained after the network and its root track, on their frozen outputs
-over whole episodes (`train_track.train_track(..., pose=True)`). Streaming and batched are the same code.
+and, with `points=E` (`DRPConfig.pose_track_points`), a learned embedding of size E of the
+strongest `NEAR_POINTS` returns near the root themselves (`PointEmbedding`: each return's offset
+from the root in its radial frame, its radial speed, energy and age, through a shared MLP, max- and
+mean-pooled), from which the track can gather over an episode what the four cues do not hold:
+how tall the person is, whether they sit, which way they face. It adds a residual to the network's
+pose (its last layer starts at zero: a new track serves the network's pose). It is trained after
+the network and its root track, on their frozen outputs over whole episodes
+(`train_track.train_track(..., pose=True)`). Streaming and batched are the same code.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import torch
 from jaxtyping import Bool, Float
@@ -35,6 +42,27 @@ from mmhri.perception.person_frame import from_radial, to_radial
 MOVING_MPS = 0.15  # a return this fast (radial speed) moves: a waving hand's, not the still body's
 NEAR_M = 1.0  # horizontal distance from the root within which a return is the person's
 N_CUES = 4
+NEAR_POINTS = 96  # the strongest returns near the root a point-reading track sees (a person's: ~50 a frame)
+POINT_FEATURES = 6  # of each: x', y', z' from the root in its radial frame (m), v (m/s), energy and age features
+
+
+class PointsSeen(NamedTuple):
+    """What a pose track reads of the points around the served root, per frame [..., T]."""
+
+    cues: Float[torch.Tensor, "*b q"]  # `pose_cues`
+    near: Float[torch.Tensor, "*b k f"]  # the strongest NEAR_POINTS near returns (`near_points`)
+    near_mask: Bool[torch.Tensor, "*b k"]
+
+    def frame(self, t: int) -> PointsSeen:
+        """The frame t of frames [B, T, ...]."""
+        return PointsSeen(self.cues[:, t], self.near[:, t], self.near_mask[:, t])
+
+
+def points_seen(
+    points: Float[torch.Tensor, "b t n f"], mask: Bool[torch.Tensor, "b t n"], root_m: Float[torch.Tensor, "b t 3"]
+) -> PointsSeen:
+    """The model's point inputs and the served root -> what a pose track reads of them."""
+    return PointsSeen(pose_cues(points, mask, root_m), *near_points(points, mask, root_m))
 
 
 def pose_cues(
@@ -56,40 +84,92 @@ def pose_cues(
     return torch.stack([side, torch.log1p(mass), top, torch.log1p(n_near.float())], dim=-1)
 
 
+def near_points(
+    points: Float[torch.Tensor, "b t n f"], mask: Bool[torch.Tensor, "b t n"], root_m: Float[torch.Tensor, "b t 3"]
+) -> tuple[Float[torch.Tensor, "b t k 6"], Bool[torch.Tensor, "b t k"]]:
+    """The strongest NEAR_POINTS returns within NEAR_M of the root, horizontally: x', y', z' (their
+    offset from the root in its radial frame, m), v, and the energy and age features as the model's
+    inputs carry them (`inputs.point_inputs`); zeros where masked. float32 holding float16 values
+    (what the training cache keeps: `train_track`, so a track is served the inputs it learned on)."""
+    pts, root = points[..., :POINT_FEATURES].float(), root_m.float()
+    rel = pts[..., :3] - root[..., None, :]
+    near = mask & (rel[..., :2].norm(dim=-1) < NEAR_M)
+    k = min(NEAR_POINTS, pts.shape[-2])
+    top = torch.where(near, pts[..., 4], torch.full_like(pts[..., 4], -1e9)).topk(k, dim=-1).indices
+    feats = torch.cat([to_radial(rel, root), pts[..., 3:]], dim=-1).gather(-2, top[..., None].expand(*top.shape, 6))
+    kept = near.gather(-1, top)
+    feats = torch.where(kept[..., None], feats, torch.zeros_like(feats)).half().float()
+    if k < NEAR_POINTS:
+        feats = torch.cat([feats, feats.new_zeros(*feats.shape[:-2], NEAR_POINTS - k, POINT_FEATURES)], dim=-2)
+        kept = torch.cat([kept, kept.new_zeros(*kept.shape[:-1], NEAR_POINTS - k)], dim=-1)
+    return feats, kept
+
+
+class PointEmbedding(nn.Module):
+    """Near returns [..., K, 6] and their mask -> an embedding [..., E]: a shared per-return MLP,
+    max- and mean-pooled over the kept returns, with log(1 + their number); zero-input where none."""
+
+    def __init__(self, size: int, width: int = 32):
+        super().__init__()
+        self.per_point = nn.Sequential(
+            nn.Linear(POINT_FEATURES, width), nn.ReLU(inplace=True), nn.Linear(width, width), nn.ReLU(inplace=True)
+        )
+        self.out = nn.Linear(2 * width + 1, size)
+
+    def forward(self, near: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        f = self.per_point(near.float())
+        kept = mask[..., None]
+        n = kept.sum(-2).float()
+        top = torch.where(kept, f, torch.zeros_like(f)).amax(-2)  # features are >= 0 (ReLU): 0 is the floor
+        mean = torch.where(kept, f, torch.zeros_like(f)).sum(-2) / n.clamp(min=1)
+        return self.out(torch.cat([top, mean, torch.log1p(n)], -1))
+
+
 class PoseTrack(nn.Module):
-    def __init__(self, n_joints: int, n_classes: int, hidden: int = 32):
+    def __init__(self, n_joints: int, n_classes: int, hidden: int = 32, points: int = 0):
         super().__init__()
         self.n_joints, self.hidden = n_joints, hidden
-        self.n_in = 3 * n_joints + n_classes + N_CUES
+        self.embedding = PointEmbedding(points) if points else None
+        self.n_in = 3 * n_joints + n_classes + N_CUES + points
         self.cell = nn.GRUCell(self.n_in, hidden)
         self.residual = nn.Linear(hidden + self.n_in, 3 * n_joints)
         nn.init.zeros_(self.residual.weight)  # a new track serves the network's pose
         nn.init.zeros_(self.residual.bias)
 
+    def _inputs(self, pose_m: torch.Tensor, p_class: torch.Tensor, seen: PointsSeen) -> torch.Tensor:
+        parts = [pose_m.flatten(-2).float(), p_class.float(), seen.cues.float()]
+        if self.embedding is not None:
+            parts.append(self.embedding(seen.near, seen.near_mask))
+        return torch.cat(parts, -1)
+
+    def _cell(self, pose_m: torch.Tensor, x: torch.Tensor, h: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+        state = self.cell(x, x.new_zeros(x.shape[0], self.hidden) if h is None else h)
+        return pose_m + self.residual(torch.cat([state, x], -1)).view_as(pose_m), state
+
     def step(
         self,
         pose_m: Float[torch.Tensor, "b j 3"],
         p_class: Float[torch.Tensor, "b c"],
-        cues: Float[torch.Tensor, "b q"],
+        seen: PointsSeen,
         h: torch.Tensor | None,
     ) -> tuple[Float[torch.Tensor, "b j 3"], torch.Tensor]:
         """One frame: the network's pose in the served root's radial frame, the class
-        probabilities and the cues -> (the served pose in that frame, the GRU state [B, H])."""
-        x = torch.cat([pose_m.flatten(1).float(), p_class.float(), cues.float()], -1)
-        state = self.cell(x, x.new_zeros(x.shape[0], self.hidden) if h is None else h)
-        return pose_m + self.residual(torch.cat([state, x], -1)).view_as(pose_m), state
+        probabilities and what the track reads of the points (of one frame: [B, ...]) -> (the
+        served pose in that frame, the GRU state [B, H])."""
+        return self._cell(pose_m, self._inputs(pose_m, p_class, seen), h)
 
     def forward(
         self,
         pose_m: Float[torch.Tensor, "b t j 3"],
         p_class: Float[torch.Tensor, "b t c"],
-        cues: Float[torch.Tensor, "b t q"],
+        seen: PointsSeen,
         h: torch.Tensor | None = None,
     ) -> tuple[Float[torch.Tensor, "b t j 3"], torch.Tensor | None]:
         """Frames [B, T] in order -> (served poses [B, T, J, 3] in the radial frame, the state after the last)."""
+        x = self._inputs(pose_m, p_class, seen)  # every frame's at once: the embedding is per frame
         poses = []
         for t in range(pose_m.shape[1]):
-            pose, h = self.step(pose_m[:, t], p_class[:, t], cues[:, t], h)
+            pose, h = self._cell(pose_m[:, t], x[:, t], h)
             poses.append(pose)
         return torch.stack(poses, 1), h
 
@@ -97,11 +177,11 @@ class PoseTrack(nn.Module):
         self,
         pose_m: Float[torch.Tensor, "b t j 3"],
         p_class: Float[torch.Tensor, "b t c"],
-        cues: Float[torch.Tensor, "b t q"],
+        seen: PointsSeen,
         root_m: Float[torch.Tensor, "b t 3"],
         h: torch.Tensor | None = None,
     ) -> tuple[Float[torch.Tensor, "b t j 3"], torch.Tensor | None]:
         """The network's root-relative poses in the radar frame, with the served roots -> the served
         poses, root-relative in the radar frame, and the state (what evaluation and streaming run)."""
-        pose, h = self(to_radial(pose_m, root_m), p_class, cues, h)
+        pose, h = self(to_radial(pose_m, root_m), p_class, seen, h)
         return from_radial(pose, root_m), h

@@ -21,7 +21,7 @@ from mmhri.dsp.pointcloud import POINT_STACK_FRAMES, stack_frames
 from mmhri.dsp.rdt import RdtBuffer
 from mmhri.perception.drp import DRPModel, class_probabilities, decision_logits
 from mmhri.perception.inputs import doppler_pooled, frame_floor_db, frame_maps, point_inputs, rdt_views
-from mmhri.perception.pose_track import pose_cues
+from mmhri.perception.pose_track import points_seen
 from mmhri.perception.root_hold import RootHold
 from mmhri.perception.root_track import TrackState, frame_evidence
 from mmhri.perception.state import HumanState
@@ -151,10 +151,10 @@ class Perceiver:
             track_root, track_sigma, self._track = self.model.track(out["root_m"], frame_evidence(out), self._track)
             root, sigma = track_root[0, 0].numpy(), float(track_sigma[0, 0])
             if self.model.pose_track is not None:  # the served pose: the learned pose track's
-                cues = pose_cues(inputs["points"], inputs["points_mask"], track_root)
+                seen = points_seen(inputs["points"], inputs["points_mask"], track_root)
                 p_class = class_probabilities(out, self.cfg)
                 out["pose_m"], self._pose_h = self.model.pose_track.serve(
-                    out["pose_m"], p_class, cues, track_root, self._pose_h
+                    out["pose_m"], p_class, seen, track_root, self._pose_h
                 )
         elif "root_sigma_m" in out:
             root, sigma = self._hold.step(root, sigma, self.frame_period_s)

@@ -31,7 +31,7 @@ from mmhri.perception.checkpoint import (
 )
 from mmhri.perception.data import SplitTensors, has_roots
 from mmhri.perception.distributed import Placement, leave, place, synchronise_batch_norms
-from mmhri.perception.drp import DRPConfig, DRPModel
+from mmhri.perception.drp import NO_POSE_TRACK, DRPConfig, DRPModel
 from mmhri.perception.frame_weights import class_weights, place_weights
 from mmhri.perception.metrics import lower_is_better, metric_direction
 from mmhri.perception.person_frame import to_radial
@@ -298,7 +298,7 @@ def init_overrides(ds: Dataset, overrides: dict | None, train_only: str | None =
     training changes. The served decision's offsets (`calibrate`) are reset: they were fitted to the
     init's logits. Added pose prototypes replace the init's class prior (`pose_prior`)."""
     dropped = {
-        "pose_track": False,
+        **NO_POSE_TRACK,
         "active_offset": 0.0,
         "action_offsets": (),
         **({} if keeps_track(train_only) else {"root_track": False}),

@@ -11,8 +11,9 @@ episodes, so a second run (another seed, more epochs) starts training at once.
 
 The pose track (`pose_track`, `train_track(..., pose=True)`) is trained the same way after the root
 track, on the frozen outputs of the network and its root track (the network's pose and the class
-probabilities, the pose cues of the points around the served root, the true pose, both poses in
-the served root's radial frame: `pose_track_inputs`), on the MPJPE, cached in `POSE_INPUTS`.
+probabilities, what it reads of the points around the served root: `pose_track.points_seen`, the
+true pose, both poses in the served root's radial frame: `pose_track_inputs`), on the MPJPE,
+cached in `POSE_INPUTS`.
 """
 
 from __future__ import annotations
@@ -36,10 +37,10 @@ from mmhri.perception.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from mmhri.perception.drp import DRPModel
+from mmhri.perception.drp import NO_POSE_TRACK, DRPModel
 from mmhri.perception.evaluate import predict_split
 from mmhri.perception.person_frame import to_radial
-from mmhri.perception.pose_track import PoseTrack
+from mmhri.perception.pose_track import PointsSeen, PoseTrack
 from mmhri.perception.root_track import RootTrack
 
 INPUTS = "track_inputs.npz"  # the network's cached per-frame outputs, in the output directory
@@ -52,6 +53,7 @@ class TrackTrainConfig:
     batch_episodes: int = 16
     lr: float = 3e-3
     hidden: int = 16
+    points: int = 0  # a pose track's embedding of the near points (`DRPConfig.pose_track_points`; 0: cues only)
     sigma_weight: float = 0.1
     seed: int = 0
 
@@ -63,6 +65,7 @@ class TrackTrainConfig:
                 "batch_episodes": self.batch_episodes >= 1,
                 "lr": self.lr > 0,
                 "hidden": self.hidden >= 1,
+                "points": self.points >= 0,
                 "sigma_weight": self.sigma_weight >= 0,
             },
         )
@@ -92,14 +95,16 @@ def network_outputs(
 
 def padded(episodes: list[Episode]) -> tuple[torch.Tensor, ...]:
     """Episodes of any length, each a tuple of per-frame arrays [T, ...] (e.g. roots [T, 3],
-    evidence [T, E], truths [T, 3]) -> each array batched [B, T, ...], then the mask [B, T]
-    (padding repeats each episode's last frame, masked out of the loss)."""
+    evidence [T, E], truths [T, 3]) -> each array batched [B, T, ...] (float32; boolean arrays
+    stay boolean), then the mask [B, T] (padding repeats each episode's last frame, masked out of
+    the loss)."""
     t = max(len(e[0]) for e in episodes)
 
     def pad(a: np.ndarray) -> np.ndarray:
         return np.concatenate([a, np.repeat(a[-1:], t - len(a), axis=0)])
 
-    arrays = tuple(torch.from_numpy(np.stack([pad(e[i]) for e in episodes])).float() for i in range(len(episodes[0])))
+    stacked = (torch.from_numpy(np.stack([pad(e[i]) for e in episodes])) for i in range(len(episodes[0])))
+    arrays = tuple(a if a.dtype == torch.bool else a.float() for a in stacked)
     mask = torch.from_numpy(np.stack([np.arange(t) < len(e[0]) for e in episodes]))
     return (*arrays, mask)
 
@@ -224,9 +229,10 @@ def _with_track(network: DRPModel, meta: dict, fields: dict, prefix: str) -> tup
 
 
 # a pose track's episode (`Episode` arrays): the network's poses [T, J, 3], the class
-# probabilities [T, C], the pose cues [T, Q] (`pose_track.pose_cues`) and the true poses [T, J, 3],
-# the poses in the served root's radial frame
-POSE_NAMES = ("pose", "p_class", "cues", "true")
+# probabilities [T, C], what it reads of the points (`pose_track.PointsSeen`: the cues [T, Q], the
+# near returns [T, K, 6], float16, and their mask [T, K]) and the true poses [T, J, 3], the poses in
+# the served root's radial frame
+POSE_NAMES = ("pose", "p_class", "cues", "near", "near_mask", "true")
 
 
 def pose_track_inputs(
@@ -241,13 +247,14 @@ def pose_track_inputs(
     pose, true = (to_radial(torch.from_numpy(p[k]), root).numpy() for k in ("pose_pred", "pose_true"))
     # the class probabilities a pose track reads are the network's own, before the served decision's offsets
     cuts = np.flatnonzero(np.diff(p["episode"])) + 1
-    return list(zip(*(np.split(a, cuts) for a in (pose, p["p_class_net"], p["pose_cues"], true)), strict=True))
+    seen = (p["pose_cues"], p["pose_near"], p["pose_near_mask"])
+    return list(zip(*(np.split(a, cuts) for a in (pose, p["p_class_net"], *seen, true)), strict=True))
 
 
 def _pose_mpjpe_m(track: PoseTrack, batch: tuple[torch.Tensor, ...]) -> torch.Tensor:
     """The served poses' MPJPE (m) over the unmasked frames of a batch (`padded` pose episodes)."""
-    pose, p_class, cues, true, mask = batch
-    served, _ = track(pose, p_class, cues)
+    pose, p_class, cues, near, near_mask, true, mask = batch
+    served, _ = track(pose, p_class, PointsSeen(cues, near, near_mask))
     return (served - true).norm(dim=-1).mean(-1)[mask].mean()
 
 
@@ -293,7 +300,7 @@ def train_track(
     if (out_dir / CONFIG).exists() and record not in json.loads((out_dir / CONFIG).read_text()):
         raise MmhriError(f"{out_dir}: holds a checkpoint without a {record.replace('_', ' ')}; write to another -o")
     # the network alone (a track of the kind trained is neither run while its outputs are gathered nor kept)
-    dropped = {"pose_track": False} if pose else {"pose_track": False, "root_track": False}
+    dropped = NO_POSE_TRACK if pose else {**NO_POSE_TRACK, "root_track": False}
     network, meta = load_checkpoint(checkpoint, warm_start=True, overrides=dropped)
     check_frame_rate(meta, ds)
     check_dsp_options(meta, ds)
@@ -313,15 +320,13 @@ def train_track(
 
         return {s: gather(network, ds, s, told(s)) for s in (split, val_split)}
 
-    outputs = _cached_outputs(
-        out_dir / (POSE_INPUTS if pose else INPUTS),
-        _outputs_key(network, ds, split, val_split),
-        POSE_NAMES if pose else ("root", "evidence", "true"),
-        compute,
-    )
+    names = POSE_NAMES if pose else ("root", "evidence", "true")
+    key = f"{_outputs_key(network, ds, split, val_split)} {','.join(names)}"  # an older cache's arrays: not these
+    outputs = _cached_outputs(out_dir / (POSE_INPUTS if pose else INPUTS), key, names, compute)
     torch.manual_seed(tc.seed)  # the new track's first weights
     if pose:
-        model, meta = _with_track(network, meta, {"pose_track": True, "pose_track_hidden": tc.hidden}, "pose_track.")
+        fields = {"pose_track": True, "pose_track_hidden": tc.hidden, "pose_track_points": tc.points}
+        model, meta = _with_track(network, meta, fields, "pose_track.")
         assert model.pose_track is not None  # pose_track above
         history = fit_pose_track(model.pose_track, outputs[split], outputs[val_split], tc, on_epoch)
     else:
