@@ -139,6 +139,8 @@ def test_train_track_bad_input_is_one_line_and_writes_nothing(tiny_dataset, tmp_
         (["--epochs", "0"], "invalid epochs = 0"),
         (["--split", "nosuch"], "no split 'nosuch'"),
         (["--pose"], "a pose track needs a model with a pose and a root track"),  # the network has no root track
+        (["--points", "8"], "--points is a pose track's"),  # a root track reads no points
+        (["--pose", "--points", "-1"], "must be >= 0"),
     ):
         res = subprocess.run(
             [sys.executable, "-m", "mmhri.cli", "train-track", "--init", str(ck), "--data", str(tiny_dataset),

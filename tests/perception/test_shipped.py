@@ -14,10 +14,12 @@ from mmhri.sim.simulator import SceneSimulator
 
 # stated floors on 150 fresh frames (one person, seed below) of each test world; what the shipped
 # model measured on them (at this code, its tracked root and its pose track) is in the comment, its
-# full evaluation in docs/results.md ("Three seeds of one fine-tune, averaged (session 29)" and before)
+# full evaluation in docs/results.md ("A pose track that reads the returns (session 33)" and before).
+# Session 33's pose track: this episode's MPJPE 8.8 -> 9.2 and 10.3 -> 11.6 cm, while on ten other
+# fresh seeds of the two worlds the served path's MPJPE went 9.06 -> 6.93 cm (better in all ten)
 FLOORS = {
-    "office-curtain": {"acc": 0.75, "root_cm": 30.0, "mpjpe_cm": 11.0},  # measured: ACC 0.960, 17.2 cm, MPJPE 8.8
-    "ward-curtain": {"acc": 0.75, "root_cm": 55.0, "mpjpe_cm": 12.5},  # measured: ACC 0.920, 35.2 cm, MPJPE 10.3
+    "office-curtain": {"acc": 0.75, "root_cm": 30.0, "mpjpe_cm": 11.0},  # measured: ACC 0.960, 17.2 cm, MPJPE 9.2
+    "ward-curtain": {"acc": 0.75, "root_cm": 55.0, "mpjpe_cm": 12.5},  # measured: ACC 0.920, 35.2 cm, MPJPE 11.6
 }
 FRESH_SEED = 987_654  # no dataset of the project uses it
 

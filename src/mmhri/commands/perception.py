@@ -538,6 +538,7 @@ def evaluate_cmd(
     by_range: Annotated[
         bool, typer.Option("--by-range", help="the classification by the person's true ground range, too")
     ] = False,
+    threads: Annotated[int, typer.Option(help="torch threads (0: torch's default)")] = 0,
 ) -> None:
     """Metrics of a checkpoint on a split (docs/metrics.md); whole episodes, so the memory runs as on a robot.
     Each metric with its 95 % interval over the split's episodes (bootstrap, seed 0), and what the
@@ -551,8 +552,12 @@ def evaluate_cmd(
     tracker = runtime_config(config).tracker
     rule = ConfirmRule(tracker.confirm_k, tracker.confirm_n, tracker.min_p_active)
 
-    if every < 1 or max_frames < 0 or resamples < 0:
-        raise MmhriError("--every must be >= 1, --max-frames and --resamples >= 0")
+    if every < 1 or max_frames < 0 or resamples < 0 or threads < 0:
+        raise MmhriError("--every must be >= 1, --max-frames, --resamples and --threads >= 0")
+    if threads:
+        import torch
+
+        torch.set_num_threads(threads)
     ds = Dataset(data)
     splits = [s.strip() for s in split.split(",") if s.strip()]
     if not splits:
