@@ -214,7 +214,10 @@ def test_a_pose_track_needs_a_root_track_and_a_pose():
         DRPConfig(pose_track=True, root_track=True, with_pose=False)
 
 
-def test_a_trained_pose_track_is_served_by_evaluate_cached_and_dropped_where_stale(tiny_dataset, tmp_path, monkeypatch):
+@pytest.mark.parametrize("points", [0, 4])  # 4: the track reads the near returns too (`--points`)
+def test_a_trained_pose_track_is_served_by_evaluate_cached_and_dropped_where_stale(
+    tiny_dataset, tmp_path, monkeypatch, points
+):
     ds = Dataset(tiny_dataset)
     torch.manual_seed(0)
     ck = tmp_path / "ck"
@@ -222,10 +225,11 @@ def test_a_trained_pose_track_is_served_by_evaluate_cached_and_dropped_where_sta
     with pytest.raises(MmhriError, match="root track"):
         train_track(ck, tiny_dataset, "train", "test", tmp_path / "nope", TrackTrainConfig(epochs=1), pose=True)
     tracked = train_track(ck, tiny_dataset, "train", "test", tmp_path / "tracked", TrackTrainConfig(epochs=2, hidden=4))
-    tc = TrackTrainConfig(epochs=3, hidden=6, lr=1e-2)
+    tc = TrackTrainConfig(epochs=3, hidden=6, lr=1e-2, points=points)
     out = train_track(tracked, tiny_dataset, "train", "test", tmp_path / "posed", tc, pose=True)
     model, meta = load_checkpoint(out)
     assert model.pose_track is not None and model.cfg.pose_track and model.cfg.pose_track_hidden == 6
+    assert model.cfg.pose_track_points == points and (model.pose_track.embedding is not None) == bool(points)
     assert [h["epoch"] for h in meta["pose_track"]["history"]] == [1, 2, 3] and "track" in meta
     base, _ = load_checkpoint(tracked)  # the network and its root track unchanged
     for k, v in base.state_dict().items():
