@@ -62,7 +62,8 @@ def points_seen(
     points: Float[torch.Tensor, "b t n f"], mask: Bool[torch.Tensor, "b t n"], root_m: Float[torch.Tensor, "b t 3"]
 ) -> PointsSeen:
     """The model's point inputs and the served root -> what a pose track reads of them."""
-    return PointsSeen(pose_cues(points, mask, root_m), *near_points(points, mask, root_m))
+    around = _Around.of(points, mask, root_m)
+    return PointsSeen(around.cues(), *around.strongest())
 
 
 def pose_cues(
@@ -70,18 +71,7 @@ def pose_cues(
 ) -> Float[torch.Tensor, "b t 4"]:
     """The model's point inputs (x, y, z, v, ... : `inputs.point_inputs`) and the served root ->
     the cues above [B, T, N_CUES], float32."""
-    pts, root = points[..., :4].float(), root_m.float()
-    rel = pts[..., :3] - root[..., None, :]
-    lateral = to_radial(rel, root)[..., 0]  # x': to the right of the radar->person line
-    near = mask & (rel[..., :2].norm(dim=-1) < NEAR_M)
-    speed = pts[..., 3].abs()
-    w = torch.where(near & (speed > MOVING_MPS), speed, torch.zeros_like(speed))
-    mass = w.sum(-1)
-    side = (w * lateral).sum(-1) / mass.clamp(min=1e-6)
-    height = torch.where(near, rel[..., 2], torch.full_like(speed, -1e4)).amax(-1)
-    n_near = near.sum(-1)
-    top = torch.where(n_near > 0, height, torch.zeros_like(height))
-    return torch.stack([side, torch.log1p(mass), top, torch.log1p(n_near.float())], dim=-1)
+    return _Around.of(points, mask, root_m).cues()
 
 
 def near_points(
@@ -91,18 +81,45 @@ def near_points(
     offset from the root in its radial frame, m), v, and the energy and age features as the model's
     inputs carry them (`inputs.point_inputs`); zeros where masked. float32 holding float16 values
     (what the training cache keeps: `train_track`, so a track is served the inputs it learned on)."""
-    pts, root = points[..., :POINT_FEATURES].float(), root_m.float()
-    rel = pts[..., :3] - root[..., None, :]
-    near = mask & (rel[..., :2].norm(dim=-1) < NEAR_M)
-    k = min(NEAR_POINTS, pts.shape[-2])
-    top = torch.where(near, pts[..., 4], torch.full_like(pts[..., 4], -1e9)).topk(k, dim=-1).indices
-    feats = torch.cat([to_radial(rel, root), pts[..., 3:]], dim=-1).gather(-2, top[..., None].expand(*top.shape, 6))
-    kept = near.gather(-1, top)
-    feats = torch.where(kept[..., None], feats, torch.zeros_like(feats)).half().float()
-    if k < NEAR_POINTS:
-        feats = torch.cat([feats, feats.new_zeros(*feats.shape[:-2], NEAR_POINTS - k, POINT_FEATURES)], dim=-2)
-        kept = torch.cat([kept, kept.new_zeros(*kept.shape[:-1], NEAR_POINTS - k)], dim=-1)
-    return feats, kept
+    return _Around.of(points, mask, root_m).strongest()
+
+
+class _Around(NamedTuple):
+    """The points as seen from the served root, computed once for the cues and the near returns."""
+
+    pts: torch.Tensor  # [..., N, POINT_FEATURES] float32
+    rel_radial: torch.Tensor  # [..., N, 3]: offsets from the root in its radial frame (m)
+    near: torch.Tensor  # [..., N]: within NEAR_M of the root, horizontally, and not padding
+
+    @staticmethod
+    def of(points: torch.Tensor, mask: torch.Tensor, root_m: torch.Tensor) -> _Around:
+        pts, root = points[..., :POINT_FEATURES].float(), root_m.float()
+        rel = pts[..., :3] - root[..., None, :]
+        return _Around(pts, to_radial(rel, root), mask & (rel[..., :2].norm(dim=-1) < NEAR_M))
+
+    def cues(self) -> torch.Tensor:
+        lateral = self.rel_radial[..., 0]  # x': to the right of the radar->person line
+        near, speed = self.near, self.pts[..., 3].abs()
+        w = torch.where(near & (speed > MOVING_MPS), speed, torch.zeros_like(speed))
+        mass = w.sum(-1)
+        side = (w * lateral).sum(-1) / mass.clamp(min=1e-6)
+        height = torch.where(near, self.rel_radial[..., 2], torch.full_like(speed, -1e4)).amax(-1)
+        n_near = near.sum(-1)
+        top = torch.where(n_near > 0, height, torch.zeros_like(height))
+        return torch.stack([side, torch.log1p(mass), top, torch.log1p(n_near.float())], dim=-1)
+
+    def strongest(self) -> tuple[torch.Tensor, torch.Tensor]:
+        pts, near = self.pts, self.near
+        k = min(NEAR_POINTS, pts.shape[-2])
+        top = torch.where(near, pts[..., 4], torch.full_like(pts[..., 4], -1e9)).topk(k, dim=-1).indices
+        feats = torch.cat([self.rel_radial, pts[..., 3:]], dim=-1)
+        feats = feats.gather(-2, top[..., None].expand(*top.shape, POINT_FEATURES))
+        kept = near.gather(-1, top)
+        feats = torch.where(kept[..., None], feats, torch.zeros_like(feats)).half().float()
+        if k < NEAR_POINTS:
+            feats = torch.cat([feats, feats.new_zeros(*feats.shape[:-2], NEAR_POINTS - k, POINT_FEATURES)], dim=-2)
+            kept = torch.cat([kept, kept.new_zeros(*kept.shape[:-1], NEAR_POINTS - k)], dim=-1)
+        return feats, kept
 
 
 class PointEmbedding(nn.Module):
