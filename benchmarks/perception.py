@@ -4,10 +4,13 @@
 
 Single thread. The streaming step is measured on simulated frames of the reference profile:
 DSP (RD map + point cloud) and `Perceiver.step` separately and together; the baseline in the same
-run is the frame budget at 10 frames/s (100 ms). The three RDT streams are then compared in the
-same process on the same frames (untrained networks of the checkpoint's shape: the cost does not
-depend on the weights): "window" (the paper's U-Nets over the whole 20-frame view) against the
-frame-wise "frames" and "profiles" (each frame encoded once, a network over the cached window).
+run is the frame budget at 10 frames/s (100 ms). Then the whole step (DSP + perceiver) with the
+perceiver compiled for this CPU (`Perceiver(compiled=True)`) against eager, alternated four times
+over the same frames (the compile's time printed: minutes the first time on a machine). The
+three RDT streams are then compared in the same process on the same frames (untrained networks
+of the checkpoint's shape: the cost does not depend on the weights): "window" (the paper's U-Nets
+over the whole 20-frame view) against the frame-wise "frames" and "profiles" (each frame encoded
+once, a network over the cached window).
 With a pose track (the shipped model's), the step with and without it, alternated four times
 over the same frames (each first in half the rounds); every timing follows an untimed first pass.
 Last, the window stream's input views, as the step builds them (each map Doppler-pooled once when
@@ -67,6 +70,22 @@ def main() -> None:
     print(
         f"streaming step (both)    : median {np.median(total):6.1f} ms, p99 {np.percentile(total, 99):6.1f} ms  = "
         f"{np.median(total) / 100:.1%} of the 100 ms frame budget"
+    )
+    # the same step compiled for this CPU (`Perceiver(compiled=True)`, the runtime's `compile_perception`),
+    # alternated with the eager step over the same frames, each first in half the rounds
+    t0 = time.perf_counter()
+    fast = Perceiver(model, *proc.rd.shape, compiled=True)
+    made_s = time.perf_counter() - t0
+    rounds: dict[str, list[np.ndarray]] = {"eager": [], "compiled": []}
+    for rep in range(4):
+        for name, p in ((("eager", Perceiver(model, *proc.rd.shape)), ("compiled", fast)))[:: 1 if rep % 2 else -1]:
+            dsp, step = step_times(p, proc, frames)
+            rounds[name].append(dsp + step)
+    eager_total, fast_total = (np.concatenate(rounds[k]) for k in ("eager", "compiled"))
+    print(
+        f"streaming step compiled  : median {np.median(fast_total):6.1f} ms, p99 {np.percentile(fast_total, 99):6.1f} "
+        f"ms, against eager {np.median(eager_total):6.1f} ms in the same rounds "
+        f"({np.median(eager_total) / np.median(fast_total):.2f}x faster; compiled and warmed up in {made_s:.0f} s)"
     )
     if model.pose_track is not None:  # what the served pose's track adds to a step, alternated over the same frames
         bare = copy.deepcopy(model)

@@ -1,3 +1,5 @@
+import shutil
+
 import numpy as np
 import pytest
 import torch
@@ -166,6 +168,40 @@ def test_streaming_equals_the_batched_sequence(tiny_dataset, model_options):
     np.testing.assert_allclose(
         first.p_active, torch.sigmoid(batched["active_logit"][0, 0] + cfg.active_offset).item(), atol=1e-5
     )
+
+
+@pytest.mark.skipif(shutil.which("g++") is None and shutil.which("c++") is None, reason="no C++ compiler")
+def test_a_compiled_perceiver_serves_what_the_eager_one_does(tiny_dataset):
+    """`compiled=True`: the network and its tracks compiled (once per model: a second perceiver
+    shares the code), the same outputs as eager frame by frame, and an input the code was not made
+    for runs eagerly instead of compiling again (no new graph)."""
+    from torch._dynamo.utils import counters
+
+    ds = Dataset(tiny_dataset)
+    torch.manual_seed(1)
+    model = DRPModel(tiny_config(root_track=True, pose_track=True, pose_track_points=6)).eval()
+    torch.nn.init.normal_(model.pose_track.residual.weight, std=0.3)  # a pose track that moves the pose
+    compiled, eager = Perceiver(model, compiled=True), Perceiver(model)
+    graphs = counters["stats"]["unique_graphs"]
+    assert compiled.compiled and not eager.compiled and graphs >= 2  # the first frame's and the others'
+    shared = Perceiver(model, compiled=True)
+    assert shared.compiled and shared.model is compiled.model
+    a = ds.load(ds.episodes("test")[0])
+    for t in range(len(a["action"])):
+        valid = a["points_valid"][t] & (t % 7 != 3)  # now and then a frame without points
+        frame = (a["rd"][t], a["points"][t], valid, 0.1 * t)
+        c, e, s = compiled.step(*frame), eager.step(*frame), shared.step(*frame)
+        for got in (c, s):
+            assert got.valid == e.valid and got.reason == e.reason
+            np.testing.assert_allclose(got.p_active, e.p_active, atol=1e-5)
+            np.testing.assert_allclose(got.p_action, e.p_action, atol=1e-5)
+            np.testing.assert_allclose(got.root_m, e.root_m, atol=1e-5)
+            np.testing.assert_allclose(got.root_sigma_m, e.root_sigma_m, atol=1e-5)
+            np.testing.assert_allclose(got.joints_m, e.joints_m, atol=1e-4)
+    assert np.abs(c.joints_m - c.root_m).max() > 0.01  # (a pose, not zeros)
+    compiled._min_points = 1  # a point stack of another size than the compiled code's
+    other = compiled.step(a["rd"][0], a["points"][0], a["points_valid"][0], 0.0)
+    assert counters["stats"]["unique_graphs"] == graphs and np.isfinite(other.root_m).all()
 
 
 def test_streaming_flags_empty_and_corrupt_frames(tiny_dataset):

@@ -20,6 +20,7 @@ def test_a_toml_file_overrides_and_is_checked(tmp_path):
     good = tmp_path / "rt.toml"
     good.write_text("[tracker]\nsafety_distance_m = 1\nstale_after_s = 0.25\n")
     cfg = runtime_config(good)
+    assert not cfg.compile_perception and "perception step eager" in cfg.describe()
     assert (
         cfg.tracker.safety_distance_m == 1.0
         and cfg.tracker.stale_after_s == 0.25
@@ -33,6 +34,7 @@ def test_a_toml_file_overrides_and_is_checked(tmp_path):
         ("speed = 3\n", "unknown key 'speed'"),
         ("checkpoint = 'no/such/dir'\n", "not a checkpoint directory"),
         ("[tracker\n", "not a valid UTF-8 TOML"),
+        ("compile_perception = 1\n", "compile_perception: expected bool"),
     ]:
         bad = tmp_path / "bad.toml"
         bad.write_text(text)

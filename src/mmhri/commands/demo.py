@@ -42,7 +42,6 @@ def demo(
     from mmhri.dsp.pointcloud import POINT_STACK_FRAMES
     from mmhri.dsp.rdt import RDT_FRAMES
     from mmhri.io_utils import check_writable_dir
-    from mmhri.perception.streaming import Perceiver
     from mmhri.radar.cfg import to_cfg_text
     from mmhri.radar.dca1000 import Dca1000Writer
     from mmhri.radar.profiles import load_profile
@@ -60,7 +59,7 @@ def demo(
     out.print(runtime.describe() + f"; policy {policy}")
     torch.set_num_threads(1)
     model = runtime.load_model(load_profile())
-    perceiver = Perceiver(model)
+    perceiver = runtime.perceiver(model)
     keep: dict = {}
     last = {"stage": None, "t": -1.0}
     files = contextlib.ExitStack()

@@ -88,7 +88,6 @@ def live(
     import torch
 
     from mmhri.live.recorder import Recorder
-    from mmhri.perception.streaming import Perceiver
     from mmhri.runtime.config import runtime_config
     from mmhri.runtime.live_loop import LivePipeline
 
@@ -101,7 +100,9 @@ def live(
     err.print(runtime.describe())
     torch.set_num_threads(1)
     model = runtime.load_model(radar)
-    session = runtime.session(None, Perceiver(model), radar)
+    if runtime.compile_perception:
+        err.print("compiling the perception step for this CPU (minutes the first time on a machine, seconds after)")
+    session = runtime.session(None, runtime.perceiver(model), radar)
     session.warm_up()
     made = False
     if record is not None:

@@ -34,10 +34,9 @@ _PERCEIVER = None  # one a worker process (radar mode)
 def _perceiver(runtime: RuntimeConfig):
     global _PERCEIVER
     if _PERCEIVER is None:
-        from mmhri.perception.streaming import Perceiver
         from mmhri.radar.profiles import load_profile
 
-        _PERCEIVER = Perceiver(runtime.load_model(load_profile()))
+        _PERCEIVER = runtime.perceiver(runtime.load_model(load_profile()))
     return _PERCEIVER
 
 

@@ -137,10 +137,9 @@ def record_demos(
     runtime = RuntimeConfig()  # the served configuration: the instructions are those the robot gets
     perceiver = None
     if mode == "radar":
-        from mmhri.perception.streaming import Perceiver
         from mmhri.radar.profiles import load_profile
 
-        perceiver = Perceiver(runtime.load_model(load_profile()))
+        perceiver = runtime.perceiver(runtime.load_model(load_profile()))
     writer = LeRobotWriter(
         out_dir, CONTROL_HZ, features(IMAGE_SHAPE[1:]), robot_type="mmhri_sim_bimanual", video_codec=video_codec
     )

@@ -20,14 +20,13 @@ def _init(runtime: RuntimeConfig, fault: Fault = NO_FAULT, policy: str = "script
     global _PERCEIVER, _RUNTIME, _FAULT, _POLICY
     import torch
 
-    from mmhri.perception.streaming import Perceiver
     from mmhri.policy.specs import policy_maker
 
     torch.set_num_threads(1)
     from mmhri.radar.profiles import load_profile
 
     model = runtime.load_model(load_profile())  # the trials' radar: the reference profile
-    _PERCEIVER, _RUNTIME, _FAULT = Perceiver(model), runtime, fault
+    _PERCEIVER, _RUNTIME, _FAULT = runtime.perceiver(model), runtime, fault
     _POLICY = None if policy == "scripted" else policy_maker(policy)()  # loaded once a worker
 
 

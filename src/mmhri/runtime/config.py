@@ -8,6 +8,7 @@ them, unknown keys and bad values are one error naming the key:
 
     checkpoint = "shipped"          # or a checkpoint directory
     hold_unless_acting = true       # idle, wait, pause: hold the arms whatever the policy answers
+    compile_perception = false      # true: the perception step compiled for this CPU (a slow CPU's robot)
     [tracker]
     safety_distance_m = 1.2
     stale_after_s = 0.35
@@ -34,6 +35,9 @@ class RuntimeConfig:
     proximity: ProximityConfig = field(default_factory=ProximityConfig)
     checkpoint: str = "shipped"  # "shipped" or a checkpoint directory
     hold_unless_acting: bool = True  # idle, wait, pause: the session holds the arms, whatever the policy says
+    # the perception step compiled for this CPU at start (`Perceiver(compiled=True)`: the same outputs
+    # within float rounding, ~1.7x faster a step; minutes to start the first time on a machine, seconds after)
+    compile_perception: bool = False
 
     def session(self, policy=None, perceiver=None, radar_cfg=None, clock=None):
         """A `RobotSession` with this configuration's tracker and proximity check, and with a radar
@@ -74,6 +78,12 @@ class RuntimeConfig:
             check_radar_profile(meta, radar_cfg, f"checkpoint {self.checkpoint}")
         return model
 
+    def perceiver(self, model, range_bins: int | None = None, doppler_bins: int | None = None):
+        """A streaming perceiver of `model` (`load_model`) as this configuration serves it."""
+        from mmhri.perception.streaming import Perceiver
+
+        return Perceiver(model, range_bins, doppler_bins, compiled=self.compile_perception)
+
     def describe(self) -> str:
         t = self.tracker
         dsp = self.dsp_options()
@@ -86,7 +96,7 @@ class RuntimeConfig:
             f"proximity check {'on' if self.proximity.enabled else 'OFF'} (≥ {self.proximity.min_points} moving "
             f"returns ≥ {self.proximity.min_speed_mps:g} m/s); "
             f"{'arms held' if self.hold_unless_acting else 'the policy alone decides'} when the instruction does not "
-            "let the robot act"
+            "let the robot act; perception step " + ("compiled for this CPU" if self.compile_perception else "eager")
         )
 
 
@@ -139,7 +149,7 @@ def runtime_config(path: str | Path | None = None, checkpoint: str | Path | None
             raise MmhriError(f"--config {path}: no such file") from None
         except (UnicodeDecodeError, tomllib.TOMLDecodeError) as e:
             raise MmhriError(f"--config {path}: not a valid UTF-8 TOML file ({e})") from None
-    known = {"tracker", "proximity", "checkpoint", "hold_unless_acting"}
+    known = {"tracker", "proximity", "checkpoint", "hold_unless_acting", "compile_perception"}
     unknown = set(data) - known
     if unknown:
         raise MmhriError(f"--config {path}: unknown key {sorted(unknown)[0]!r} (known: {', '.join(sorted(known))})")
@@ -149,7 +159,10 @@ def runtime_config(path: str | Path | None = None, checkpoint: str | Path | None
     if not isinstance(ck, str):
         raise MmhriError(f"--config {path}: checkpoint must be a string")
     hold = bool(_coerce(f"--config {path}: hold_unless_acting", True, data.get("hold_unless_acting", True)))
-    cfg = RuntimeConfig(tracker=tracker, proximity=proximity, checkpoint=ck, hold_unless_acting=hold)
+    compiled = bool(_coerce(f"--config {path}: compile_perception", False, data.get("compile_perception", False)))
+    cfg = RuntimeConfig(
+        tracker=tracker, proximity=proximity, checkpoint=ck, hold_unless_acting=hold, compile_perception=compiled
+    )
     if cfg.checkpoint != "shipped":
         if not (cfg.checkpoint_path() / "config.json").is_file():
             raise MmhriError(f"checkpoint {cfg.checkpoint}: not a checkpoint directory (no config.json)")

@@ -39,13 +39,12 @@ def session_factory(
     runtime = runtime or RuntimeConfig()
     import torch
 
-    from mmhri.perception.streaming import Perceiver
-
     torch.set_num_threads(1)  # one inference per worker thread
     model = runtime.load_model(radar_cfg)  # loaded once, shared: inference never changes it
 
     def make() -> RobotSession:
-        return runtime.session(policy(), Perceiver(model), radar_cfg)  # each robot its own windows, memory and tracker
+        # each robot its own windows, memory and tracker (a compiled model's code: compiled once, shared)
+        return runtime.session(policy(), runtime.perceiver(model), radar_cfg)
 
     return make
 

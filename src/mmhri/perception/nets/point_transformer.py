@@ -63,7 +63,7 @@ class PointTransformerLayer(nn.Module):
         else:
             q, k, v = self.qkv(x).chunk(3, dim=-1)
         logits = self.gamma(q[:, :, None, :] - gather(k, idx) + delta)
-        if not bool(mask.all()):  # (all points valid, as when streaming: every neighbour is)
+        if torch.compiler.is_compiling() or not bool(mask.all()):  # (eager, all valid: every neighbour is)
             nb_valid = gather(mask[..., None].float(), idx)[..., 0] > 0  # [B, N, k]
             logits = logits.masked_fill(~nb_valid[..., None], NEG)
         attn = torch.softmax(logits, dim=2)
@@ -99,7 +99,7 @@ class TransitionDown(nn.Module):
         c_pos, c_mask = pos[:, : self.n_out], mask[:, : self.n_out]
         idx = knn(pos, mask, self.k, query=c_pos) if idx is None else idx[:, : self.n_out]
         feat = self.mlp(torch.cat([gather(x, idx), gather(pos, idx) - c_pos[:, :, None, :]], dim=-1))
-        if not bool(mask.all()):
+        if torch.compiler.is_compiling() or not bool(mask.all()):
             nb_valid = gather(mask[..., None].float(), idx)[..., 0] > 0
             feat = feat.masked_fill(~nb_valid[..., None], NEG)
         feat = feat.amax(2)
