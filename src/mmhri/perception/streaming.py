@@ -10,8 +10,8 @@ people or sessions.
 
 A step's tensor work, the network and its tracks, is one function (`served_frame`); a perceiver
 made with `compiled=True` (the runtime's `compile_perception`) runs it compiled for this CPU by
-torch.compile: the same outputs within float rounding, about 1.7x faster a step on one thread
-(benchmarks/perception.py), after a warm-up when it is made.
+torch.compile: the same outputs within float rounding, a whole step (DSP + perceiver) 1.5-1.6x
+faster on one thread of a 2-core CPU (benchmarks/perception.py), after a warm-up when it is made.
 """
 
 from __future__ import annotations
@@ -233,8 +233,12 @@ class Perceiver:
                 maps = frame_maps(rd16[None, None], floor[None, None], self.cfg.doppler_pool)
                 self._rd_feats.append(self.model.encode_rd_frames(maps)[:, 0])
         self._points.append((np.asarray(points, np.float32), np.asarray(valid, bool)))
-        with torch.compiler.set_stance("eager_on_recompile" if self.compiled else "default"):
-            served = self._served(self.model, self._inputs(), self._h, self._track, self._pose_h)
+        inputs = self._inputs()
+        if self.compiled:  # (the stance is the process's: every compiled perceiver sets the same one)
+            with torch.compiler.set_stance("eager_on_recompile"):
+                served = self._served(self.model, inputs, self._h, self._track, self._pose_h)
+        else:  # eager, or compiling (the warm-up)
+            served = self._served(self.model, inputs, self._h, self._track, self._pose_h)
         self._h, self._track, self._pose_h = served.h, served.track, served.pose_h
         n_points = int(sum(v.sum() for _, v in self._points))
         if not reason and n_points == 0:
