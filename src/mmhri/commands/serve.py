@@ -122,6 +122,8 @@ def serve(
         live = live_clock_factory(
             LiveFeed(radar_cfg, UdpSource(radar_cfg, host_ip, fpga_ip, data_port, config_port, config_port))
         )
+    if runtime.compile_perception:
+        err.print("compiling the perception step for this CPU (minutes the first time on a machine, seconds after)")
     server = PolicyServer(
         serve_cfg,
         session_factory(policy_factory(policy), radar_cfg, runtime),

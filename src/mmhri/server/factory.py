@@ -41,6 +41,8 @@ def session_factory(
 
     torch.set_num_threads(1)  # one inference per worker thread
     model = runtime.load_model(radar_cfg)  # loaded once, shared: inference never changes it
+    if runtime.compile_perception:  # compiled now, before the server listens, not when the first robot connects
+        runtime.perceiver(model)
 
     def make() -> RobotSession:
         # each robot its own windows, memory and tracker (a compiled model's code: compiled once, shared)
