@@ -36,7 +36,7 @@ class RuntimeConfig:
     checkpoint: str = "shipped"  # "shipped" or a checkpoint directory
     hold_unless_acting: bool = True  # idle, wait, pause: the session holds the arms, whatever the policy says
     # the perception step compiled for this CPU at start (`Perceiver(compiled=True)`: the same outputs
-    # within float rounding, ~1.7x faster a step; minutes to start the first time on a machine, seconds after)
+    # within float rounding, ~1.6x faster a whole step; minutes to start the first time on a machine, seconds after)
     compile_perception: bool = False
 
     def session(self, policy=None, perceiver=None, radar_cfg=None, clock=None):
