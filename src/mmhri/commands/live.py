@@ -100,8 +100,6 @@ def live(
     err.print(runtime.describe())
     torch.set_num_threads(1)
     model = runtime.load_model(radar)
-    if runtime.compile_perception:
-        err.print("compiling the perception step for this CPU (minutes the first time on a machine, seconds after)")
     session = runtime.session(None, runtime.perceiver(model), radar)
     session.warm_up()
     made = False

@@ -122,8 +122,7 @@ def serve(
         live = live_clock_factory(
             LiveFeed(radar_cfg, UdpSource(radar_cfg, host_ip, fpga_ip, data_port, config_port, config_port))
         )
-    if runtime.compile_perception:
-        err.print("compiling the perception step for this CPU (minutes the first time on a machine, seconds after)")
+    err.print(runtime.describe())  # (before the perception step is compiled, when it is)
     server = PolicyServer(
         serve_cfg,
         session_factory(policy_factory(policy), radar_cfg, runtime),
@@ -131,6 +130,5 @@ def serve(
         metadata={"policy": policy, "radar": radar},
         recorder=ServeRecorder(record, video_codec=video_codec) if record is not None else None,
     )
-    err.print(runtime.describe())
     err.print(f"mmhri serve: policy {policy}, radar {radar}, ws://{host}:{port} (Ctrl-C to stop)")
     asyncio.run(server.serve())

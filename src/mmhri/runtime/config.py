@@ -96,7 +96,12 @@ class RuntimeConfig:
             f"proximity check {'on' if self.proximity.enabled else 'OFF'} (≥ {self.proximity.min_points} moving "
             f"returns ≥ {self.proximity.min_speed_mps:g} m/s); "
             f"{'arms held' if self.hold_unless_acting else 'the policy alone decides'} when the instruction does not "
-            "let the robot act; perception step " + ("compiled for this CPU" if self.compile_perception else "eager")
+            "let the robot act; perception step "
+            + (
+                "compiled for this CPU at start (minutes the first time on a machine, seconds after)"
+                if self.compile_perception
+                else "eager"
+            )
         )
 
 
