@@ -40,6 +40,7 @@ def tiny_dataset(tmp_path_factory):
             f"{split}_{e}",
             {"rd": rd, "points": pts, "points_valid": valid, "action": action, "root_m": root_m, "joints_m": joints},
             split=split,
+            subject=f"P{e % 2}",  # two people, each in both splits
         )
     w.close()
     return root

@@ -225,6 +225,11 @@ def test_cli_train_and_evaluate_json(tiny_dataset, tmp_path):
     rows = json.loads(ranged.stdout)["by_ground_range"]  # the tiny people stand ~2 m out: the 2-3 m bin
     assert sum(r["frames"] for r in rows) == 80 and rows[-1]["hi_m"] in (None, 3.0)
     assert sum(r["ACC"] * r["frames"] for r in rows) == pytest.approx(m["ACC"] * 80, abs=1e-3)
+    people = _cli("evaluate", "--checkpoint", ck, "--data", tiny_dataset, "--split", "test", "--json", "--by-subject")
+    assert people.returncode == 0, people.stderr
+    rows = json.loads(people.stdout)["by_subject"]  # the test split: one episode of each of two people
+    assert [(r["subject"], r["episodes"], r["frames"]) for r in rows] == [("P0", 1, 40), ("P1", 1, 40)]
+    assert sum(r["ACC"] * r["frames"] for r in rows) == pytest.approx(m["ACC"] * 80, abs=1e-3)
     both = _cli("evaluate", "--checkpoint", ck, "--data", tiny_dataset, "--split", "train,test", "--json")
     assert both.returncode == 0, both.stderr
     per_split = json.loads(both.stdout)
@@ -543,6 +548,20 @@ def test_by_ground_range_bins_frames_by_where_the_person_stands():
     assert rows[0]["share"] == pytest.approx(0.4)
 
 
+def test_per_subject_scores_each_persons_frames_apart():
+    """Rows by the person's name, sorted, each with its own episodes, frames and classification."""
+    from mmhri.perception.metrics import per_subject
+
+    true = np.array([1, 1, 0, 0, 1, 2])
+    pred = np.array([1, 0, 0, 1, 1, 2])
+    subject = np.array(["S02", "S02", "S02", "S01", "S01", "S01"])
+    episode = np.array([0, 0, 1, 2, 2, 2])
+    rows = per_subject(true, pred, subject, episode, static_class=0)
+    assert [(r["subject"], r["episodes"], r["frames"]) for r in rows] == [("S01", 1, 3), ("S02", 2, 3)]
+    assert rows[0]["FPR"] == 1.0 and rows[0]["recall_1"] == 1.0 and rows[0]["recall_2"] == 1.0
+    assert rows[1]["FPR"] == 0.0 and rows[1]["recall_1"] == 0.5 and rows[1]["share"] == pytest.approx(0.5)
+
+
 def test_by_range_on_a_split_without_roots_is_refused_before_predicting(tmp_path):
     from mmhri.data.format import DatasetWriter
     from mmhri.perception.evaluate import evaluate_checkpoint
@@ -563,6 +582,9 @@ def test_by_range_on_a_split_without_roots_is_refused_before_predicting(tmp_path
     res = _cli("evaluate", "--checkpoint", "shipped", "--data", tmp_path / "ds", "--split", "test", "--by-range")
     assert res.returncode == 2 and "--by-range" in res.stderr
     assert len(res.stderr.splitlines()) == 1  # the line alone: refused before a progress bar was drawn
+    res = _cli("evaluate", "--checkpoint", "shipped", "--data", tmp_path / "ds", "--split", "test", "--by-subject")
+    assert res.returncode == 2 and len(res.stderr.splitlines()) == 1  # e0 records no person
+    assert "--by-subject needs each episode's person in the manifest; e0 of split test has none" in res.stderr
 
 
 def test_onset_weights_weigh_the_frames_just_after_a_label_change():

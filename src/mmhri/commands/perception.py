@@ -538,13 +538,16 @@ def evaluate_cmd(
     by_range: Annotated[
         bool, typer.Option("--by-range", help="the classification by the person's true ground range, too")
     ] = False,
+    by_subject: Annotated[
+        bool, typer.Option("--by-subject", help="the classification of each person of the split, too")
+    ] = False,
     threads: Annotated[int, typer.Option(help="torch threads (0: torch's default)")] = 0,
 ) -> None:
     """Metrics of a checkpoint on a split (docs/metrics.md); whole episodes, so the memory runs as on a robot.
     Each metric with its 95 % interval over the split's episodes (bootstrap, seed 0), and what the
     stage tracker makes of the gestures (confirmed waves, their delay, false confirmations)."""
     from mmhri.data.format import Dataset
-    from mmhri.perception.evaluate import check_by_range, evaluate_checkpoint
+    from mmhri.perception.evaluate import check_by_range, check_by_subject, evaluate_checkpoint
     from mmhri.perception.metrics import ConfirmRule
     from mmhri.runtime.config import runtime_config
 
@@ -572,6 +575,8 @@ def evaluate_cmd(
             n += int(ds.meta(ep).get("n_frames", 0))
         if by_range:
             check_by_range(ds, name, ids)
+        if by_subject:
+            check_by_subject(ds, name, ids)
         chosen[name] = ids
     results, meta = {}, {}
     with progress(transient=True) as bar:  # on stderr: --json output stays one object
@@ -586,6 +591,7 @@ def evaluate_cmd(
                 resamples=resamples,
                 confirm_rule=rule,
                 by_range=by_range,
+                by_subject=by_subject,
             )
             results[name] = _strict_json(m)  # a metric that is undefined on this split (NaN) is null
             results[name]["confusion"] = cm.tolist()
@@ -599,6 +605,8 @@ def evaluate_cmd(
     for name in splits if by_range else []:
         rows = results[name].get("by_ground_range", [])  # (none where the predictions carry no true root)
         out.print(_range_table(rows, ds.classes, f"{name}: by the person's ground range"))
+    for name in splits if by_subject else []:
+        out.print(_subject_table(results[name].get("by_subject", []), ds.classes, f"{name}: by person"))
 
 
 def _print_split(m: dict, classes: list[str], title: str, resamples: int) -> None:
@@ -608,7 +616,7 @@ def _print_split(m: dict, classes: list[str], title: str, resamples: int) -> Non
     t.add_column("value")
     t.add_column(f"95 % interval ({m.get('episodes', '?')} episodes resampled)" if resamples else "")
     for k, v in m.items():
-        if not k.endswith("_ci95") and k not in ("confusion", "by_ground_range"):
+        if not k.endswith("_ci95") and k not in ("confusion", "by_ground_range", "by_subject"):
             ci = m.get(f"{k}_ci95")
             t.add_row(k, f"{v:.4f}" if isinstance(v, float) else str(v), f"{ci[0]:.4f} – {ci[1]:.4f}" if ci else "")
     out.print(t)
@@ -633,6 +641,28 @@ def _strict_json(v):
     return v
 
 
+def _subject_table(rows: list[dict], classes: list[str], title: str) -> Table:
+    """A row per person (`metrics.per_subject`): episodes, frames, ACC, FPR, each action's recall."""
+    static = static_class(classes)
+    actions = [i for i in range(len(classes)) if i != static]
+    t = Table(title=title)
+    for col in ("person", "episodes", "frames", "ACC %", "FPR %", *(f"{classes[i]} %" for i in actions)):
+        t.add_column(col, justify="right")
+    for r in rows:
+        t.add_row(
+            r["subject"],
+            str(r["episodes"]),
+            f"{r['frames']} ({100 * r['share']:.0f} %)",
+            *(_pct(r.get(k)) for k in ("ACC", "FPR", *(f"recall_{i}" for i in actions))),
+        )
+    return t
+
+
+def _pct(v) -> str:
+    """A fraction as a percentage cell; '–' where it is undefined (a class the rows' frames lack)."""
+    return "–" if v is None else f"{100 * v:.1f}"
+
+
 def _range_table(rows: list[dict], classes: list[str], title: str) -> Table:
     """A row per ground-range bin (`metrics.by_ground_range`): frames, ACC, FPR, each action's recall."""
     static = static_class(classes)
@@ -641,17 +671,14 @@ def _range_table(rows: list[dict], classes: list[str], title: str) -> Table:
     for col in ("ground range (m)", "frames", "ACC %", "FPR %", *(f"{classes[i]} %" for i in actions)):
         t.add_column(col, justify="right")
 
-    def pct(v) -> str:
-        return "–" if v is None else f"{100 * v:.1f}"
-
     for r in rows:
         hi = "" if r["hi_m"] is None else f"{r['hi_m']:g}"
         t.add_row(
             f"{r['lo_m']:g}–{hi}",
             f"{r['frames']} ({100 * r['share']:.0f} %)",
-            pct(r.get("ACC")),
-            pct(r.get("FPR")),
-            *(pct(r.get(f"recall_{i}")) for i in actions),
+            _pct(r.get("ACC")),
+            _pct(r.get("FPR")),
+            *(_pct(r.get(f"recall_{i}")) for i in actions),
         )
     return t
 

@@ -21,6 +21,7 @@ from mmhri.perception.metrics import (
     classification,
     confusion,
     gesture_confirmations,
+    per_subject,
     pose_errors,
 )
 from mmhri.perception.pose_track import points_seen
@@ -185,6 +186,16 @@ def check_by_range(ds: Dataset, split: str, episode_ids: list[str] | None = None
         raise MmhriError(f"{ds.root}: --by-range bins frames by the person's true root; split {split} has none")
 
 
+def check_by_subject(ds: Dataset, split: str, episode_ids: list[str] | None = None) -> None:
+    """One line, before anything is predicted, where an episode records no person for `by_subject`."""
+    missing = [ep for ep in episode_ids or ds.episodes(split) if not ds.meta(ep).get("subject")]
+    if missing:
+        raise MmhriError(
+            f"{ds.root}: --by-subject needs each episode's person in the manifest; "
+            f"{missing[0]} of split {split} has none"
+        )
+
+
 def evaluate_checkpoint(
     checkpoint: str | Path,
     ds: Dataset,
@@ -194,6 +205,7 @@ def evaluate_checkpoint(
     resamples: int = 0,
     confirm_rule: ConfirmRule | None = None,
     by_range: bool = False,
+    by_subject: bool = False,
 ) -> tuple[dict, np.ndarray, dict]:
     """Any checkpoint `mmhri train` writes (a DRP model or a window classifier) on a split:
     (metrics, confusion [true class, predicted class] in frames, the checkpoint's metadata).
@@ -201,7 +213,8 @@ def evaluate_checkpoint(
     `<metric>_ci95` = [low, high], where the predictions keep their episodes.
     With `confirm_rule` (the stage tracker's) and a dataset frame rate, what the tracker makes of
     the served decisions too (`gesture_metrics`; no interval). With `by_range`, the classification
-    in bins of the person's true ground range too (`metrics.by_ground_range`, as `by_ground_range`).
+    in bins of the person's true ground range too (`metrics.by_ground_range`, as `by_ground_range`);
+    with `by_subject`, per person (`metrics.per_subject`, as `by_subject`).
     Refuses other classes or another frame rate than the checkpoint was trained with."""
     from mmhri.perception import pt_agcn
     from mmhri.perception.checkpoint import check_dataset_fits, checkpoint_kind, load_checkpoint
@@ -210,6 +223,8 @@ def evaluate_checkpoint(
 
     if by_range:
         check_by_range(ds, split, episode_ids)
+    if by_subject:
+        check_by_subject(ds, split, episode_ids)
     kind = checkpoint_kind(checkpoint)
     window = kind == WINDOW_KIND
     if window:
@@ -238,4 +253,7 @@ def evaluate_checkpoint(
     result: dict = {**m, **{f"{k}_ci95": list(v) for k, v in ci.items()}}
     if by_range and "root_true" in p:
         result["by_ground_range"] = by_ground_range(p["true"], p["pred"], p["root_true"], static)
+    if by_subject and "episode" in p:
+        names = np.array([ds.meta(ep)["subject"] for ep in episode_ids or ds.episodes(split)])
+        result["by_subject"] = per_subject(p["true"], p["pred"], names[p["episode"]], p["episode"], static)
     return result, confusion(p["true"], p["pred"], len(ds.classes)), meta

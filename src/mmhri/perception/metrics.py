@@ -139,6 +139,22 @@ def by_ground_range(
     return rows
 
 
+def per_subject(
+    true: np.ndarray, pred: np.ndarray, subject: np.ndarray, episode: np.ndarray, static_class: int | None
+) -> list[dict]:
+    """`classification` of each person's frames (`subject`: the person of each frame, as the
+    dataset's manifest names them): rows with `subject`, `episodes`, `frames`, `share`, by name.
+    A split's people are few (the paper's ten), so one person's habits can move a split's recall
+    by points; this is where to see it."""
+    true, pred, subject, episode = map(np.asarray, (true, pred, subject, episode))
+    rows = []
+    for name in sorted(set(subject.tolist())):
+        m = subject == name
+        row = {"subject": str(name), "episodes": len(np.unique(episode[m])), "frames": int(m.sum())}
+        rows.append(row | {"share": float(m.mean())} | classification(true[m], pred[m], static_class))
+    return rows
+
+
 def pose_errors(root_true, root_pred, pose_true, pose_pred, episode: np.ndarray) -> dict[str, float]:
     """MPJPE and TE in cm; jitter in cm per frame (absolute joints = root + pose)."""
     mpjpe = np.linalg.norm(pose_pred - pose_true, axis=-1).mean() * 100
