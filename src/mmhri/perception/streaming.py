@@ -100,7 +100,8 @@ class Perceiver:
         frame_period_s: float = 0.1,
         compiled: bool = False,
     ):
-        self.model = model.for_streaming()
+        shared = _COMPILED.get(model) if compiled else None  # (a model compiled before: its copy and code)
+        self.model = shared[0] if shared is not None else model.for_streaming()
         cfg = model.cfg
         self.cfg = cfg
         self._rd_shape = (
@@ -125,7 +126,9 @@ class Perceiver:
         self._min_points = 1  # (compiled: `max_points`, one shape)
         self._served: Callable[..., Served] = served_frame
         self.compiled = False
-        if compiled:
+        if shared is not None:
+            self._served, self._min_points, self.compiled = shared[1], cfg.max_points, True
+        elif compiled:
             self._compile(model)
 
     def _compile(self, model: DRPModel) -> None:
@@ -136,10 +139,6 @@ class Perceiver:
         The same outputs as eager within float rounding (tested). The first compile on a machine
         takes minutes (cached on disk by PyTorch: seconds after); it needs a C++ compiler."""
         self._min_points = self.cfg.max_points
-        if model in _COMPILED:
-            self.model, self._served = _COMPILED[model]
-            self.compiled = True
-            return
         self._served = torch.compile(served_frame, fullgraph=True, dynamic=False, options={"cpp_wrapper": True})
         rng = np.random.default_rng(0)
         k = self.cfg.max_points // POINT_STACK_FRAMES
